@@ -16,6 +16,20 @@ Flops of one reduced (17) iteration at N contacts, counted from the code
   and the closed-form eigenvalues (12): 72 N;
 * line search: 6 Newton steps of 24 flops per contact: 144 N;
 * update: 6 N.
+
+Flops of one reduced Dikin iteration (25)/(26), which rebuilds its
+projection every step because the metric (8) moves with P:
+
+* gradient as above: 116 N;
+* metric blocks: ``P^-1 E_k P^-1`` for the 3 basis blocks (six 3x3
+  products, 270) and their adjoints (18), then the 3x3 inverse of each
+  metric block (45): 333 N;
+* metric projector ``M^-1 - M^-1 C' (C M^-1 C')^-1 C M^-1`` with C (6, 3N),
+  as the code forms it densely: ``C M^-1`` 108 N^2, ``(C M^-1) C'`` 216 N,
+  the 6x6 factorisation 144 and its solve for 3N columns 216 N, the outer
+  product 108 N^2, the subtraction 9 N^2; applied to the gradient 18 N^2;
+* normalisation 6 N, then the same line search and update as (17):
+  72 N + 144 N + 6 N.
 """
 
 from __future__ import annotations
@@ -36,9 +50,15 @@ def literal_iteration_flops(n_contacts: int) -> int:
     return iteration_flops(n_contacts) - 18 * n_contacts ** 2 + 2 * (9 * n_contacts ** 2) ** 2
 
 
-def modelled_time_s(n_contacts: int, iterations: int, mflops: float) -> float:
-    """Modelled target time (s) of ``iterations`` iterations."""
-    return iterations * iteration_flops(n_contacts) / (mflops * 1e6)
+def dikin_iteration_flops(n_contacts: int) -> int:
+    """Floating-point operations of one reduced Dikin iteration."""
+    return (116 + 333 + 216 + 216 + 6 + 72 + 24 * NEWTON_STEPS + 6) * n_contacts + 243 * n_contacts ** 2 + 144
+
+
+def modelled_time_s(n_contacts: int, iterations: int, mflops: float, flops=iteration_flops) -> float:
+    """Modelled target time (s) of ``iterations`` iterations whose flops
+    per iteration are ``flops(n_contacts)`` (default: reduced (17))."""
+    return iterations * flops(n_contacts) / (mflops * 1e6)
 
 
 def auto_iterations(n_contacts: int, period_s: float, compute_share: float, mflops: float) -> int:

@@ -6,6 +6,7 @@ demo [--duration S] [--tick-hz HZ] [--report PATH] [--plots DIR]
 solve GRASP.json [--cost phi|psi] [--method flow14|flow15|flow16|rec17|dikin]
       [--tol T] [--max-iter K] [--json]
 bench solver|loop [--runs R] [--out PATH]
+report [--out DIR] [--runs R] [--duration S] [--points P] [--max-fingers N] [--repeats K]
 """
 
 from __future__ import annotations
@@ -79,6 +80,29 @@ def _bench_command(arguments: argparse.Namespace) -> int:
     from .bench.solver import run_solver_bench
 
     return run_solver_bench(runs=arguments.runs, out=arguments.out or "bench_solver.json")
+
+
+def _report_command(arguments: argparse.Namespace) -> int:
+    from importlib.util import find_spec
+
+    from .results.collect import ReportOptions
+    from .results.write import REQUIREMENTS_HINT, write_report
+
+    missing = [name for name in ("matplotlib", "scipy", "cvxpy", "clarabel") if find_spec(name) is None]
+    if missing:
+        print(f"error: {', '.join(missing)} not installed; {REQUIREMENTS_HINT}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    for name in ("runs", "points", "max_fingers", "repeats"):
+        if getattr(arguments, name) < (2 if name in ("points", "max_fingers") else 1):
+            print(f"error: --{name.replace('_', '-')}: too small ({getattr(arguments, name)})", file=sys.stderr)
+            return EXIT_BAD_INPUT
+    if not arguments.duration > 0 or not arguments.target_mflops > 0:
+        print("error: --duration and --target-mflops must be > 0", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    write_report(ReportOptions(runs=arguments.runs, loop_duration_s=arguments.duration, points=arguments.points,
+                               max_fingers=arguments.max_fingers, repeats=arguments.repeats,
+                               target_mflops=arguments.target_mflops), arguments.out)
+    return 0
 
 
 def _iterations(text: str) -> int | None:
@@ -193,6 +217,17 @@ def build_parser() -> argparse.ArgumentParser:
     bench_parser.add_argument("--duration", type=float, default=10.0, help="loop: seconds per rate (default 10)")
     bench_parser.add_argument("--out", help="JSON report path (default bench_<suite>.json)")
     bench_parser.set_defaults(handler=_bench_command)
+    report_parser = commands.add_parser("report", help="the paper's figures, LP comparison, scaling, bus load: "
+                                                       "PNGs and a Markdown summary")
+    report_parser.add_argument("--out", default="report", help="output folder (default ./report)")
+    report_parser.add_argument("--runs", type=int, default=20, help="solves per method for the timing table")
+    report_parser.add_argument("--duration", type=float, default=5.0, help="tick loop seconds per rate (default 5)")
+    report_parser.add_argument("--points", type=int, default=241, help="points of the rotating-wrench trajectory")
+    report_parser.add_argument("--max-fingers", type=int, default=16, help="largest N of the scaling runs")
+    report_parser.add_argument("--repeats", type=int, default=200, help="timed iterations per scaling point")
+    report_parser.add_argument("--target-mflops", type=float, default=3.5,
+                               help="sustained MFLOPS of the modelled hand computer (default 3.5)")
+    report_parser.set_defaults(handler=_report_command)
     return parser
 
 

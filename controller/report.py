@@ -117,43 +117,27 @@ def table(report: dict) -> str:
     return "\n".join(lines)
 
 
-def plots(report: dict, session, directory: str | Path) -> list[Path]:
-    """PNG plots: tick latency histogram, normal forces and cost over ticks."""
-    import matplotlib
+def tick_series(session) -> dict:
+    """Per-tick series of a finished session for plots (JSON-ready): tick,
+    cost, iterations, tick latency (start to setpoints sent, µs), response
+    (due time to setpoints sent, µs), and the normal setpoints c_i1 (N) of
+    every tick that sent them."""
+    records = session.loop.records
+    normals = session.loop.stats.normals
+    return {"tick": [r.tick for r in records], "cost": [r.cost for r in records],
+            "iterations": [r.iterations for r in records],
+            "tick_latency_us": [(r.sent - r.started) * 1e6 for r in records],
+            "response_us": [(r.sent - r.due) * 1e6 for r in records],
+            "setpoint_tick": [tick for tick, _ in normals],
+            "normal_setpoints_n": [values.tolist() for _, values in normals],
+            "fingers": list(session.core.grasp.nodes), "tick_hz": session.config.tick_hz}
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def plots(report: dict, session, directory: str | Path) -> list[Path]:
+    """The demo's PNG plot (normal forces, cost, iterations per tick, tick
+    latency histogram with the deadline) in ``directory``."""
+    from .results.figures import realtime_figure
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    records = session.loop.records
-    period_us = 1e6 / report["tick_hz"]
-    written = []
-    figure, axis = plt.subplots(figsize=(7, 4))
-    axis.hist([(r.sent - r.started) * 1e6 for r in records], bins=60, color="tab:blue")
-    axis.axvline(period_us, color="tab:red", label=f"deadline {period_us:.0f} µs")
-    axis.set_xlabel("tick latency (start to setpoints sent), µs")
-    axis.set_ylabel("ticks")
-    axis.set_yscale("log")
-    axis.legend()
-    figure.tight_layout()
-    written.append(directory / "tick_latency.png")
-    figure.savefig(written[-1], dpi=120)
-    plt.close(figure)
-    figure, (forces, cost) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    normals = session.loop.stats.normals
-    if normals:
-        ticks = [tick for tick, _ in normals]
-        values = np.array([value for _, value in normals])
-        for index, node in enumerate(session.core.grasp.nodes):
-            forces.plot(ticks, values[:, index], label=f"finger {node}")
-    forces.set_ylabel("normal setpoint c_i1, N")
-    forces.legend()
-    cost.plot([r.tick for r in records], [r.cost for r in records], color="tab:green")
-    cost.set_ylabel("cost Phi")
-    cost.set_xlabel("tick")
-    figure.tight_layout()
-    written.append(directory / "forces_and_cost.png")
-    figure.savefig(written[-1], dpi=120)
-    plt.close(figure)
-    return written
+    return [realtime_figure(tick_series(session), None, directory / "realtime.png")]

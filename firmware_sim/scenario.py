@@ -107,8 +107,12 @@ class Scenario:
 
 
 def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
-    """Read and validate a scenario file; raises ScenarioError."""
+    """Read and validate a scenario file, or a bundled scenario by name
+    (e.g. "lift_hold_shake"); raises ScenarioError."""
     path = Path(path)
+    bundled = DEFAULT_SCENARIO.parent / f"{path}.json"
+    if not path.exists() and path.suffix == "" and bundled.exists():
+        path = bundled
     try:
         data = json.loads(path.read_text())
     except OSError as error:

@@ -22,6 +22,7 @@ import numpy as np
 from ..config import ControllerConfig
 from ..demo import load_peer
 from ..loop import ScheduleCounts, run_schedule
+from ..report import tick_series
 from ..session import run, start
 
 RATES_HZ = (250.0, 1000.0)
@@ -49,35 +50,50 @@ def empty_loop(tick_hz: float, ticks: int) -> dict:
                           "p999": float(np.percentile(values, 99.9) * 1e6), "max": float(values.max() * 1e6)}}
 
 
-def demo_loop(tick_hz: float, ticks: int) -> dict:
-    """The demo for ``ticks`` ticks at ``tick_hz``: the report's timing part."""
+def demo_loop(tick_hz: float, ticks: int, scenario: str | None = None) -> tuple[dict, dict]:
+    """The demo for ``ticks`` ticks at ``tick_hz`` on the finger bus
+    ``scenario`` (default the peer's): the report's timing part and the
+    per-tick series (:func:`controller.report.tick_series`)."""
     channel = f"bench-loop-{os.getpid()}-{tick_hz:g}"
     with can.Bus(interface="virtual", channel=channel) as peer_bus, \
             can.Bus(interface="virtual", channel=channel) as bus:
-        peer = load_peer()(peer_bus, None)
+        peer = load_peer()(peer_bus, scenario)
         try:
             session = start(bus, ControllerConfig(tick_hz=tick_hz, bitrate=BITRATES[tick_hz]))
             report = run(session, ticks)
         finally:
             peer.shutdown()
-    return {key: report[key] for key in ("ticks", "overruns", "overrun_rate", "missed_cycles", "latency_us",
-                                          "iterations_per_tick", "frames", "bus_load")} | {"bitrate": BITRATES[tick_hz]}
+    timing = {key: report[key] for key in ("ticks", "overruns", "overrun_rate", "missed_cycles", "latency_us",
+                                            "iterations_per_tick", "frames", "bus_load", "final_cost_gap")}
+    return timing | {"bitrate": BITRATES[tick_hz]}, tick_series(session)
+
+
+def measure_loops(duration_s: float, rates=RATES_HZ, scenario: str | None = None) -> tuple[dict, dict]:
+    """Empty loop and demo at each rate for ``duration_s`` s; returns the
+    results (with the 1 kHz goal when 1 kHz is among the rates) and the
+    demo's per-tick series per rate."""
+    results, series = {}, {}
+    for rate in rates:
+        ticks = max(1, int(duration_s * rate))
+        print(f"bench loop: {rate:g} Hz, empty loop, {ticks} ticks", file=sys.stderr)
+        empty = empty_loop(rate, ticks)
+        print(f"bench loop: {rate:g} Hz, demo, {ticks} ticks", file=sys.stderr)
+        demo, series[f"{rate:g}"] = demo_loop(rate, ticks, scenario)
+        results[f"{rate:g}"] = {"empty": empty, "demo": demo}
+    if "1000" in results:
+        fast = results["1000"]
+        goal = {"overrun_ratio": fast["demo"]["overrun_rate"]
+                / max(fast["empty"]["overrun_rate"], 1.0 / fast["empty"]["ticks"]),
+                "compute_p99_share": fast["demo"]["latency_us"]["compute"]["p99"] / 1000.0}
+        goal["met"] = goal["overrun_ratio"] <= 1.5 and goal["compute_p99_share"] < 0.10
+        results["goal_1khz"] = goal
+    return results, series
 
 
 def run_loop_bench(duration_s: float = 10.0, out: str = "bench_loop.json") -> int:
     """Run both rates, print the table, write JSON."""
-    results = {}
-    for rate in RATES_HZ:
-        ticks = int(duration_s * rate)
-        print(f"bench loop: {rate:g} Hz, empty loop, {ticks} ticks", file=sys.stderr)
-        empty = empty_loop(rate, ticks)
-        print(f"bench loop: {rate:g} Hz, demo, {ticks} ticks", file=sys.stderr)
-        results[f"{rate:g}"] = {"empty": empty, "demo": demo_loop(rate, ticks)}
-    fast = results["1000"]
-    goal = {"overrun_ratio": fast["demo"]["overrun_rate"] / max(fast["empty"]["overrun_rate"], 1.0 / fast["empty"]["ticks"]),
-            "compute_p99_share": fast["demo"]["latency_us"]["compute"]["p99"] / 1000.0}
-    goal["met"] = goal["overrun_ratio"] <= 1.5 and goal["compute_p99_share"] < 0.10
-    results["goal_1khz"] = goal
+    results = measure_loops(duration_s)[0]
+    goal = results["goal_1khz"]
     Path(out).write_text(json.dumps(results, indent=2))
     print(f"{'rate':>6} {'loop':<6} {'ticks':>6} {'overrun %':>9} {'jitter p50':>10} {'p99':>8} {'p99.9':>8} "
           f"{'max':>8} {'compute p99':>11}")

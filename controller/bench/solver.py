@@ -19,13 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from ..optim import load_grasp, solve
-from ..optim.costs import make_cost
 from ..optim.flows import FLOWS
-from ..optim.iteration import iterate
-from ..optim.projection import AffineSet
 from ..optim.random_grasp import random_grasp
 from ..optim.recursion import ProjectedGradientRecursion
-from ..optim.solve import starting_point
+from ..results.scaling import time_iteration
 from .reference import reference_solve
 
 PAPER_GRASP = Path(__file__).resolve().parent.parent / "grasps" / "paper_example.json"
@@ -55,55 +52,41 @@ def _cases(runs: int) -> list[tuple[str, list]]:
     return cases
 
 
-def _time_iteration(problem, form: str, repeats: int) -> dict[str, float]:
-    """Median wall time (s) of one warm-started (17) iteration on Phi, and the
-    projector's memory (bytes)."""
-    cost = make_cost("phi", problem)
-    affine = AffineSet(problem)
-    build = time.perf_counter()
-    recursion = ProjectedGradientRecursion(cost, affine, form)
-    build = time.perf_counter() - build
-    warm = iterate(recursion.step, cost, affine, starting_point(problem, affine), tolerance=0.0,
-                   max_iterations=10, method="rec17").forces.reshape(-1, 3)
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        gradient = cost.euclidean_gradient(warm)
-        recursion.step(warm, gradient, cost.force_gradient(warm))
-        samples.append(time.perf_counter() - start)
-    return {"iteration_s": float(np.median(samples)), "projector_bytes": int(recursion.projector.nbytes),
-            "build_s": build}
+def measure_case(label: str, problems: list) -> dict:
+    """Iterations and wall time (median, p90) of every method and cost on
+    ``problems``, and cvxpy + Clarabel's total and solver-only times."""
+    case: dict = {"n_contacts": problems[0].n_contacts, "methods": {}, "clarabel": {}}
+    for method, cost in PAIRS:
+        iterations, times = [], []
+        for index, problem in enumerate(problems):
+            _progress(f"bench {label}: {method}/{cost} {index + 1}/{len(problems)}")
+            start = time.perf_counter()
+            result = solve(problem, cost, method)
+            times.append(time.perf_counter() - start)
+            iterations.append(result.iterations)
+        case["methods"][f"{method}/{cost}"] = {"iterations": _summary(iterations), "time_s": _summary(times)}
+    for cost in ("phi", "psi"):
+        totals, solver = [], []
+        for index, problem in enumerate(problems):
+            _progress(f"bench {label}: clarabel/{cost} {index + 1}/{len(problems)}")
+            reference = reference_solve(problem, cost)
+            totals.append(reference.total_s)
+            solver.append(reference.solver_s)
+        case["clarabel"][cost] = {"total_s": _summary(totals), "solver_s": _summary(solver)}
+    return case
 
 
 def run_solver_bench(runs: int = 100, out: str = "bench_solver.json") -> int:
     """Run the benchmark, print its table and write the JSON report to ``out``."""
     report: dict = {"runs": runs, "cases": {}, "iteration": {}}
     for label, problems in _cases(runs):
-        case: dict = {"n_contacts": problems[0].n_contacts, "methods": {}, "clarabel": {}}
-        for method, cost in PAIRS:
-            iterations, times = [], []
-            for index, problem in enumerate(problems):
-                _progress(f"bench {label}: {method}/{cost} {index + 1}/{len(problems)}")
-                start = time.perf_counter()
-                result = solve(problem, cost, method)
-                times.append(time.perf_counter() - start)
-                iterations.append(result.iterations)
-            case["methods"][f"{method}/{cost}"] = {"iterations": _summary(iterations),
-                                                   "time_s": _summary(times)}
-        for cost in ("phi", "psi"):
-            totals, solver = [], []
-            for index, problem in enumerate(problems):
-                _progress(f"bench {label}: clarabel/{cost} {index + 1}/{len(problems)}")
-                reference = reference_solve(problem, cost)
-                totals.append(reference.total_s)
-                solver.append(reference.solver_s)
-            case["clarabel"][cost] = {"total_s": _summary(totals), "solver_s": _summary(solver)}
-        report["cases"][label] = case
+        report["cases"][label] = measure_case(label, problems)
     for count in CONTACT_COUNTS:
         problem = random_grasp(np.random.default_rng(2000 + count), count)
         for form in ("reduced", "literal"):
             _progress(f"bench iteration N={count} {form}")
-            report["iteration"][f"N{count}/{form}"] = _time_iteration(problem, form, 2000 if count < 16 else 200)
+            report["iteration"][f"N{count}/{form}"] = time_iteration(problem, ProjectedGradientRecursion, form,
+                                                                     2000 if count < 16 else 200)
     print(file=sys.stderr)
     report["targets"] = _targets(report)
     report["paper_step_counts"] = _paper_counts()

@@ -31,7 +31,7 @@ def test_demo_writes_a_report_and_plots(tmp_path, capsys):
     assert report["peer"]["ticks_served"] >= 150
     printed = capsys.readouterr()
     assert "latency µs" in printed.out and "tick" in printed.err
-    for name in ("tick_latency.png", "forces_and_cost.png"):
+    for name in ("realtime.png",):
         width, height = _png_size(tmp_path / "plots" / name)
         assert width > 300 and height > 200 and (tmp_path / "plots" / name).stat().st_size > 10_000
 

@@ -111,9 +111,13 @@ def test_dropout_is_a_stale_node_and_operation_resumes():
     report, session, summary, frames = run_hand(250, config, events=[{"at": 0.3, "kind": "dropout", "finger": 3,
                                                                       "duration": 0.2}])
     assert_all_setpoints_valid(frames)
-    stale = "".join("S" if record.faults & Fault.STALE_NODE else "." for record in session.loop.records)
-    longest = max(len(run) for run in stale.split("."))
-    assert 35 <= longest <= 60                           # 0.2 s at 250 Hz is 50 ticks, less the 3 stale ticks
+    records = session.loop.records
+    stale = "".join("S" if record.faults & Fault.STALE_NODE else "." for record in records)
+    # the longest stale stretch in schedule time (skipped cycles on a loaded machine shorten it in ticks)
+    first = stale.index(max(stale.split("."), key=len))
+    last = first + len(max(stale.split("."), key=len)) - 1
+    stretch_s = records[last].due - records[first].due + session.config.period_s
+    assert 0.14 <= stretch_s <= 0.26                     # 0.2 s of dropout, less the 3 stale ticks (12 ms)
     assert report["faults"]["ticks_with"]["SAFE_STATE"] >= 20   # after 10 held ticks, the safe grip
     assert stale.endswith("." * 20) and session.core.hold == 0  # and back to normal
 

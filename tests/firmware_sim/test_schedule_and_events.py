@@ -106,10 +106,18 @@ def test_emergency_puts_the_node_in_fault(simulated):
     simulator, client = simulated(events=[{"at": 0.05, "kind": "emergency", "finger": 4, "code": 0x8110}])
     client.start_all()
     items = client.collect(0.1)
+
+    def fault_heartbeat():
+        return any(beat.node == 4 and beat.state == NodeState.FAULT and beat.error_code == 0x8110
+                   for beat in messages_of(items, Heartbeat))
+
+    for _ in range(20):  # the heartbeat's cycle may end after the window on a loaded machine
+        if fault_heartbeat():
+            break
+        items += client.collect(0.05)
     emergencies = messages_of(items, Emergency)
     assert [(e.node, e.code) for e in emergencies] == [(4, 0x8110)]
-    assert any(beat.node == 4 and beat.state == NodeState.FAULT and beat.error_code == 0x8110
-               for beat in messages_of(items, Heartbeat))
+    assert fault_heartbeat()
     client.send(ForceSetpoint(4, 0, 3.0, 0.0, 0.0))
     client.collect(0.02)
     assert simulator.summary()["setpoints_ignored"] == 1

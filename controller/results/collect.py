@@ -1,0 +1,95 @@
+# Runs everything the report shows and returns it as one JSON-ready dict.
+"""The report's runs, in the order they are printed.
+
+Every figure in the report comes from these runs on this machine: the
+paper example's solves and flows, solve times against cvxpy + Clarabel in
+the same process, the tick loop (empty loop and demo) at 250 Hz and 1 kHz,
+the LP comparison along a rotating wrench, the scaling of one iteration
+with N, and the bus-load budget.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+from dataclasses import asdict, dataclass
+
+from ..bench.loop import measure_loops
+from ..bench.solver import measure_case
+from ..budget import (PAPER_OPTIMIZATION_S, dikin_iteration_flops, iteration_flops, literal_iteration_flops,
+                      modelled_time_s)
+from ..optim import grasp_from_dict
+from .bus_load_sweep import bus_load_sweep
+from .lp_comparison import DEFAULT_AXIS, compare_along_trajectory
+from .paper_runs import paper_example, paper_runs
+from .scaling import CONTACT_COUNTS, scaling
+
+LOOP_RATES_HZ = (250.0, 1000.0)
+#: The finger bus of the tick-loop runs: lift (ramp), hold, shake (2 Hz sine), a finger dropout.
+LOOP_SCENARIO = "lift_hold_shake"
+
+
+@dataclass(frozen=True)
+class ReportOptions:
+    """runs: solves per method for the timing table; loop_duration_s: s of
+    tick loop per rate; points: wrench trajectory points; max_fingers:
+    largest N of the scaling runs; repeats: timed iterations per scaling
+    point; target_mflops: the modelled hand computer, MFLOPS."""
+
+    runs: int = 20
+    loop_duration_s: float = 5.0
+    points: int = 241
+    max_fingers: int = 16
+    repeats: int = 200
+    target_mflops: float = 3.5
+    axis: tuple[float, float, float] = DEFAULT_AXIS
+
+    def command(self, out: str) -> str:
+        """The command line that reproduces a report with these options."""
+        return (f"python -m controller report --out {out} --runs {self.runs} --duration {self.loop_duration_s:g} "
+                f"--points {self.points} --max-fingers {self.max_fingers} --repeats {self.repeats} "
+                f"--target-mflops {self.target_mflops:g}")
+
+
+def _progress(text: str) -> None:
+    print(f"\rreport: {text:<64}", end="", file=sys.stderr, flush=True)
+
+
+def modelled_optimizations(paper: dict, loops: dict, mflops: float) -> dict:
+    """Modelled target time (s) of each paper-example solve and of one tick's
+    iterations, against the paper's 5 ms."""
+    n = len(paper["figures"]["2"]["normal_forces_n"][0])
+    rows = {}
+    for figure, run in paper["figures"].items():
+        flops = iteration_flops if run["method"] == "rec17" else dikin_iteration_flops
+        rows[f"{run['method']}/{run['cost']}"] = {
+            "iterations": run["iterations"], "flops_per_iteration": flops(n),
+            "modelled_s": modelled_time_s(n, run["iterations"], mflops, flops)}
+    for rate, entry in loops.items():
+        if rate.isdigit():
+            k = entry["demo"]["iterations_per_tick"]
+            rows[f"tick at {rate} Hz (K = {k})"] = {
+                "iterations": k, "flops_per_iteration": iteration_flops(n),
+                "modelled_s": modelled_time_s(n, k, mflops)}
+    return {"target_mflops": mflops, "paper_optimization_s": PAPER_OPTIMIZATION_S, "n_contacts": n,
+            "literal_flops_per_iteration": literal_iteration_flops(n), "rows": rows}
+
+
+def collect(options: ReportOptions) -> dict:
+    """Run everything; the result is what summary.json holds."""
+    _progress("paper example: Figures 2-4 and flows")
+    paper = paper_runs()
+    problem = grasp_from_dict(paper_example(), "paper_example")
+    solver = measure_case("paper", [problem] * options.runs)
+    print(file=sys.stderr)
+    loops, series = measure_loops(options.loop_duration_s, LOOP_RATES_HZ, LOOP_SCENARIO)
+    comparison = compare_along_trajectory(problem, options.points, options.axis, _progress)
+    counts = tuple(count for count in CONTACT_COUNTS if count <= options.max_fingers)
+    scaled = scaling(counts, options.repeats, _progress)
+    print(file=sys.stderr)
+    machine = {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()}
+    return {"options": asdict(options), "machine": machine, "loop_scenario": LOOP_SCENARIO, "paper": paper, "solver": solver, "loops": loops, "loop_series": series,
+            "modelled": modelled_optimizations(paper, loops, options.target_mflops),
+            "lp_comparison": comparison, "scaling": scaled, "bus_load": bus_load_sweep()}
+

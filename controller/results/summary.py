@@ -1,0 +1,152 @@
+# The report's Markdown summary, rendered only from the collected results (every number from a run).
+"""Markdown of a report: the results table (copied into the README), then
+one section per plot with the numbers behind it and the command that
+reproduces it."""
+
+from __future__ import annotations
+
+from .figures import LP_LABELS
+
+SOLVE_COMMAND = "python -m controller solve controller/grasps/paper_example.json --cost {cost} --method {method}"
+PAPER_COUNTS = {"rec17/phi": "none given", "dikin/phi": "3-7", "dikin/psi": "3-7"}
+
+
+def _ms(seconds: float) -> str:
+    return f"{seconds * 1e3:.3f} ms"
+
+
+def _us(microseconds: float) -> str:
+    return f"{microseconds:.0f} µs"
+
+
+def _solve_rows(results: dict) -> list[str]:
+    case = results["solver"]
+    rows = []
+    for name, entry in case["methods"].items():
+        method, cost = name.split("/")
+        clarabel = case["clarabel"][cost]
+        median = entry["time_s"]["median"]
+        rows.append(f"| solve time, {name}, paper example (median of {results['options']['runs']}) | {_ms(median)}: "
+                    f"{median / clarabel['solver_s']['median']:.2f}x Clarabel solver-only, "
+                    f"{median / clarabel['total_s']['median']:.2f}x cvxpy + Clarabel total | "
+                    f"Clarabel {cost}: {_ms(clarabel['solver_s']['median'])} solver-only, "
+                    f"{_ms(clarabel['total_s']['median'])} total | `python -m controller bench solver` |")
+    return rows
+
+
+def _iteration_rows(results: dict) -> list[str]:
+    paper = results["paper"]
+    rows = []
+    for figure, run in paper["figures"].items():
+        name = f"{run['method']}/{run['cost']}"
+        rows.append(f"| iterations, {name} (Figure {figure}) | {run['iterations']} to gradient 1e-6, "
+                    f"{run['iterations_to_printed_optimum']} to the printed optimum (±{paper['tolerance_n']:g} N) | "
+                    f"paper: {PAPER_COUNTS[name]} | `{SOLVE_COMMAND.format(cost=run['cost'], method=run['method'])}` |")
+    for equation, run in paper["flows"].items():
+        rows.append(f"| integration steps, flow ({equation}) on {run['cost']} | {run['iterations']} to gradient 1e-6, "
+                    f"{run['iterations_to_printed_optimum']} to the printed optimum | paper: {run['paper_steps']} | "
+                    f"`{SOLVE_COMMAND.format(cost=run['cost'], method=run['method'])}` |")
+    return rows
+
+
+def _loop_rows(results: dict) -> list[str]:
+    rows = []
+    for rate, entry in results["loops"].items():
+        if not rate.isdigit():
+            continue
+        demo, empty = entry["demo"], entry["empty"]
+        response = results["loop_series"][rate]["response_us"]
+        ordered = sorted(response)
+        p99 = ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
+        rows.append(f"| tick loop {rate} Hz, {results['loop_scenario']}, {demo['ticks']} ticks, "
+                    f"K = {demo['iterations_per_tick']} | overruns "
+                    f"{demo['overrun_rate']:.2%}; due to sent p99 {_us(p99)}, max {_us(max(response))}; "
+                    f"tick p99 {_us(demo['latency_us']['tick']['p99'])} | empty loop: overruns "
+                    f"{empty['overrun_rate']:.2%}, wake-up p99 {_us(empty['jitter_us']['p99'])}, max "
+                    f"{_us(empty['jitter_us']['max'])}; deadline {_us(1e6 / float(rate))} | "
+                    f"`python -m controller bench loop` |")
+    return rows
+
+
+def _modelled_rows(results: dict) -> list[str]:
+    modelled = results["modelled"]
+    rows = []
+    for name, row in modelled["rows"].items():
+        rows.append(f"| modelled MC68040 ({modelled['target_mflops']:g} MFLOPS), {name} | {row['iterations']} x "
+                    f"{row['flops_per_iteration']} flops = {_ms(row['modelled_s'])} | paper: "
+                    f"{_ms(modelled['paper_optimization_s'])} per optimization | "
+                    f"`python -m controller demo --target-mflops {modelled['target_mflops']:g}` |")
+    return rows
+
+
+def results_table(results: dict) -> str:
+    """The results table (Markdown)."""
+    lines = ["| measure | this machine | reference | command |", "| --- | --- | --- | --- |"]
+    lines += _solve_rows(results) + _iteration_rows(results) + _loop_rows(results) + _modelled_rows(results)
+    return "\n".join(lines)
+
+
+def _lp_section(results: dict) -> list[str]:
+    comparison = results["lp_comparison"]
+    interval = 360.0 / (len(comparison["angles_rad"]) - 1)
+    lines = [f"The paper's wrench turned once about {comparison['axis']} in {len(comparison['angles_rad'])} "
+             f"points ({interval:.2f} degrees apart). Steps are the largest change of any force between neighbouring "
+             f"points; the largest step's interval is then halved {comparison['bisections']} times "
+             f"(to {interval / 2 ** comparison['bisections']:.4f} degrees): a continuous optimum's change shrinks "
+             "with it, a jump stays.", "",
+             "| method | mean total normal force | smallest cone margin | median step | largest step | "
+             "largest step, refined |", "| --- | --- | --- | --- | --- | --- |"]
+    for method, entry in comparison["methods"].items():
+        lines.append(f"| {LP_LABELS[method]} | {entry['mean_total_normal_n']:.3f} N | {entry['smallest_margin_n']:.2e} N | "
+                     f"{entry['median_step_n']:.4f} N | {entry['largest_step_n']:.4f} N | "
+                     f"{entry['refined_largest_step_n']:.4f} N |")
+    return lines
+
+
+def _scaling_section(results: dict) -> list[str]:
+    scaled = results["scaling"]
+    counts = scaled["contact_counts"]
+    lines = ["| variant | " + " | ".join(f"N={n}" for n in counts) + " | time ~ N^a | flops ~ N^b |",
+             "| --- |" + " --- |" * (len(counts) + 2)]
+    for label, series in scaled["variants"].items():
+        cells = [f"{t * 1e6:.0f} µs, {f} flops" + (f", {b / 1024:.1f} KiB" if series["precomputed_projector"] else "")
+                 for t, f, b in zip(series["iteration_s"], series["flops"], series["projector_bytes"])]
+        powers = [f"{series[key]:.2f}" if key in series else "n/a" for key in ("time_power", "flops_power")]
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {powers[0]} | {powers[1]} |")
+    return lines
+
+
+def _bus_section(results: dict) -> list[str]:
+    lines = ["| fingers | bitrate | tick rate at 70 % | tick rate at 100 % |", "| --- | --- | --- | --- |"]
+    for curve in results["bus_load"]["curves"].values():
+        lines.append(f"| {curve['fingers']} | {curve['bitrate'] / 1e6:g} Mbit/s | {curve['rate_at_70_percent_hz']:.0f} Hz | "
+                     f"{curve['rate_at_100_percent_hz']:.0f} Hz |")
+    return lines
+
+
+def render(results: dict, command: str, plots: dict[str, str]) -> str:
+    """The whole summary; ``plots`` maps a section key to its PNG file name."""
+    machine = results["machine"]
+    lines = ["# Results", "", f"Reproduce: `{command}`", "",
+             f"Machine: {machine['cpus']} CPUs, {machine['platform']}, Python {machine['python']}. "
+             "Wall times move by tens of percent between runs on a shared machine; ratios are against a "
+             "baseline run in the same process.", "", "## Results table", "", results_table(results), "",
+             "## The paper's Figures 2 to 4", ""]
+    lines += [f"![Figure {figure}]({plots['figure_' + figure]})" for figure in results["paper"]["figures"]]
+    lines += ["", "## The flows (14), (15), (16)", "", f"![flows]({plots['flows']})", "",
+              "## Real time on the bus", "", f"![tick loop at 250 Hz]({plots['realtime']})", "",
+              "## Barrier costs against the friction-pyramid LP", "", f"![LP comparison]({plots['lp']})", ""]
+    lines += _lp_section(results)
+    lines += ["", "## Scaling with the number of fingers", "",
+              f"Least-squares powers over N >= 4 (N = {results['scaling']['contact_counts']}).", "",
+              f"![scaling]({plots['scaling']})", ""]
+    lines += _scaling_section(results)
+    lines += ["", "Wall time per iteration against the modelled work: "
+              + "; ".join(f"{label} grows as N^{series['time_power']:.2f} while its flops grow as "
+                          f"N^{series['flops_power']:.2f}" for label, series in results["scaling"]["variants"].items()
+                          if "time_power" in series)
+              + ". Where the time grows more slowly than the flops, Python's per-call overhead, not arithmetic, "
+                "sets the time; the modelled MC68040 time follows the flops."]
+    lines += ["", "## Bus load", "", f"![bus load]({plots['bus_load']})", ""]
+    lines += _bus_section(results)
+    return "\n".join(lines) + "\n"
