@@ -40,6 +40,27 @@ PAPER_OPTIMIZATION_S = 5e-3
 NEWTON_STEPS = 6
 
 
+#: The same flops split by kind (per contact; the projection is 9 N^2 of
+#: each): modelled from the code, not counted. The fixed-point path's
+#: operations are counted exactly by its ALU.
+FLOAT_SPLIT_PER_CONTACT = {
+    "gradient": {"multiplies": 63, "divides": 6, "adds": 47},
+    "line set-up": {"multiplies": 40, "divides": 4, "adds": 28},
+    "line search": {"multiplies": 12 * NEWTON_STEPS, "divides": 2 * NEWTON_STEPS, "adds": 10 * NEWTON_STEPS},
+    "update": {"multiplies": 3, "divides": 0, "adds": 3},
+}
+
+
+def float_operations(n_contacts: int) -> dict[str, int]:
+    """Multiplies, divides and adds of one reduced float (17) iteration
+    (they sum to :func:`iteration_flops`)."""
+    totals = {"multiplies": 9 * n_contacts ** 2, "divides": 0, "adds": 9 * n_contacts ** 2}
+    for stage in FLOAT_SPLIT_PER_CONTACT.values():
+        for kind, count in stage.items():
+            totals[kind] += count * n_contacts
+    return totals
+
+
 def iteration_flops(n_contacts: int) -> int:
     """Floating-point operations of one reduced (17) iteration."""
     return (116 + 72 + 24 * NEWTON_STEPS + 6) * n_contacts + 18 * n_contacts ** 2

@@ -5,7 +5,7 @@ run [python-can bus options] [--tick-hz HZ] [--duration S] [--max-iter K|auto] [
 demo [--duration S] [--tick-hz HZ] [--report PATH] [--plots DIR]
 solve GRASP.json [--cost phi|psi] [--method flow14|flow15|flow16|rec17|dikin]
       [--tol T] [--max-iter K] [--json]
-bench solver|loop [--runs R] [--out PATH]
+bench solver|loop|arith [--runs R] [--out PATH] [--arith float|fixed] [--q-format Q16.16]
 report [--out DIR] [--runs R] [--duration S] [--points P] [--max-fingers N] [--repeats K]
 """
 
@@ -19,6 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .fixedpoint import parse_q_format
 from .optim import METHODS, GraspError, load_grasp, solve
 from .optim.cone import cone_margin
 from .optim.solve import DEFAULT_TOLERANCE
@@ -73,10 +74,21 @@ def _solve_command(arguments: argparse.Namespace) -> int:
 
 
 def _bench_command(arguments: argparse.Namespace) -> int:
+    try:
+        if arguments.q_format != "auto" or arguments.suite == "arith":
+            parse_q_format(arguments.q_format)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if arguments.suite == "loop":
         from .bench.loop import run_loop_bench
 
-        return run_loop_bench(duration_s=arguments.duration, out=arguments.out or "bench_loop.json")
+        return run_loop_bench(duration_s=arguments.duration, out=arguments.out or "bench_loop.json",
+                              arith=arguments.arith, q_format=arguments.q_format)
+    if arguments.suite == "arith":
+        from .bench.arith import run_arith_bench
+
+        return run_arith_bench(q_format=arguments.q_format, out=arguments.out or "bench_arith.json")
     from .bench.solver import run_solver_bench
 
     return run_solver_bench(runs=arguments.runs, out=arguments.out or "bench_solver.json")
@@ -114,6 +126,14 @@ def _iterations(text: str) -> int | None:
     return value
 
 
+def _arith_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--arith", choices=("float", "fixed"), default="float",
+                        help="the tick recursion in float64 or in fixed-point integers (default float)")
+    parser.add_argument("--q-format", default="Q16.16", metavar="Qm.n|auto",
+                        help="fixed-point format: m integer bits (sign included) + n fraction bits <= 32 "
+                             "(default Q16.16); auto: the finest that holds the force limits, mu and cone margin")
+
+
 def _loop_options(parser: argparse.ArgumentParser, default_duration: float) -> None:
     parser.add_argument("--tick-hz", type=float, default=250.0, help="tick rate, Hz (default 250)")
     parser.add_argument("--duration", type=float, default=default_duration, help="run time, s")
@@ -132,6 +152,7 @@ def _loop_options(parser: argparse.ArgumentParser, default_duration: float) -> N
                         help="after an overrun: skip the missed cycles keeping the phase, or restart the schedule")
     parser.add_argument("--projector", choices=("reduced", "literal"), default="reduced",
                         help="Q-bar of (17): 3N x 3N (default) or the paper's n^2 x n^2")
+    _arith_options(parser)
     parser.add_argument("--sched-fifo", type=int, metavar="PRIO", help="run the loop SCHED_FIFO at PRIO")
     parser.add_argument("--cpus", type=lambda text: tuple(int(v) for v in text.split(",")),
                         help="pin the loop to these CPUs, e.g. 1 or 0,1")
@@ -148,6 +169,7 @@ def _config_and_realtime(arguments: argparse.Namespace, bitrate: int | None = No
                               hold_ticks=arguments.hold_ticks, overrun_policy=arguments.overrun_policy,
                               fingers=arguments.fingers, geometry_timeout_s=arguments.geometry_timeout,
                               target_mflops=arguments.target_mflops, projector=arguments.projector,
+                              arith=arguments.arith, q_format=arguments.q_format,
                               **({"bitrate": bitrate} if bitrate else {}))
     return config, RealtimeOptions(arguments.sched_fifo, arguments.cpus, arguments.mlock, arguments.gc_freeze)
 
@@ -212,10 +234,12 @@ def build_parser() -> argparse.ArgumentParser:
     solve_parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     solve_parser.set_defaults(handler=_solve_command)
     bench_parser = commands.add_parser("bench", help="benchmarks that print figures")
-    bench_parser.add_argument("suite", choices=("solver", "loop"), help="which benchmark")
+    bench_parser.add_argument("suite", choices=("solver", "loop", "arith"),
+                              help="which benchmark (arith: float64 against fixed point)")
     bench_parser.add_argument("--runs", type=int, default=100, help="solver: solves per case (default 100)")
     bench_parser.add_argument("--duration", type=float, default=10.0, help="loop: seconds per rate (default 10)")
     bench_parser.add_argument("--out", help="JSON report path (default bench_<suite>.json)")
+    _arith_options(bench_parser)
     bench_parser.set_defaults(handler=_bench_command)
     report_parser = commands.add_parser("report", help="the paper's figures, LP comparison, scaling, bus load: "
                                                        "PNGs and a Markdown summary")

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .fixedpoint import parse_q_format
+
 SAFE_STATES = ("grip", "release")
 OVERRUN_POLICIES = ("skip", "restart")
 
@@ -29,6 +31,10 @@ class ControllerConfig:
     initial_forces: (3N,) start point in N; None starts at the offline optimum.
     projector: "reduced" (3N x 3N) or "literal" (the paper's n^2 x n^2 Q-bar).
     fingers: fingers to wait for at start-up (None: whoever answers).
+    arith: "float" (float64) or "fixed" (the tick in Q-format integers, as an
+    FPU-less hand computer runs it); q_format: that format, e.g. "Q16.16",
+    or "auto": the finest one that holds the force limits, the fingers' mu,
+    wi and the cone margin (:func:`controller.fixedpoint.qformat.q_format_for`).
     """
 
     tick_hz: float = 250.0
@@ -52,6 +58,8 @@ class ControllerConfig:
     initial_forces: tuple[float, ...] | None = None
     projector: str = "reduced"
     fingers: int | None = None
+    arith: str = "float"
+    q_format: str = "Q16.16"
 
     def __post_init__(self):
         checks = [(self.tick_hz > 0, "tick_hz must be > 0"),
@@ -66,10 +74,14 @@ class ControllerConfig:
                   (self.target_mflops > 0 and self.bitrate > 0, "target_mflops and bitrate must be > 0"),
                   (self.projector in ("reduced", "literal"), "projector must be reduced or literal"),
                   (self.fingers is None or 1 <= self.fingers <= 8, "fingers must be 1..8"),
-                  (self.geometry_timeout_s > 0, "geometry_timeout_s must be > 0")]
+                  (self.geometry_timeout_s > 0, "geometry_timeout_s must be > 0"),
+                  (self.arith in ("float", "fixed"), "arith must be float or fixed"),
+                  (self.arith == "float" or self.projector == "reduced", "arith fixed runs the reduced projector")]
         for ok, message in checks:
             if not ok:
                 raise ValueError(f"controller config: {message}")
+        if self.q_format != "auto":
+            parse_q_format(self.q_format)
 
     @property
     def period_s(self) -> float:

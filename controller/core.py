@@ -96,13 +96,14 @@ class ControllerCore:
         self._note_nodes(inputs, out)
         self._note_geometry(inputs, out)
         wrench = inputs.wrench if inputs.wrench is not None else inputs.late_wrench
+        wire = inputs.wrench_wire if inputs.wrench is not None else inputs.late_wrench_wire
         if wrench is not None:
             self.wrench_seen = self.tick
             if not np.all(np.isfinite(wrench)):
                 out.faults |= Fault.INFEASIBLE_WRENCH
             elif not (out.faults & Fault.REGRASP) and not np.array_equal(wrench, self.grasp.wrench):
                 try:
-                    self.grasp.retarget(wrench)
+                    self.grasp.retarget(wrench, wire)
                 except GraspError:
                     out.faults |= Fault.INFEASIBLE_WRENCH
         if self.tick - self.wrench_seen > self.config.stale_ticks:
@@ -187,12 +188,14 @@ class ControllerCore:
         if changed:
             if self._regrasp is not None:
                 self._regrasp.cancel()
-            wrench = self.grasp.wrench.copy()
+            wrench, wire = self.grasp.wrench.copy(), self.grasp.wrench_wire
             geometries = dict(self.geometries)
             config = self.config
             self._regrasp = self._executor.submit(
                 lambda: HeldGrasp(geometries, wrench, margin=self.grasp.margin, wp=config.wp, wi=config.wi,
-                                  projector=config.projector))
+                                  projector=config.projector, arith=config.arith,
+                                  q_format=config.q_format, wrench_wire=wire,
+                                  max_force_n=max(config.max_normal_n, config.max_tangential_n)))
             self.regrasp_started = self.tick
             self.events["regrasps"] += 1
         if self._regrasp is None:

@@ -38,12 +38,16 @@ class TickInputs:
     its window closed (a late finger is alive; a late wrench is the newest
     known); geometries: completed geometries; heartbeats: node -> NodeState;
     emergencies: Emergency frames; errors: decode errors by counter name.
+    wrench_wire, late_wrench_wire: the wrenches' wire integers (fx, fy, fz
+    in mN, tx, ty, tz in 0.1 mN m) as received, for fixed-point arithmetic.
     """
 
     states: dict[int, ContactState] = field(default_factory=dict)
     wrench: np.ndarray | None = None
     late_states: dict[int, ContactState] = field(default_factory=dict)
     late_wrench: np.ndarray | None = None
+    wrench_wire: tuple[int, ...] | None = None
+    late_wrench_wire: tuple[int, ...] | None = None
     geometries: list[ContactGeometry] = field(default_factory=list)
     heartbeats: dict[int, NodeState] = field(default_factory=dict)
     emergencies: list[Emergency] = field(default_factory=list)
@@ -86,6 +90,7 @@ class BusPort:
             self._take(message, inputs)
         inputs.late_states, inputs.states = inputs.states, {}
         inputs.late_wrench, inputs.wrench = inputs.wrench, None
+        inputs.late_wrench_wire, inputs.wrench_wire = inputs.wrench_wire, None
         self._force.clear()
         self._torque.clear()
         return inputs
@@ -144,3 +149,4 @@ class BusPort:
         for counter in set(self._force) & set(self._torque):
             force, torque = self._force.pop(counter), self._torque.pop(counter)
             inputs.wrench = np.array([force.fx, force.fy, force.fz, torque.tx, torque.ty, torque.tz])
+            inputs.wrench_wire = force.wire + torque.wire

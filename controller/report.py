@@ -71,6 +71,9 @@ def build_report(session) -> dict:
                    "slip_reports": core.slip_reports,
                    "node_states": {str(node): state.name for node, state in core.node_states.items()}},
         "regrasp_ticks": core.regrasp_ticks,
+        "arith": config.arith,
+        "q_format": grasp.state.q_format,
+        "fixed_overflow_steps": grasp.overflow_steps,
         "bus_load": session.bus_load,
         "bus_load_warning": session.load_warning,
         "budget": {
@@ -94,7 +97,9 @@ def table(report: dict) -> str:
     frames = report["frames"]
     lines = [
         f"ticks {report['ticks']} at {report['tick_hz']:g} Hz, fingers {report['fingers']}, "
-        f"K = {report['iterations_per_tick']} iterations/tick, bus load {report['bus_load']:.1%}",
+        f"K = {report['iterations_per_tick']} iterations/tick, bus load {report['bus_load']:.1%}, "
+        f"arithmetic {report['arith']}" + (f" {report['q_format']} ({report['fixed_overflow_steps']} steps refused "
+                                           "on overflow)" if report["arith"] == "fixed" else ""),
         f"overruns {report['overruns']} ({report['overrun_rate']:.2%}), missed cycles {report['missed_cycles']}",
         f"{'latency µs':<12} {'p50':>9} {'p99':>9} {'p99.9':>9} {'max':>9}",
     ]

@@ -10,6 +10,7 @@ cannot carry is refused.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -21,6 +22,7 @@ from hand_protocol import BusLoadConfig, GeometryRequest, Nmt, NmtCommand, Sync,
 from .budget import auto_iterations
 from .config import ControllerConfig
 from .core import ControllerCore
+from .fixedpoint.targets import MC68040
 from .grasp_model import HeldGrasp
 from .loop import TickLoop, TickRecord
 from .optim import GraspError
@@ -85,9 +87,17 @@ def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], floa
         raise StartupError("no wrench from the wrench source within 0.1 s of SYNC")
     margin = config.cone_margin_n + 2 * wire_resolution_n()  # rounding to the wire keeps the margin
     grasp = HeldGrasp(geometries, inputs.wrench, margin=margin, wp=config.wp, wi=config.wi,
-                      initial_forces=config.initial_forces, projector=config.projector)
-    iterations = config.max_iterations or auto_iterations(
-        len(geometries), config.period_s, config.compute_fraction - config.receive_window, config.target_mflops)
+                      initial_forces=config.initial_forces, projector=config.projector, arith=config.arith,
+                      q_format=config.q_format, wrench_wire=inputs.wrench_wire,
+                      max_force_n=max(config.max_normal_n, config.max_tangential_n))
+    share = config.compute_fraction - config.receive_window
+    if config.max_iterations:
+        iterations = config.max_iterations
+    elif config.arith == "fixed":  # the integer MC68040 (EC/LC) model, from one counted trial step
+        per_iteration = MC68040.fixed_time_s(**grasp.state.operations_per_step())
+        iterations = max(1, math.floor(share * config.period_s / per_iteration))
+    else:
+        iterations = auto_iterations(len(geometries), config.period_s, share, config.target_mflops)
     core = ControllerCore(config, grasp, geometries, iterations, clock)
     loop = TickLoop(port, core, config, clock=clock, sleep=sleep)
     return Session(loop, port, core, config, load.load, warning)

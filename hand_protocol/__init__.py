@@ -8,7 +8,7 @@ typed errors, and budgets bus load. It never touches a bus.
 """
 
 from .bus_load import BusLoad, BusLoadConfig, BusLoadError, bus_load, check_bus_load, frame_bits
-from .codec import Decoder, decode, encode
+from .codec import Decoder, decode, encode, wire_scales
 from .database import CONTROLLER_NODE, MAX_FINGERS, WRENCH_NODE, database, dbc_path
 from .errors import (CounterError, CrcError, DecodeError, EncodeError, LengthError, MultiplexerError,
                      ProtocolError, RangeError, UnknownFrameError)
@@ -24,5 +24,5 @@ __all__ = [
     "LengthError", "MAX_FINGERS", "MultiplexerError", "Nmt", "NmtCommand", "NodeState", "NormalPage",
     "PositionPage", "ProtocolError", "RangeError", "Sync", "TangentPage", "UnknownFrameError", "WRENCH_NODE",
     "WrenchForce", "WrenchTorque", "bus_load", "check_bus_load", "database", "dbc_path", "decode", "encode",
-    "frame_bits", "geometry_pages",
+    "frame_bits", "geometry_pages", "wire_scales",
 ]

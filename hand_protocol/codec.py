@@ -14,7 +14,8 @@ from __future__ import annotations
 import enum
 import math
 import re
-from dataclasses import fields
+from dataclasses import MISSING, fields
+from fractions import Fraction
 from functools import lru_cache
 from typing import Any
 
@@ -138,7 +139,22 @@ def _decode(frame_id: int, data: bytes, extended: bool, remote: bool) -> Any:
         arguments["counter"] = int(values["Counter"])
     if "version" in types:
         arguments["version"] = int(values["GeometryVersion"])
+    if "wire" in types:  # the integers as sent, for fixed-point receivers
+        raw = dbc.decode(data, decode_choices=False, scaling=False)
+        arguments["wire"] = tuple(int(raw[signal]) for signal in kind.SIGNALS.values())
     return kind(**arguments)
+
+
+def wire_scales(kind: type) -> tuple[Fraction, ...]:
+    """The exact scale (physical unit per wire integer, e.g. 1/1000 N) of
+    each field of a message class, in ``SIGNALS`` order (per-finger
+    messages: finger 1's, which every finger shares)."""
+    dbc = database().get_message_by_name(kind(*_placeholder_arguments(kind)).message_name())
+    return tuple(Fraction(str(dbc.get_signal_by_name(signal).scale)) for signal in kind.SIGNALS.values())
+
+
+def _placeholder_arguments(kind: type) -> list:
+    return [1 for field in fields(kind) if field.default is MISSING]
 
 
 class Decoder:

@@ -9,7 +9,7 @@ into frames and back. Forces are in N, positions in m, torques in N m.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 from .database import CONTROLLER_NODE, WRENCH_NODE
@@ -107,12 +107,14 @@ class ForceSetpoint:
 @dataclass(frozen=True)
 class WrenchForce:
     """Force part of f_ext in N, object frame; pairs with the WrenchTorque
-    of the same counter."""
+    of the same counter. wire: the frame's integers (fx, fy, fz) as they
+    were on the wire, set by decode (see :func:`hand_protocol.wire_scales`)."""
 
     counter: int
     fx: float
     fy: float
     fz: float
+    wire: tuple[int, ...] | None = field(default=None, compare=False)
     SIGNALS: ClassVar[dict[str, str]] = {"fx": "WrenchFx", "fy": "WrenchFy", "fz": "WrenchFz"}
 
     def message_name(self) -> str:
@@ -121,12 +123,14 @@ class WrenchForce:
 
 @dataclass(frozen=True)
 class WrenchTorque:
-    """Torque part of f_ext in N m about the object's centre of mass."""
+    """Torque part of f_ext in N m about the object's centre of mass.
+    wire: the frame's integers (tx, ty, tz), set by decode."""
 
     counter: int
     tx: float
     ty: float
     tz: float
+    wire: tuple[int, ...] | None = field(default=None, compare=False)
     SIGNALS: ClassVar[dict[str, str]] = {"tx": "WrenchTx", "ty": "WrenchTy", "tz": "WrenchTz"}
 
     def message_name(self) -> str:

@@ -8,6 +8,8 @@ from tests.conftest import REPOSITORY
 
 FORBIDDEN = {
     "controller.optim": ["can", "cantools", "cvxpy", "clarabel", "firmware_sim", "hand_protocol"],
+    "controller.fixedpoint": ["can", "cantools", "cvxpy", "clarabel", "firmware_sim", "hand_protocol"],
+    "controller.results.collect": ["firmware_sim"],
     "controller.cli": ["cvxpy", "clarabel", "firmware_sim"],
     "controller.demo": ["firmware_sim", "cvxpy"],
     "controller.session": ["firmware_sim", "cvxpy"],

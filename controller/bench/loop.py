@@ -50,7 +50,8 @@ def empty_loop(tick_hz: float, ticks: int) -> dict:
                           "p999": float(np.percentile(values, 99.9) * 1e6), "max": float(values.max() * 1e6)}}
 
 
-def demo_loop(tick_hz: float, ticks: int, scenario: str | None = None) -> tuple[dict, dict]:
+def demo_loop(tick_hz: float, ticks: int, scenario: str | None = None, arith: str = "float",
+              q_format: str = "Q16.16") -> tuple[dict, dict]:
     """The demo for ``ticks`` ticks at ``tick_hz`` on the finger bus
     ``scenario`` (default the peer's): the report's timing part and the
     per-tick series (:func:`controller.report.tick_series`)."""
@@ -59,16 +60,19 @@ def demo_loop(tick_hz: float, ticks: int, scenario: str | None = None) -> tuple[
             can.Bus(interface="virtual", channel=channel) as bus:
         peer = load_peer()(peer_bus, scenario)
         try:
-            session = start(bus, ControllerConfig(tick_hz=tick_hz, bitrate=BITRATES[tick_hz]))
+            session = start(bus, ControllerConfig(tick_hz=tick_hz, bitrate=BITRATES[tick_hz], arith=arith,
+                                                  q_format=q_format))
             report = run(session, ticks)
         finally:
             peer.shutdown()
     timing = {key: report[key] for key in ("ticks", "overruns", "overrun_rate", "missed_cycles", "latency_us",
-                                            "iterations_per_tick", "frames", "bus_load", "final_cost_gap")}
+                                            "iterations_per_tick", "frames", "bus_load", "final_cost_gap",
+                                            "fixed_overflow_steps")}
     return timing | {"bitrate": BITRATES[tick_hz]}, tick_series(session)
 
 
-def measure_loops(duration_s: float, rates=RATES_HZ, scenario: str | None = None) -> tuple[dict, dict]:
+def measure_loops(duration_s: float, rates=RATES_HZ, scenario: str | None = None, arith: str = "float",
+                  q_format: str = "Q16.16") -> tuple[dict, dict]:
     """Empty loop and demo at each rate for ``duration_s`` s; returns the
     results (with the 1 kHz goal when 1 kHz is among the rates) and the
     demo's per-tick series per rate."""
@@ -78,7 +82,7 @@ def measure_loops(duration_s: float, rates=RATES_HZ, scenario: str | None = None
         print(f"bench loop: {rate:g} Hz, empty loop, {ticks} ticks", file=sys.stderr)
         empty = empty_loop(rate, ticks)
         print(f"bench loop: {rate:g} Hz, demo, {ticks} ticks", file=sys.stderr)
-        demo, series[f"{rate:g}"] = demo_loop(rate, ticks, scenario)
+        demo, series[f"{rate:g}"] = demo_loop(rate, ticks, scenario, arith, q_format)
         results[f"{rate:g}"] = {"empty": empty, "demo": demo}
     if "1000" in results:
         fast = results["1000"]
@@ -90,9 +94,11 @@ def measure_loops(duration_s: float, rates=RATES_HZ, scenario: str | None = None
     return results, series
 
 
-def run_loop_bench(duration_s: float = 10.0, out: str = "bench_loop.json") -> int:
+def run_loop_bench(duration_s: float = 10.0, out: str = "bench_loop.json", arith: str = "float",
+                   q_format: str = "Q16.16") -> int:
     """Run both rates, print the table, write JSON."""
-    results = measure_loops(duration_s)[0]
+    results = measure_loops(duration_s, arith=arith, q_format=q_format)[0]
+    results["arith"] = {"arith": arith, "q_format": q_format if arith == "fixed" else None}
     goal = results["goal_1khz"]
     Path(out).write_text(json.dumps(results, indent=2))
     print(f"{'rate':>6} {'loop':<6} {'ticks':>6} {'overrun %':>9} {'jitter p50':>10} {'p99':>8} {'p99.9':>8} "

@@ -66,8 +66,12 @@ class AffineSet:
     def shift(self, old_wrench: np.ndarray, new_wrench: np.ndarray) -> np.ndarray:
         """The least change of forces (N, 3), in N, that moves a balance of
         ``old_wrench`` to one of ``new_wrench``."""
-        change = self.target_for(new_wrench) - self.target_for(old_wrench)
-        return (self.constraint.T @ change).reshape(-1, 3)
+        return (self.shift_matrix() @ (np.asarray(new_wrench, float) - old_wrench)).reshape(-1, 3)
+
+    def shift_matrix(self) -> np.ndarray:
+        """(3N, 6) S with ``shift(old, new) = S (new - old)``: the least force
+        change per unit of wrench change."""
+        return -self.constraint.T @ (self._range / self._singular).T
 
     @property
     def dimension(self) -> int:

@@ -1,11 +1,13 @@
 # Round trips of every message at the limits of every signal, and clean failures just beyond them.
 import dataclasses
 import math
+from fractions import Fraction
 
 import numpy as np
 import pytest
 
-from hand_protocol import (EncodeError, GeometryAssembler, database, decode, encode, geometry_pages)
+from hand_protocol import (EncodeError, GeometryAssembler, WrenchForce, WrenchTorque, database, dbc_path, decode, encode,
+                            geometry_pages, wire_scales)
 from hand_protocol import messages as m
 from hand_protocol.geometry import ContactGeometry
 
@@ -43,6 +45,8 @@ def _assert_close(decoded, original):
     """Equal fields, floats to within the finest DBC scale used (1e-4)."""
     assert type(decoded) is type(original)
     for field in dataclasses.fields(original):
+        if not field.compare:  # derived on decode (the wire integers)
+            continue
         a, b = getattr(decoded, field.name), getattr(original, field.name)
         if isinstance(b, float):
             assert math.isclose(a, b, abs_tol=1e-4), field.name
@@ -113,3 +117,18 @@ def test_a_new_geometry_version_discards_older_pages():
     assert assembler.add(old[3]) is None  # version 1 page: drops the version 2 pages
     results = [assembler.add(page) for page in new]
     assert results[-1].version == 2 and results[-1].mu == pytest.approx(0.6)
+
+
+@pytest.mark.parametrize("kind", [WrenchForce, WrenchTorque])
+def test_wire_integers_are_the_frames_own(kind):
+    import cantools
+
+    message = kind(5, 1.234, -0.5, 0.3)
+    frame_id, data = encode(message)
+    decoded = decode(frame_id, data)
+    dbc = cantools.database.load_file(dbc_path()).get_message_by_frame_id(frame_id)
+    raw = dbc.decode(data, scaling=False)
+    assert decoded.wire == tuple(raw[signal] for signal in kind.SIGNALS.values())
+    scales = wire_scales(kind)
+    for value, integer, scale in zip((1.234, -0.5, 0.3), decoded.wire, scales):
+        assert integer * scale == Fraction(round(value / float(scale))) * scale

@@ -1,0 +1,178 @@
+# The held grasp's iterate in float or in fixed point: one tick's iterations, retargeting, the safe squeeze.
+"""Two arithmetics behind :class:`controller.grasp_model.HeldGrasp`.
+
+``FloatIterate`` runs (17) in float64 (:mod:`controller.optim`).
+``FixedIterate`` runs it in Q-format integers
+(:mod:`controller.fixedpoint`): the wrench arrives as the wire's integers,
+the shift to a new wrench, the cone tests, the squeeze and the iterations
+are integer operations, and the setpoints leave as wire integers (1 mN).
+Floats appear only in set-up (once per grasp) and in the views that the
+float64 setpoint check and the reports read.
+
+Retargeting is the same in both: the least shift that balances the new
+wrench, and if that leaves the margin, the smallest multiple of an internal
+force (``W e = 0``, e strictly inside every cone) that restores it, found on
+an integer grid of SQUEEZE_STEP N by doubling and bisection
+(:func:`smallest_passing`).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from hand_protocol import ForceSetpoint, WrenchForce, WrenchTorque, wire_scales
+
+from .fixedpoint import FixedPointRecursion, QFormat
+from .fixedpoint.wire import WireWords
+from .optim import InfeasibleGraspError, cone
+from .optim.costs import Cost
+from .optim.projection import AffineSet
+from .optim.recursion import ProjectedGradientRecursion
+
+ARITHMETICS = ("float", "fixed")
+#: The float squeeze grid: multiples of 2**-16 of the internal force (mean
+#: normal 1 N); the fixed one is the Q format's resolution.
+SQUEEZE_BITS = 16
+#: The largest squeeze searched, in grid steps (2**36 * 2**-16 = 1e6 N).
+SQUEEZE_LIMIT = 1 << 36
+
+
+def smallest_passing(passes: Callable[[int], bool], limit: int = SQUEEZE_LIMIT) -> int:
+    """The least integer j >= 1 with ``passes(j)`` (monotone), by doubling
+    then bisection; raises InfeasibleGraspError past ``limit``."""
+    high = 1
+    while not passes(high):
+        high *= 2
+        if high > limit:
+            raise InfeasibleGraspError("the new wrench needs an unbounded squeeze")
+    low = high // 2
+    while high - low > 1:
+        middle = (low + high) // 2
+        if passes(middle):
+            high = middle
+        else:
+            low = middle
+    return high
+
+
+def _past_margin(steps: int, one: int) -> int:
+    """A little past the least squeeze (grid steps, ``one`` of them per N),
+    so that the iterate is well inside: twice it, or it plus 1 N."""
+    return min(2 * steps, steps + one)
+
+
+class FloatIterate:
+    """The iterate (N, 3) in N and (17) in float64."""
+
+    def __init__(self, cost: Cost, affine: AffineSet, recursion: ProjectedGradientRecursion,
+                 forces: np.ndarray, internal_force: np.ndarray | None, margin: float):
+        self.cost, self.affine, self.recursion = cost, affine, recursion
+        self.forces = forces
+        self.internal_force = internal_force
+        self.margin = margin
+        self.overflow_steps = 0
+        self.q_format = None
+
+    def iterate(self) -> None:
+        gradient = self.cost.euclidean_gradient(self.forces)
+        self.forces, _, _ = self.recursion.step(self.forces, gradient, cone.force_gradient(gradient, self.cost.mu))
+
+    def retarget(self, old_wrench: np.ndarray, new_wrench: np.ndarray, wire) -> None:
+        moved = self.forces + self.affine.shift(old_wrench, new_wrench)
+        if not self._inside(moved):
+            if self.internal_force is None:
+                raise InfeasibleGraspError("the new wrench leaves the cones and the grasp has no internal force")
+            unit = self.internal_force / (1 << SQUEEZE_BITS)
+            steps = smallest_passing(lambda j: self._inside(moved + j * unit))
+            moved = moved + _past_margin(steps, 1 << SQUEEZE_BITS) * unit
+        self.forces = moved
+
+    def squeezed(self, normal_force: float) -> np.ndarray:
+        if self.internal_force is None:
+            return self.forces
+        return self.forces + normal_force * self.internal_force
+
+    def setpoints(self) -> np.ndarray:
+        return self.forces
+
+    def _inside(self, forces: np.ndarray) -> bool:
+        return bool(np.all(cone.cone_margin(forces, self.cost.mu) > self.margin))
+
+
+class FixedIterate:
+    """The iterate in Q words and (17) in integers (:class:`FixedPointRecursion`)."""
+
+    def __init__(self, recursion: FixedPointRecursion, forces: np.ndarray, wrench_wire,
+                 internal_force: np.ndarray | None, margin: float):
+        q: QFormat = recursion.q
+        self.recursion = recursion
+        self.q = q
+        self.wrench_words = WireWords(q, wire_scales(WrenchForce) + wire_scales(WrenchTorque))
+        self.setpoint_words = WireWords(q, wire_scales(ForceSetpoint))
+        self.setpoint_scales = np.array([float(scale) for scale in wire_scales(ForceSetpoint)])
+        self.words = q.from_float(forces)
+        self.internal = None if internal_force is None else q.from_float(internal_force)
+        self.margin = int(np.ceil(margin * q.one))
+        self.overflow_steps = 0
+        self.q_format = str(q)
+        if wrench_wire is not None:
+            recursion.set_wrench(self.wrench_words.to_words(wrench_wire))
+            self.words = recursion.rebalance(self.words)
+
+    @property
+    def forces(self) -> np.ndarray:
+        """Float view (N) for reports."""
+        return self.q.to_float(self.words)
+
+    def operations_per_step(self) -> dict[str, int]:
+        """Multiplies, divides and adds of one step from the current iterate
+        (a trial step: the iterate and the ALU's counters stay as they were)."""
+        alu = self.recursion.alu
+        before = alu.flags.snapshot()
+        self.recursion.step(self.words)
+        counts = alu.flags.since(before)
+        alu.flags = before
+        return {"multiplies": counts.multiplies, "divides": counts.divides, "adds": counts.adds}
+
+    def iterate(self) -> None:
+        step = self.recursion.step(self.words)
+        if step.status == "overflow":
+            self.overflow_steps += 1
+        self.words = step.forces
+
+    def retarget(self, old_wrench: np.ndarray, new_wrench: np.ndarray, wire) -> None:
+        if wire is None:
+            raise InfeasibleGraspError("fixed-point retarget needs the wrench's wire integers")
+        recursion = self.recursion
+        previous = recursion.wrench
+        recursion.set_wrench(self.wrench_words.to_words(wire))
+        moved = recursion.rebalance(self.words)
+        if not recursion.inside(moved, self.margin):
+            if self.internal is None:
+                recursion.set_wrench(previous)
+                raise InfeasibleGraspError("the new wrench leaves the cones and the grasp has no internal force")
+            alu = recursion.alu
+            try:
+                steps = smallest_passing(lambda j: recursion.inside(alu.add(moved, alu.mul(j, self.internal)),
+                                                                    self.margin), limit=self.q.max_raw)
+            except InfeasibleGraspError:
+                recursion.set_wrench(previous)
+                raise
+            moved = alu.add(moved, alu.mul(_past_margin(steps, self.q.one), self.internal))
+        self.words = moved
+
+    def squeezed(self, normal_force: float) -> np.ndarray:
+        if self.internal is None:
+            return self.setpoints()
+        alu = self.recursion.alu
+        extra = alu.mul(int(round(normal_force * self.q.one)), self.internal)
+        return self._setpoints_of(alu.add(self.words, extra))
+
+    def setpoints(self) -> np.ndarray:
+        """The wire integers of the iterate, as the N values they stand for."""
+        return self._setpoints_of(self.words)
+
+    def _setpoints_of(self, words: np.ndarray) -> np.ndarray:
+        return self.setpoint_words.to_wire(words) * self.setpoint_scales

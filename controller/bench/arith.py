@@ -1,0 +1,146 @@
+# `bench arith`: the tick recursion in float64 against fixed point: time, operation counts, modelled targets, quality.
+"""Arithmetic benchmark.
+
+For the paper example and random grasps of N = 2, 4, 8 contacts (fixed
+seeds), both paths of the reduced (17) on Phi from the same start point:
+
+* quality: the largest force difference (N) of each path's result to the
+  float optimum (rec17 to 1e-9), and the iterations each needs to come
+  within QUALITY_N of it; the fixed path's iterations until it stops;
+* per iteration: wall time on this machine (median over the timed steps;
+  the fixed path is an emulation, so its wall time says nothing about a
+  target), multiplies, divides and adds (counted by the fixed ALU; modelled
+  for float in :func:`controller.budget.float_operations`), and the
+  modelled time on each target of :mod:`controller.fixedpoint.targets`.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..budget import float_operations, iteration_flops
+from ..fixedpoint import FixedPointRecursion, parse_q_format
+from ..fixedpoint.targets import TARGETS
+from ..optim import solve, starting_point
+from ..optim.costs import make_cost
+from ..optim.projection import AffineSet
+from ..optim.random_grasp import random_grasp
+from ..optim.recursion import ProjectedGradientRecursion
+from .solver import PAPER_GRASP
+
+QUALITY_N = 1e-3
+MAX_FIXED_ITERATIONS = 3000
+CONTACT_COUNTS = (2, 4, 8)
+
+
+def _first_within(history_forces, optimum: np.ndarray, tolerance: float) -> int | None:
+    for index, forces in enumerate(history_forces):
+        if np.max(np.abs(np.ravel(forces) - optimum)) <= tolerance:
+            return index
+    return None
+
+
+def run_fixed(problem, q, start: np.ndarray, max_iterations: int = MAX_FIXED_ITERATIONS) -> dict:
+    """The fixed path from ``start`` (N, 3) in N until it stops: the iterates
+    (float views), per-step wall times (s), operation counts and the reason."""
+    affine = AffineSet(problem)
+    projector = ProjectedGradientRecursion(make_cost("phi", problem), affine, "reduced").projector
+    fixed = FixedPointRecursion(problem, projector, q)
+    words = fixed.rebalance(q.from_float(start))
+    iterates, times, status = [q.to_float(words)], [], "max_iterations"
+    before = fixed.alu.flags.snapshot()
+    for _ in range(max_iterations):
+        begin = time.perf_counter()
+        step = fixed.step(words)
+        times.append(time.perf_counter() - begin)
+        if step.status != "step":
+            status = step.status
+            break
+        words = step.forces
+        iterates.append(q.to_float(words))
+    counts = fixed.alu.flags.since(before)
+    return {"iterates": iterates, "times": times, "status": status, "counts": counts, "words": words}
+
+
+def _case(label: str, problem, q, max_iterations: int) -> dict:
+    cost = make_cost("phi", problem)
+    affine = AffineSet(problem)
+    start = starting_point(problem, affine)
+    reference = solve(problem, "phi", "rec17", tolerance=1e-9, start=start.ravel())
+    floating = solve(problem, "phi", "rec17", start=start.ravel())
+    recursion = ProjectedGradientRecursion(cost, affine, "reduced")
+    float_times = []
+    for record in floating.history[1:11]:
+        gradient = cost.euclidean_gradient(record.forces)
+        begin = time.perf_counter()
+        recursion.step(record.forces, gradient, cost.force_gradient(record.forces))
+        float_times.append(time.perf_counter() - begin)
+    fixed = run_fixed(problem, q, start, max_iterations)
+    steps = max(1, len(fixed["times"]))
+    counts = {"multiplies": fixed["counts"].multiplies / steps, "divides": fixed["counts"].divides / steps,
+              "adds": fixed["counts"].adds / steps}
+    n = problem.n_contacts
+    float_counts = float_operations(n)
+    return {
+        "n_contacts": n,
+        "float": {"iterations_to_tolerance": floating.iterations,
+                  "iterations_within_quality": _first_within([r.forces for r in floating.history], reference.forces,
+                                                             QUALITY_N),
+                  "error_n": float(np.max(np.abs(floating.forces - reference.forces))),
+                  "iteration_s": float(np.median(float_times)), "operations": float_counts,
+                  "modelled_s": {cpu.name: cpu.float_time_s(iteration_flops(n)) for cpu in TARGETS}},
+        "fixed": {"iterations_until_stop": len(fixed["iterates"]) - 1, "stop": fixed["status"],
+                  "iterations_within_quality": _first_within(fixed["iterates"], reference.forces, QUALITY_N),
+                  "error_n": float(np.max(np.abs(fixed["iterates"][-1].ravel() - reference.forces))),
+                  "iteration_s": float(np.median(fixed["times"])), "operations": counts,
+                  "overflows": fixed["counts"].overflows, "underflows": fixed["counts"].underflows,
+                  "modelled_s": {cpu.name: cpu.fixed_time_s(**counts) for cpu in TARGETS}},
+    }
+
+
+def run_arith_bench(q_format: str = "Q16.16", out: str = "bench_arith.json",
+                    max_iterations: int = MAX_FIXED_ITERATIONS) -> int:
+    """Run the cases (the fixed path for at most ``max_iterations``), print
+    the table and write the JSON report to ``out``."""
+    from ..optim import load_grasp
+
+    q = parse_q_format(q_format)
+    cases = [("paper", load_grasp(PAPER_GRASP))] + [
+        (f"random-N{n}", random_grasp(np.random.default_rng(3000 + n), n)) for n in CONTACT_COUNTS]
+    report = {"q_format": str(q), "quality_n": QUALITY_N, "max_fixed_iterations": max_iterations, "targets": [vars(cpu) for cpu in TARGETS], "cases": {}}
+    for label, problem in cases:
+        print(f"\rbench arith: {label:<16}", end="", file=sys.stderr, flush=True)
+        report["cases"][label] = _case(label, problem, q, max_iterations)
+    print(file=sys.stderr)
+    Path(out).write_text(json.dumps(report, indent=2))
+    _print_table(report)
+    print(f"\nJSON report: {out}")
+    return 0
+
+
+def _print_table(report: dict) -> None:
+    names = [cpu["name"] for cpu in report["targets"]]
+    short = [name.split()[0] for name in names]
+    print(f"fixed point {report['q_format']} against float64, reduced (17) on Phi; quality = within "
+          f"{report['quality_n']:g} N of the float optimum")
+    print(f"{'case':<11} {'path':<6} {'iters':>6} {'to 1e-3':>7} {'error N':>9} {'µs/iter':>8} {'mul':>6} {'div':>5} "
+          f"{'add':>6} " + " ".join(f"{name:>12}" for name in short))
+    for label, case in report["cases"].items():
+        for path in ("float", "fixed"):
+            entry = case[path]
+            iterations = entry.get("iterations_to_tolerance", entry.get("iterations_until_stop"))
+            ops = entry["operations"]
+            within = entry["iterations_within_quality"]
+            print(f"{label:<11} {path:<6} {iterations:>6} {within if within is not None else '-':>7} "
+                  f"{entry['error_n']:>9.1e} {entry['iteration_s'] * 1e6:>8.0f} {ops['multiplies']:>6.0f} "
+                  f"{ops['divides']:>5.0f} {ops['adds']:>6.0f} "
+                  + " ".join(f"{entry['modelled_s'][name] * 1e6:>9.0f} µs" for name in names))
+    print("float iterations: to |grad| <= 1e-6; fixed: until it stops (at most "
+          f"{report['max_fixed_iterations']}). Modelled times per iteration on {', '.join(names)} use the cycle costs in "
+          "controller/fixedpoint/targets.py (assumed, not measured); float on the MC68040 is its FPU variant, "
+          "on the Cortex-M4 software float64.")

@@ -1,0 +1,37 @@
+# The tick loop with --arith fixed over a virtual bus: valid setpoints, tracking, the same optimum as float.
+import numpy as np
+
+from controller.config import ControllerConfig
+from controller.optim import solve
+
+from .test_controller_bus import assert_all_setpoints_valid, observed_setpoints, run_hand
+
+RAMPS = [{"at": 0.0, "kind": "constant", "value": [-1.0, -1.0, 1.0, 0.0, -0.5, -0.5]},
+         {"at": 0.3, "kind": "step", "value": [0.5, -1.5, -1.0, 0.0, 0.3, -0.4]},
+         {"at": 0.6, "kind": "ramp", "to": [1.0, -2.0, -2.0, 0.05, 0.2, -0.5], "duration": 0.4}]
+
+
+def test_fixed_point_loop_tracks_wrench_steps_and_ramps_with_valid_setpoints():
+    config = ControllerConfig(tick_hz=100.0, arith="fixed", max_iterations=2)
+    report, session, summary, frames = run_hand(160, config, wrench=RAMPS)
+    setpoints = assert_all_setpoints_valid(frames)
+    assert report["arith"] == "fixed" and report["q_format"] == "Q16.16"
+    assert report["fixed_overflow_steps"] == 0
+    assert report["setpoints"]["max_residual"] < 5e-3
+    assert report["faults"]["ticks_with"].get("INFEASIBLE_WRENCH", 0) == 0
+    # the wrench ends at the ramp's end: the last setpoints are near the float optimum for it
+    last = {node: force for _, node, force in setpoints}
+    sent = np.concatenate([last[node] for node in sorted(last)])
+    offline = solve(session.core.grasp.current_problem(), "phi", "dikin")
+    assert np.max(np.abs(sent - offline.forces)) <= 5e-3
+    assert summary["last_residual"] < 0.05
+    assert len(observed_setpoints(frames)) >= 4 * 150
+
+
+def test_demo_and_bench_take_the_arithmetic_options(capsys):
+    from controller.cli import main
+
+    assert main(["demo", "--duration", "0.3", "--tick-hz", "100", "--arith", "fixed", "--q-format", "Q16.16"]) == 0
+    assert "arithmetic fixed Q16.16" in capsys.readouterr().out
+    assert main(["bench", "arith", "--q-format", "Q40.1"]) == 2
+    assert "Q40.1" in capsys.readouterr().err
