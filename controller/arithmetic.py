@@ -75,6 +75,10 @@ class FloatIterate:
         self.overflow_steps = 0
         self.q_format = None
 
+    def flags(self) -> dict[str, int] | None:
+        """No fixed-point counters in float."""
+        return None
+
     def iterate(self) -> None:
         gradient = self.cost.euclidean_gradient(self.forces)
         self.forces, _, _ = self.recursion.step(self.forces, gradient, cone.force_gradient(gradient, self.cost.mu))
@@ -125,6 +129,10 @@ class FixedIterate:
     def forces(self) -> np.ndarray:
         """Float view (N) for reports."""
         return self.q.to_float(self.words)
+
+    def flags(self) -> dict[str, int]:
+        """The ALU's counters: operations, overflows, underflows, zero divides, probe overflows."""
+        return dict(vars(self.recursion.alu.flags))
 
     def operations_per_step(self) -> dict[str, int]:
         """Multiplies, divides and adds of one step from the current iterate

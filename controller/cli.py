@@ -84,11 +84,15 @@ def _bench_command(arguments: argparse.Namespace) -> int:
         from .bench.loop import run_loop_bench
 
         return run_loop_bench(duration_s=arguments.duration, out=arguments.out or "bench_loop.json",
-                              arith=arguments.arith, q_format=arguments.q_format)
+                              arith=arguments.arith, q_format=arguments.q_format, scenario=arguments.scenario)
     if arguments.suite == "arith":
         from .bench.arith import run_arith_bench
 
         return run_arith_bench(q_format=arguments.q_format, out=arguments.out or "bench_arith.json")
+    if arguments.arith == "fixed":
+        print("error: bench solver compares the float methods with Clarabel; the fixed-point path is measured "
+              "by bench arith (and bench loop --arith fixed)", file=sys.stderr)
+        return EXIT_BAD_INPUT
     from .bench.solver import run_solver_bench
 
     return run_solver_bench(runs=arguments.runs, out=arguments.out or "bench_solver.json")
@@ -239,6 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench_parser.add_argument("--runs", type=int, default=100, help="solver: solves per case (default 100)")
     bench_parser.add_argument("--duration", type=float, default=10.0, help="loop: seconds per rate (default 10)")
     bench_parser.add_argument("--out", help="JSON report path (default bench_<suite>.json)")
+    bench_parser.add_argument("--scenario", help="loop: finger bus scenario (default: the paper's)")
     _arith_options(bench_parser)
     bench_parser.set_defaults(handler=_bench_command)
     report_parser = commands.add_parser("report", help="the paper's figures, LP comparison, scaling, bus load: "

@@ -74,6 +74,7 @@ def build_report(session) -> dict:
         "arith": config.arith,
         "q_format": grasp.state.q_format,
         "fixed_overflow_steps": grasp.overflow_steps,
+        "fixed_point_flags": grasp.state.flags(),
         "bus_load": session.bus_load,
         "bus_load_warning": session.load_warning,
         "budget": {

@@ -95,9 +95,9 @@ def measure_loops(duration_s: float, rates=RATES_HZ, scenario: str | None = None
 
 
 def run_loop_bench(duration_s: float = 10.0, out: str = "bench_loop.json", arith: str = "float",
-                   q_format: str = "Q16.16") -> int:
-    """Run both rates, print the table, write JSON."""
-    results = measure_loops(duration_s, arith=arith, q_format=q_format)[0]
+                   q_format: str = "Q16.16", scenario: str | None = None) -> int:
+    """Run both rates on the finger bus ``scenario``, print the table, write JSON."""
+    results = measure_loops(duration_s, scenario=scenario, arith=arith, q_format=q_format)[0]
     results["arith"] = {"arith": arith, "q_format": q_format if arith == "fixed" else None}
     goal = results["goal_1khz"]
     Path(out).write_text(json.dumps(results, indent=2))

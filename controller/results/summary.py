@@ -30,7 +30,8 @@ def _solve_rows(results: dict) -> list[str]:
                     f"{median / clarabel['solver_s']['median']:.2f}x Clarabel solver-only, "
                     f"{median / clarabel['total_s']['median']:.2f}x cvxpy + Clarabel total | "
                     f"Clarabel {cost}: {_ms(clarabel['solver_s']['median'])} solver-only, "
-                    f"{_ms(clarabel['total_s']['median'])} total | `python -m controller bench solver` |")
+                    f"{_ms(clarabel['total_s']['median'])} total | "
+                    f"`python -m controller bench solver --runs {results['options']['runs']}` |")
     return rows
 
 
@@ -64,7 +65,8 @@ def _loop_rows(results: dict) -> list[str]:
                     f"tick p99 {_us(demo['latency_us']['tick']['p99'])} | empty loop: overruns "
                     f"{empty['overrun_rate']:.2%}, wake-up p99 {_us(empty['jitter_us']['p99'])}, max "
                     f"{_us(empty['jitter_us']['max'])}; deadline {_us(1e6 / float(rate))} | "
-                    f"`python -m controller bench loop` |")
+                    f"`python -m controller bench loop --duration {results['options']['loop_duration_s']:g} "
+                    f"--scenario {results['loop_scenario']}` |")
     return rows
 
 

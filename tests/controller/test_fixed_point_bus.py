@@ -18,6 +18,8 @@ def test_fixed_point_loop_tracks_wrench_steps_and_ramps_with_valid_setpoints():
     assert report["arith"] == "fixed" and report["q_format"] == "Q16.16"
     assert report["fixed_overflow_steps"] == 0
     assert report["setpoints"]["max_residual"] < 5e-3
+    flags = report["fixed_point_flags"]
+    assert flags["overflows"] == 0 and flags["multiplies"] > 1000 * 150 and flags["divides"] > 0
     assert report["faults"]["ticks_with"].get("INFEASIBLE_WRENCH", 0) == 0
     # the wrench ends at the ramp's end: the last setpoints are near the float optimum for it
     last = {node: force for _, node, force in setpoints}
@@ -35,3 +37,5 @@ def test_demo_and_bench_take_the_arithmetic_options(capsys):
     assert "arithmetic fixed Q16.16" in capsys.readouterr().out
     assert main(["bench", "arith", "--q-format", "Q40.1"]) == 2
     assert "Q40.1" in capsys.readouterr().err
+    assert main(["bench", "solver", "--arith", "fixed"]) == 2
+    assert "bench arith" in capsys.readouterr().err
