@@ -116,7 +116,8 @@ class FixedIterate:
         self.wrench_words = WireWords(q, wire_scales(WrenchForce) + wire_scales(WrenchTorque))
         self.setpoint_words = WireWords(q, wire_scales(ForceSetpoint))
         self.setpoint_scales = np.array([float(scale) for scale in wire_scales(ForceSetpoint)])
-        self.words = q.from_float(forces)
+        self._words = q.from_float(forces)
+        self.carry = np.zeros_like(self._words)
         self.internal = None if internal_force is None else q.from_float(internal_force)
         self.margin = int(np.ceil(margin * q.one))
         self.overflow_steps = 0
@@ -124,6 +125,18 @@ class FixedIterate:
         if wrench_wire is not None:
             recursion.set_wrench(self.wrench_words.to_words(wrench_wire))
             self.words = recursion.rebalance(self.words)
+
+    @property
+    def words(self) -> np.ndarray:
+        """The iterate (N, 3) in words."""
+        return self._words
+
+    @words.setter
+    def words(self, value: np.ndarray) -> None:
+        """A moved iterate (retarget, squeeze) starts with no carry."""
+        if value is not self._words:
+            self.carry = np.zeros_like(value)
+        self._words = value
 
     @property
     def forces(self) -> np.ndarray:
@@ -139,16 +152,16 @@ class FixedIterate:
         (a trial step: the iterate and the ALU's counters stay as they were)."""
         alu = self.recursion.alu
         before = alu.flags.snapshot()
-        self.recursion.step(self.words)
+        self.recursion.step(self.words, self.carry)
         counts = alu.flags.since(before)
         alu.flags = before
         return {"multiplies": counts.multiplies, "divides": counts.divides, "adds": counts.adds}
 
     def iterate(self) -> None:
-        step = self.recursion.step(self.words)
+        step = self.recursion.step(self.words, self.carry)
         if step.status == "overflow":
             self.overflow_steps += 1
-        self.words = step.forces
+        self._words, self.carry = step.forces, step.carry
 
     def retarget(self, old_wrench: np.ndarray, new_wrench: np.ndarray, wire) -> None:
         if wire is None:

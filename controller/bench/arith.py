@@ -52,16 +52,16 @@ def run_fixed(problem, q, start: np.ndarray, max_iterations: int = MAX_FIXED_ITE
     projector = ProjectedGradientRecursion(make_cost("phi", problem), affine, "reduced").projector
     fixed = FixedPointRecursion(problem, projector, q)
     words = fixed.rebalance(q.from_float(start))
-    iterates, times, status = [q.to_float(words)], [], "max_iterations"
+    iterates, times, status, carry = [q.to_float(words)], [], "max_iterations", None
     before = fixed.alu.flags.snapshot()
     for _ in range(max_iterations):
         begin = time.perf_counter()
-        step = fixed.step(words)
+        step = fixed.step(words, carry)
         times.append(time.perf_counter() - begin)
         if step.status != "step":
             status = step.status
             break
-        words = step.forces
+        words, carry = step.forces, step.carry
         iterates.append(q.to_float(words))
     counts = fixed.alu.flags.since(before)
     return {"iterates": iterates, "times": times, "status": status, "counts": counts, "words": words}

@@ -3,8 +3,9 @@
 
 * per contact, with a = mu c1 rounded down (so the integer cone test never
   accepts a point outside the real cone), x = c2, y = c3:
-  s = a^2 - x^2 - y^2, the adjugate of P (3), and P^-1 = adj(P) (1/s) (1/a)
-  (two reciprocals, so a^3 never has to fit in a word);
+  s = a^2 - x^2 - y^2, the adjugate of P (3), and P^-1 = (adj(P) / s) / a
+  (quotients of order one keep the word's relative precision, which a
+  reciprocal 1/s of a large s would not, and a^3 never has to fit a word);
 * the gradient ``Wp - P^-1 Wi P^-1`` (3x3 products, one rounding per
   entry) and its adjoint to force coordinates;
 * the direction ``d = -Q-bar r`` with the precomputed (3N, 3N) projector,
@@ -37,6 +38,10 @@
   map of :meth:`AffineSet.shift_matrix`), which keeps the residual at
   rounding level instead of letting it drift.
 
+The iterate carries CARRY_BITS more fraction bits in a second word: on a
+flat (ill-conditioned) cost, steepest descent's steps shrink below one word
+long before the optimum, and without the carry they would round away.
+
 The slope along d is taken as ``-d' M d`` (M the metric of the projector,
 diag(3 mu^2, 2, 2) per contact), which the exact slope equals in exact
 arithmetic and which, unlike a rounded ``g . d``, keeps its sign at the
@@ -60,16 +65,21 @@ from .qformat import QFormat
 
 NEWTON_STEPS = 4
 MAX_HALVINGS = 8
+#: Fraction bits the iterate carries beyond its word (a second word), so that
+#: steps smaller than one word accumulate instead of rounding away.
+CARRY_BITS = 16
 
 
 @dataclass(frozen=True)
 class FixedStep:
     """forces: (N, 3) raw words after the step; alpha: raw word; status:
-    "step", "converged" or "overflow"."""
+    "step", "converged" or "overflow"; carry: (N, 3) the iterate's
+    CARRY_BITS further fraction bits (0 <= carry < 2**CARRY_BITS)."""
 
     forces: np.ndarray
     alpha: int
     status: str
+    carry: np.ndarray
 
 
 class FixedPointRecursion:
@@ -130,10 +140,10 @@ class FixedPointRecursion:
         adjugate[:, 0, 1] = adjugate[:, 1, 0] = xy
         adjugate[:, 0, 2] = adjugate[:, 2, 0] = -ax
         adjugate[:, 1, 2] = adjugate[:, 2, 1] = -ay
-        one = np.full_like(a, self.q.one)
         s = alu.sub(adjugate[:, 0, 0], x2)
-        reciprocal = alu.mul(alu.div(one, s), alu.div(one, a))
-        inverse = alu.mul(adjugate, reciprocal[:, None, None])
+        # adj / s / a: quotients of order one keep the word's relative precision (a reciprocal 1/s of a
+        # large s would not), and a^3 never has to fit a word
+        inverse = alu.div(alu.div(adjugate, s[:, None, None]), a[:, None, None])
         blocks = alu.sub(self.wp, alu.matmul(alu.matmul(inverse, self.wi), inverse))
         gradient = np.empty_like(forces)
         gradient[:, 0] = alu.mul(self.mu, alu.add(alu.add(blocks[:, 0, 0], blocks[:, 1, 1]), blocks[:, 2, 2]))
@@ -234,21 +244,23 @@ class FixedPointRecursion:
             return None
         return line["slope"] + int(first.sum()), int(second.sum())
 
-    def step(self, forces: np.ndarray) -> FixedStep:
-        """One step of (17) from strictly feasible, balanced forces (N, 3) raw."""
+    def step(self, forces: np.ndarray, carry: np.ndarray | None = None) -> FixedStep:
+        """One step of (17) from strictly feasible, balanced forces (N, 3) raw
+        words and their carry (default zero)."""
+        carry = np.zeros_like(forces) if carry is None else carry
         overflows = self.alu.flags.overflows
         direction = self.direction(self.gradient(forces))
         if self.alu.flags.overflows != overflows:
-            return FixedStep(forces, 0, "overflow")
+            return FixedStep(forces, 0, "overflow", carry)
         if not np.any(direction):
-            return FixedStep(forces, 0, "converged")
+            return FixedStep(forces, 0, "converged", carry)
         scaled, exponent = self.scaled_direction(direction)
         line = self._line(forces, scaled, exponent)
         at_zero = self._derivatives(line, 0)
         if self.alu.flags.overflows != overflows:
-            return FixedStep(forces, 0, "overflow")
+            return FixedStep(forces, 0, "overflow", carry)
         if at_zero is None or at_zero[1] <= 0:
-            return FixedStep(forces, 0, "converged")
+            return FixedStep(forces, 0, "converged", carry)
         # the slope -d' M d, scaled by 2**k: -(d_s' M d_s) / 2**k in words
         norm = self.alu.wide_dot(scaled, self.alu.mul(self.metric, scaled))
         shift = self.q.fraction_bits + exponent
@@ -268,16 +280,31 @@ class FixedPointRecursion:
             if there[0] <= noise or there[1] <= 0:  # not clearly past the minimiser
                 break
             low = max(low >> 2, low - (there[0] << (self.q.fraction_bits + exponent)) // there[1])
-        moved = forces
+        moved, kept = forces, carry
         for _ in range(MAX_HALVINGS):
             if low == 0:
                 break
-            moved = self.rebalance(self.alu.add(forces, self.alu.mul(low, scaled, exponent)))
+            whole, kept = self._advance(low, scaled, exponent, carry)
+            if not np.any(whole) and np.array_equal(kept, carry):
+                low = 0
+                break
+            moved = self.rebalance(self.alu.add(forces, whole))
             if self.inside(moved):
                 break
             low >>= 1
         if self.alu.flags.overflows != overflows:
-            return FixedStep(forces, 0, "overflow")
-        if low == 0 or np.array_equal(moved, forces) or not self.inside(moved):
-            return FixedStep(forces, 0, "converged")
-        return FixedStep(moved, low, "step")
+            return FixedStep(forces, 0, "overflow", carry)
+        if low == 0 or not self.inside(moved):
+            return FixedStep(forces, 0, "converged", carry)
+        return FixedStep(moved, low, "step", kept)
+
+    def _advance(self, alpha: int, scaled: np.ndarray, exponent: int, carry: np.ndarray):
+        """``alpha d`` added to the carry at CARRY_BITS below the word: the
+        whole words to add to the iterate and the new carry."""
+        exact = np.int64(alpha) * scaled  # below 2**47
+        shift = self.q.fraction_bits + exponent - CARRY_BITS
+        fine = self.alu._round_shift(exact, shift) if shift > 0 else exact << -shift
+        self.alu.flags.multiplies += int(exact.size)
+        self.alu.flags.adds += int(exact.size)
+        total = carry + fine
+        return total >> CARRY_BITS, total & ((1 << CARRY_BITS) - 1)

@@ -124,12 +124,12 @@ def test_no_float_operation_anywhere_in_a_step(paper):
             setattr(fixed, name, value.view(IntegerOnly))
         elif isinstance(value, tuple) and isinstance(value[0], np.ndarray):
             setattr(fixed, name, (value[0].view(IntegerOnly), value[1]))
-    words = words.view(IntegerOnly)
+    words, carry = words.view(IntegerOnly), None
     for _ in range(5):
-        step = fixed.step(words)
+        step = fixed.step(words, carry)
         assert step.status == "step"
-        words = step.forces
-    assert isinstance(words, IntegerOnly) and words.dtype == np.int64
+        words, carry = step.forces, step.carry
+    assert isinstance(words, IntegerOnly) and words.dtype == np.int64 and isinstance(carry, IntegerOnly)
     with pytest.raises(TypeError):  # the guard itself works
         words * 0.5
 
@@ -139,7 +139,7 @@ TICK_PATH = [
                            "_exact_sum_of_products", "_object_round", "wide_dot", "probe_failed"]),
     (recursion_module.FixedPointRecursion, ["_coordinates", "gradient", "direction", "_times", "inside",
                                             "residual", "rebalance", "scaled_direction", "_line", "_derivatives",
-                                            "step"]),
+                                            "step", "_advance"]),
     (FixedIterate, ["iterate", "retarget"]),
     (wire_module.WireWords, ["to_words", "to_wire"]),
 ]
@@ -160,12 +160,13 @@ def test_the_tick_path_has_no_float_in_its_source(owner, names):
 
 
 def _run(fixed, words, limit):
-    iterates = [words]
+    iterates, carry = [words], None
     for _ in range(limit):
-        step = fixed.step(words)
+        step = fixed.step(words, carry)
         if step.status != "step":
             break
-        words = step.forces
+        words, carry = step.forces, step.carry
+        assert np.all((0 <= carry) & (carry < 1 << recursion_module.CARRY_BITS))
         iterates.append(words)
     return iterates
 
@@ -194,12 +195,12 @@ def test_paper_example_within_1e3_n_of_float_and_every_iterate_strictly_feasible
     assert np.max(np.abs(paper.grasp_matrix @ final + paper.external_wrench)) <= 2e-4  # balanced to rounding
 
 
-# Q16.16 on ill-conditioned grasps (float (17) needs 1500+ iterations) stops at its precision floor, 3.3e-3 N here
-@pytest.mark.parametrize("q_format, tolerance", [("Q16.16", 5e-3), ("Q12.20", 5e-4)])
+# measured after 1500 iterations: at most 4.4e-4 N (Q16.16) and 3.3e-5 N (Q12.20); seed 8 is the worst
+@pytest.mark.parametrize("q_format, tolerance", [("Q16.16", 1e-3), ("Q12.20", 1e-4)])
 def test_random_grasps_within_the_stated_tolerance(q_format, tolerance):
     q = parse_q_format(q_format)
     errors = []
-    for seed in range(6):
+    for seed in (0, 1, 2, 3, 4, 5, 8):
         rng = np.random.default_rng(500 + seed)
         problem = random_grasp(rng, int(rng.integers(3, 9)))
         fixed, start = _fixed(problem, q)

@@ -154,17 +154,17 @@ def test_scaling_memory_and_bus_load_from_first_principles(results):
     assert (per_tick * curve["rate_at_100_percent_hz"] + heartbeat) / 1e6 == pytest.approx(1.0)
 
 
-def _perturbed(value):
+def _perturbed(value, scale=1.37, shift=0.11):
     """Every measured leaf moved: floats and ints scaled and shifted."""
     if isinstance(value, dict):
-        return {key: _perturbed(item) for key, item in value.items()}
+        return {key: _perturbed(item, scale, shift) for key, item in value.items()}
     if isinstance(value, list):
-        return [_perturbed(item) for item in value]
+        return [_perturbed(item, scale, shift) for item in value]
     if isinstance(value, bool) or value is None or isinstance(value, str):
         return value
     if isinstance(value, int):
-        return 2 * value + 3
-    return value * 1.37 + 0.11
+        return int(round(scale)) * value + 3
+    return value * scale + shift
 
 
 NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
@@ -184,13 +184,19 @@ def _cells(markdown: str):
 
 
 def test_every_number_in_the_summary_comes_from_the_run(results):
+    """Re-rendered from two differently moved copies of the run's JSON, every
+    number in every table must change in at least one (a ratio of two moved
+    numbers can land on its old value by chance in one, not in both)."""
     original = render(results, results["command"], results["plots"])
-    moved = render(_perturbed(copy.deepcopy(results)), results["command"], results["plots"])
+    moved = [render(_perturbed(copy.deepcopy(results), scale, shift), results["command"], results["plots"])
+             for scale, shift in ((1.37, 0.11), (2.9, 0.53))]
     checked = 0
-    for (row, column, numbers), (_, _, moved_numbers) in zip(_cells(original), _cells(moved)):
-        assert len(numbers) == len(moved_numbers), (row, column)
-        for number, other in zip(numbers, moved_numbers):
-            assert number != other, f"row {row} column {column}: {number} did not follow the data"
+    for (row, column, numbers), *others in zip(_cells(original), *(_cells(each) for each in moved)):
+        for _, _, moved_numbers in others:
+            assert len(numbers) == len(moved_numbers), (row, column)
+        for position, number in enumerate(numbers):
+            assert any(number != other[2][position] for other in others), \
+                f"row {row} column {column}: {number} did not follow the data"
             checked += 1
     assert checked > 100
 
