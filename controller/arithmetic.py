@@ -116,8 +116,7 @@ class FixedIterate:
         self.wrench_words = WireWords(q, wire_scales(WrenchForce) + wire_scales(WrenchTorque))
         self.setpoint_words = WireWords(q, wire_scales(ForceSetpoint))
         self.setpoint_scales = np.array([float(scale) for scale in wire_scales(ForceSetpoint)])
-        self._words = q.from_float(forces)
-        self.carry = np.zeros_like(self._words)
+        self.words = q.from_float(forces)
         self.internal = None if internal_force is None else q.from_float(internal_force)
         self.margin = int(np.ceil(margin * q.one))
         self.overflow_steps = 0
@@ -125,18 +124,7 @@ class FixedIterate:
         if wrench_wire is not None:
             recursion.set_wrench(self.wrench_words.to_words(wrench_wire))
             self.words = recursion.rebalance(self.words)
-
-    @property
-    def words(self) -> np.ndarray:
-        """The iterate (N, 3) in words."""
-        return self._words
-
-    @words.setter
-    def words(self, value: np.ndarray) -> None:
-        """A moved iterate (retarget, squeeze) starts with no carry."""
-        if value is not self._words:
-            self.carry = np.zeros_like(value)
-        self._words = value
+        self.carry = np.zeros_like(self.words)  # the iterate's bits below the word
 
     @property
     def forces(self) -> np.ndarray:
@@ -161,28 +149,26 @@ class FixedIterate:
         step = self.recursion.step(self.words, self.carry)
         if step.status == "overflow":
             self.overflow_steps += 1
-        self._words, self.carry = step.forces, step.carry
+        self.words, self.carry = step.forces, step.carry
 
     def retarget(self, old_wrench: np.ndarray, new_wrench: np.ndarray, wire) -> None:
         if wire is None:
             raise InfeasibleGraspError("fixed-point retarget needs the wrench's wire integers")
-        recursion = self.recursion
+        recursion, alu = self.recursion, self.recursion.alu
         previous = recursion.wrench
         recursion.set_wrench(self.wrench_words.to_words(wire))
-        moved = recursion.rebalance(self.words)
-        if not recursion.inside(moved, self.margin):
-            if self.internal is None:
-                recursion.set_wrench(previous)
-                raise InfeasibleGraspError("the new wrench leaves the cones and the grasp has no internal force")
-            alu = recursion.alu
-            try:
+        try:
+            moved = recursion.rebalance(self.words)
+            if not recursion.inside(moved, self.margin):
+                if self.internal is None:
+                    raise InfeasibleGraspError("the new wrench leaves the cones and the grasp has no internal force")
                 steps = smallest_passing(lambda j: recursion.inside(alu.add(moved, alu.mul(j, self.internal)),
                                                                     self.margin), limit=self.q.max_raw)
-            except InfeasibleGraspError:
-                recursion.set_wrench(previous)
-                raise
-            moved = alu.add(moved, alu.mul(_past_margin(steps, self.q.one), self.internal))
-        self.words = moved
+                moved = alu.add(moved, alu.mul(_past_margin(steps, self.q.one), self.internal))
+        except InfeasibleGraspError:
+            recursion.set_wrench(previous)  # state unchanged
+            raise
+        self.words, self.carry = moved, np.zeros_like(moved)
 
     def squeezed(self, normal_force: float) -> np.ndarray:
         if self.internal is None:

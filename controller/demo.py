@@ -99,7 +99,7 @@ def execute(bus: can.BusABC, config: ControllerConfig, duration_s: float, report
         Path(report_path).write_text(json.dumps(report, indent=2))
         print(f"report: {report_path}")
     if plots_dir:
-        for path in plots(report, session, plots_dir):
+        for path in plots(session, plots_dir):
             print(f"plot: {path}")
     return 0
 

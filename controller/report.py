@@ -139,7 +139,7 @@ def tick_series(session) -> dict:
             "fingers": list(session.core.grasp.nodes), "tick_hz": session.config.tick_hz}
 
 
-def plots(report: dict, session, directory: str | Path) -> list[Path]:
+def plots(session, directory: str | Path) -> list[Path]:
     """The demo's PNG plot (normal forces, cost, iterations per tick, tick
     latency histogram with the deadline) in ``directory``."""
     from .results.figures import realtime_figure

@@ -19,6 +19,7 @@ words). Rounding shifts and saturation are not counted.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -183,6 +184,6 @@ def constant_words(matrix, word_bits: int = 32) -> tuple[np.ndarray, int]:
     that number of fraction bits."""
     array = np.asarray(matrix, float)
     largest = float(np.max(np.abs(array), initial=0.0))
-    integer_bits = 1 + max(1, int(np.floor(np.log2(largest))) + 1 if largest > 0 else 1)
+    integer_bits = 1 + max(1, math.frexp(largest)[1])  # sign + bits below which |entries| < 2**e
     bits = word_bits - integer_bits
     return np.rint(array * (1 << bits)).astype(np.int64), bits

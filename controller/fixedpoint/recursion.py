@@ -72,12 +72,11 @@ CARRY_BITS = 16
 
 @dataclass(frozen=True)
 class FixedStep:
-    """forces: (N, 3) raw words after the step; alpha: raw word; status:
-    "step", "converged" or "overflow"; carry: (N, 3) the iterate's
-    CARRY_BITS further fraction bits (0 <= carry < 2**CARRY_BITS)."""
+    """forces: (N, 3) raw words after the step; status: "step", "converged"
+    or "overflow"; carry: (N, 3) the iterate's CARRY_BITS further fraction
+    bits (0 <= carry < 2**CARRY_BITS)."""
 
     forces: np.ndarray
-    alpha: int
     status: str
     carry: np.ndarray
 
@@ -206,9 +205,9 @@ class FixedPointRecursion:
         signs = np.array([1, -1, -1], np.int64)
 
         def form(left, right, matrix=None):
-            product = right if matrix is None else alu.matmul(matrix, right[:, :, None])[:, :, 0]
-            weighted = product * signs if matrix is None else product
-            return alu.mul(left, weighted).sum(axis=1)  # three products, two adds
+            """left' F right per contact: F = J = diag(1, -1, -1) by default."""
+            product = right * signs if matrix is None else alu.matmul(matrix, right[:, :, None])[:, :, 0]
+            return alu.mul(left, product).sum(axis=1)  # three products, two adds
 
         alu.flags.adds += 2 * 6 * v.shape[0]
         return {"k": exponent, "a0": v[:, 0], "da": dv[:, 0],
@@ -251,16 +250,16 @@ class FixedPointRecursion:
         overflows = self.alu.flags.overflows
         direction = self.direction(self.gradient(forces))
         if self.alu.flags.overflows != overflows:
-            return FixedStep(forces, 0, "overflow", carry)
+            return FixedStep(forces, "overflow", carry)
         if not np.any(direction):
-            return FixedStep(forces, 0, "converged", carry)
+            return FixedStep(forces, "converged", carry)
         scaled, exponent = self.scaled_direction(direction)
         line = self._line(forces, scaled, exponent)
         at_zero = self._derivatives(line, 0)
         if self.alu.flags.overflows != overflows:
-            return FixedStep(forces, 0, "overflow", carry)
+            return FixedStep(forces, "overflow", carry)
         if at_zero is None or at_zero[1] <= 0:
-            return FixedStep(forces, 0, "converged", carry)
+            return FixedStep(forces, "converged", carry)
         # the slope -d' M d, scaled by 2**k: -(d_s' M d_s) / 2**k in words
         norm = self.alu.wide_dot(scaled, self.alu.mul(self.metric, scaled))
         shift = self.q.fraction_bits + exponent
@@ -280,23 +279,21 @@ class FixedPointRecursion:
             if there[0] <= noise or there[1] <= 0:  # not clearly past the minimiser
                 break
             low = max(low >> 2, low - (there[0] << (self.q.fraction_bits + exponent)) // there[1])
-        moved, kept = forces, carry
+        accepted = None
         for _ in range(MAX_HALVINGS):
             if low == 0:
                 break
             whole, kept = self._advance(low, scaled, exponent, carry)
             if not np.any(whole) and np.array_equal(kept, carry):
-                low = 0
-                break
+                break  # the step vanishes even below the word
             moved = self.rebalance(self.alu.add(forces, whole))
             if self.inside(moved):
+                accepted = FixedStep(moved, "step", kept)
                 break
             low >>= 1
         if self.alu.flags.overflows != overflows:
-            return FixedStep(forces, 0, "overflow", carry)
-        if low == 0 or not self.inside(moved):
-            return FixedStep(forces, 0, "converged", carry)
-        return FixedStep(moved, low, "step", kept)
+            return FixedStep(forces, "overflow", carry)
+        return accepted or FixedStep(forces, "converged", carry)
 
     def _advance(self, alpha: int, scaled: np.ndarray, exponent: int, carry: np.ndarray):
         """``alpha d`` added to the carry at CARRY_BITS below the word: the

@@ -61,7 +61,7 @@ def modelled_optimizations(paper: dict, loops: dict, mflops: float) -> dict:
     iterations, against the paper's 5 ms."""
     n = len(paper["figures"]["2"]["normal_forces_n"][0])
     rows = {}
-    for figure, run in paper["figures"].items():
+    for run in paper["figures"].values():
         flops = iteration_flops if run["method"] == "rec17" else dikin_iteration_flops
         rows[f"{run['method']}/{run['cost']}"] = {
             "iterations": run["iterations"], "flops_per_iteration": flops(n),
