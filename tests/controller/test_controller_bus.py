@@ -118,7 +118,12 @@ def test_dropout_is_a_stale_node_and_operation_resumes():
     last = first + len(max(stale.split("."), key=len)) - 1
     stretch_s = records[last].due - records[first].due + session.config.period_s
     assert 0.14 <= stretch_s <= 0.26                     # 0.2 s of dropout, less the 3 stale ticks (12 ms)
-    assert report["faults"]["ticks_with"]["SAFE_STATE"] >= 20   # after 10 held ticks, the safe grip
+    # the first 10 stale ticks hold the last setpoint, every later one is the safe grip, and only those
+    # (counted in ticks run, so a loaded machine that skips cycles shortens the safe stretch, never the hold)
+    safe = "".join("F" if record.faults & Fault.SAFE_STATE else "." for record in records)
+    expected = "." * (first + config.hold_ticks) + "F" * (last + 1 - first - config.hold_ticks)
+    assert safe == expected.ljust(len(records), ".")
+    assert report["faults"]["ticks_with"]["SAFE_STATE"] == safe.count("F") >= 1
     assert stale.endswith("." * 20) and session.core.hold == 0  # and back to normal
 
 
