@@ -39,14 +39,14 @@ SQUEEZE_BITS = 16
 SQUEEZE_LIMIT = 1 << 36
 
 
-def smallest_passing(passes: Callable[[int], bool], limit: int = SQUEEZE_LIMIT) -> int:
+def smallest_passing(passes: Callable[[int], bool], limit: int = SQUEEZE_LIMIT) -> int | None:
     """The least integer j >= 1 with ``passes(j)`` (monotone), by doubling
-    then bisection; raises InfeasibleGraspError past ``limit``."""
+    then bisection; None when none up to ``limit`` passes."""
     high = 1
     while not passes(high):
         high *= 2
         if high > limit:
-            raise InfeasibleGraspError("the new wrench needs an unbounded squeeze")
+            return None
     low = high // 2
     while high - low > 1:
         middle = (low + high) // 2
@@ -90,6 +90,8 @@ class FloatIterate:
                 raise InfeasibleGraspError("the new wrench leaves the cones and the grasp has no internal force")
             unit = self.internal_force / (1 << SQUEEZE_BITS)
             steps = smallest_passing(lambda j: self._inside(moved + j * unit))
+            if steps is None:
+                raise InfeasibleGraspError("the new wrench needs an unbounded squeeze (over 1e6 N)")
             moved = moved + _past_margin(steps, 1 << SQUEEZE_BITS) * unit
         self.forces = moved
 
@@ -122,8 +124,10 @@ class FixedIterate:
         self.overflow_steps = 0
         self.q_format = str(q)
         if wrench_wire is not None:
+            overflows = recursion.alu.flags.overflows
             recursion.set_wrench(self.wrench_words.to_words(wrench_wire))
             self.words = recursion.rebalance(self.words)
+            self._refuse_if_saturated(overflows)
         self.carry = np.zeros_like(self.words)  # the iterate's bits below the word
 
     @property
@@ -155,20 +159,39 @@ class FixedIterate:
         if wire is None:
             raise InfeasibleGraspError("fixed-point retarget needs the wrench's wire integers")
         recursion, alu = self.recursion, self.recursion.alu
-        previous = recursion.wrench
+        previous, overflows = recursion.wrench, alu.flags.overflows
+
+        def squeeze_passes(steps: int) -> bool:
+            trial = alu.add(moved, alu.mul(steps, self.internal))
+            self._refuse_if_saturated(overflows)  # more squeeze would saturate too: none fits
+            return recursion.inside(trial, self.margin)
+
         recursion.set_wrench(self.wrench_words.to_words(wire))
         try:
             moved = recursion.rebalance(self.words)
+            self._refuse_if_saturated(overflows)
             if not recursion.inside(moved, self.margin):
                 if self.internal is None:
                     raise InfeasibleGraspError("the new wrench leaves the cones and the grasp has no internal force")
-                steps = smallest_passing(lambda j: recursion.inside(alu.add(moved, alu.mul(j, self.internal)),
-                                                                    self.margin), limit=self.q.max_raw)
+                steps = smallest_passing(squeeze_passes, limit=self.q.max_raw)
+                if steps is None:
+                    raise self._out_of_range("the squeeze the new wrench needs")
                 moved = alu.add(moved, alu.mul(_past_margin(steps, self.q.one), self.internal))
+                self._refuse_if_saturated(overflows)
         except InfeasibleGraspError:
             recursion.set_wrench(previous)  # state unchanged
             raise
         self.words, self.carry = moved, np.zeros_like(moved)
+
+    def _refuse_if_saturated(self, overflows_before: int) -> None:
+        """Raise when the ALU saturated since ``overflows_before``."""
+        if self.recursion.alu.flags.overflows != overflows_before:
+            raise self._out_of_range("the wrench (a result saturated)")
+
+    def _out_of_range(self, what: str) -> InfeasibleGraspError:
+        """The refusal of a wrench the Q format cannot hold, counted as a refused step."""
+        self.overflow_steps += 1
+        return InfeasibleGraspError(f"{what} is out of {self.q_format}'s range")
 
     def squeezed(self, normal_force: float) -> np.ndarray:
         if self.internal is None:

@@ -112,7 +112,7 @@ class HeldGrasp:
 
     @property
     def overflow_steps(self) -> int:
-        """Fixed-point steps refused because the arithmetic saturated."""
+        """Fixed-point steps and retargets refused because the arithmetic saturated."""
         return self.state.overflow_steps
 
     def current_problem(self) -> GraspProblem:

@@ -99,8 +99,8 @@ def table(report: dict) -> str:
     lines = [
         f"ticks {report['ticks']} at {report['tick_hz']:g} Hz, fingers {report['fingers']}, "
         f"K = {report['iterations_per_tick']} iterations/tick, bus load {report['bus_load']:.1%}, "
-        f"arithmetic {report['arith']}" + (f" {report['q_format']} ({report['fixed_overflow_steps']} steps refused "
-                                           "on overflow)" if report["arith"] == "fixed" else ""),
+        f"arithmetic {report['arith']}" + (f" {report['q_format']} ({report['fixed_overflow_steps']} steps or "
+                                           "retargets refused on overflow)" if report["arith"] == "fixed" else ""),
         f"overruns {report['overruns']} ({report['overrun_rate']:.2%}), missed cycles {report['missed_cycles']}",
         f"{'latency µs':<12} {'p50':>9} {'p99':>9} {'p99.9':>9} {'max':>9}",
     ]

@@ -40,3 +40,13 @@ def paper(paper_path):
     from controller.optim import load_grasp
 
     return load_grasp(paper_path)
+
+
+@pytest.fixture(scope="session")
+def paper_geometries(paper) -> dict:
+    """The paper's contacts as the CONTACT_GEOMETRY messages of nodes 1..4."""
+    from hand_protocol import ContactGeometry
+
+    return {index + 1: ContactGeometry(index + 1, 0, tuple(c.position), tuple(c.normal), tuple(c.tangent1), c.mu,
+                                       bool(c.normal @ np.cross(c.tangent1, c.tangent2) < 0))
+            for index, c in enumerate(paper.contacts)}

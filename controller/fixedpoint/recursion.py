@@ -116,8 +116,8 @@ class FixedPointRecursion:
         self.max_move = q.one << max(0, (q.integer_bits - 1) // 2 - 1)
 
     def set_wrench(self, wrench: np.ndarray) -> None:
-        """The external wrench (6,) in raw words (N, N m)."""
-        self.wrench = np.asarray(wrench, np.int64)
+        """The external wrench (6,) in raw words (N, N m), saturated to the word (counted)."""
+        self.wrench = self.alu.saturate(np.asarray(wrench, np.int64))
 
     def _coordinates(self, forces: np.ndarray) -> np.ndarray:
         """v = (a, x, y) per contact (N, 3), a = mu c1 rounded down."""

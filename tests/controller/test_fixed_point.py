@@ -265,3 +265,33 @@ def test_the_chosen_q_format_holds_the_largest_intermediates_and_no_finer_one_do
     assert q_format_for(10.0, 0.5, 0.512, 0.05).fraction_bits > chosen.fraction_bits  # a gentler hand, finer words
     with pytest.raises(ValueError):
         q_format_for(1e6, 1.0, 0.512, 0.01)
+
+
+def _wrench_wire(wrench):
+    return decode(*encode(WrenchForce(1, *wrench[:3]))).wire + decode(*encode(WrenchTorque(1, *wrench[3:]))).wire
+
+
+@pytest.mark.parametrize("force_scale,torque_scale,reason", [(30, 6, "a result saturated"),
+                                                              (20, 1, "the squeeze the new wrench needs")])
+def test_a_wrench_beyond_the_q_range_is_refused_counted_and_leaves_the_state(paper, paper_geometries, force_scale,
+                                                                             torque_scale, reason):
+    """Q6.26 holds +-32 N; these wrenches need more (float balances them with over 32 N)."""
+    from controller.grasp_model import HeldGrasp
+    from controller.optim import InfeasibleGraspError
+
+    wrench = paper.external_wrench
+    big = np.concatenate([force_scale * wrench[:3], torque_scale * wrench[3:]])
+    grasp = HeldGrasp(paper_geometries, wrench, margin=0.01, arith="fixed", q_format="Q6.26",
+                      wrench_wire=_wrench_wire(wrench))
+    words, wrench_words = grasp.state.words.copy(), grasp.state.recursion.wrench.copy()
+    with pytest.raises(InfeasibleGraspError, match=rf"{reason}.* is out of Q6.26's range"):
+        grasp.retarget(big, _wrench_wire(big))
+    assert grasp.overflow_steps == 1 and (grasp.state.flags()["overflows"] > 0) == ("saturated" in reason)
+    assert np.array_equal(grasp.state.words, words) and np.array_equal(grasp.state.recursion.wrench, wrench_words)
+    assert np.array_equal(grasp.wrench, wrench)
+    grasp.retarget(2 * wrench, _wrench_wire(2 * wrench))  # in range: taken, nothing more refused
+    assert grasp.overflow_steps == 1
+    assert np.max(np.abs(paper.grasp_matrix @ grasp.forces.ravel() + 2 * wrench)) <= 1e-4
+    floating = HeldGrasp(paper_geometries, wrench, margin=0.01)
+    floating.retarget(big)
+    assert np.max(floating.forces) > 32.0

@@ -30,6 +30,20 @@ def test_fixed_point_loop_tracks_wrench_steps_and_ramps_with_valid_setpoints():
     assert len(observed_setpoints(frames)) >= 4 * 150
 
 
+def test_a_wrench_beyond_the_q_range_is_refused_each_tick_and_the_setpoints_stay_valid():
+    """Q6.26 holds +-32 N; a wrench that needs more is refused (counted) until it passes."""
+    wrench = [{"at": 0.0, "kind": "constant", "value": [-1.0, -1.0, 1.0, 0.0, -0.5, -0.5]},
+              {"at": 0.3, "kind": "step", "value": [-30.0, -30.0, 30.0, 0.0, -3.0, -3.0]},
+              {"at": 0.7, "kind": "step", "value": [-1.0, -1.0, 1.0, 0.0, -0.5, -0.5]}]
+    config = ControllerConfig(tick_hz=100.0, arith="fixed", q_format="Q6.26", max_iterations=2)
+    report, session, summary, frames = run_hand(120, config, wrench=wrench)
+    assert_all_setpoints_valid(frames)
+    refused = report["faults"]["ticks_with"].get("INFEASIBLE_WRENCH", 0)
+    assert refused >= 10 and report["fixed_overflow_steps"] == refused
+    records = session.loop.records
+    assert not records[-1].faults and np.max(np.abs(session.core.grasp.wrench[:3])) == 1.0  # the small one again
+
+
 def test_demo_and_bench_take_the_arithmetic_options(capsys):
     from controller.cli import main
 

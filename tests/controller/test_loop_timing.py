@@ -1,5 +1,4 @@
 # Timing logic with an injected clock: absolute deadlines, overruns, missed cycles, early stop at the compute deadline.
-import numpy as np
 import pytest
 
 from controller.loop import ScheduleCounts, run_schedule
@@ -69,17 +68,14 @@ def test_restart_policy_reanchors_the_schedule():
     assert dues[5][1] - dues[4][1] == pytest.approx(0.004)
 
 
-def test_compute_deadline_stops_the_iterations_early(paper):
+def test_compute_deadline_stops_the_iterations_early(paper, paper_geometries):
     """Each iteration "takes" 100 µs on a fake clock: with 350 µs left, 4 run."""
     from controller.config import ControllerConfig
     from controller.core import ControllerCore
     from controller.grasp_model import HeldGrasp
     from controller.port import TickInputs
-    from hand_protocol import ContactGeometry
 
-    geometries = {index + 1: ContactGeometry(index + 1, 0, tuple(c.position), tuple(c.normal), tuple(c.tangent1),
-                                             c.mu, bool(c.normal @ np.cross(c.tangent1, c.tangent2) < 0))
-                  for index, c in enumerate(paper.contacts)}
+    geometries = paper_geometries
     clock = FakeClock()
     grasp = HeldGrasp(geometries, paper.external_wrench, margin=0.012, initial_forces=paper.initial_forces)
     original = grasp.iterate
