@@ -62,6 +62,14 @@ class ScriptedClient:
         self.log += got
         return got
 
+    def wait_for(self, kind: type, timeout: float) -> bool:
+        """Collect until a message of ``kind`` arrives (True) or ``timeout`` s pass."""
+        end = time.monotonic() + timeout
+        while (left := end - time.monotonic()) > 0:
+            if messages_of(self.collect(min(left, 0.01)), kind):
+                return True
+        return False
+
     def sync_and_collect(self, window: float = 0.02) -> tuple[float, list[Received]]:
         sent = self.sync()
         return sent, self.collect(window)

@@ -1,7 +1,6 @@
 # The bus timing model, the command line with python-can's bus options, and scenario validation.
 import json
 import threading
-import time
 
 import can
 import pytest
@@ -41,7 +40,7 @@ def test_default_scenario_is_the_paper(paper_data):
 def _client_thread(channel, results):
     with can.Bus(interface="virtual", channel=channel) as bus:
         client = ScriptedClient(bus)
-        time.sleep(0.1)
+        assert client.wait_for(Heartbeat, 10.0)  # the simulator is up (a loaded machine can be slow to start it)
         client.start_all()
         for _ in range(5):
             client.sync_and_collect(0.01)
