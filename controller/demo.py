@@ -35,18 +35,21 @@ VCAN_HELP = ("SocketCAN vcan0 does not exist. Create it with\n"
 
 
 class ProgressLine:
-    """A live line on stderr, at most every ``every_s`` s."""
+    """A live line on stderr, at most every ``every_s`` s, counting ticks run
+    (a skipped cycle is not a tick), and the last one always."""
 
     def __init__(self, ticks: int, every_s: float = 0.5):
         self.ticks = ticks
         self.every_s = every_s
         self.shown = 0.0
+        self.done = 0
 
     def __call__(self, record: TickRecord) -> None:
         now = time.monotonic()
-        if now - self.shown >= self.every_s or record.tick + 1 >= self.ticks:
+        self.done += 1
+        if now - self.shown >= self.every_s or self.done == self.ticks:
             self.shown = now
-            print(f"\rtick {record.tick + 1:>7}/{self.ticks}  iterations {record.iterations:>2}  "
+            print(f"\rtick {self.done:>7}/{self.ticks}  iterations {record.iterations:>2}  "
                   f"faults 0x{record.faults:02X}  cost {record.cost:10.5f}  "
                   f"tick {1e6 * (record.sent - record.started):7.0f} µs", end="", file=sys.stderr, flush=True)
 
