@@ -18,7 +18,7 @@ an integer grid of SQUEEZE_STEP N by doubling and bisection
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, NoReturn
 
 import numpy as np
 
@@ -175,7 +175,7 @@ class FixedIterate:
                     raise InfeasibleGraspError("the new wrench leaves the cones and the grasp has no internal force")
                 steps = smallest_passing(squeeze_passes, limit=self.q.max_raw)
                 if steps is None:
-                    raise self._out_of_range("the squeeze the new wrench needs")
+                    self._refuse("the squeeze the new wrench needs")
                 moved = alu.add(moved, alu.mul(_past_margin(steps, self.q.one), self.internal))
                 self._refuse_if_saturated(overflows)
         except InfeasibleGraspError:
@@ -186,12 +186,12 @@ class FixedIterate:
     def _refuse_if_saturated(self, overflows_before: int) -> None:
         """Raise when the ALU saturated since ``overflows_before``."""
         if self.recursion.alu.flags.overflows != overflows_before:
-            raise self._out_of_range("the wrench (a result saturated)")
+            self._refuse("the wrench (a result saturated)")
 
-    def _out_of_range(self, what: str) -> InfeasibleGraspError:
-        """The refusal of a wrench the Q format cannot hold, counted as a refused step."""
+    def _refuse(self, what: str) -> NoReturn:
+        """Refuse a wrench the Q format cannot hold, counted as a refused step."""
         self.overflow_steps += 1
-        return InfeasibleGraspError(f"{what} is out of {self.q_format}'s range")
+        raise InfeasibleGraspError(f"{what} is out of {self.q_format}'s range")
 
     def squeezed(self, normal_force: float) -> np.ndarray:
         if self.internal is None:
