@@ -3,10 +3,12 @@
 
 run [python-can bus options] [--tick-hz HZ] [--duration S] [--max-iter K|auto] [--report PATH]
 demo [--duration S] [--tick-hz HZ] [--report PATH] [--plots DIR]
-solve GRASP.json [--cost phi|psi] [--method flow14|flow15|flow16|rec17|dikin]
+solve GRASP.json|NAME [--cost phi|psi] [--method flow14|flow15|flow16|rec17|dikin]
       [--tol T] [--max-iter K] [--json]
 bench solver|loop|arith [--runs R] [--out PATH] [--arith float|fixed] [--q-format Q16.16]
 report [--out DIR] [--runs R] [--duration S] [--points P] [--max-fingers N] [--repeats K]
+replay LOG [--json] [--from-tick N] [--ticks N] [--cone-margin N] [--hold-ticks T] ...
+run and demo take --log FILE (repeatable): every frame through python-can's writers.
 """
 
 from __future__ import annotations
@@ -15,9 +17,14 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+
+from hand_protocol import MAX_FINGERS
+from hand_protocol.cli_types import (ArgumentParser, bus_failure, check_bus_numbers, integer, non_negative_int,
+                                     positive_float, positive_int, writable_file, writable_folder)
 
 from .fixedpoint import parse_q_format
 from .optim import METHODS, GraspError, load_grasp, solve
@@ -26,15 +33,33 @@ from .optim.solve import DEFAULT_TOLERANCE
 
 EXIT_BAD_INPUT = 2
 
+#: The grasps shipped inside the package; ``solve NAME`` reads ``NAME.json`` from here.
+SHIPPED_GRASPS = Path(__file__).resolve().parent / "grasps"
+
+
+def shipped_grasps() -> list[str]:
+    """Names of the shipped grasps (file stems in ``controller/grasps``), sorted."""
+    return sorted(path.stem for path in SHIPPED_GRASPS.glob("*.json"))
+
+
+def grasp_path(text: str) -> Path:
+    """The file of ``solve``'s grasp argument: an existing path as given, else
+    the shipped grasp of that bare name (``paper_example`` or
+    ``paper_example.json``); raises GraspError listing the shipped names."""
+    path = Path(text)
+    if path.is_file():
+        return path
+    shipped = SHIPPED_GRASPS / (text if text.endswith(".json") else f"{text}.json")
+    if path.name == text and shipped.is_file():
+        return shipped
+    raise GraspError(f"grasp {text!r}: neither a grasp file nor a shipped grasp name "
+                     f"(shipped: {', '.join(shipped_grasps())})")
+
 
 def _solve_command(arguments: argparse.Namespace) -> int:
     """Solve one grasp file and print a table or one JSON object."""
     try:
-        if not arguments.tol > 0:
-            raise GraspError(f"--tol: must be > 0, got {arguments.tol}")
-        if arguments.max_iter is not None and arguments.max_iter < 0:
-            raise GraspError(f"--max-iter: must be >= 0, got {arguments.max_iter}")
-        problem = load_grasp(arguments.grasp)
+        problem = load_grasp(grasp_path(arguments.grasp))
         start = time.perf_counter()
         result = solve(problem, arguments.cost, arguments.method, tolerance=arguments.tol,
                        max_iterations=arguments.max_iter)
@@ -74,11 +99,8 @@ def _solve_command(arguments: argparse.Namespace) -> int:
 
 
 def _bench_command(arguments: argparse.Namespace) -> int:
-    try:
-        if arguments.q_format != "auto" or arguments.suite == "arith":
-            parse_q_format(arguments.q_format)
-    except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
+    if arguments.suite == "arith" and arguments.q_format == "auto":
+        print("error: --q-format: bench arith measures one format Qm.n, got auto", file=sys.stderr)
         return EXIT_BAD_INPUT
     if arguments.suite == "loop":
         from .bench.loop import run_loop_bench
@@ -87,8 +109,13 @@ def _bench_command(arguments: argparse.Namespace) -> int:
                               arith=arguments.arith, q_format=arguments.q_format, scenario=arguments.scenario)
     if arguments.suite == "arith":
         from .bench.arith import run_arith_bench
+        from .demo import q_format_refusal
 
-        return run_arith_bench(q_format=arguments.q_format, out=arguments.out or "bench_arith.json")
+        try:
+            return run_arith_bench(q_format=arguments.q_format, out=arguments.out or "bench_arith.json")
+        except (ArithmeticError, ValueError) as error:
+            print(f"error: {q_format_refusal(arguments.q_format, error)}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     if arguments.arith == "fixed":
         print("error: bench solver compares the float methods with Clarabel; the fixed-point path is measured "
               "by bench arith (and bench loop --arith fixed)", file=sys.stderr)
@@ -108,13 +135,6 @@ def _report_command(arguments: argparse.Namespace) -> int:
     if missing:
         print(f"error: {', '.join(missing)} not installed; {REQUIREMENTS_HINT}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    for name in ("runs", "points", "max_fingers", "repeats"):
-        if getattr(arguments, name) < (2 if name in ("points", "max_fingers") else 1):
-            print(f"error: --{name.replace('_', '-')}: too small ({getattr(arguments, name)})", file=sys.stderr)
-            return EXIT_BAD_INPUT
-    if not arguments.duration > 0 or not arguments.target_mflops > 0:
-        print("error: --duration and --target-mflops must be > 0", file=sys.stderr)
-        return EXIT_BAD_INPUT
     write_report(ReportOptions(runs=arguments.runs, loop_duration_s=arguments.duration, points=arguments.points,
                                max_fingers=arguments.max_fingers, repeats=arguments.repeats,
                                target_mflops=arguments.target_mflops), arguments.out)
@@ -122,44 +142,65 @@ def _report_command(arguments: argparse.Namespace) -> int:
 
 
 def _iterations(text: str) -> int | None:
-    if text == "auto":
-        return None
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1 or auto, got {value}")
-    return value
+    """``--max-iter`` of the tick loop: K >= 1, or auto (None)."""
+    return None if text == "auto" else positive_int(text)
+
+
+def _q_format(text: str) -> str:
+    """``--q-format``: a valid Qm.n, or auto."""
+    if text != "auto":
+        try:
+            parse_q_format(text)
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+    return text
+
+
+def _cpus(text: str) -> tuple[int, ...]:
+    """``--cpus``: CPU ids separated by commas."""
+    return tuple(non_negative_int(value) for value in text.split(","))
 
 
 def _arith_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arith", choices=("float", "fixed"), default="float",
                         help="the tick recursion in float64 or in fixed-point integers (default float)")
-    parser.add_argument("--q-format", default="Q16.16", metavar="Qm.n|auto",
+    parser.add_argument("--q-format", type=_q_format, default="Q16.16", metavar="Qm.n|auto",
                         help="fixed-point format: m integer bits (sign included) + n fraction bits <= 32 "
                              "(default Q16.16); auto: the finest that holds the force limits, mu and cone margin")
 
 
-def _loop_options(parser: argparse.ArgumentParser, default_duration: float) -> None:
-    parser.add_argument("--tick-hz", type=float, default=250.0, help="tick rate, Hz (default 250)")
-    parser.add_argument("--duration", type=float, default=default_duration, help="run time, s")
-    parser.add_argument("--max-iter", type=_iterations, default=None, metavar="K|auto",
-                        help="iterations of (17) per tick; auto (default) from the MC68040 model")
-    parser.add_argument("--report", help="write the JSON report here")
-    parser.add_argument("--target-mflops", type=float, default=3.5,
-                        help="sustained MFLOPS of the modelled hand computer (default 3.5)")
-    parser.add_argument("--cone-margin", type=float, default=0.01, help="cone margin of every setpoint, N")
+def _core_options(parser: argparse.ArgumentParser) -> None:
+    """The options that shape the controller core's answers (a replay needs the run's)."""
+    parser.add_argument("--cone-margin", type=positive_float, default=0.01, help="cone margin of every setpoint, N")
     parser.add_argument("--safe-state", choices=("grip", "release"), default="grip",
                         help="after --hold-ticks of a fault: squeeze (grip) or NMT stop (release)")
-    parser.add_argument("--hold-ticks", type=int, default=50, help="ticks the last valid setpoint holds in a fault")
-    parser.add_argument("--fingers", type=int, default=None, help="wait at start-up until this many fingers answer")
-    parser.add_argument("--geometry-timeout", type=float, default=1.0, help="start-up wait for geometry, s")
-    parser.add_argument("--overrun-policy", choices=("skip", "restart"), default="skip",
-                        help="after an overrun: skip the missed cycles keeping the phase, or restart the schedule")
+    parser.add_argument("--hold-ticks", type=non_negative_int, default=50,
+                        help="ticks the last valid setpoint holds in a fault")
     parser.add_argument("--projector", choices=("reduced", "literal"), default="reduced",
                         help="Q-bar of (17): 3N x 3N (default) or the paper's n^2 x n^2")
     _arith_options(parser)
-    parser.add_argument("--sched-fifo", type=int, metavar="PRIO", help="run the loop SCHED_FIFO at PRIO")
-    parser.add_argument("--cpus", type=lambda text: tuple(int(v) for v in text.split(",")),
-                        help="pin the loop to these CPUs, e.g. 1 or 0,1")
+
+
+def _loop_options(parser: argparse.ArgumentParser, default_duration: float) -> None:
+    parser.add_argument("--tick-hz", type=positive_float, default=250.0, help="tick rate, Hz (default 250)")
+    parser.add_argument("--duration", type=positive_float, default=default_duration, help="run time, s")
+    parser.add_argument("--max-iter", type=_iterations, default=None, metavar="K|auto",
+                        help="iterations of (17) per tick; auto (default) from the MC68040 model")
+    parser.add_argument("--report", type=writable_file, help="write the JSON report here")
+    parser.add_argument("--log", type=writable_file, action="append", metavar="FILE",
+                        help="record every frame, both directions, through python-can's writers (format from "
+                             "the extension: .log candump, .asc, .blf, .csv, .trc); repeat for several formats")
+    parser.add_argument("--target-mflops", type=positive_float, default=3.5,
+                        help="sustained MFLOPS of the modelled hand computer (default 3.5)")
+    _core_options(parser)
+    parser.add_argument("--fingers", type=integer(1, MAX_FINGERS), default=None,
+                        help=f"wait at start-up until this many fingers (1..{MAX_FINGERS}) answer")
+    parser.add_argument("--geometry-timeout", type=positive_float, default=1.0, help="start-up wait for geometry, s")
+    parser.add_argument("--overrun-policy", choices=("skip", "restart"), default="skip",
+                        help="after an overrun: skip the missed cycles keeping the phase, or restart the schedule")
+    parser.add_argument("--sched-fifo", type=integer(1, 99), metavar="PRIO",
+                        help="run the loop SCHED_FIFO at PRIO 1..99")
+    parser.add_argument("--cpus", type=_cpus, help="pin the loop to these CPUs, e.g. 1 or 0,1")
     parser.add_argument("--mlock", action="store_true", help="lock the process memory")
     parser.add_argument("--gc-freeze", action="store_true", help="freeze the garbage collector during the loop")
 
@@ -186,7 +227,8 @@ def _demo_command(arguments: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    return demo(config, arguments.duration, arguments.report, arguments.plots, arguments.scenario, realtime)
+    return demo(config, arguments.duration, arguments.report, arguments.plots, arguments.scenario, realtime,
+                arguments.log or [])
 
 
 def _run_command(arguments: argparse.Namespace) -> int:
@@ -198,20 +240,42 @@ def _run_command(arguments: argparse.Namespace) -> int:
     if vcan_missing(defaults):
         print(VCAN_HELP, file=sys.stderr)
         return EXIT_BAD_INPUT
+    vars(arguments).update(defaults)  # where python-can takes them from, and the failure line finds them
     try:
+        check_bus_numbers(arguments)
         config, realtime = _config_and_realtime(arguments, getattr(arguments, "bitrate", None))
-        bus = can.cli.create_bus_from_namespace(arguments, **defaults)
-    except (ValueError, argparse.ArgumentError) as error:
-        print(f"error: {error} {error.__cause__ or ''}", file=sys.stderr)
+        bus = can.cli.create_bus_from_namespace(arguments)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except argparse.ArgumentError as error:
+        print(f"error: {bus_failure(arguments, error)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     with bus:
-        return execute(bus, config, arguments.duration, arguments.report, None, realtime)
+        return execute(bus, config, arguments.duration, arguments.report, None, realtime,
+                       log_paths=arguments.log or [], log_channel=arguments.channel)
+
+
+def _replay_command(arguments: argparse.Namespace) -> int:
+    from .config import ControllerConfig
+    from .replay import ReplayError, read_log, replay, replay_table, split_ticks
+
+    try:
+        config = ControllerConfig(cone_margin_n=arguments.cone_margin, safe_state=arguments.safe_state,
+                                  hold_ticks=arguments.hold_ticks, projector=arguments.projector,
+                                  arith=arguments.arith, q_format=arguments.q_format)
+        result = replay(split_ticks(read_log(arguments.log)), config, from_tick=arguments.from_tick,
+                        ticks=arguments.ticks, keep_rows=arguments.ticks is not None and not arguments.json)
+    except (ReplayError, GraspError, ValueError, ArithmeticError) as error:
+        print(f"error: {arguments.log}: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(json.dumps(result.as_dict()) if arguments.json else replay_table(result))
+    return 0 if result.mismatches == 0 and result.fault_flag_mismatches == 0 else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m controller``."""
-    parser = argparse.ArgumentParser(prog="python -m controller",
-                                     description="Grasp-force optimization for a dexterous hand.")
+    parser = ArgumentParser(prog="python -m controller", description="Grasp-force optimization for a dexterous hand.")
     commands = parser.add_subparsers(dest="command", required=True)
     run_parser = commands.add_parser("run", help="the tick loop on a CAN bus (default SocketCAN vcan0)")
     import can.cli
@@ -221,46 +285,66 @@ def build_parser() -> argparse.ArgumentParser:
     run_parser.set_defaults(handler=_run_command)
     demo_parser = commands.add_parser("demo", help="the finger bus in-process and the controller on a virtual bus")
     _loop_options(demo_parser, default_duration=5.0)
-    demo_parser.add_argument("--plots", help="write PNG plots into this folder")
+    demo_parser.add_argument("--plots", type=writable_folder, help="write PNG plots into this folder")
     demo_parser.add_argument("--scenario", help="finger bus scenario (default: the paper's)")
     demo_parser.set_defaults(handler=_demo_command)
     solve_parser = commands.add_parser("solve", help="optimise the contact forces of one grasp")
-    solve_parser.add_argument("grasp", help="grasp JSON file (format of paper_example.json)")
+    solve_parser.add_argument("grasp", metavar="GRASP",
+                              help="grasp JSON file (format of paper_example.json), or the name of a grasp "
+                                   f"shipped with the package, from any folder: {', '.join(shipped_grasps())}; "
+                                   "an existing file wins over a name")
     solve_parser.add_argument("--cost", choices=("phi", "psi"), default="phi",
                               help="Phi (6) or Psi (7); default phi")
     solve_parser.add_argument("--method", choices=METHODS, default="dikin",
                               help="algorithm; default dikin ((25) for phi, (26) for psi)")
-    solve_parser.add_argument("--tol", type=float, default=DEFAULT_TOLERANCE,
+    solve_parser.add_argument("--tol", type=positive_float, default=DEFAULT_TOLERANCE,
                               help=f"stop when the projected gradient norm is below T "
                                    f"(default {DEFAULT_TOLERANCE:g})")
-    solve_parser.add_argument("--max-iter", type=int, default=None,
+    solve_parser.add_argument("--max-iter", type=non_negative_int, default=None,
                               help="most iterations (integration steps for flows)")
     solve_parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     solve_parser.set_defaults(handler=_solve_command)
     bench_parser = commands.add_parser("bench", help="benchmarks that print figures")
     bench_parser.add_argument("suite", choices=("solver", "loop", "arith"),
                               help="which benchmark (arith: float64 against fixed point)")
-    bench_parser.add_argument("--runs", type=int, default=100, help="solver: solves per case (default 100)")
-    bench_parser.add_argument("--duration", type=float, default=10.0, help="loop: seconds per rate (default 10)")
-    bench_parser.add_argument("--out", help="JSON report path (default bench_<suite>.json)")
+    bench_parser.add_argument("--runs", type=positive_int, default=100, help="solver: solves per case (default 100)")
+    bench_parser.add_argument("--duration", type=positive_float, default=10.0,
+                              help="loop: seconds per rate (default 10)")
+    bench_parser.add_argument("--out", type=writable_file, help="JSON report path (default bench_<suite>.json)")
     bench_parser.add_argument("--scenario", help="loop: finger bus scenario (default: the paper's)")
     _arith_options(bench_parser)
     bench_parser.set_defaults(handler=_bench_command)
     report_parser = commands.add_parser("report", help="the paper's figures, LP comparison, scaling, bus load: "
                                                        "PNGs and a Markdown summary")
-    report_parser.add_argument("--out", default="report", help="output folder (default ./report)")
-    report_parser.add_argument("--runs", type=int, default=20, help="solves per method for the timing table")
-    report_parser.add_argument("--duration", type=float, default=5.0, help="tick loop seconds per rate (default 5)")
-    report_parser.add_argument("--points", type=int, default=241, help="points of the rotating-wrench trajectory")
-    report_parser.add_argument("--max-fingers", type=int, default=16, help="largest N of the scaling runs")
-    report_parser.add_argument("--repeats", type=int, default=200, help="timed iterations per scaling point")
-    report_parser.add_argument("--target-mflops", type=float, default=3.5,
+    report_parser.add_argument("--out", type=writable_folder, default="report", help="output folder (default ./report)")
+    report_parser.add_argument("--runs", type=positive_int, default=20, help="solves per method for the timing table")
+    report_parser.add_argument("--duration", type=positive_float, default=5.0,
+                               help="tick loop seconds per rate (default 5)")
+    report_parser.add_argument("--points", type=integer(2), default=241,
+                               help="points of the rotating-wrench trajectory")
+    report_parser.add_argument("--max-fingers", type=integer(2), default=16, help="largest N of the scaling runs")
+    report_parser.add_argument("--repeats", type=positive_int, default=200, help="timed iterations per scaling point")
+    report_parser.add_argument("--target-mflops", type=positive_float, default=3.5,
                                help="sustained MFLOPS of the modelled hand computer (default 3.5)")
     report_parser.set_defaults(handler=_report_command)
+    replay_parser = commands.add_parser("replay", help="a logged run's ticks again, no bus, no clock: are the "
+                                                       "logged setpoints reproduced?")
+    replay_parser.add_argument("log", metavar="LOG", help="a controller's --log file (any can.LogReader format)")
+    replay_parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    replay_parser.add_argument("--from-tick", type=non_negative_int, default=0,
+                               help="compare from this tick on (counted from 0; earlier ones are replayed too)")
+    replay_parser.add_argument("--ticks", type=positive_int, default=None,
+                               help="compare this many ticks, and list their setpoints (default: all, summary only)")
+    _core_options(replay_parser)
+    replay_parser.set_defaults(handler=_replay_command)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code."""
+    """Run the command line; returns the exit code (130 after Ctrl-C)."""
     arguments = build_parser().parse_args(argv)
-    return arguments.handler(arguments)
+    try:
+        return arguments.handler(arguments)
+    except KeyboardInterrupt:
+        print("\ninterrupted", file=sys.stderr)
+        return 130

@@ -54,11 +54,14 @@ class ControllerCore:
     """The controller's state between ticks.
 
     grasp: the held grasp at start-up; geometries: node -> geometry it was
-    built from; max_iterations: K; clock: s, for the compute deadline.
+    built from; max_iterations: K; clock: s, for the compute deadline;
+    executor: where a regrasp is prepared (default: one worker thread; a
+    replay hands in one that finishes it when the log says it finished).
     """
 
     def __init__(self, config: ControllerConfig, grasp: HeldGrasp, geometries: dict[int, ContactGeometry],
-                 max_iterations: int, clock: Callable[[], float]):
+                 max_iterations: int, clock: Callable[[], float],
+                 executor: concurrent.futures.Executor | None = None):
         self.config = config
         self.grasp = grasp
         self.geometries = dict(geometries)
@@ -76,7 +79,8 @@ class ControllerCore:
         self.last_valid = self._checked(grasp.setpoints())
         if self.last_valid is None:
             raise GraspError("start-up setpoints fail their check (force limits too low?)")
-        self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="regrasp")
+        self._executor = executor or concurrent.futures.ThreadPoolExecutor(max_workers=1,
+                                                                            thread_name_prefix="regrasp")
         self._regrasp: concurrent.futures.Future | None = None
         self.regrasp_started = 0
         self.regrasp_ticks: list[int] = []

@@ -16,13 +16,17 @@ import sys
 import time
 from importlib.metadata import entry_points
 from pathlib import Path
+from typing import Callable, Sequence, TextIO
 
 import can
 
 from hand_protocol import BusLoadError
+from hand_protocol.progress import LOG_EVERY_S, Progress
 
+from .buslog import BusLog, BusLogError
 from .config import ControllerConfig
 from .loop import TickRecord
+from .optim import GraspError
 from .realtime import RealtimeOptions
 from .report import plots, table
 from .session import StartupError, run, start
@@ -34,24 +38,24 @@ VCAN_HELP = ("SocketCAN vcan0 does not exist. Create it with\n"
              "`python -m controller demo` needs no CAN at all.")
 
 
-class ProgressLine:
-    """A live line on stderr, at most every ``every_s`` s, counting ticks run
-    (a skipped cycle is not a tick), and the last one always."""
+class ProgressLine(Progress):
+    """The tick loop's progress on ``stream`` (default stderr), counting ticks
+    run (a skipped cycle is not a tick), the last one always: a live line at
+    most every ``every_s`` s on a terminal, else a line every
+    ``log_every_s`` s (:class:`hand_protocol.progress.Progress`)."""
 
-    def __init__(self, ticks: int, every_s: float = 0.5):
+    def __init__(self, ticks: int, every_s: float = 0.5, log_every_s: float = LOG_EVERY_S,
+                 stream: TextIO | None = None, clock: Callable[[], float] = time.monotonic):
+        super().__init__(every_s, log_every_s, stream, clock)
         self.ticks = ticks
-        self.every_s = every_s
-        self.shown = 0.0
         self.done = 0
 
     def __call__(self, record: TickRecord) -> None:
-        now = time.monotonic()
         self.done += 1
-        if now - self.shown >= self.every_s or self.done == self.ticks:
-            self.shown = now
-            print(f"\rtick {self.done:>7}/{self.ticks}  iterations {record.iterations:>2}  "
-                  f"faults 0x{record.faults:02X}  cost {record.cost:10.5f}  "
-                  f"tick {1e6 * (record.sent - record.started):7.0f} µs", end="", file=sys.stderr, flush=True)
+        if self.due() or self.done == self.ticks:
+            self.show(f"tick {self.done:>7}/{self.ticks}  iterations {record.iterations:>2}  "
+                      f"faults 0x{record.faults:02X}  cost {record.cost:10.5f}  "
+                      f"tick {1e6 * (record.sent - record.started):7.0f} µs")
 
 
 def load_peer(name: str = "firmware_sim"):
@@ -62,11 +66,24 @@ def load_peer(name: str = "firmware_sim"):
     raise StartupError(f"no bus peer {name!r} installed (entry points {PEER_GROUP!r})")
 
 
+def _configured_interface() -> bool:
+    """True when python-can's configuration (``can.rc``, ``CAN_INTERFACE``,
+    config files) names an interface, even one python-can does not know
+    (opening the bus then says so)."""
+    try:
+        return bool(can.util.load_config().get("interface"))
+    except can.CanInterfaceNotImplementedError as error:
+        return '"None"' not in str(error)  # python-can raises when no source names one, too
+
+
 def default_bus_config(namespace) -> dict:
-    """Bus options for ``run``: the command line's, else python-can's
-    configuration, else SocketCAN vcan0."""
-    if "interface" in namespace or "channel" in namespace or can.util.load_config().get("interface"):
+    """What ``run`` adds to the command line's bus options: nothing when they
+    or python-can's configuration name an interface, else SocketCAN on the
+    channel given, or vcan0."""
+    if getattr(namespace, "interface", None) is not None or _configured_interface():
         return {}
+    if getattr(namespace, "channel", None) is not None:
+        return {"interface": "socketcan"}
     return {"interface": "socketcan", "channel": "vcan0"}
 
 
@@ -75,20 +92,50 @@ def vcan_missing(config: dict) -> bool:
     return config.get("channel") == "vcan0" and not os.path.exists("/sys/class/net/vcan0")
 
 
+def q_format_refusal(q_format: str, error: Exception) -> str:
+    """The line for a Q format the fixed-point set-up cannot run in: a value
+    it cannot hold, or too few fraction bits for the line search's shifts."""
+    return f"--q-format {q_format}: the fixed-point tick cannot run in this format ({error})"
+
+
 def execute(bus: can.BusABC, config: ControllerConfig, duration_s: float, report_path: str | None,
-            plots_dir: str | None, realtime: RealtimeOptions, peer=None) -> int:
-    """Start-up, tick, report; returns the exit code."""
+            plots_dir: str | None, realtime: RealtimeOptions, peer=None, *, log_paths: Sequence[str] = (),
+            log_channel: str | None = None) -> int:
+    """Start-up, tick, report, with every frame logged to ``log_paths``
+    (named ``log_channel`` in the log); returns the exit code."""
     try:
-        session = start(bus, config)
-    except (StartupError, BusLoadError) as error:
+        log = BusLog(log_paths, log_channel) if log_paths else None
+    except BusLogError as error:
         print(f"error: {error}", file=sys.stderr)
+        return 2
+    try:
+        return _start_and_tick(bus, config, duration_s, report_path, plots_dir, realtime, peer, log)
+    finally:
+        if log is not None:
+            log.close()
+            for path in log.paths:
+                print(f"log: {path} ({log.frames} frames)")
+
+
+def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float, report_path: str | None,
+                    plots_dir: str | None, realtime: RealtimeOptions, peer, log: BusLog | None) -> int:
+    try:
+        session = start(bus, config, log=log)
+    except (GraspError, BusLoadError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except (ArithmeticError, ValueError) as error:
+        if config.arith != "fixed":
+            raise
+        print(f"error: {q_format_refusal(config.q_format, error)}", file=sys.stderr)
         return 2
     ticks = max(1, round(duration_s * config.tick_hz))
     print(f"controller: fingers {session.core.grasp.nodes}, {config.tick_hz:g} Hz, "
           f"K = {session.core.max_iterations}, bus load {session.bus_load:.1%} at {config.bitrate} bit/s"
           + (f" (warning: {session.load_warning})" if session.load_warning else ""), file=sys.stderr)
-    report = run(session, ticks, realtime=realtime, progress=ProgressLine(ticks))
-    print(file=sys.stderr)
+    progress = ProgressLine(ticks)
+    report = run(session, ticks, realtime=realtime, progress=progress)
+    progress.end()
     if peer is not None:
         peer.shutdown()
         report["peer"] = peer.summary()
@@ -108,13 +155,20 @@ def execute(bus: can.BusABC, config: ControllerConfig, duration_s: float, report
 
 
 def demo(config: ControllerConfig, duration_s: float, report_path: str | None, plots_dir: str | None,
-         scenario: str | None, realtime: RealtimeOptions) -> int:
+         scenario: str | None, realtime: RealtimeOptions, log_paths: Sequence[str] = ()) -> int:
     """The finger bus in-process and the controller on a virtual bus."""
     channel = f"grasp-demo-{os.getpid()}"
     with can.Bus(interface="virtual", channel=channel) as peer_bus, \
             can.Bus(interface="virtual", channel=channel) as bus:
-        peer = load_peer()(peer_bus, scenario)
         try:
-            return execute(bus, config, duration_s, report_path, plots_dir, realtime, peer)
+            peer = load_peer()(peer_bus, scenario)
+        except StartupError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        except ValueError as error:  # the peer's bad scenario (firmware_sim's ScenarioError is one)
+            print(f"error: --scenario: {error}", file=sys.stderr)
+            return 2
+        try:
+            return execute(bus, config, duration_s, report_path, plots_dir, realtime, peer, log_paths=log_paths)
         finally:
             peer.shutdown()

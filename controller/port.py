@@ -6,7 +6,9 @@ frames arriving then are *late* and dropped), then gathers the tick's
 contact states and wrench until all expected have arrived or the window
 closes. Every decode failure is counted by kind and never raised; a frame
 with a good CRC but a skipped counter is still used, a repeated one is a
-duplicate and dropped.
+duplicate and dropped. With a :class:`~controller.buslog.BusLog`, every frame
+sent or received is recorded in the order the controller handled it, which
+is what :mod:`controller.replay` needs.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Iterable, Iterator
 
 import can
 import numpy as np
@@ -22,6 +24,8 @@ import numpy as np
 from hand_protocol import (ContactGeometry, ContactState, CounterError, DecodeError, Decoder, Emergency,
                            GeometryAssembler, GeometryPage, Heartbeat, NodeState, WrenchForce, WrenchTorque,
                            encode)
+
+from .buslog import BusLog
 
 #: Decode error class -> report counter name.
 ERROR_NAMES = {"CrcError": "bad_crc", "CounterError": "bad_counter", "LengthError": "bad_dlc",
@@ -58,8 +62,10 @@ class BusPort:
     """bus: any can.BusABC; clock: s. ``frames`` counts sent, received,
     late, missing, duplicates and each decode error kind."""
 
-    def __init__(self, bus: can.BusABC, clock: Callable[[], float] = time.perf_counter):
+    def __init__(self, bus: can.BusABC, clock: Callable[[], float] = time.perf_counter,
+                 log: BusLog | None = None):
         self.bus = bus
+        self.log = log
         self.clock = clock
         self.decoder = Decoder()
         self.assembler = GeometryAssembler()
@@ -72,18 +78,26 @@ class BusPort:
         """Encode and send; False (counted) when the bus refuses it."""
         frame_id, data = encode(message)
         try:
-            self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+            frame = can.Message(timestamp=time.time(), arbitration_id=frame_id, data=data, is_extended_id=False,
+                                is_rx=False)
+            self.bus.send(frame)
         except can.CanError:
             self.bus_errors += 1
             return False
         self.frames["sent"] += 1
+        if self.log is not None:
+            self.log.record(frame)
         return True
 
     def drain(self) -> TickInputs:
         """Frames that arrived between windows: asynchronous ones (heartbeats,
         geometry, emergencies) are taken; states and wrench are late."""
+        return self.drained(iter(lambda: self._recv(0.0), None))
+
+    def drained(self, frames: Iterable[can.Message]) -> TickInputs:
+        """:meth:`drain` over given frames (a replayed log's, say)."""
         inputs = TickInputs()
-        while (frame := self._recv(0.0)) is not None:
+        for frame in frames:
             message = self._decode(frame, inputs)
             if isinstance(message, (ContactState, WrenchForce, WrenchTorque)):
                 self.frames["late"] += 1
@@ -97,23 +111,35 @@ class BusPort:
 
     def gather(self, deadline: float, nodes: list[int], inputs: TickInputs) -> TickInputs:
         """Collect until every node's state and the wrench are in, or ``deadline`` (clock s)."""
+        def arriving() -> Iterator[can.Message]:
+            while (remaining := deadline - self.clock()) > 0:
+                frame = self._recv(remaining)
+                if frame is not None:
+                    yield frame
+
+        return self.gathered(arriving(), nodes, inputs)
+
+    def gathered(self, frames: Iterator[can.Message], nodes: list[int], inputs: TickInputs) -> TickInputs:
+        """:meth:`gather` over given frames: takes them until the tick is
+        complete or they run out, and leaves the rest in the iterator."""
         while not (inputs.wrench is not None and all(node in inputs.states for node in nodes)):
-            remaining = deadline - self.clock()
-            if remaining <= 0:
+            frame = next(frames, None)
+            if frame is None:
                 break
-            frame = self._recv(remaining)
-            if frame is not None:
-                self._take(self._decode(frame, inputs), inputs)
+            self._take(self._decode(frame, inputs), inputs)
         missing = sum(1 for node in nodes if node not in inputs.states) + (inputs.wrench is None)
         self.frames["missing"] += missing
         return inputs
 
     def _recv(self, timeout: float) -> can.Message | None:
         try:
-            return self.bus.recv(timeout=timeout)
+            frame = self.bus.recv(timeout=timeout)
         except can.CanError:
             self.bus_errors += 1
             return None
+        if frame is not None and self.log is not None:
+            self.log.record(frame)
+        return frame
 
     def _decode(self, frame: can.Message, inputs: TickInputs):
         self.frames["received"] += 1

@@ -10,6 +10,7 @@ cannot carry is refused.
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
 import time
 from dataclasses import dataclass, field
@@ -17,9 +18,10 @@ from typing import Callable
 
 import can
 
-from hand_protocol import BusLoadConfig, GeometryRequest, Nmt, NmtCommand, Sync, bus_load, check_bus_load
+from hand_protocol import BusLoadConfig, ContactGeometry, GeometryRequest, Nmt, NmtCommand, Sync, bus_load, check_bus_load
 
 from .budget import auto_iterations
+from .buslog import BusLog
 from .config import ControllerConfig
 from .core import ControllerCore
 from .fixedpoint.targets import MC68040
@@ -57,9 +59,10 @@ class Session:
 
 
 def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], float] = time.perf_counter,
-          sleep: Callable[[float], None] = time.sleep) -> Session:
-    """Discover the fingers and prepare the loop; raises StartupError or BusLoadError."""
-    port = BusPort(bus, clock)
+          sleep: Callable[[float], None] = time.sleep, log: BusLog | None = None) -> Session:
+    """Discover the fingers and prepare the loop; raises StartupError or BusLoadError.
+    ``log``: record every frame of the session (start-up included)."""
+    port = BusPort(bus, clock, log)
     port.send(Nmt(NmtCommand.START, 0))
     geometries = {}
     deadline = clock() + config.geometry_timeout_s
@@ -85,6 +88,15 @@ def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], floa
     inputs = port.gather(clock() + 0.1, sorted(geometries), TickInputs())
     if inputs.wrench is None:
         raise StartupError("no wrench from the wrench source within 0.1 s of SYNC")
+    core = prepare_core(config, geometries, inputs, clock)
+    loop = TickLoop(port, core, config, clock=clock, sleep=sleep)
+    return Session(loop, port, core, config, load.load, warning)
+
+
+def prepare_core(config: ControllerConfig, geometries: dict[int, ContactGeometry], inputs: TickInputs,
+                 clock: Callable[[], float], executor: concurrent.futures.Executor | None = None) -> ControllerCore:
+    """The held grasp from the fingers' geometry and the first wrench, and
+    the iteration cap K (the configured one, or the target model's)."""
     margin = config.cone_margin_n + 2 * wire_resolution_n()  # rounding to the wire keeps the margin
     grasp = HeldGrasp(geometries, inputs.wrench, margin=margin, wp=config.wp, wi=config.wi,
                       initial_forces=config.initial_forces, projector=config.projector, arith=config.arith,
@@ -98,9 +110,7 @@ def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], floa
         iterations = max(1, math.floor(share * config.period_s / per_iteration))
     else:
         iterations = auto_iterations(len(geometries), config.period_s, share, config.target_mflops)
-    core = ControllerCore(config, grasp, geometries, iterations, clock)
-    loop = TickLoop(port, core, config, clock=clock, sleep=sleep)
-    return Session(loop, port, core, config, load.load, warning)
+    return ControllerCore(config, grasp, geometries, iterations, clock, executor)
 
 
 def run(session: Session, ticks: int, *, realtime: RealtimeOptions = RealtimeOptions(),

@@ -2,7 +2,7 @@
 """Command line of the simulator.
 
     python -m firmware_sim run [-i INTERFACE -c CHANNEL -b BITRATE ...] [--scenario FILE]
-                               [--duration S] [--summary PATH]
+                               [--duration S] [--summary PATH] [--log FILE ...]
     python -m firmware_sim slcan [--scenario FILE] [--duration S] [--summary PATH]
 
 Bus options are python-can's own (``can.cli.add_bus_arguments``), so
@@ -15,6 +15,7 @@ interface (see :mod:`firmware_sim.slcan`).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -25,6 +26,9 @@ from typing import Sequence
 import can
 import can.cli
 
+from hand_protocol.cli_types import ArgumentParser, bus_failure, check_bus_numbers, positive_float, writable_file
+from hand_protocol.progress import Progress
+
 from .errors import ScenarioError
 from .scenario import DEFAULT_SCENARIO, load_scenario
 from .simulator import FingerBusSimulator
@@ -34,18 +38,20 @@ PROGRESS_PERIOD_S = 1.0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m firmware_sim",
-                                     description="Simulated finger bus of a multi-fingered hand.")
+    parser = ArgumentParser(prog="python -m firmware_sim", description="Simulated finger bus of a multi-fingered hand.")
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("run", help="answer a controller on a CAN bus")
     can.cli.add_bus_arguments(run)
     run.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario JSON (default: the paper's)")
-    run.add_argument("--duration", type=float, default=None, help="stop after S seconds (default: Ctrl-C)")
-    run.add_argument("--summary", default=None, help="write the JSON summary here at the end")
+    run.add_argument("--duration", type=positive_float, default=None, help="stop after S seconds (default: Ctrl-C)")
+    run.add_argument("--summary", type=writable_file, default=None, help="write the JSON summary here at the end")
+    run.add_argument("--log", type=writable_file, action="append", metavar="FILE",
+                     help="record every frame on the bus, as an observer on a second handle of the channel, through "
+                          "python-can's writers (.log candump, .asc, .blf, .csv, .trc); repeat for several formats")
     slcan = commands.add_parser("slcan", help="serve the finger bus as an slcan (Lawicel) adapter on a pty")
     slcan.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario JSON (default: the paper's)")
-    slcan.add_argument("--duration", type=float, default=None, help="stop after S seconds (default: Ctrl-C)")
-    slcan.add_argument("--summary", default=None, help="write the JSON summary here at the end")
+    slcan.add_argument("--duration", type=positive_float, default=None, help="stop after S seconds (default: Ctrl-C)")
+    slcan.add_argument("--summary", type=writable_file, default=None, help="write the JSON summary here at the end")
     return parser
 
 
@@ -61,17 +67,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         scenario = load_scenario(arguments.scenario)
     except ScenarioError as error:
-        print(f"error: {error}", file=sys.stderr)
+        print(f"error: --scenario: {error}", file=sys.stderr)
         return 2
     if arguments.command == "slcan":
         return _serve_slcan(scenario, arguments)
     try:
+        check_bus_numbers(arguments)
         bus = can.cli.create_bus_from_namespace(arguments)
-    except argparse.ArgumentError as error:
-        print(f"error: {error} ({error.__cause__})", file=sys.stderr)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
         return 2
-    with bus:
+    except argparse.ArgumentError as error:
+        print(f"error: {bus_failure(arguments, error)}", file=sys.stderr)
+        return 2
+    with bus, contextlib.ExitStack() as cleanup:
+        try:
+            for path in arguments.log or []:
+                _observe(arguments, path, cleanup)
+        except (ValueError, OSError, can.CanError, argparse.ArgumentError) as error:
+            print(f"error: --log: {error}", file=sys.stderr)
+            return 2
         return _run(FingerBusSimulator(bus, scenario, summary_path=arguments.summary), arguments.duration)
+
+
+def _observe(arguments: argparse.Namespace, path: str, cleanup: contextlib.ExitStack) -> None:
+    """Write every frame on the bus to ``path``, from a second handle of the
+    channel: both sides' frames in bus order, as candump sees them."""
+    observer = cleanup.enter_context(can.cli.create_bus_from_namespace(arguments))
+    cleanup.callback(can.Notifier(observer, [can.Logger(path)]).stop)  # stopping it closes the file
 
 
 def _serve_slcan(scenario, arguments) -> int:
@@ -93,15 +116,18 @@ def _serve_slcan(scenario, arguments) -> int:
 
 def _run(simulator: FingerBusSimulator, duration: float | None) -> int:
     """Answer until ``duration`` s (or Ctrl-C) with a progress line; print the summary."""
+    progress = Progress(PROGRESS_PERIOD_S)
     deadline = None if duration is None else time.monotonic() + duration
     try:
         with simulator:
             while deadline is None or time.monotonic() < deadline:
                 time.sleep(PROGRESS_PERIOD_S if deadline is None else
                            max(0.0, min(PROGRESS_PERIOD_S, deadline - time.monotonic())))
-                print("\r" + _progress(simulator.summary()), end="", file=sys.stderr, flush=True)
+                if progress.due():
+                    progress.show(_progress(simulator.summary()))
     except KeyboardInterrupt:
         pass
-    print(file=sys.stderr)
+    progress.show(_progress(simulator.summary()))
+    progress.end()
     print(json.dumps(simulator.summary(), indent=2))
     return 0

@@ -14,6 +14,7 @@ from .simulator import FingerBusSimulator
 
 
 def start_peer(bus: can.BusABC, scenario: str | None = None) -> FingerBusSimulator:
-    """Start the finger bus on ``bus`` (scenario file, default the paper's);
-    the caller calls ``shutdown()`` and may read ``summary()``."""
+    """Start the finger bus on ``bus`` (scenario file or bundled name, default
+    the paper's); the caller calls ``shutdown()`` and may read ``summary()``.
+    A bad scenario raises ScenarioError, a ValueError, before anything starts."""
     return FingerBusSimulator(bus, load_scenario(scenario or DEFAULT_SCENARIO)).start()

@@ -117,7 +117,7 @@ def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         data = json.loads(path.read_text())
     except OSError as error:
         raise ScenarioError(f"{path}: cannot read: {error.strerror}") from None
-    except json.JSONDecodeError as error:
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise ScenarioError(f"{path}: not valid JSON: {error}") from None
     return scenario_from_dict(data, base=path.parent, name=path.stem)
 
@@ -130,8 +130,10 @@ def scenario_from_dict(data: Any, base: Path = Path("."), name: str = "scenario"
     if isinstance(grasp, str):
         try:
             grasp = json.loads((base / grasp).read_text())
-        except (OSError, json.JSONDecodeError) as error:
-            raise ScenarioError(f"grasp: cannot load {grasp!r}: {error}") from None
+        except OSError as error:
+            raise ScenarioError(f"grasp: cannot read {grasp!r}: {error.strerror}") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as error:
+            raise ScenarioError(f"grasp: {grasp!r} is not valid JSON: {error}") from None
     if not isinstance(grasp, dict) or "contacts" not in grasp:
         raise ScenarioError("grasp: must be a grasp file name or an object with 'contacts'")
     contacts = tuple(parse_contact(item, f"grasp.contacts[{index}]")
@@ -205,7 +207,7 @@ def _faults(raw: Any) -> Faults:
     burst = item.pop("burst_length", 5)
     if not isinstance(burst, int) or burst < 1:
         raise ScenarioError(f"faults.burst_length: must be a positive integer, got {burst!r}")
-    frames = tuple(item.pop("frames", ("state", "wrench")))
+    frames = tuple(_list(item.pop("frames", ["state", "wrench"]), "faults.frames"))
     for kind in frames:
         if kind not in FRAME_KINDS:
             raise ScenarioError(f"faults.frames: unknown frame kind {kind!r}, expected {FRAME_KINDS}")

@@ -16,5 +16,7 @@ jobs:
           sudo modprobe vcan
           sudo ip link add dev vcan0 type vcan
           sudo ip link set up vcan0
+      - name: the wheel, installed outside the repo
+        run: bash .ci/wheel-check
       - name: tests (the README's test command; the vcan system tests run natively)
         run: python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]' && .venv/bin/python -m pytest -q

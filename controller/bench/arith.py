@@ -113,10 +113,12 @@ def run_arith_bench(q_format: str = "Q16.16", out: str = "bench_arith.json",
     cases = [("paper", load_grasp(PAPER_GRASP))] + [
         (f"random-N{n}", random_grasp(np.random.default_rng(3000 + n), n)) for n in CONTACT_COUNTS]
     report = {"q_format": str(q), "quality_n": QUALITY_N, "max_fixed_iterations": max_iterations, "targets": [vars(cpu) for cpu in TARGETS], "cases": {}}
-    for label, problem in cases:
-        print(f"\rbench arith: {label:<16}", end="", file=sys.stderr, flush=True)
-        report["cases"][label] = _case(label, problem, q, max_iterations)
-    print(file=sys.stderr)
+    try:
+        for label, problem in cases:
+            print(f"\rbench arith: {label:<16}", end="", file=sys.stderr, flush=True)
+            report["cases"][label] = _case(label, problem, q, max_iterations)
+    finally:  # end the line, also before the caller's error line
+        print(file=sys.stderr)
     Path(out).write_text(json.dumps(report, indent=2))
     _print_table(report)
     print(f"\nJSON report: {out}")

@@ -20,7 +20,7 @@ import can
 import numpy as np
 
 from ..config import ControllerConfig
-from ..demo import load_peer
+from ..demo import load_peer, q_format_refusal
 from ..loop import ScheduleCounts, run_schedule
 from ..report import tick_series
 from ..session import run, start
@@ -97,7 +97,19 @@ def measure_loops(duration_s: float, rates=RATES_HZ, scenario: str | None = None
 def run_loop_bench(duration_s: float = 10.0, out: str = "bench_loop.json", arith: str = "float",
                    q_format: str = "Q16.16", scenario: str | None = None) -> int:
     """Run both rates on the finger bus ``scenario``, print the table, write JSON."""
-    results = measure_loops(duration_s, scenario=scenario, arith=arith, q_format=q_format)[0]
+    try:  # a bad scenario fails now, not after the first empty loop
+        with can.Bus(interface="virtual", channel=f"bench-loop-{os.getpid()}-check") as bus:
+            load_peer()(bus, scenario).shutdown()
+    except ValueError as error:  # the peer's ScenarioError is one
+        print(f"error: --scenario: {error}", file=sys.stderr)
+        return 2
+    try:
+        results = measure_loops(duration_s, scenario=scenario, arith=arith, q_format=q_format)[0]
+    except (ArithmeticError, ValueError) as error:
+        if arith != "fixed":
+            raise
+        print(f"error: {q_format_refusal(q_format, error)}", file=sys.stderr)
+        return 2
     results["arith"] = {"arith": arith, "q_format": q_format if arith == "fixed" else None}
     goal = results["goal_1khz"]
     Path(out).write_text(json.dumps(results, indent=2))

@@ -64,3 +64,22 @@ def test_infeasible_and_mismatched_requests_exit_2(tmp_path, paper_path, paper_d
     assert completed.returncode == 2 and "cannot be balanced" in json.loads(completed.stdout)["error"]
     assert _run("solve", str(paper_path), "--tol", "-1").returncode == 2
     assert _run("solve", str(tmp_path / "absent.json")).returncode == 2
+
+
+def test_solve_takes_a_shipped_grasp_by_name_from_any_folder(tmp_path, monkeypatch, capsys):
+    from controller.cli import SHIPPED_GRASPS, grasp_path, main, shipped_grasps
+    from tests.conftest import PACKAGED_PAPER_EXAMPLE
+
+    monkeypatch.chdir(tmp_path)
+    assert "paper_example" in shipped_grasps()
+    assert grasp_path("paper_example") == grasp_path("paper_example.json") == PACKAGED_PAPER_EXAMPLE
+    own = tmp_path / "paper_example.json"
+    own.write_text(PACKAGED_PAPER_EXAMPLE.read_text())
+    assert grasp_path("paper_example.json").resolve() == own  # an existing file wins over a name
+    assert main(["solve", "paper_example", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["converged"]
+    for unknown in ("no_such_grasp", "grasps/paper_example", str(SHIPPED_GRASPS)):
+        assert main(["solve", unknown]) == 2
+        captured = capsys.readouterr()
+        assert captured.out == "" and captured.err.count("\n") == 1
+        assert repr(unknown) in captured.err and f"(shipped: {', '.join(shipped_grasps())})" in captured.err

@@ -93,15 +93,3 @@ def test_demo_with_the_literal_projector(tmp_path):
     assert main(["demo", "--duration", "0.3", "--projector", "literal", "--report", str(report_path)]) == 0
     report = json.loads(report_path.read_text())
     assert report["setpoints"]["count"] > 0 and abs(report["final_cost_gap"]) < 1e-6
-
-
-@pytest.mark.parametrize("every_s,expected", [(0.0, ["1/4", "2/4", "3/4", "4/4"]), (1e9, ["4/4"])])
-def test_progress_counts_ticks_run_when_cycles_are_skipped(every_s, expected, capsys):
-    from controller.demo import ProgressLine
-    from controller.loop import TickRecord
-
-    progress = ProgressLine(4, every_s=every_s)
-    for index in (0, 1, 3, 6):  # cycles 2, 4 and 5 skipped: four ticks run
-        progress(TickRecord(index, 0.0, 0.0, 0.0, 0.0, 0.001, 2, 0, 1.0, 0))
-    shown = capsys.readouterr().err.split("\r")[1:]
-    assert [line.split()[1] for line in shown] == expected  # the last one always

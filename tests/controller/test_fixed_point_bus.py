@@ -1,5 +1,6 @@
 # The tick loop with --arith fixed over a virtual bus: valid setpoints, tracking, the same optimum as float.
 import numpy as np
+import pytest
 
 from controller.config import ControllerConfig
 from controller.optim import solve
@@ -49,7 +50,8 @@ def test_demo_and_bench_take_the_arithmetic_options(capsys):
 
     assert main(["demo", "--duration", "0.3", "--tick-hz", "100", "--arith", "fixed", "--q-format", "Q16.16"]) == 0
     assert "arithmetic fixed Q16.16" in capsys.readouterr().out
-    assert main(["bench", "arith", "--q-format", "Q40.1"]) == 2
-    assert "Q40.1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as refused:  # argparse refuses the format before anything runs
+        main(["bench", "arith", "--q-format", "Q40.1"])
+    assert refused.value.code == 2 and "Q40.1" in capsys.readouterr().err
     assert main(["bench", "solver", "--arith", "fixed"]) == 2
     assert "bench arith" in capsys.readouterr().err

@@ -154,17 +154,59 @@ def test_scaling_memory_and_bus_load_from_first_principles(results):
     assert (per_tick * curve["rate_at_100_percent_hz"] + heartbeat) / 1e6 == pytest.approx(1.0)
 
 
-def _perturbed(value, scale=1.37, shift=0.11):
-    """Every measured leaf moved: floats and ints scaled and shifted."""
+OPEN, CLOSE = "\u27e6", "\u27e7"  # ⟦ and ⟧: around every number the summary formats from a run value
+MARKED = re.compile(f"{OPEN}[^{CLOSE}]*{CLOSE}")
+
+
+class _Traced:
+    """A run value that stays marked through arithmetic and prints as ⟦text⟧."""
+
+    _plain: type
+
+    def __format__(self, spec):
+        return f"{OPEN}{self._plain.__format__(self._plain(self), spec)}{CLOSE}"
+
+    def __str__(self):
+        return format(self, "")
+
+
+def _keep_mark(name):
+    def operation(self, *others):
+        value = getattr(self._plain, name)(self, *others)
+        if value is NotImplemented:  # an int with a float: the float's arithmetic, still marked
+            value = getattr(float, name)(float(self), *others)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return value
+        return (_TracedInt if isinstance(value, int) else _TracedFloat)(value)
+    return operation
+
+
+class _TracedFloat(_Traced, float):
+    _plain = float
+
+
+class _TracedInt(_Traced, int):
+    _plain = int
+
+
+for _name in ("add", "sub", "mul", "truediv", "floordiv", "mod", "pow"):
+    for _prefix in ("", "r"):
+        for _class in (_TracedFloat, _TracedInt):
+            setattr(_class, f"__{_prefix}{_name}__", _keep_mark(f"__{_prefix}{_name}__"))
+for _name in ("__neg__", "__pos__", "__abs__"):
+    for _class in (_TracedFloat, _TracedInt):
+        setattr(_class, _name, _keep_mark(_name))
+
+
+def _traced(value):
+    """The run's JSON with every number (not bools) a traced one."""
     if isinstance(value, dict):
-        return {key: _perturbed(item, scale, shift) for key, item in value.items()}
+        return {key: _traced(item) for key, item in value.items()}
     if isinstance(value, list):
-        return [_perturbed(item, scale, shift) for item in value]
-    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return [_traced(item) for item in value]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
         return value
-    if isinstance(value, int):
-        return int(round(scale)) * value + 3
-    return value * scale + shift
+    return (_TracedInt if isinstance(value, int) else _TracedFloat)(value)
 
 
 NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
@@ -172,7 +214,7 @@ LABELS = re.compile(r"p99|1e-6|N\^|rec17|Mbit/s|[µK]?i?B\b")
 
 
 def _cells(markdown: str):
-    """(row, column, numbers) of every data cell of every table, labels removed."""
+    """(row, column, text) of every data cell of every table."""
     for row, line in enumerate(markdown.splitlines()):
         if line.startswith("|") and not line.startswith("| ---") and not line.startswith("| measure") \
                 and not line.startswith("| method") and not line.startswith("| variant") \
@@ -180,27 +222,30 @@ def _cells(markdown: str):
             cells = line.strip("|").split("|")
             results_row = len(cells) == 4 and "`" in cells[3]
             for column, cell in enumerate(cells[1:2] if results_row else cells[1:], start=1):
-                yield row, column, NUMBER.findall(LABELS.sub("", cell))
+                yield row, column, cell
 
 
 def test_every_number_in_the_summary_comes_from_the_run(results):
-    """Re-rendered from two differently moved copies of the run's JSON, every
-    number in every table must change in at least one (a ratio of two moved
-    numbers can land on its old value by chance in one, not in both)."""
-    original = render(results, results["command"], results["plots"])
-    moved = [render(_perturbed(copy.deepcopy(results), scale, shift), results["command"], results["plots"])
-             for scale, shift in ((1.37, 0.11), (2.9, 0.53))]
+    """Rendered from the run's JSON with every number traced, every number in
+    every table cell (labels such as p99 aside) must be printed from a run
+    value or arithmetic on run values: none is written into the summary's
+    code. Exact, unlike comparing renderings of moved copies of the data,
+    where a ratio of two numbers moved alike keeps its printed digits."""
+    plain = render(results, results["command"], results["plots"])
+    traced = render(_traced(copy.deepcopy(results)), results["command"], results["plots"])
+    assert traced.replace(OPEN, "").replace(CLOSE, "") == plain, "tracing changed the summary"
     checked = 0
-    for (row, column, numbers), *others in zip(_cells(original), *(_cells(each) for each in moved)):
-        for _, _, moved_numbers in others:
-            assert len(numbers) == len(moved_numbers), (row, column)
-        for position, number in enumerate(numbers):
-            assert any(number != other[2][position] for other in others), \
-                f"row {row} column {column}: {number} did not follow the data"
-            checked += 1
+    for row, column, cell in _cells(traced):
+        written = NUMBER.findall(LABELS.sub("", MARKED.sub(" ", cell)))
+        assert not written, f"row {row} column {column}: {written} in {cell.strip()!r} did not come from the run"
+        for marked in MARKED.findall(cell):
+            assert NUMBER.search(marked), f"row {row} column {column}: {marked} is not a number"
+        checked += len(NUMBER.findall(LABELS.sub("", cell.replace(OPEN, "").replace(CLOSE, ""))))
     assert checked > 100
 
 
 def test_report_refuses_bad_options(tmp_path, capsys):
-    assert main(["report", "--out", str(tmp_path), "--points", "1"]) == 2
+    with pytest.raises(SystemExit) as refused:  # argparse's refusal, before anything runs
+        main(["report", "--out", str(tmp_path), "--points", "1"])
+    assert refused.value.code == 2
     assert "--points" in capsys.readouterr().err

@@ -8,7 +8,7 @@ import pytest
 from firmware_sim import ScenarioError, load_scenario, scenario_from_dict
 from firmware_sim.cli import main
 from firmware_sim.scenario import DEFAULT_SCENARIO
-from hand_protocol import ContactState, Heartbeat, frame_bits
+from hand_protocol import ContactState, Heartbeat, Nmt, NmtCommand, Sync, encode, frame_bits
 
 from .client import ScriptedClient, messages_of
 from .conftest import paper_scenario
@@ -65,8 +65,29 @@ def test_command_line_runs_on_python_can_bus_options(how, monkeypatch, tmp_path,
     thread.join()
     assert len(messages_of(results, ContactState)) == 20
     assert messages_of(results, Heartbeat)
-    printed = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    printed = json.loads(captured.out)
     assert printed["ticks_served"] == 5 == json.loads(summary_path.read_text())["ticks_served"]
+    assert "\r" not in captured.err and captured.err.endswith("\n")  # not a terminal: plain lines
+    assert captured.err.splitlines()[-1].split("ticks")[1].split()[0] == "5"  # the last line has the final counts
+
+
+def test_log_records_both_sides_of_the_bus(tmp_path, capsys):
+    results = []
+    thread = threading.Thread(target=_client_thread, args=("cli-log", results))
+    thread.start()
+    paths = [tmp_path / "sim.log", tmp_path / "sim.blf"]
+    argv = ["run", "-i", "virtual", "-c", "cli-log", "--duration", "0.5"]
+    assert main(argv + [option for path in paths for option in ("--log", str(path))]) == 0
+    thread.join()
+    sent_by_client = [encode(Nmt(NmtCommand.START, 0))] + [encode(Sync(tick)) for tick in range(1, 6)]
+    received_by_client = [(item.frame.arbitration_id, bytes(item.frame.data)) for item in results]
+    for path in paths:
+        with can.LogReader(path) as reader:
+            logged = [(frame.arbitration_id, bytes(frame.data)) for frame in reader]
+        assert all(frame in logged for frame in sent_by_client)  # the client's side
+        assert all(frame in logged for frame in received_by_client)  # the simulator's
+    assert len(messages_of(results, ContactState)) == 20
 
 
 def test_command_line_refuses_a_bad_scenario(tmp_path, capsys):

@@ -1,0 +1,116 @@
+# Argparse value types, and the line for a bus that will not open, shared by the protocol's command lines.
+"""For ``python -m controller``, ``python -m firmware_sim`` and ``python -m hand_protocol``,
+which may not import each other.
+
+Each type returns the value or raises ``argparse.ArgumentTypeError``, so
+argparse prints ``error: argument --duration: must be a finite number > 0,
+got 'nan'`` under a usage line and exits 2, before anything runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import math
+import os
+from pathlib import Path
+from typing import Callable, NoReturn
+
+NO_SOCKETCAN_HINT = ("this kernel has no SocketCAN (CONFIG_CAN); use scripts/vcan-vm, another interface, "
+                     "or `python -m controller demo`")
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse's parser (its subcommands' too) whose error is at most two
+    lines: the usage if it fits on one, else the command and ``-h``, then the
+    message; not the ten-line usage of a command with twenty options."""
+
+    def error(self, message: str) -> NoReturn:
+        usage = self.format_usage()
+        if usage.count("\n") > 1:
+            usage = f"usage: {self.prog} [options]  ({self.prog} -h lists them)\n"
+        self.exit(2, f"{usage}{self.prog}: error: {message}\n")
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0: a run length in s, a rate in Hz, a tolerance."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def integer(low: int, high: int | None = None) -> Callable[[str], int]:
+    """The type of a whole number in ``low..high`` (no upper bound when ``high`` is None)."""
+    bounds = f">= {low}" if high is None else f"in {low}..{high}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number {bounds}, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"must be {bounds}, got {value}")
+        return value
+
+    return parse
+
+
+positive_int = integer(1)
+non_negative_int = integer(0)
+
+
+def _refuse(text: str, code: int) -> None:
+    raise argparse.ArgumentTypeError(f"cannot write {text!r}: {os.strerror(code)}")
+
+
+def writable_file(text: str) -> str:
+    """A file path in an existing folder that may be written: checked before a
+    run, so a long run is not lost to a typo in its report path."""
+    path = Path(text)
+    if path.is_dir():
+        _refuse(text, errno.EISDIR)
+    if not path.parent.is_dir():
+        _refuse(text, errno.ENOTDIR if path.parent.exists() else errno.ENOENT)
+    if not os.access(path if path.exists() else path.parent, os.W_OK):
+        _refuse(text, errno.EACCES)
+    return text
+
+
+def writable_folder(text: str) -> str:
+    """A folder that exists or can be made: its nearest existing ancestor is a
+    folder that may be written."""
+    path = Path(text)
+    existing = next(folder for folder in (path, *path.parents) if folder.exists())
+    if not existing.is_dir():
+        _refuse(text, errno.ENOTDIR)
+    if not os.access(existing, os.W_OK | os.X_OK):
+        _refuse(text, errno.EACCES)
+    return text
+
+
+def check_bus_numbers(namespace: argparse.Namespace) -> None:
+    """python-can's ``-b/--bitrate`` and ``--data-bitrate`` take any integer;
+    raises ValueError naming the option unless it is > 0."""
+    for name, flag in (("bitrate", "-b/--bitrate"), ("data_bitrate", "--data-bitrate")):
+        value = getattr(namespace, name, None)
+        if value is not None and value <= 0:
+            raise ValueError(f"{flag}: must be > 0, got {value}")
+
+
+def bus_failure(namespace: argparse.Namespace, error: BaseException) -> str:
+    """One line for a bus that would not open: interface, channel, reason, and
+    for a kernel without SocketCAN what to do instead. python-can's
+    ``create_bus_from_namespace`` wraps the reason in an ArgumentError that
+    lists the whole namespace; the reason is its ``__cause__``."""
+    reason = error.__cause__ or error
+    interface = getattr(namespace, "interface", None) or "(python-can configuration)"
+    channel = getattr(namespace, "channel", None) or "(default)"
+    line = f"cannot open CAN interface {interface} channel {channel}: {str(reason) or type(reason).__name__}"
+    causes = [reason, reason.__cause__, reason.__context__]
+    if any(isinstance(cause, OSError) and cause.errno == errno.EAFNOSUPPORT for cause in causes):
+        line += f"; {NO_SOCKETCAN_HINT}"
+    return line
