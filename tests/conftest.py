@@ -4,14 +4,25 @@
 from __future__ import annotations
 
 import json
+import os
 import random
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
+
+# CI (which sets CI=true) draws the same examples on every run, so it cannot fail
+# by chance; local runs keep the default profile and draw new examples each time.
+# A test's own @settings(...) still wins for the options it names.
+settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True, database=None)
+if "CI" in os.environ:
+    settings.load_profile("ci")
 
 REPOSITORY = Path(__file__).resolve().parent.parent
-SHARED_PAPER_EXAMPLE = REPOSITORY.parent / "shared" / "grasps" / "paper_example.json"
+#: The team's shared/ beside the clone; GRASP_SHARED_DIR names it for a copy of the tests elsewhere (mutmut's mutants/).
+SHARED = Path(os.environ.get("GRASP_SHARED_DIR", REPOSITORY.parent / "shared"))
+SHARED_PAPER_EXAMPLE = SHARED / "grasps" / "paper_example.json"
 PACKAGED_PAPER_EXAMPLE = REPOSITORY / "controller" / "grasps" / "paper_example.json"
 
 

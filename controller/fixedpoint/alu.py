@@ -87,7 +87,11 @@ class FixedALU:
         return clipped
 
     def _round_shift(self, exact: np.ndarray, shift: int) -> np.ndarray:
-        """``exact / 2**shift`` to nearest (halves up), underflow counted."""
+        """``exact / 2**shift`` to nearest (halves up), underflow counted; a
+        shift <= 0 (a negative block exponent) is an exact left shift, of
+        ``exact`` clipped to one past what the word holds so that it cannot wrap."""
+        if shift <= 0:
+            return np.clip(exact, (self._low >> -shift) - 1, (self._high >> -shift) + 1) << -shift
         rounded = (exact + (1 << (shift - 1))) >> shift
         zero = rounded == 0
         if zero.any():
@@ -162,10 +166,14 @@ class FixedALU:
         return self.saturate(self._round_shift(exact, shift))
 
     def _object_round(self, exact: np.ndarray, shift: int) -> np.ndarray:
-        """Round exact Python integers down by ``shift`` bits, clipping to
-        int64 first (the saturation that follows counts the overflow)."""
-        half = 1 << (shift - 1)
-        rounded = [(value + half) >> shift for value in exact.ravel()]
+        """Round exact Python integers down by ``shift`` bits, underflow
+        counted, clipping to int64 first (the saturation that follows counts
+        the overflow)."""
+        if shift > 0:
+            rounded = [(value + (1 << (shift - 1))) >> shift for value in exact.ravel()]
+        else:  # a negative block exponent: exact
+            rounded = [value << -shift for value in exact.ravel()]
+        self.flags.underflows += sum(1 for value, result in zip(exact.ravel(), rounded) if result == 0 and value != 0)
         limit = INT64_LIMIT - 1
         return np.array([max(-limit, min(limit, value)) for value in rounded], np.int64).reshape(exact.shape)
 

@@ -81,6 +81,12 @@ class FixedStep:
     carry: np.ndarray
 
 
+def _scaled_quotient(numerator: int, bits: int, denominator: int) -> int:
+    """``floor(numerator * 2**bits / denominator)`` of Python ints, exactly,
+    for either sign of ``bits`` (a block exponent below -fraction bits makes it negative)."""
+    return (numerator << bits) // denominator if bits >= 0 else numerator // (denominator << -bits)
+
+
 class FixedPointRecursion:
     """The fixed-point tick recursion for one grasp.
 
@@ -265,8 +271,8 @@ class FixedPointRecursion:
         shift = self.q.fraction_bits + exponent
         slope = -(norm >> shift if shift >= 0 else norm << -shift)
         largest = int(np.max(np.abs(scaled)))
-        cap = (self.max_move << (self.q.fraction_bits + exponent)) // largest  # alpha |d| <= max_move
-        low = min(cap, (-slope << (self.q.fraction_bits + exponent)) // at_zero[1])  # Newton from 0
+        cap = _scaled_quotient(self.max_move, shift, largest)  # alpha |d| <= max_move
+        low = min(cap, _scaled_quotient(-slope, shift, at_zero[1]))  # Newton from 0
         # the closed-form slope's rounding, seen where the exact one is known
         noise = 2 * abs(at_zero[0] - slope)
         for _ in range(NEWTON_STEPS + MAX_HALVINGS):
@@ -278,7 +284,7 @@ class FixedPointRecursion:
                 continue
             if there[0] <= noise or there[1] <= 0:  # not clearly past the minimiser
                 break
-            low = max(low >> 2, low - (there[0] << (self.q.fraction_bits + exponent)) // there[1])
+            low = max(low >> 2, low - _scaled_quotient(there[0], shift, there[1]))
         accepted = None
         for _ in range(MAX_HALVINGS):
             if low == 0:

@@ -153,6 +153,8 @@ def minimize_on_line(line: LineFunction, upper: float = np.inf) -> float:
         else:
             high = alpha
         candidate = alpha - derivative / curvature if curvature > 0 else -1.0
+        if abs(candidate - alpha) <= STEP_TOLERANCE * alpha:
+            break  # Newton's step is below alpha's resolution (it may round onto the bracket's end)
         if not low < candidate < high:
             candidate = 0.5 * (low + high)
         converged = abs(candidate - alpha) <= STEP_TOLERANCE * candidate

@@ -1,12 +1,13 @@
-# The fixed-point tick recursion: exact integer arithmetic, no float in the path, quality against float64.
+# The fixed-point tick: ALU ties and word limits, exact integer arithmetic, no float in the path, quality against float64.
 import ast
 import inspect
+import os
 import textwrap
 from fractions import Fraction
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from controller.arithmetic import FixedIterate
@@ -56,6 +57,17 @@ def test_products_and_quotients_are_exactly_rounded_or_flagged(a, b):
             assert alu.flags.overflows == before + 1
 
 
+def test_property_tests_draw_the_same_examples_in_ci():
+    """tests/conftest.py loads a derandomized "ci" profile when CI is set (CI
+    runs with CI=true), so a run there cannot fail by chance; local runs keep
+    the default profile and draw new examples. Options a test's @settings names
+    (max_examples above) apply under either."""
+    ci = settings.get_profile("ci")
+    assert ci.derandomize and ci.deadline is None and ci.print_blob
+    if "CI" in os.environ:
+        assert settings.default.derandomize and settings(max_examples=300).max_examples == 300
+
+
 def test_division_by_zero_saturates_and_is_flagged():
     alu = FixedALU(Q16)
     result = alu.div(np.array([5, -5], np.int64), np.array([0, 0], np.int64))
@@ -77,6 +89,255 @@ def test_sums_of_products_never_wrap_silently():
 def test_integer_words_only():
     with pytest.raises(TypeError):
         FixedALU(Q16).mul(np.array([1.5]), np.array([2], np.int64))
+
+
+# Ties and saturation boundaries, drawn on purpose: a property over the whole
+# word range almost never draws an exact half, nor a result one word past the limit.
+
+FORMATS = [parse_q_format(text) for text in ("Q16.16", "Q12.20", "Q2.30", "Q24.8", "Q18.6", "Q8.8", "Q4.12")]
+
+
+def _rounded(exact: int, shift: int, q: QFormat) -> tuple[int, int, int]:
+    """(word, overflows, underflows) the ALU must give for ``exact / 2**shift``:
+    nearest with halves up (exact for shift <= 0), saturated to q; an underflow
+    is a nonzero exact value that rounds to zero."""
+    nearest = _nearest(Fraction(exact, 1 << shift)) if shift > 0 else exact << -shift
+    word = min(max(nearest, q.min_raw), q.max_raw)
+    return word, int(word != nearest), int(nearest == 0 and exact != 0)
+
+
+def _away(value: Fraction) -> int:
+    """Nearest, halves away from zero (the ALU's divide), exactly."""
+    magnitude = int((abs(value) + Fraction(1, 2)).__floor__())
+    return magnitude if value >= 0 else -magnitude
+
+
+def _as_words(exact: int, q: QFormat, wide: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """A row and a column of q's words whose dot product is ``exact``
+    (|exact| up to 1.5 * 2**(2 w - 3)): digits in base 2**(w - 2). ``wide``
+    adds the pair ``max * max - max * max``, so that the product bound no longer
+    fits int64 and the sum goes through the exact Python-integer path."""
+    base = 1 << (q.word_bits - 2)
+    rest, low = divmod(exact, base)
+    top = 0 if abs(rest) <= q.max_raw else (1 if rest > 0 else -1)
+    middle = rest - top * base
+    assert abs(middle) <= q.max_raw, f"{exact} does not fit three words of {q}"
+    row, column = [low, middle, top * base], [1, base, base]
+    if wide:
+        row, column = row + [q.max_raw, -q.max_raw], column + [q.max_raw, q.max_raw]
+    assert sum(a * b for a, b in zip(row, column)) == exact
+    return np.array([row], np.int64), np.array(column, np.int64)
+
+
+def _check_matmul(q: QFormat, exact: int, shift: int, wide: bool = False):
+    alu = FixedALU(q)
+    row, column = _as_words(exact, q, wide)
+    word, overflows, underflows = _rounded(exact, shift, q)
+    assert alu.matmul(row, column, shift - q.fraction_bits).tolist() == [word], (str(q), exact, shift, wide)
+    assert (alu.flags.overflows, alu.flags.underflows) == (overflows, underflows), (str(q), exact, shift, wide)
+
+
+def _tie_factors(odd: int, shift: int) -> tuple[int, int]:
+    """Words a, b with ``a * b = odd * 2**(shift - 1)``: an exact half at ``shift``."""
+    left = (shift - 1) // 2
+    return odd << left, 1 << (shift - 1 - left)
+
+
+@pytest.mark.parametrize("odd", [1, -1, 3, -3, 5, -5, 255, -255])
+def test_exact_halves_round_up_at_every_shift_of_a_product(odd):
+    """mul's shift is the fraction bits plus a block exponent (1 to 61 over the
+    formats and exponents the tick uses): odd/2 rounds to (odd + 1) / 2, so
+    +0.5 -> 1, -0.5 -> 0 (an underflow), -2.5 -> -2."""
+    for shift in range(1, 62):
+        a, b = _tie_factors(odd, shift)
+        if abs(a) > Q16.max_raw:
+            continue
+        alu = FixedALU(Q16)
+        product = int(alu.mul(np.int64(a), np.int64(b), shift - Q16.fraction_bits))
+        assert product == (odd + 1) // 2, (odd, shift)
+        assert alu.flags.underflows == int(odd == -1) and alu.flags.overflows == 0, (odd, shift)
+        for wide in (False, True):  # the same exact value through a sum of products
+            _check_matmul(Q16, a * b, shift, wide)
+
+
+@pytest.mark.parametrize("q", FORMATS, ids=str)
+def test_halves_of_the_last_bit_in_each_format(q):
+    """The plain product of every format: +-1/2 and +-3/2 of the last bit,
+    and one below and above each half."""
+    half = 1 << (q.fraction_bits - 1)
+    for a, b, expected in [(1, half, 1), (-1, half, 0), (3, half, 2), (-3, half, -1), (half, -3, -1)]:
+        alu = FixedALU(q)
+        assert int(alu.mul(np.int64(a), np.int64(b))) == expected, (str(q), a, b)
+        assert alu.flags.underflows == int(expected == 0)
+    for odd in (1, -1, 3, -3):
+        for offset in (-1, 0, 1):
+            _check_matmul(q, odd * half + offset, q.fraction_bits)
+    assert int(FixedALU(q).mul_floor(np.int64(1), np.int64(half))) == 0  # floor: +1/2 -> 0, -1/2 -> -1
+    assert int(FixedALU(q).mul_floor(np.int64(-1), np.int64(half))) == -1
+    assert int(FixedALU(q).mul_floor(np.int64(-1), np.int64(1))) == -1
+
+
+@pytest.mark.parametrize("q", FORMATS, ids=str)
+def test_saturation_at_the_word_limits_and_one_past(q):
+    top, bottom, one = q.max_raw, q.min_raw, q.one
+    alu = FixedALU(q)
+    assert alu.saturate(np.array([top, top + 1, bottom, bottom - 1, 0], np.int64)).tolist() == [top, top, bottom,
+                                                                                                 bottom, 0]
+    assert alu.flags.overflows == 2
+    sums = [(alu.add, top, 0, top, 0), (alu.add, top, 1, top, 1), (alu.add, bottom, -1, bottom, 1),
+            (alu.sub, bottom, 1, bottom, 1), (alu.sub, top, -1, top, 1), (alu.sub, 0, bottom, top, 1),
+            (alu.sub, -1, bottom, top, 0), (alu.add, top, bottom, -1, 0), (alu.add, bottom, 0, bottom, 0)]
+    for operation, a, b, expected, overflows in sums:
+        before = alu.flags.overflows
+        assert int(operation(np.int64(a), np.int64(b))) == expected, (operation.__name__, a, b)
+        assert alu.flags.overflows - before == overflows, (operation.__name__, a, b)
+    # products at the limits (times 1.0 exactly), one bit of the multiplier past them, and -bottom
+    products = [(top, one, 0), (bottom, one, 0), (top, -one, 0), (top, one - 1, 0), (bottom, one - 1, 0),
+                (top, one + 1, 1), (bottom, one + 1, 1), (bottom, -one, 1), (top >> 1, 2 * one - 1, 0)]
+    for a, b, overflows in products:
+        alu = FixedALU(q)
+        word, expected_overflows, _ = _rounded(a * b, q.fraction_bits, q)
+        assert expected_overflows == overflows, (str(q), a, b)  # the case is the one intended
+        assert int(alu.mul(np.int64(a), np.int64(b))) == word and alu.flags.overflows == overflows, (str(q), a, b)
+    # results half a bit from the limits: the half above the top saturates, the half below the bottom does not
+    shift = q.fraction_bits
+    for exact in [top << shift, (top << shift) + (1 << (shift - 1)) - 1, (top << shift) + (1 << (shift - 1)),
+                  bottom << shift, (bottom << shift) - (1 << (shift - 1)), (bottom << shift) - (1 << (shift - 1)) - 1]:
+        _check_matmul(q, exact, shift)
+        if q.word_bits == 32:
+            _check_matmul(q, exact, shift, wide=True)
+
+
+def test_products_of_two_words_that_land_half_a_bit_past_the_limits():
+    """Single Q16.16 products (no sum) exactly on the halves next to the limits."""
+    # 2**15 (2**32 - 1) = (2**15 * 17 * 257) * (3 * 5 * 65537): value 2**31 - 1/2 -> 2**31, saturated
+    a, b = (1 << 15) * 17 * 257, 3 * 5 * 65537
+    assert a * b == ((Q16.max_raw << 16) + (1 << 15)) and max(a, b) <= Q16.max_raw
+    alu = FixedALU(Q16)
+    assert int(alu.mul(np.int64(a), np.int64(b))) == Q16.max_raw and alu.flags.overflows == 1
+    # -2**15 (2**32 + 1) = (-641 * 2**15) * 6700417: value -2**31 - 1/2 -> -2**31, the bottom itself
+    a, b = -641 * (1 << 15), 6700417
+    assert a * b == ((Q16.min_raw << 16) - (1 << 15))
+    alu = FixedALU(Q16)
+    assert int(alu.mul(np.int64(a), np.int64(b))) == Q16.min_raw and alu.flags.overflows == 0
+
+
+def test_sums_of_products_at_the_int64_boundary():
+    """Two products of -2**31: the bound is exactly 2**63, one past int64, so
+    the sum must be exact (2**63 would wrap to -2**63 and saturate the wrong way)."""
+    bottom = np.full(2, Q16.min_raw, np.int64)
+    alu = FixedALU(Q16)
+    assert alu.matmul(bottom[None, :], bottom).tolist() == [Q16.max_raw] and alu.flags.overflows == 1
+    mixed = np.array([[Q16.min_raw, Q16.max_raw]], np.int64)
+    assert FixedALU(Q16).matmul(mixed, bottom).tolist() == [1 << 15]  # 2**62 - (2**31 - 1) 2**31 = 2**31, exactly
+    assert FixedALU(Q16).wide_dot(np.full(3, Q16.min_raw), np.full(3, Q16.min_raw)) == 3 << 62
+
+
+def test_division_edge_cases():
+    top, bottom, one = Q16.max_raw, Q16.min_raw, Q16.one
+    cases = [  # a, b, quotient word, overflows, underflows
+        (top, one, top, 0, 0), (bottom, one, bottom, 0, 0), (bottom, -one, top, 1, 0),  # -(-2**31) does not fit
+        (top, -one, -top, 0, 0), (top, one - 1, top, 1, 0), (1, top, 0, 0, 1), (-1, top, 0, 0, 1),
+        (1, 1 << 17, 1, 0, 0), (-1, 1 << 17, -1, 0, 0), (1, -(1 << 17), -1, 0, 0), (-1, -(1 << 17), 1, 0, 0),
+        (3, 1 << 17, 2, 0, 0), (-3, 1 << 17, -2, 0, 0), (5, 1 << 17, 3, 0, 0),  # exact halves: away from zero
+        (1, (1 << 17) + 1, 0, 0, 1), (1, (1 << 17) - 1, 1, 0, 0), (-1, (1 << 17) + 1, 0, 0, 1),
+        (0, 7, 0, 0, 0), (0, -7, 0, 0, 0),
+    ]
+    for a, b, expected, overflows, underflows in cases:
+        alu = FixedALU(Q16)
+        assert int(alu.div(np.int64(a), np.int64(b))) == expected, (a, b)
+        assert (alu.flags.overflows, alu.flags.underflows, alu.flags.zero_divides) == (overflows, underflows, 0), (a, b)
+    alu = FixedALU(Q16)  # by zero: saturated by the sign of a (0 / 0 counts as positive), flagged every time
+    assert alu.div(np.array([5, -5, 0, top, bottom], np.int64), np.int64(0)).tolist() == [top, bottom, top, top, bottom]
+    assert alu.flags.zero_divides == 5 and alu.flags.overflows == 5 and alu.flags.underflows == 0
+    alu = FixedALU(Q16)  # a block exponent on the quotient: 1 / 2**18 * 2**1 = 1/2 of the last bit -> 1
+    assert int(alu.div(np.int64(1), np.int64(1 << 18), 1)) == 1
+
+
+# The same, drawn: values k 2**s + 2**(s - 1) (+-1) for the shifts the ALU does, near zero and near the limits.
+
+@st.composite
+def rounding_cases(draw):
+    """(q, exact, shift, wide): ``exact = R 2**s - 2**(s - 1) + offset``, whose
+    value ``R - 1/2 + offset / 2**s`` is an exact half (offset 0) or one unit
+    either side, for a result R near zero, near either limit or anywhere."""
+    q = draw(st.sampled_from(FORMATS))
+    target = draw(st.one_of(st.integers(q.max_raw - 2, q.max_raw + 2), st.integers(q.min_raw - 2, q.min_raw + 2),
+                            st.integers(-3, 3), st.integers(q.min_raw, q.max_raw)))
+    # every shift up to what three words hold (mul's 1 to 2n - 1, matmul's, the carry's)
+    shift = draw(st.integers(1, max(1, 2 * q.word_bits - 5 - abs(target).bit_length())))
+    exact = (target << shift) - (1 << (shift - 1)) + draw(st.sampled_from([0, 0, -1, 1]))
+    assume(abs(exact) < 1 << (2 * q.word_bits - 3))
+    return q, exact, shift, draw(st.booleans()) and q.word_bits == 32
+
+
+@settings(max_examples=400, deadline=None)
+@given(rounding_cases())
+def test_drawn_halves_round_up_and_saturate(case):
+    _check_matmul(*case)
+
+
+@st.composite
+def quotient_cases(draw):
+    """(a, b, shift): ``a 2**t / b`` an exact half ``odd / 2`` (b a multiple of
+    2**(t + 1)), or b one off it, for the shifts t of the formats."""
+    q = draw(st.sampled_from(FORMATS))
+    total = draw(st.integers(1, min(30, q.word_bits - 3)))  # the numerator's shift, fraction bits + extra
+    extra = total - q.fraction_bits
+    factor = draw(st.integers(1, max(1, q.max_raw >> (total + 1))))
+    odd = 2 * draw(st.integers(-(q.max_raw // (2 * factor)), q.max_raw // (2 * factor) - 1)) + 1
+    sign = draw(st.sampled_from([1, -1]))
+    b = sign * (factor << (total + 1)) + draw(st.sampled_from([0, 0, -1, 1]))
+    assume(b != 0 and abs(b) <= q.max_raw)
+    return q, odd * factor, b, extra
+
+
+@settings(max_examples=300, deadline=None)
+@given(quotient_cases())
+def test_drawn_quotient_halves_round_away_from_zero(case):
+    q, a, b, extra = case
+    alu = FixedALU(q)
+    nearest = _away(Fraction(a << (q.fraction_bits + extra), b))
+    word = min(max(nearest, q.min_raw), q.max_raw)
+    assert int(alu.div(np.int64(a), np.int64(b), extra)) == word, case
+    assert alu.flags.overflows == int(word != nearest) and alu.flags.underflows == int(nearest == 0 and a != 0), case
+
+
+# Few fraction bits: a direction larger than 2**fraction_bits N gives a block
+# exponent k < -fraction_bits, so the tick's products alpha * d / 2**(n + k)
+# shift left. This used to raise "negative shift count" (e.g. --q-format Q16.2).
+
+@pytest.mark.parametrize("q", [parse_q_format(text) for text in ("Q18.6", "Q16.2", "Q20.4", "Q28.4")], ids=str)
+def test_a_shift_below_zero_is_an_exact_left_shift_that_saturates(q):
+    top, bottom, n = q.max_raw, q.min_raw, q.fraction_bits
+    for left in (0, 1, 5, 20, q.word_bits - 2):
+        # small products, and factors whose product lands on each limit or one word past it
+        for a, b in [(3, 5), (-3, 5), (top >> left, 1), ((top >> left) + 1, 1), (bottom >> left, 1),
+                     ((bottom >> left) - 1, 1)]:
+            alu = FixedALU(q)
+            word, overflows, _ = _rounded(a * b, -left, q)
+            assert int(alu.mul(np.int64(a), np.int64(b), -n - left)) == word, (str(q), a, left)
+            assert alu.flags.overflows == overflows and alu.flags.underflows == 0, (str(q), a, left)
+    alu = FixedALU(q)  # far past the word: saturated, not wrapped around int64
+    assert int(alu.mul(np.int64(top), np.int64(top), -n - 30)) == top and alu.flags.overflows == 1
+    assert int(FixedALU(q).mul(np.int64(top), np.int64(bottom), -n - 30)) == bottom
+    for wide in (False, True):  # a sum of products too (wide: through Python integers for 32-bit words)
+        row, column = _as_words(3 * 5 + 4 * 6, q, wide)
+        assert FixedALU(q).matmul(row, column, -n - 1).tolist() == [78]
+
+
+@pytest.mark.parametrize("q_format", ["Q18.6", "Q16.2", "Q20.4"])
+def test_formats_with_few_fraction_bits_run_the_tick(paper, q_format):
+    """The paper's first direction is tens of N, beyond 2**n for these formats:
+    the steps run (or stop as converged), never raise, never leave the cones."""
+    q = parse_q_format(q_format)
+    fixed, start = _fixed(paper, q)
+    words = fixed.rebalance(q.from_float(start))
+    _, exponent = fixed.scaled_direction(fixed.direction(fixed.gradient(words)))
+    assert q.fraction_bits + exponent < 0  # the case that raised
+    iterates = _run(fixed, words, 20)
+    assert all(_strictly_feasible_exactly(w, paper.mu, q) for w in iterates)
+    assert fixed.alu.flags.overflows == 0
 
 
 class IntegerOnly(np.ndarray):
@@ -140,6 +401,7 @@ TICK_PATH = [
     (recursion_module.FixedPointRecursion, ["_coordinates", "gradient", "direction", "_times", "inside",
                                             "residual", "rebalance", "scaled_direction", "_line", "_derivatives",
                                             "step", "_advance"]),
+    (recursion_module, ["_scaled_quotient"]),
     (FixedIterate, ["iterate", "retarget"]),
     (wire_module.WireWords, ["to_words", "to_wire"]),
 ]
