@@ -18,8 +18,9 @@
 * the line search on the closed form of :mod:`controller.optim.line_search`:
   along the line each block has ``a(alpha)`` (linear), ``q(alpha)`` and
   ``n(alpha) = Tr(Wi adj P(alpha))`` (quadratics), which give Phi's second
-  derivative along the line, and its first away from 0, in about 25
-  products and 2 reciprocals per contact. The first step is Newton's from
+  derivative along the line, and its first away from 0, in 19
+  multiplies and 2 divides per contact and probe (counted in
+  tests/controller/test_bench.py). The first step is Newton's from
   alpha = 0 with the model slope ``-d' M d`` (below; a 64-bit dot product: near the
   optimum the closed-form slope is a difference of nearly equal words,
   while ``g . d`` is not); if that overshoots the minimiser (the slope there
