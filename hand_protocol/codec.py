@@ -88,9 +88,22 @@ def encode(message: Any) -> Frame:
         data = dbc.encode(signals, scaling=True, strict=True)
     except (cantools.database.errors.EncodeError, ValueError, TypeError, KeyError) as error:
         raise EncodeError(dbc.frame_id, str(error)) from None
+    for name, value in signals.items():  # the value rounded to the wire grid, which decode checks
+        signal = dbc.get_signal_by_name(name)
+        sent = signal.conversion.raw_to_scaled(signal.conversion.numeric_scaled_to_raw(value), decode_choices=False)
+        if not _in_range(signal, sent):
+            raise EncodeError(dbc.frame_id, f"{name}: {value} is {sent} on the wire, outside "
+                                            f"[{signal.minimum}, {signal.maximum}]")
     if data_id is not None:
         data = apply_profile2_crc(data, data_id)
     return dbc.frame_id, bytes(data)
+
+
+def _in_range(signal: cantools.database.can.Signal, value: float) -> bool:
+    """Within the DBC range, give or take cantools' own encode tolerance of
+    1e-6 step (6.5535 is 65535 * 0.0001 = 6.5535000000000005 in floats)."""
+    tolerance = abs(signal.scale) * 1e-6
+    return signal.minimum - tolerance <= value <= signal.maximum + tolerance
 
 
 def decode(frame_id: int, data: bytes, *, extended: bool = False, remote: bool = False) -> Any:
@@ -121,7 +134,7 @@ def _decode(frame_id: int, data: bytes, extended: bool, remote: bool) -> Any:
     except cantools.database.errors.DecodeError as error:
         raise MultiplexerError(frame_id, f"{dbc.name}: {error}") from None
     for signal in dbc.signals:
-        if signal.name in values and not signal.minimum <= values[signal.name] <= signal.maximum:
+        if signal.name in values and not _in_range(signal, values[signal.name]):
             raise RangeError(frame_id, f"{dbc.name}.{signal.name}: {values[signal.name]} outside "
                                        f"[{signal.minimum}, {signal.maximum}]")
     if kind is m.GeometryPage:
