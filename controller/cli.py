@@ -196,6 +196,8 @@ def _loop_options(parser: argparse.ArgumentParser, default_duration: float) -> N
     parser.add_argument("--fingers", type=integer(1, MAX_FINGERS), default=None,
                         help=f"wait at start-up until this many fingers (1..{MAX_FINGERS}) answer")
     parser.add_argument("--geometry-timeout", type=positive_float, default=1.0, help="start-up wait for geometry, s")
+    parser.add_argument("--wrench-timeout", type=positive_float, default=0.1,
+                        help="start-up wait for the first wrench after SYNC, s (default 0.1)")
     parser.add_argument("--overrun-policy", choices=("skip", "restart"), default="skip",
                         help="after an overrun: skip the missed cycles keeping the phase, or restart the schedule")
     parser.add_argument("--sched-fifo", type=integer(1, 99), metavar="PRIO",
@@ -213,6 +215,7 @@ def _config_and_realtime(arguments: argparse.Namespace, bitrate: int | None = No
                               cone_margin_n=arguments.cone_margin, safe_state=arguments.safe_state,
                               hold_ticks=arguments.hold_ticks, overrun_policy=arguments.overrun_policy,
                               fingers=arguments.fingers, geometry_timeout_s=arguments.geometry_timeout,
+                              wrench_timeout_s=arguments.wrench_timeout,
                               target_mflops=arguments.target_mflops, projector=arguments.projector,
                               arith=arguments.arith, q_format=arguments.q_format,
                               **({"bitrate": bitrate} if bitrate else {}))

@@ -28,6 +28,7 @@ class ControllerConfig:
     load check. warn_load: warn above this bus load fraction.
     target_mflops: sustained rate of the modelled hand computer, MFLOPS.
     wp, wi: weights of Phi. geometry_timeout_s: start-up wait for geometry.
+    wrench_timeout_s: start-up wait for the first wrench after one SYNC (s).
     initial_forces: (3N,) start point in N; None starts at the offline optimum.
     projector: "reduced" (3N x 3N) or "literal" (the paper's n^2 x n^2 Q-bar).
     fingers: fingers to wait for at start-up (None: whoever answers).
@@ -55,6 +56,7 @@ class ControllerConfig:
     wp: float = 1.0
     wi: float = 0.512
     geometry_timeout_s: float = 1.0
+    wrench_timeout_s: float = 0.1
     initial_forces: tuple[float, ...] | None = None
     projector: str = "reduced"
     fingers: int | None = None
@@ -75,6 +77,7 @@ class ControllerConfig:
                   (self.projector in ("reduced", "literal"), "projector must be reduced or literal"),
                   (self.fingers is None or 1 <= self.fingers <= 8, "fingers must be 1..8"),
                   (self.geometry_timeout_s > 0, "geometry_timeout_s must be > 0"),
+                  (self.wrench_timeout_s > 0, "wrench_timeout_s must be > 0"),
                   (self.arith in ("float", "fixed"), "arith must be float or fixed"),
                   (self.arith == "float" or self.projector == "reduced", "arith fixed runs the reduced projector")]
         for ok, message in checks:

@@ -85,9 +85,9 @@ def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], floa
     load = bus_load(BusLoadConfig(len(geometries), config.tick_hz, config.bitrate))
     warning = check_bus_load(load, config.warn_load)
     port.send(Sync(0))
-    inputs = port.gather(clock() + 0.1, sorted(geometries), TickInputs())
+    inputs = port.gather(clock() + config.wrench_timeout_s, sorted(geometries), TickInputs())
     if inputs.wrench is None:
-        raise StartupError("no wrench from the wrench source within 0.1 s of SYNC")
+        raise StartupError(f"no wrench from the wrench source within {config.wrench_timeout_s} s of SYNC")
     core = prepare_core(config, geometries, inputs, clock)
     loop = TickLoop(port, core, config, clock=clock, sleep=sleep)
     return Session(loop, port, core, config, load.load, warning)

@@ -36,6 +36,7 @@ LOOP_CASES = {
     "--max-iter": ["0", "-3", "many"], "--report": [MISSING, "{tmp}"], "--target-mflops": ["0", "nan"],
     "--cone-margin": ["0", "-0.01"], "--safe-state": ["drop"], "--hold-ticks": ["-1", "1.5"], "--fingers": ["0", "9"],
     "--geometry-timeout": ["0", "-1"], "--overrun-policy": ["ignore"], "--projector": ["full"], "--arith": ["double"],
+    "--wrench-timeout": ["0", "-0.1", "nan"],
     "--q-format": ["Q16", "Q1.5", "Q20.20"], "--sched-fifo": ["0", "100"], "--cpus": ["1,,2", "-1", "a"],
     "--mlock=yes": [], "--gc-freeze=no": [], "--log": [MISSING, "{tmp}/bus.xyz", "{tmp}"],
 }

@@ -1,4 +1,7 @@
 # Where the kernel has no vcan0 (CI here), the vcan system tests run inside scripts/vcan-vm.
+"""The VM measures how much slower it runs than this machine (VCAN_VM_SLOWDOWN, with this
+interpreter as the speed probe's), and the tests scale their tick rate and waits by it
+(tests/system/conftest.py, VcanTiming)."""
 import os
 import shutil
 import signal
@@ -37,9 +40,9 @@ def test_system_tests_pass_inside_the_vcan_vm(tmp_path):
         with log.open("w") as sink:
             process = subprocess.Popen(
                 [str(REPOSITORY / "scripts" / "vcan-vm"), "--out", str(out), "--", sys.executable, "-m", "pytest",
-                 "-q", "-p", "no:cacheprovider", "-m", "vcan", "tests/system"],
+                 "-q", "-p", "no:cacheprovider", "--color=no", "-m", "vcan", "tests/system"],
                 cwd=REPOSITORY, stdout=sink, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                start_new_session=True)
+                start_new_session=True, env={**os.environ, "VCAN_VM_PYTHON": sys.executable})
             started = time.monotonic()
             while process.poll() is None and not (out / ".vcan-vm-booted").exists() \
                     and time.monotonic() - started < BOOT_DEADLINE_S:
@@ -58,5 +61,8 @@ def test_system_tests_pass_inside_the_vcan_vm(tmp_path):
         pytest.fail(f"the VM did not boot in {ATTEMPTS} attempts:\n{log.read_text()[-4000:]}")
     output = log.read_text()
     print(output[-4000:])
+    slowdown = out / ".vcan-vm-slowdown"
+    print(f"VCAN_VM_SLOWDOWN {slowdown.read_text().strip() if slowdown.exists() else 'not written'}")
     assert process.returncode == 0, output[-6000:]
     assert " passed" in output and " skipped" not in output
+    assert "vcan timing: slowdown" in output  # the tests ran at the rates and waits scaled to the VM's speed

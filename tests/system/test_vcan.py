@@ -1,25 +1,52 @@
 # Controller and firmware_sim as separate processes on SocketCAN vcan0, recorded by candump and can.logger.
+"""Correctness on a real kernel bus, not timing.
+
+Each run starts its processes in order and waits for each to be listening
+(its socket on vcan0) or answering (the simulator's heartbeat) rather than
+sleeping a fixed time; rates and windows come from :data:`TIMING`, scaled
+by the speed scripts/vcan-vm measured. The checks hold at any speed: every
+frame decodes, every setpoint is valid, the controller's report, the
+simulator's summary and candump count the same frames and the same faulty
+ticks, and the fault run's bad frames are all counted.
+"""
+
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections import Counter
+from pathlib import Path
 
 import can
 import numpy as np
 import pytest
 
+from controller.config import ControllerConfig
 from controller.grasp_model import contact_of
 from controller.optim.grasp import build_grasp_matrix
-from hand_protocol import (ControllerStatus, DecodeError, Decoder, ForceSetpoint, GeometryAssembler, GeometryPage,
-                           WrenchForce, WrenchTorque, dbc_path)
+from controller.safety import Fault, setpoint_problems
+from hand_protocol import (CONTROLLER_NODE, ContactState, ControllerStatus, CounterError, DecodeError, Decoder,
+                           Emergency, ForceSetpoint, GeometryAssembler, GeometryPage, Heartbeat, WrenchForce,
+                           WrenchTorque, dbc_path)
 from tests.conftest import REPOSITORY
+from tests.system.conftest import TIMING
 
 pytestmark = pytest.mark.vcan
 BUS = ["-i", "socketcan", "-c", "vcan0"]
 CONTROLLER_IDS = {0x000, 0x080, 0x290, 0x490, 0x710} | set(range(0x201, 0x209))
-TICK_HZ, SECONDS = 50, 4
+FINGERS = 4
+LIMITS = ControllerConfig()  # the cone margin and force limits the run uses (the defaults)
+#: Rounds of three bad frames the fault run's third process sends, one round per controller tick.
+ROUNDS = 20
+#: The simulator's kinds of frame (its summary's "frames_sent" keys) by decoded message class.
+SIMULATOR_KINDS = {ContactState: "state", WrenchForce: "wrench", WrenchTorque: "wrench", Heartbeat: "heartbeat",
+                   GeometryPage: "geometry", Emergency: "emergency"}
+#: After the controller's run, the last answers settle before the simulator stops (s); whatever is
+#: still in flight then is at most one tick's frames, which the count comparisons allow.
+SETTLE_S = 1.0
+RECEIVERS = Path("/proc/net/can/rcvlist_all")
 
 
 def _start(arguments, log=None):
@@ -30,49 +57,127 @@ def _start(arguments, log=None):
 def _stop(process):
     if process.poll() is None:
         os.killpg(process.pid, signal.SIGINT)
-    process.wait(timeout=60)
+    process.wait(timeout=TIMING.stop_s)
 
 
-def run_on_vcan(out_dir, scenario=None, inject=None):
-    """Observers, then the finger bus, then the controller for TICK_HZ * SECONDS ticks."""
-    candump_log = out_dir / "candump.log"
-    logger_log = out_dir / "can_logger.log"
-    candump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=candump_log.open("w"), start_new_session=True)
-    logger = _start(["-m", "can.logger", *BUS, "-f", str(logger_log)])
-    time.sleep(2.0)
-    simulator = _start(["-m", "firmware_sim", "run", *BUS, "--summary", str(out_dir / "sim.json"),
-                        *(["--scenario", str(scenario)] if scenario else [])], (out_dir / "sim.txt").open("w"))
-    time.sleep(3.0)
-    injector = None if inject is None else subprocess.Popen([sys.executable, "-c", inject], cwd=REPOSITORY)
-    controller = subprocess.run([sys.executable, "-m", "controller", "run", *BUS, "--tick-hz", str(TICK_HZ),
-                                 "--duration", str(SECONDS), "--report", str(out_dir / "report.json"),
-                                 "--fingers", "4", "--geometry-timeout", "5"],
-                                cwd=REPOSITORY, capture_output=True, text=True, timeout=600)
-    if injector is not None:
-        injector.wait(timeout=120)
-    time.sleep(1.0)
-    for process in (simulator, logger):
-        _stop(process)
-    candump.send_signal(signal.SIGINT)
-    candump.wait(timeout=30)
-    assert controller.returncode == 0, controller.stdout + controller.stderr
-    report = json.loads((out_dir / "report.json").read_text())
-    frames = list(can.LogReader(str(candump_log)))
-    return report, frames, logger_log
+def _receivers() -> int | None:
+    """Sockets receiving every frame of vcan0 (candump, any python-can bus); None where procfs does not list them."""
+    try:
+        lines = RECEIVERS.read_text().splitlines()
+    except OSError:
+        return None
+    return sum(1 for line in lines if line.split()[:1] == ["vcan0"])
 
 
-def _check_log(report, frames, logger_log, allow_errors=False):
-    decoder, assembler = Decoder(), GeometryAssembler()
-    geometries, wrench, force, setpoints, errors = {}, None, None, {}, 0
-    worst_residual, smallest_margin, checked_ticks = 0.0, np.inf, 0
-    sent_by_controller = 0
-    for frame in frames:
+def _listening(process, before: int | None, what: str) -> None:
+    """Wait until ``process`` has its socket on vcan0 (one receiver more than ``before``)."""
+    if before is None:
+        time.sleep(TIMING.scaled(2.0))  # no rcvlist to watch: a pause, scaled
+        return
+    deadline = time.monotonic() + TIMING.ready_s
+    while _receivers() <= before:
+        assert process.poll() is None, f"{what} exited with {process.returncode} before it listened on vcan0"
+        assert time.monotonic() < deadline, f"{what} not listening on vcan0 within {TIMING.ready_s:g} s"
+        time.sleep(0.05)
+
+
+def _answering(watcher: can.BusABC, process, what: str) -> None:
+    """Wait until ``watcher`` sees a heartbeat from a finger or the wrench source."""
+    decoder, deadline = Decoder(), time.monotonic() + TIMING.ready_s
+    while time.monotonic() < deadline:
+        assert process.poll() is None, f"{what} exited with {process.returncode} before its first heartbeat"
+        frame = watcher.recv(0.5)
+        if frame is None:
+            continue
         try:
             message = decoder.decode(frame.arbitration_id, frame.data)
         except DecodeError:
+            continue
+        if isinstance(message, Heartbeat) and message.node != CONTROLLER_NODE:
+            return
+    pytest.fail(f"{what}: no heartbeat on vcan0 within {TIMING.ready_s:g} s")
+
+
+def run_on_vcan(out_dir, scenario=None, inject=False):
+    """Observers, then the finger bus, then (with ``inject``) the third
+    process, each waited for, then the controller for ``TIMING.ticks`` ticks;
+    returns the report, candump's frames, the logger's log, the simulator's summary."""
+    candump_log = out_dir / "candump.log"
+    logger_log = out_dir / "can_logger.log"
+    started = []
+    try:
+        before = _receivers()
+        candump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=candump_log.open("w"), start_new_session=True)
+        started.append(candump)
+        _listening(candump, before, "candump")
+        before = _receivers()
+        logger = _start(["-m", "can.logger", *BUS, "-f", str(logger_log)], (out_dir / "can_logger.txt").open("w"))
+        started.append(logger)
+        _listening(logger, before, "can.logger")
+        with can.Bus(interface="socketcan", channel="vcan0") as watcher:
+            simulator = _start(["-m", "firmware_sim", "run", *BUS, "--summary", str(out_dir / "sim.json"),
+                                *(["--scenario", str(scenario)] if scenario else [])], (out_dir / "sim.txt").open("w"))
+            started.append(simulator)
+            _answering(watcher, simulator, "firmware_sim")
+        injector = None
+        if inject:
+            before = _receivers()
+            injector = subprocess.Popen([sys.executable, "-c", INJECTOR, str(ROUNDS), str(TIMING.process_s)],
+                                        cwd=REPOSITORY, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                        start_new_session=True)
+            started.append(injector)
+            _listening(injector, before, "the injector")
+        controller = subprocess.run([sys.executable, "-m", "controller", "run", *BUS,
+                                     "--tick-hz", str(TIMING.tick_hz), "--duration", repr(TIMING.duration_s),
+                                     "--report", str(out_dir / "report.json"), "--fingers", str(FINGERS),
+                                     "--geometry-timeout", repr(TIMING.geometry_timeout_s),
+                                     "--wrench-timeout", repr(TIMING.wrench_timeout_s)],
+                                    cwd=REPOSITORY, capture_output=True, text=True, timeout=TIMING.process_s)
+        (out_dir / "controller.txt").write_text(controller.stdout + controller.stderr)
+        assert controller.returncode == 0, controller.stdout + controller.stderr
+        if injector is not None:
+            injected = injector.communicate(timeout=TIMING.process_s)[0]
+            assert injector.returncode == 0, injected
+        time.sleep(SETTLE_S)
+        _stop(simulator)
+        time.sleep(TIMING.quiet_s)
+        _stop(logger)
+        candump.send_signal(signal.SIGINT)
+        candump.wait(timeout=TIMING.stop_s)
+    finally:
+        for process in started:  # after a failure: none of this test's processes outlives it
+            if process.poll() is None:
+                os.killpg(process.pid, signal.SIGKILL)
+                process.wait()
+    report = json.loads((out_dir / "report.json").read_text())
+    summary = json.loads((out_dir / "sim.json").read_text())
+    frames = list(can.LogReader(str(candump_log)))
+    return report, frames, logger_log, summary
+
+
+def _check_log(report, frames, logger_log, summary):
+    """Everything candump saw, checked against physics, the report and the
+    simulator's summary; returns the count of frames that did not decode."""
+    decoder, assembler = Decoder(), GeometryAssembler()
+    geometries, wrench, force, setpoints, errors = {}, None, None, {}, 0
+    worst_residual, smallest_margin, checked_ticks = 0.0, np.inf, 0
+    sent_by_controller, controller_kinds, simulator_kinds, flagged = 0, Counter(), Counter(), Counter()
+    for frame in frames:
+        try:
+            message = decoder.decode(frame.arbitration_id, frame.data)
+        except CounterError as error:  # a skip's data is fresh and counted by type; a repeat is a duplicate
+            errors += 1
+            if error.kind == "repeat":
+                continue
+            message = error.message
+        except DecodeError:
             errors += 1
             continue
-        sent_by_controller += frame.arbitration_id in CONTROLLER_IDS
+        if frame.arbitration_id in CONTROLLER_IDS:
+            sent_by_controller += 1
+            controller_kinds[type(message).__name__] += 1
+        else:
+            simulator_kinds.update(kind for kind_of, kind in SIMULATOR_KINDS.items() if isinstance(message, kind_of))
         if isinstance(message, GeometryPage) and (geometry := assembler.add(message)) is not None:
             geometries[geometry.node] = geometry
         elif isinstance(message, WrenchForce):
@@ -80,64 +185,107 @@ def _check_log(report, frames, logger_log, allow_errors=False):
         elif isinstance(message, WrenchTorque) and force is not None and message.counter == force.counter:
             wrench = np.array([force.fx, force.fy, force.fz, message.tx, message.ty, message.tz])
         elif isinstance(message, ForceSetpoint):
-            setpoints[message.node] = np.array([message.normal, message.tangent1, message.tangent2])
+            setpoint = np.array([message.normal, message.tangent1, message.tangent2])
+            setpoints[message.node] = setpoint
             contact = contact_of(geometries[message.node])
-            margin = contact.mu * message.normal - np.hypot(message.tangent1, message.tangent2)
-            smallest_margin = min(smallest_margin, margin)
-            assert margin >= 0.01 - 1e-9 and message.normal <= 25.0
-        elif isinstance(message, ControllerStatus) and len(setpoints) == 4 and wrench is not None:
+            problems = setpoint_problems(setpoint[None, :], np.array([contact.mu]), LIMITS.cone_margin_n,
+                                         LIMITS.max_normal_n, LIMITS.max_tangential_n)
+            assert not problems, f"finger {message.node}: setpoint {setpoint} sent: {problems}"
+            smallest_margin = min(smallest_margin, contact.mu * setpoint[0] - np.hypot(*setpoint[1:]))
+        elif isinstance(message, ControllerStatus) and len(setpoints) == FINGERS and wrench is not None:
             nodes = sorted(setpoints)
             grasp = build_grasp_matrix([contact_of(geometries[node]) for node in nodes])
             forces = np.concatenate([setpoints[node] for node in nodes])
             worst_residual = max(worst_residual, float(np.linalg.norm(grasp @ forces + wrench)))
             checked_ticks += 1
-    if not allow_errors:
-        assert errors == 0
-    assert checked_ticks >= 0.9 * TICK_HZ * SECONDS and smallest_margin >= 0.01
+            flagged.update(flag.name for flag in Fault if message.faults & flag)
+    ticks = report["ticks"]
+    assert ticks == TIMING.ticks  # skipped cycles are not ticks: the run has its ticks however late they ran
+    # every tick's status frame came after a complete set of setpoints and a wrench
+    assert checked_ticks == controller_kinds["ControllerStatus"] == ticks
+    assert smallest_margin >= LIMITS.cone_margin_n
     assert worst_residual < 0.02  # 1 mN wire rounding on 12 forces, against the wrench of the same tick
+    # the controller's own counts, and its fault flags tick by tick, as candump saw them
     assert report["frames"]["sent"] == sent_by_controller
+    assert report["setpoints"]["count"] == controller_kinds["ForceSetpoint"]
+    assert controller_kinds["Sync"] == ticks + 1  # one at start-up for the first wrench
+    assert {name: count for name, count in flagged.items()} == \
+        {name: count for name, count in report["faults"]["ticks_with"].items() if name != "BUS_ERROR"}
+    # the simulator sent what candump saw, and received it, but for the last tick's frames in flight
+    assert {kind: count for kind, count in summary["frames_sent"].items() if count} == dict(simulator_kinds)
+    in_flight = {"Sync": 1, "ForceSetpoint": FINGERS, "ControllerStatus": 1}
+    received = summary["frames_received"]
+    for kind, count in controller_kinds.items():
+        assert 0 <= count - received.get(kind, 0) <= in_flight.get(kind, 0), \
+            f"{kind}: candump saw {count}, the simulator received {received.get(kind, 0)}"
+    assert 0 <= controller_kinds["Sync"] - summary["ticks_served"] <= 1
+    assert summary["internal_errors"] == 0
+    # can.logger recorded the same frames (two senders' frames may reach two sockets in either order)
     logged = list(can.LogReader(str(logger_log)))
     assert len(logged) == len(frames)
+    assert Counter((f.arbitration_id, bytes(f.data)) for f in logged) == \
+        Counter((f.arbitration_id, bytes(f.data)) for f in frames)
     return errors
 
 
 def test_two_processes_on_vcan0_checked_by_candump_and_can_logger(out_dir):
-    report, frames, logger_log = run_on_vcan(out_dir)
-    assert report["ticks"] == TICK_HZ * SECONDS
-    _check_log(report, frames, logger_log)
+    report, frames, logger_log, summary = run_on_vcan(out_dir)
+    assert _check_log(report, frames, logger_log, summary) == 0
     decoded = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", dbc_path()],
-                             stdin=(out_dir / "candump.log").open(), capture_output=True, text=True, timeout=300)
+                             stdin=(out_dir / "candump.log").open(), capture_output=True, text=True,
+                             timeout=TIMING.decode_s)
     assert decoded.returncode == 0
     lines = decoded.stdout.splitlines()
     assert len(lines) == len(frames) and not [line for line in lines if "Unknown frame id" in line]
 
 
+# The third process: one round of bad frames after each of ROUNDS controller status frames, then a check
+# that the controller ticked after the last round reached the bus (kernel receive times, s since the epoch).
 INJECTOR = """
-import time, can, random
+import sys, time, can
 from hand_protocol import ContactState, encode
-random.seed(7)
+rounds, timeout = int(sys.argv[1]), float(sys.argv[2])
+frame_id, data = encode(ContactState(1, 0, 1.0, 0.0, 0.0))
+bad = bytearray(data); bad[0] ^= 0xFF
+
+
+def status_after(bus, since, deadline):
+    while (remaining := deadline - time.monotonic()) > 0:
+        seen = bus.recv(remaining)
+        if seen is not None and seen.arbitration_id == 0x490 and seen.timestamp > since:
+            return True
+    return False
+
+
 with can.Bus(interface="socketcan", channel="vcan0") as bus:
-    while (seen := bus.recv(60.0)) is not None and seen.arbitration_id != 0x490:
-        pass  # wait until the controller ticks (its status frame)
-    frame_id, data = encode(ContactState(1, 0, 1.0, 0.0, 0.0))
-    for index in range(20):
+    deadline, sent = time.monotonic() + timeout, 0.0
+    for index in range(rounds):
+        if not status_after(bus, sent, deadline):
+            sys.exit(f"injector: no controller status frame for round {index + 1} of {rounds} within {timeout} s")
         bus.send(can.Message(arbitration_id=0x7AB, data=[index], is_extended_id=False))       # unknown id
-        bad = bytearray(data); bad[0] ^= 0xFF
         bus.send(can.Message(arbitration_id=frame_id, data=bytes(bad), is_extended_id=False))  # bad CRC
         bus.send(can.Message(arbitration_id=0x202, data=bytes(3), is_extended_id=False))       # garbage: short
-        time.sleep(0.05)
+        sent = time.time()
+    if not status_after(bus, sent, deadline):
+        sys.exit("injector: the controller stopped ticking before its last round of bad frames")
+    print(f"injector: {rounds} rounds of 3 bad frames, each after a controller tick, all before its last")
 """
 
 
 def test_fault_run_with_a_third_process_and_a_silent_finger(out_dir):
     scenario = out_dir / "silent.json"
-    # finger 3 falls silent for 1 s in every 3 s, whenever the controller happens to run
-    events = [{"at": 3.0 * k + 2.0, "kind": "dropout", "finger": 3, "duration": 1.0} for k in range(60)]
+    # finger 3 falls silent for at least 20 ticks so often that any run of the controller's length holds
+    # a whole silence, or the end of one and the start of the next, whenever it happens to run
+    silent_s = max(1.0, 20 / TIMING.tick_hz)
+    every_s = TIMING.duration_s - silent_s
+    events = [{"at": every_s * k + 2.0, "kind": "dropout", "finger": 3, "duration": silent_s}
+              for k in range(int(3 * TIMING.process_s / every_s) + 10)]
     scenario.write_text(json.dumps({"grasp": str(REPOSITORY / "firmware_sim" / "scenarios" / "paper_example.json"),
                                     "events": events}))
-    report, frames, logger_log = run_on_vcan(out_dir, scenario=scenario, inject=INJECTOR)
+    report, frames, logger_log, summary = run_on_vcan(out_dir, scenario=scenario, inject=True)
     frames_counted = report["frames"]
-    assert frames_counted["unknown"] >= 20 and frames_counted["bad_crc"] >= 20 and frames_counted["bad_dlc"] >= 20
-    assert report["faults"]["ticks_with"].get("STALE_NODE", 0) > 0
-    errors = _check_log(report, frames, logger_log, allow_errors=True)
-    assert errors >= 60
+    # the injector saw the controller tick after its last round: every bad frame reached the controller
+    assert (frames_counted["unknown"], frames_counted["bad_crc"], frames_counted["bad_dlc"]) == (ROUNDS,) * 3
+    assert report["faults"]["ticks_with"].get("FRAME_ERROR", 0) > 0
+    assert report["faults"]["ticks_with"].get("STALE_NODE", 0) > 0 and summary["events_applied"].get("dropout", 0) > 0
+    assert _check_log(report, frames, logger_log, summary) == 3 * ROUNDS
