@@ -627,3 +627,200 @@ def test_the_loop_sends_the_release_s_nmt_stop_once_and_then_no_setpoints(bus_lo
     stops = [(tick, message.command, message.node) for tick, message in bus.of_kind(Nmt)]
     assert stops == [(5, NmtCommand.STOP, 0)]
     assert sorted({tick for tick, _ in bus.of_kind(ForceSetpoint)}) == [0, 1, 2, 3, 4]
+
+
+# found by mutation testing (docs/testing.md) ------------------------------------------
+# start-up state: the staleness, hold and release bookkeeping count from tick 0
+
+def test_a_wrench_that_never_comes_after_start_up_is_stale_after_stale_ticks(make_core):
+    core = make_core(stale_ticks=3, hold_ticks=10)    # prepare_core's wrench counts as seen at tick 0
+    outputs = [core.update(TickInputs(states=states()), NO_DEADLINE) for _ in range(5)]
+    assert fault_sequence(outputs) == [Fault(0)] * 3 + [Fault.STALE_WRENCH] * 2
+
+
+def test_a_fault_from_the_first_tick_reaches_the_safe_state_after_hold_ticks(make_core, wrench):
+    core = make_core(hold_ticks=2, safe_state="grip")
+    fault = healthy(wrench, emergencies=[Emergency(2, 0x1000, 1, 0)])
+    outputs = [core.update(fault, NO_DEADLINE)] + [core.update(healthy(wrench), NO_DEADLINE) for _ in range(2)]
+    assert fault_sequence(outputs) == [Fault.NODE_FAULT] * 2 + [Fault.NODE_FAULT | Fault.SAFE_STATE]
+
+
+def test_a_node_booting_at_start_up_gets_nmt_start_on_the_first_tick(make_core, wrench):
+    core = make_core()
+    out = core.update(healthy(wrench, heartbeats={3: NodeState.PRE_OPERATIONAL}), NO_DEADLINE)
+    assert out.start_nodes == [3] and out.faults == Fault.NODE_FAULT
+
+
+def test_a_deadline_equal_to_the_clock_reading_runs_no_iteration(make_core, wrench):
+    clock = FakeClock(step=0.0)
+    core = make_core(clock=clock, max_iterations=5)
+    out = core.update(healthy(wrench), clock.now)
+    assert out.iterations == 0 and out.faults == Fault(0) and sorted(out.setpoints) == NODES
+
+
+# several faults in one tick: every flag is reported, none replaces another
+
+def test_a_non_finite_wrench_with_a_frame_error_and_an_emergency_reports_all_three(make_core, wrench):
+    core = make_core(hold_ticks=10)
+    broken = wrench.copy()
+    broken[0] = math.nan
+    out = core.update(healthy(broken, errors=Counter(bad_crc=1), emergencies=[Emergency(2, 0x1000, 1, 0)]),
+                      NO_DEADLINE)
+    assert out.faults == Fault.FRAME_ERROR | Fault.NODE_FAULT | Fault.INFEASIBLE_WRENCH
+
+
+def test_an_unbalanceable_wrench_with_a_frame_error_and_a_stale_finger_reports_all_three(make_core, wrench):
+    core = make_core(stale_ticks=1, hold_ticks=10)
+    core.update(healthy(wrench), NO_DEADLINE)
+    core.update(healthy(wrench, states=states([1, 2, 4])), NO_DEADLINE)
+    out = core.update(healthy(UNBALANCEABLE, states=states([1, 2, 4]), errors=Counter(bad_crc=1)), NO_DEADLINE)
+    assert out.faults == Fault.FRAME_ERROR | Fault.STALE_NODE | Fault.INFEASIBLE_WRENCH
+
+
+def test_a_rejected_setpoint_with_a_frame_error_and_a_stale_finger_reports_all_three(make_core, wrench):
+    core = make_core(stale_ticks=1, hold_ticks=10)
+    core.update(healthy(wrench), NO_DEADLINE)
+    core.update(healthy(wrench, states=states([1, 2, 4])), NO_DEADLINE)
+    out = core.update(healthy(OVER_THE_LIMIT, states=states([1, 2, 4]), errors=Counter(bad_crc=1)), NO_DEADLINE)
+    assert out.faults == Fault.FRAME_ERROR | Fault.STALE_NODE | Fault.INFEASIBLE_WRENCH
+
+
+def test_a_node_fault_during_a_pending_regrasp_is_reported_and_leads_to_the_safe_state(make_core, wrench,
+                                                                                       paper_geometries):
+    regrasps = LoggedRegrasps()
+    regrasps.finished = False
+    core = make_core(executor=regrasps, hold_ticks=1, safe_state="grip")
+    held = as_array(core.update(healthy(wrench), NO_DEADLINE))
+    fault = {"errors": Counter(bad_crc=1), "emergencies": [Emergency(2, 0x1000, 1, 0)]}
+    outputs = [core.update(healthy(wrench, geometries=[_moved(paper_geometries[2])], **fault), NO_DEADLINE),
+               core.update(healthy(wrench), NO_DEADLINE)]
+    pending = Fault.NODE_FAULT | Fault.REGRASP
+    assert fault_sequence(outputs) == [Fault.FRAME_ERROR | pending, pending | Fault.SAFE_STATE]
+    np.testing.assert_array_equal(as_array(outputs[0]), held)
+    assert np.all(as_array(outputs[1])[:, 0] > held[:, 0])             # the safe grip squeezes
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")      # numpy on a zero-length normal
+def test_a_failed_regrasp_with_a_frame_error_and_an_emergency_reports_all_three(make_core, wrench,
+                                                                                paper_geometries):
+    core = make_core(hold_ticks=10)
+    out = core.update(healthy(wrench, geometries=_zero_normal(paper_geometries), errors=Counter(bad_crc=1),
+                              emergencies=[Emergency(2, 0x1000, 1, 0)]), NO_DEADLINE)
+    assert out.faults == Fault.FRAME_ERROR | Fault.NODE_FAULT | Fault.INFEASIBLE_WRENCH
+
+
+# the counters the report shows
+
+def test_every_emergency_is_counted(make_core, wrench):
+    core = make_core(hold_ticks=10)
+    core.update(healthy(wrench, emergencies=[Emergency(2, 0x1000, 1, 0), Emergency(3, 0x1000, 1, 0)]), NO_DEADLINE)
+    core.update(healthy(wrench, emergencies=[Emergency(2, 0x1000, 1, 0)]), NO_DEADLINE)
+    assert core.events["emergencies"] == 3
+
+
+def test_every_restart_of_an_operational_node_is_counted(make_core, wrench):
+    core = make_core(hold_ticks=10)
+    for _ in range(2):
+        core.update(healthy(wrench, heartbeats={3: NodeState.PRE_OPERATIONAL}), NO_DEADLINE)
+        core.update(healthy(wrench, heartbeats={3: NodeState.OPERATIONAL}), NO_DEADLINE)
+    assert core.events["node_restarts"] == 2
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")      # numpy on a zero-length normal
+def test_every_regrasp_and_every_failed_regrasp_is_counted(make_core, wrench, paper_geometries):
+    core = make_core(hold_ticks=10)
+    for version in (1, 2):
+        core.update(healthy(wrench, geometries=[_moved(paper_geometries[2], version=version)]), NO_DEADLINE)
+    for version in (3, 4):
+        zero_normal = dataclasses.replace(_zero_normal(paper_geometries)[0], version=version)
+        core.update(healthy(wrench, geometries=[zero_normal]), NO_DEADLINE)
+    assert core.events["regrasps"] == 4 and core.events["regrasps_failed"] == 2
+    assert core.regrasp_ticks == [0, 0, 0, 0]
+
+
+def test_slip_reports_count_every_state_with_the_slip_bit(make_core, wrench):
+    core = make_core()
+    assert core.slip_reports == 0
+    slipping = states() | {node: ContactState(node, 0, 1.0, 0.0, 0.0, slip=True) for node in (2, 4)}
+    core.update(healthy(wrench, states=slipping), NO_DEADLINE)
+    core.update(healthy(wrench, states={}, late_states=slipping), NO_DEADLINE)
+    core.update(healthy(wrench), NO_DEADLINE)
+    assert core.slip_reports == 4
+
+
+def test_the_iterations_histogram_counts_ticks_by_iterations_run(make_core, wrench):
+    core = make_core(hold_ticks=10)
+    for _ in range(3):
+        core.update(healthy(wrench), NO_DEADLINE)
+    core.update(healthy(wrench, emergencies=[Emergency(2, 0x1000, 1, 0)]), NO_DEADLINE)
+    assert core.iterations_histogram == Counter({ITERATIONS: 3, 0: 1})
+
+
+# fixed-point arithmetic: the wrench's wire integers reach the grasp, a regrasp keeps the configuration
+
+def _wire(wrench) -> tuple[int, ...]:
+    """The wire integers of a wrench, as decode sets them."""
+    force = decode(*encode(WrenchForce(1, *(float(value) for value in wrench[:3]))))
+    torque = decode(*encode(WrenchTorque(1, *(float(value) for value in wrench[3:]))))
+    return force.wire + torque.wire
+
+
+@pytest.mark.parametrize("where", ["wrench", "late_wrench"])
+def test_a_fixed_point_core_retargets_a_new_wrench_with_its_wire_integers(make_core, wrench, where):
+    core = make_core(arith="fixed", q_format="Q6.26")
+    newer = wrench + [0.0, 0.0, 0.2, 0.0, 0.0, 0.0]
+    fields = {"wrench": newer, "wrench_wire": _wire(newer)} if where == "wrench" else \
+        {"wrench": None, "late_wrench": newer, "late_wrench_wire": _wire(newer)}
+    out = core.update(healthy(wrench, **fields), NO_DEADLINE)
+    assert out.faults == Fault(0) and out.iterations == ITERATIONS
+    np.testing.assert_array_equal(core.grasp.wrench, newer)
+    assert core.grasp.wrench_wire == _wire(newer)
+    assert_balances(core.grasp, as_array(out), newer, roundings=4)
+
+
+def test_a_repeated_wrench_leaves_the_fixed_point_iterate_alone(make_core, wrench):
+    """The same wrench every tick (as the bus delivers it) steps exactly as one seen only once."""
+    repeated = make_core(arith="fixed", q_format="Q6.26", stale_ticks=100)
+    once = make_core(arith="fixed", q_format="Q6.26", stale_ticks=100)
+    wire = _wire(wrench)
+    for tick in range(6):
+        a = repeated.update(healthy(wrench, wrench_wire=wire), NO_DEADLINE)
+        b = once.update(healthy(wrench, wrench_wire=wire) if tick == 0 else healthy(wrench, wrench=None),
+                        NO_DEADLINE)
+        np.testing.assert_array_equal(repeated.grasp.state.words, once.grasp.state.words)
+        np.testing.assert_array_equal(as_array(a), as_array(b))
+
+
+def test_a_fixed_point_regrasp_keeps_the_arithmetic_the_q_format_and_the_wire_wrench(make_core, wrench,
+                                                                                   paper_geometries):
+    # "auto" picks the format from the force limits, mu, wi and the margin: with a small wi, 12 N gives
+    # Q7.25 where 25 N would give Q9.23
+    core = make_core(arith="fixed", q_format="auto", wi=0.002, max_normal_n=12.0, max_tangential_n=12.0)
+    chosen = core.grasp.state.q_format
+    newer = wrench + [0.0, 0.0, 0.2, 0.0, 0.0, 0.0]
+    core.update(healthy(newer, wrench_wire=_wire(newer)), NO_DEADLINE)
+    core.update(healthy(newer, wrench_wire=_wire(newer), geometries=[_moved(paper_geometries[2])]), NO_DEADLINE)
+    outputs = [core.update(healthy(newer, wrench_wire=_wire(newer)), NO_DEADLINE) for _ in range(3)]
+    assert fault_sequence(outputs) == [Fault(0)] * 3 and core.grasp.versions[2] == 1
+    assert core.events["regrasps_failed"] == 0
+    assert core.grasp.state.q_format == chosen == "Q7.25"
+    assert core.grasp.wrench_wire == _wire(newer)
+    np.testing.assert_array_equal(core.grasp.state.recursion.wrench,
+                                  core.grasp.state.wrench_words.to_words(_wire(newer)))
+    for out in outputs:
+        assert_balances(core.grasp, as_array(out), newer, roundings=4)
+
+
+def test_a_float_regrasp_keeps_the_configured_weights_and_projector(make_core, wrench, paper_geometries):
+    from controller.grasp_model import HeldGrasp
+
+    core = make_core(wp=2.0, wi=0.3, projector="literal")
+    core.update(healthy(wrench), NO_DEADLINE)
+    moved = dict(paper_geometries) | {2: _moved(paper_geometries[2])}
+    core.update(healthy(wrench, geometries=[moved[2]]), NO_DEADLINE)
+    reference = HeldGrasp(moved, wrench, margin=core.grasp.margin, wp=2.0, wi=0.3, projector="literal")
+    for _ in range(2 * ITERATIONS):     # the regrasp finished at once: its tick iterated the new grasp too
+        reference.iterate()
+    out = core.update(healthy(wrench), NO_DEADLINE)
+    assert out.faults == Fault(0)
+    np.testing.assert_array_equal(core.grasp.forces, reference.forces)

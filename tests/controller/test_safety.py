@@ -64,6 +64,13 @@ def test_cone_margin_below_the_limit_within_the_tolerance_passes():
     assert _problems([[2.0, 0.75 + 5e-13, 0.0]]) == []
 
 
+def test_cone_margin_exactly_at_the_tolerance_edge_passes():
+    # mu 1, no tangential force: the cone margin is the normal force, here exactly margin - 1e-12
+    edge = MARGIN - 1e-12
+    assert _problems([[edge, 0.0, 0.0]], mu=1.0) == []
+    assert _problems([[np.nextafter(edge, 0.0), 0.0, 0.0]], mu=1.0) == ["finger 0: cone margin 0.2500 N < 0.25 N"]
+
+
 def test_cone_margin_just_below_the_limit_is_refused():
     assert _problems([[2.0, 0.75 + 1e-9, 0.0]]) == ["finger 0: cone margin 0.2500 N < 0.25 N"]
     assert _problems([[2.0, 0.0, -0.75 - 1e-9]]) == ["finger 0: cone margin 0.2500 N < 0.25 N"]

@@ -132,3 +132,49 @@ def test_wire_integers_are_the_frames_own(kind):
     scales = wire_scales(kind)
     for value, integer, scale in zip((1.234, -0.5, 0.3), decoded.wire, scales):
         assert integer * scale == Fraction(round(value / float(scale))) * scale
+
+
+# found by mutation testing (docs/testing.md) ---------------------------------------------
+
+@pytest.mark.parametrize("flag", ["extended", "remote"])
+def test_the_decoder_refuses_extended_and_remote_frames_and_keeps_no_counter(flag):
+    from hand_protocol import Decoder, UnknownFrameError
+
+    decoder = Decoder()
+    frame_id, data = encode(m.ContactState(1, 5, 1.0, 0.0, 0.0))
+    with pytest.raises(UnknownFrameError):
+        decoder.decode(frame_id, data, **{flag: True})
+    assert decoder.decode(frame_id, data).counter == 5          # the refused frame left no history
+
+
+def test_resetting_one_id_forgets_only_that_id_and_an_unseen_id_is_fine():
+    from hand_protocol import CounterError, Decoder
+
+    decoder = Decoder()
+    first, second = (encode(m.ContactState(node, 5, 1.0, 0.0, 0.0)) for node in (1, 2))
+    decoder.decode(*first)
+    decoder.decode(*second)
+    decoder.reset(first[0])
+    decoder.reset(0x7FF)                                        # never seen: nothing to forget
+    assert decoder.decode(*first).counter == 5                  # afresh
+    with pytest.raises(CounterError, match="repeat"):
+        decoder.decode(*second)                                 # still judged against its history
+    decoder.reset()
+    assert decoder.decode(*first).counter == 5 and decoder.decode(*second).counter == 5
+
+
+def test_an_encode_error_names_the_frame_id():
+    frame_id = database().get_message_by_name("FINGER_1_SETPOINT").frame_id
+    with pytest.raises(EncodeError) as error:
+        encode(m.ForceSetpoint(1, 0, math.nan, 0.0, 0.0))
+    assert error.value.frame_id == frame_id
+
+
+def test_the_range_check_includes_its_tolerance_at_both_ends():
+    from hand_protocol.codec import _in_range
+
+    signal = _dbc_signal(m.ForceSetpoint(1, 0, 1.0, 0.0, 0.0), "SetpointNormal")
+    tolerance = abs(signal.scale) * 1e-6
+    assert _in_range(signal, signal.minimum - tolerance) and _in_range(signal, signal.maximum + tolerance)
+    assert not _in_range(signal, signal.minimum - 2 * tolerance)
+    assert not _in_range(signal, signal.maximum + 2 * tolerance)
