@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import can
 
-from hand_protocol import DecodeError, Decoder, Nmt, NmtCommand, Sync, encode
+from hand_protocol import ContactState, DecodeError, Decoder, Nmt, NmtCommand, Sync, WrenchForce, encode
 
 
 @dataclass
@@ -73,6 +73,28 @@ class ScriptedClient:
     def sync_and_collect(self, window: float = 0.02) -> tuple[float, list[Received]]:
         sent = self.sync()
         return sent, self.collect(window)
+
+    def sync_and_await(self, nodes: list[int], timeout: float = 5.0) -> list[Received]:
+        """SYNC, then collect until the states of ``nodes`` and the wrench are
+        in or ``timeout`` s pass (a loaded machine answers late, not never)."""
+        self.sync()
+        end, got = time.monotonic() + timeout, []
+        while (left := end - time.monotonic()) > 0:
+            got += self.collect(min(left, 0.01))
+            answered = {state.node for state in messages_of(got, ContactState)}
+            if answered >= set(nodes) and messages_of(got, WrenchForce):
+                break
+        return got + self.collect(0.01)  # a state from a node that should be silent arrives with the others
+
+
+def eventually(condition, timeout: float = 5.0) -> bool:
+    """Poll ``condition()`` until it holds (True) or ``timeout`` s pass."""
+    end = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.005)
+    return True
 
 
 def messages_of(items, kind):

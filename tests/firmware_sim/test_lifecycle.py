@@ -5,7 +5,7 @@ from hand_protocol import (ContactState, ForceSetpoint, GeometryRequest, Heartbe
                            WrenchForce)
 from hand_protocol.messages import GeometryPage
 
-from .client import messages_of
+from .client import eventually, messages_of
 
 
 def test_boot_up_then_pre_operational_with_geometry(simulated):
@@ -33,14 +33,14 @@ def test_no_answers_before_start_and_after_stop(simulated):
     _, items = client.sync_and_collect()
     assert not messages_of(items, ContactState) and not messages_of(items, WrenchForce)
     client.send(ForceSetpoint(1, 0, 2.0, 0.0, 0.0))
-    client.collect(0.02)
-    assert simulator.summary()["setpoints_ignored"] == 1
+    assert eventually(lambda: simulator.summary()["setpoints_ignored"] == 1)
     client.start_all()
-    _, items = client.sync_and_collect()
+    items = client.sync_and_await([1, 2, 3, 4])
     assert sorted(state.node for state in messages_of(items, ContactState)) == [1, 2, 3, 4]
     assert len(messages_of(items, WrenchForce)) == 1
     client.send(Nmt(NmtCommand.STOP, 2))
-    _, items = client.sync_and_collect()
+    assert eventually(lambda: simulator.summary()["node_states"][2] == "STOPPED")
+    items = client.sync_and_await([1, 3, 4])
     assert sorted(state.node for state in messages_of(items, ContactState)) == [1, 3, 4]
     assert simulator.summary()["node_states"][2] == "STOPPED"
 
