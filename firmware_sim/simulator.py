@@ -98,8 +98,8 @@ class FingerBusSimulator:
             return self
         self.started_at = now = self.clock()
         for finger in self.fingers:
-            self._send_all(finger.boot(now), now)
-        self._boot_wrench_source(now)
+            self._send_all(finger.boot(now))
+        self._boot_wrench_source()
         for event in self.scenario.events:
             self._at(self.started_at + event.at, lambda event=event: self._apply_event(event))
         self._at(now + self.scenario.heartbeat_period_s, self._heartbeats)
@@ -202,7 +202,7 @@ class FingerBusSimulator:
         elif isinstance(message, GeometryRequest):
             for finger in self.fingers:
                 if message.node in (0, finger.node) and not self._dropped(finger, now):
-                    self._send_all(finger.geometry(), now)
+                    self._send_all(finger.geometry())
 
     def _on_sync(self, now: float) -> None:
         self.ticks_served += 1
@@ -229,12 +229,12 @@ class FingerBusSimulator:
                 continue
             if message.command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
                 self.decoder.reset(finger_message("SETPOINT", finger.node).frame_id)
-                self._send_all(finger.boot(now), now)
+                self._send_all(finger.boot(now))
             else:
                 finger.set_state(_NMT_STATES[message.command])
         if message.node in (0, WRENCH_NODE):
             if message.command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
-                self._boot_wrench_source(now)
+                self._boot_wrench_source()
             else:
                 self.wrench_state = _NMT_STATES[message.command]
 
@@ -256,17 +256,17 @@ class FingerBusSimulator:
         now = self.clock()
         self.events_applied[event.kind] += 1
         if event.kind == "contact_change":
-            self._send_all(finger.change_contact(parse_contact(event.data["contact"], "contact")), now)
+            self._send_all(finger.change_contact(parse_contact(event.data["contact"], "contact")))
             self.grasp_matrix = grasp_matrix([each.contact for each in self.fingers])
         elif event.kind == "dropout":
             self.dropped_until[finger.node] = now + float(event.data["duration"])
         elif event.kind == "reboot":
             self.decoder.reset(finger_message("SETPOINT", finger.node).frame_id)
-            self._send_all(finger.boot(now), now)
+            self._send_all(finger.boot(now))
         elif event.kind == "emergency":
             code = int(event.data.get("code", 0x1000))
             finger.fault(code)
-            self._send_all([Emergency(finger.node, code, 1, 0), finger.heartbeat()], now)
+            self._send_all([Emergency(finger.node, code, 1, 0), finger.heartbeat()])
 
     def _dropped(self, finger: FingerNode, now: float) -> bool:
         return self.dropped_until.get(finger.node, -1.0) > now
@@ -284,7 +284,7 @@ class FingerBusSimulator:
         self._send(Heartbeat(WRENCH_NODE, self.wrench_state), "heartbeat")
         self._at(now + self.scenario.heartbeat_period_s, self._heartbeats)
 
-    def _boot_wrench_source(self, now: float) -> None:
+    def _boot_wrench_source(self) -> None:
         self.wrench_state = NodeState.BOOT
         self._send(Heartbeat(WRENCH_NODE, NodeState.BOOT), "heartbeat")
         self.wrench_state = NodeState.PRE_OPERATIONAL
@@ -295,7 +295,7 @@ class FingerBusSimulator:
         self._send(WrenchForce(self.wrench_counter, *wrench[:3]), "wrench")
         self._send(WrenchTorque(self.wrench_counter, *wrench[3:]), "wrench")
 
-    def _send_all(self, messages: list, now: float) -> None:
+    def _send_all(self, messages: list) -> None:
         for message in messages:
             kind = "geometry" if isinstance(message, GeometryPage) else (
                 "emergency" if isinstance(message, Emergency) else "heartbeat")

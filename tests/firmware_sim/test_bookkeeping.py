@@ -215,8 +215,8 @@ def test_an_emergency_event_sends_the_emergency_then_the_fault_heartbeat_and_cou
 def test_frames_sent_are_counted_by_kind():
     sim = simulator()
     for finger in sim.fingers:                  # power-up: a boot heartbeat and 4 geometry pages each
-        sim._send_all(finger.boot(sim.clock()), sim.clock())
-    sim._boot_wrench_source(sim.clock())        # the wrench source's boot heartbeat
+        sim._send_all(finger.boot(sim.clock()))
+    sim._boot_wrench_source()                   # the wrench source's boot heartbeat
     assert sim.sent == Counter(heartbeat=5, geometry=16)
     sim._handle(frame(Nmt(NmtCommand.START, 0)))
     sim._handle(frame(GeometryRequest(3)))
