@@ -34,6 +34,7 @@ from hand_protocol import messages as m
 from hand_protocol.database import e2e_data_id
 
 from .conftest import one_of_each
+from .test_integrity import crc8_autosar_bitwise
 
 FUZZ = settings(max_examples=500, deadline=None, derandomize=True)
 WIDE = settings(FUZZ, max_examples=2000)  # the round trips and the random frames: the widest input spaces
@@ -45,19 +46,9 @@ MAX_FD_LENGTH = 64
 
 # --- the DBC, read independently of the codec ---------------------------------------------------
 
-def crc8_autosar(data: bytes) -> int:
-    """CRC-8 AUTOSAR (polynomial 0x2F, init 0xFF, final xor 0xFF), bit by bit."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
-
 def sealed(data: bytes, data_id: int) -> bytes:
     """``data`` with byte 0 set to its profile 2 CRC."""
-    return bytes([crc8_autosar(data[1:] + bytes([data_id]))]) + data[1:]
+    return bytes([crc8_autosar_bitwise(data[1:] + bytes([data_id]))]) + data[1:]
 
 
 def slack(signal) -> float:
@@ -346,8 +337,8 @@ def test_the_crc_catches_every_change_of_up_to_three_bits_and_not_of_four():
     ``byte 0 xor CRC(bytes 1..7, data id)`` by a syndrome s_i (affine CRC:
     the same for every frame); a set of flips goes unnoticed iff its
     syndromes xor to 0."""
-    zero = crc8_autosar(bytes(8))
-    syndromes = [1 << bit if bit < 8 else crc8_autosar((1 << bit).to_bytes(8, "little")[1:] + b"\0") ^ zero
+    zero = crc8_autosar_bitwise(bytes(8))
+    syndromes = [1 << bit if bit < 8 else crc8_autosar_bitwise((1 << bit).to_bytes(8, "little")[1:] + b"\0") ^ zero
                  for bit in range(64)]
     assert all(syndromes), "a single bit flip unnoticed"
     assert len(set(syndromes)) == 64, "two bit flips unnoticed"
