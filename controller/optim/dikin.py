@@ -43,11 +43,13 @@ class DikinRecursion:
         self.constraints = literal_constraints(affine)[0] if form == "literal" else None
 
     def direction(self, forces: np.ndarray, force_gradient: np.ndarray) -> np.ndarray:
-        """``-Q vec(V) / |V|_P`` in force coordinates (N, 3)."""
+        """``-Q vec(V) / |V|_P`` in force coordinates (N, 3); zero at a
+        stationary point (where rounding can make ``|V|_P^2`` a tiny negative)."""
         mu = self.cost.mu
         if self.form == "reduced":
             gradient = self.affine.riemannian_direction(force_gradient, cone.log_det_metric(forces, mu))
-            return -gradient / np.sqrt(gradient.ravel() @ force_gradient.ravel())
+            squared_norm = gradient.ravel() @ force_gradient.ravel()  # |V|_P^2 >= 0, but for rounding
+            return -gradient / np.sqrt(squared_norm) if squared_norm > 0 else np.zeros_like(gradient)
         blocks = block_diagonal(cone.embed(forces, mu))
         riemannian = block_diagonal(self.cost.riemannian_gradient(forces))
         projector = literal_riemannian_projector(self.constraints, blocks)
