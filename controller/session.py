@@ -18,7 +18,8 @@ from typing import Callable
 
 import can
 
-from hand_protocol import BusLoadConfig, ContactGeometry, GeometryRequest, Nmt, NmtCommand, Sync, bus_load, check_bus_load
+from hand_protocol import (BusLoadConfig, ContactGeometry, GeometryRequest, Nmt, NmtCommand, Sync, bus_load,
+                           check_bus_load)
 
 from .budget import auto_iterations
 from .buslog import BusLog

@@ -88,8 +88,11 @@ def encode(message: Any) -> Frame:
         data = dbc.encode(signals, scaling=True, strict=True)
     except (cantools.database.errors.EncodeError, ValueError, TypeError, KeyError) as error:
         raise EncodeError(dbc.frame_id, str(error)) from None
+    inner = _inner_ranges(dbc.frame_id)
     for name, value in signals.items():  # the value rounded to the wire grid, which decode checks
-        signal = dbc.get_signal_by_name(name)
+        low, high, signal = inner[name]
+        if low <= value <= high:
+            continue  # more than a step inside the range: its grid point is inside too
         sent = signal.conversion.raw_to_scaled(signal.conversion.numeric_scaled_to_raw(value), decode_choices=False)
         if not _in_range(signal, sent):
             raise EncodeError(dbc.frame_id, f"{name}: {value} is {sent} on the wire, outside "
@@ -97,6 +100,14 @@ def encode(message: Any) -> Frame:
     if data_id is not None:
         data = apply_profile2_crc(data, data_id)
     return dbc.frame_id, bytes(data)
+
+
+@lru_cache(maxsize=None)
+def _inner_ranges(frame_id: int) -> dict[str, tuple[float, float, cantools.database.can.Signal]]:
+    """Signal name -> (low, high, signal): the range less one scale step at
+    each end, where rounding to the wire grid cannot leave the range."""
+    return {signal.name: (signal.minimum + abs(signal.scale), signal.maximum - abs(signal.scale), signal)
+            for signal in database().get_message_by_frame_id(frame_id).signals}
 
 
 def _in_range(signal: cantools.database.can.Signal, value: float) -> bool:
