@@ -27,6 +27,7 @@ from hand_protocol import ForceSetpoint, WrenchForce, WrenchTorque, wire_scales
 from .fixedpoint import FixedPointRecursion, QFormat
 from .fixedpoint.wire import WireWords
 from .optim import InfeasibleGraspError, cone
+from .optim.compiled import CompiledRecursion
 from .optim.costs import Cost
 from .optim.projection import AffineSet
 from .optim.recursion import ProjectedGradientRecursion
@@ -64,12 +65,14 @@ def _past_margin(steps: int, one: int) -> int:
 
 
 class FloatIterate:
-    """The iterate (N, 3) in N and (17) in float64."""
+    """The iterate (N, 3) in N and (17) in float64; a :class:`CompiledRecursion`
+    steps it in place (its own array, no allocation per iteration)."""
 
     def __init__(self, cost: Cost, affine: AffineSet, recursion: ProjectedGradientRecursion,
                  forces: np.ndarray, internal_force: np.ndarray | None, margin: float):
         self.cost, self.affine, self.recursion = cost, affine, recursion
-        self.forces = forces
+        self.compiled = isinstance(recursion, CompiledRecursion)
+        self.forces = np.array(forces, float, order="C") if self.compiled else forces
         self.internal_force = internal_force
         self.margin = margin
         self.overflow_steps = 0
@@ -80,6 +83,9 @@ class FloatIterate:
         return None
 
     def iterate(self) -> None:
+        if self.compiled:
+            self.recursion.advance(self.forces, self.forces)
+            return
         gradient = self.cost.euclidean_gradient(self.forces)
         self.forces, _, _ = self.recursion.step(self.forces, gradient, cone.force_gradient(gradient, self.cost.mu))
 

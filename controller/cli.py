@@ -5,7 +5,7 @@ run [python-can bus options] [--tick-hz HZ] [--duration S] [--max-iter K|auto] [
 demo [--duration S] [--tick-hz HZ] [--report PATH] [--plots DIR]
 solve GRASP.json|NAME [--cost phi|psi] [--method flow14|flow15|flow16|rec17|dikin]
       [--tol T] [--max-iter K] [--time-limit S] [--json]
-bench solver|loop|arith [--runs R] [--out PATH] [--arith float|fixed] [--q-format Q16.16]
+bench solver|loop|arith|codec [--runs R] [--out PATH] [--arith float|fixed] [--q-format Q16.16]
 report [--out DIR] [--runs R] [--duration S] [--points P] [--max-fingers N] [--repeats K]
 replay LOG [--json] [--from-tick N] [--ticks N] [--cone-margin N] [--hold-ticks T] [--max-lost N] ...
 run and demo take --log FILE (repeatable): every frame through python-can's writers.
@@ -29,6 +29,7 @@ from hand_protocol.cli_types import (ArgumentParser, bus_failure, check_bus_numb
 
 from .fixedpoint import parse_q_format
 from .optim import METHODS, GraspError, GraspFormatError, load_grasp, solve
+from .optim.compiled import set_default_kernel, warm_up_solver
 from .optim.cone import cone_margin
 from .optim.solve import DEFAULT_TIME_LIMIT, DEFAULT_TOLERANCE
 
@@ -71,9 +72,11 @@ def _solve_command(arguments: argparse.Namespace) -> int:
     infeasible input."""
     try:
         problem = load_grasp(grasp_path(arguments.grasp), check=refuse_unknown_keys)
+        if arguments.kernel == "compiled":
+            warm_up_solver()  # compile or load the kernels before the clock starts
         start = time.perf_counter()
         result = solve(problem, arguments.cost, arguments.method, tolerance=arguments.tol,
-                       max_iterations=arguments.max_iter, time_limit=arguments.time_limit)
+                       max_iterations=arguments.max_iter, time_limit=arguments.time_limit, kernel=arguments.kernel)
         elapsed = time.perf_counter() - start
     except GraspError as error:
         print(f"error: {error}", file=sys.stderr)
@@ -120,6 +123,10 @@ def _bench_command(arguments: argparse.Namespace) -> int:
 
         return run_loop_bench(duration_s=arguments.duration, out=arguments.out or "bench_loop.json",
                               arith=arguments.arith, q_format=arguments.q_format, scenario=arguments.scenario)
+    if arguments.suite == "codec":
+        from .bench.codec import run_codec_bench
+
+        return run_codec_bench(runs=arguments.runs or 2000, out=arguments.out or "bench_codec.json")
     if arguments.suite == "arith":
         from .bench.arith import run_arith_bench
         from .demo import q_format_refusal
@@ -135,7 +142,7 @@ def _bench_command(arguments: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     from .bench.solver import run_solver_bench
 
-    return run_solver_bench(runs=arguments.runs, out=arguments.out or "bench_solver.json")
+    return run_solver_bench(runs=arguments.runs or 100, out=arguments.out or "bench_solver.json")
 
 
 def _report_command(arguments: argparse.Namespace) -> int:
@@ -180,6 +187,13 @@ def _arith_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--q-format", type=_q_format, default="Q16.16", metavar="Qm.n|auto",
                         help="fixed-point format: m integer bits (sign included) + n fraction bits <= 32 "
                              "(default Q16.16); auto: the finest that holds the force limits, mu and cone margin")
+    _kernel_option(parser)
+
+
+def _kernel_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--kernel", choices=("compiled", "numpy"), default="compiled",
+                        help="compiled numba kernels (default; compiled once, then loaded from the cache) or the "
+                             "numpy reference")
 
 
 def _core_options(parser: argparse.ArgumentParser) -> None:
@@ -194,6 +208,9 @@ def _core_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-lost", type=integer(0, 7), default=1, metavar="N",
                         help="fingers that may be lost at once with the others taking their load on a sub-grasp "
                              "prepared at start-up (default 1; 0: a lost finger is a fault)")
+    parser.add_argument("--max-delta-counter", type=integer(1, 7), default=1, metavar="N",
+                        help="E2E MaxDeltaCounter of the tick's frames: the largest counter step accepted "
+                             "(default 1: only the next; 2 lets one lost frame pass)")
     _arith_options(parser)
 
 
@@ -201,7 +218,8 @@ def _core_fields(arguments: argparse.Namespace) -> dict:
     """ControllerConfig fields from the core options (see _core_options)."""
     return {"cone_margin_n": arguments.cone_margin, "safe_state": arguments.safe_state,
             "hold_ticks": arguments.hold_ticks, "projector": arguments.projector, "max_lost": arguments.max_lost,
-            "arith": arguments.arith, "q_format": arguments.q_format}
+            "max_delta_counter": arguments.max_delta_counter, "arith": arguments.arith, "q_format": arguments.q_format,
+            "kernel": arguments.kernel}
 
 
 def _loop_options(parser: argparse.ArgumentParser, default_duration: float) -> None:
@@ -328,11 +346,15 @@ def build_parser() -> argparse.ArgumentParser:
                               help=f"start no new step after S seconds (default {DEFAULT_TIME_LIMIT:g}); a run "
                                    "that stops before its tolerance exits 1 and still prints its result")
     solve_parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    _kernel_option(solve_parser)
     solve_parser.set_defaults(handler=_solve_command)
     bench_parser = commands.add_parser("bench", help="benchmarks that print figures")
-    bench_parser.add_argument("suite", choices=("solver", "loop", "arith"),
-                              help="which benchmark (arith: float64 against fixed point)")
-    bench_parser.add_argument("--runs", type=positive_int, default=100, help="solver: solves per case (default 100)")
+    bench_parser.add_argument("suite", choices=("solver", "loop", "arith", "codec"),
+                              help="which benchmark (arith: float64 against fixed point; codec: µs per frame of "
+                                   "the compiled codec against cantools)")
+    bench_parser.add_argument("--runs", type=positive_int, default=None,
+                              help="solver: solves per case (default 100); codec: timed calls per frame and path "
+                                   "(default 2000)")
     bench_parser.add_argument("--duration", type=positive_float, default=10.0,
                               help="loop: seconds per rate (default 10)")
     bench_parser.add_argument("--out", type=writable_file, help="JSON report path (default bench_<suite>.json)")
@@ -351,6 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
     report_parser.add_argument("--repeats", type=positive_int, default=200, help="timed iterations per scaling point")
     report_parser.add_argument("--target-mflops", type=positive_float, default=3.5,
                                help="sustained MFLOPS of the modelled hand computer (default 3.5)")
+    _kernel_option(report_parser)
     report_parser.set_defaults(handler=_report_command)
     replay_parser = commands.add_parser("replay", help="a logged run's ticks again, no bus, no clock: are the "
                                                        "logged setpoints reproduced?")
@@ -368,6 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (130 after Ctrl-C)."""
     arguments = build_parser().parse_args(argv)
+    if getattr(arguments, "kernel", None):
+        set_default_kernel(arguments.kernel)  # every solve and plan the command makes
     try:
         return arguments.handler(arguments)
     except KeyboardInterrupt:

@@ -42,6 +42,15 @@ class ControllerConfig:
     geometry_retry_s: ask a finger again for its geometry when a version of
     it stays incomplete this long (s); geometry_poll_s: ask every finger this
     often (s), for a change none of whose pages arrived.
+    max_delta_counter: E2E profile 2's MaxDeltaCounter for the frames
+    received (1..7; 1 accepts only the next counter). max_drain_frames:
+    frames handled between two receive windows; a flood beyond them is
+    dropped and counted, so the tick keeps its time.
+    kernel: "compiled" (numba kernels, compiled or loaded from the cache
+    when the grasp is prepared, before the first tick) or "numpy" (the
+    reference implementation); None: the process default
+    (:func:`controller.optim.compiled.set_default_kernel`, which the command
+    line's ``--kernel`` sets; compiled otherwise).
     """
 
     tick_hz: float = 250.0
@@ -71,6 +80,9 @@ class ControllerConfig:
     max_lost: int = 1
     geometry_retry_s: float = 0.05
     geometry_poll_s: float = 1.0
+    kernel: str | None = None
+    max_delta_counter: int = 1
+    max_drain_frames: int = 128
 
     def __post_init__(self):
         checks = [(self.tick_hz > 0, "tick_hz must be > 0"),
@@ -88,7 +100,10 @@ class ControllerConfig:
                   (self.geometry_timeout_s > 0, "geometry_timeout_s must be > 0"),
                   (self.wrench_timeout_s > 0, "wrench_timeout_s must be > 0"),
                   (self.arith in ("float", "fixed"), "arith must be float or fixed"),
+                  (self.kernel in (None, "compiled", "numpy"), "kernel must be compiled or numpy"),
                   (0 <= self.max_lost <= 7, "max_lost must be 0..7"),
+                  (1 <= self.max_delta_counter <= 7, "max_delta_counter must be 1..7"),
+                  (self.max_drain_frames >= 16, "max_drain_frames must be >= 16"),
                   (self.geometry_retry_s > 0 and self.geometry_poll_s > 0, "geometry retry and poll must be > 0 s"),
                   (self.arith == "float" or self.projector == "reduced", "arith fixed runs the reduced projector")]
         for ok, message in checks:

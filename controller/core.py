@@ -65,7 +65,9 @@ class TickOutputs:
     nodes to send NMT start; stop_nodes: nodes to send NMT stop (release,
     repeated until their heartbeat says STOPPED); lost: the
     fingers out of control; residual: |W c + f_ext| (N, N m) of the sent
-    setpoints plus the lost fingers' known forces, None when none were sent."""
+    setpoints plus the lost fingers' known forces, None when none were sent;
+    geometry_wanted: fingers whose state frames report a geometry version
+    the controller does not hold (to be asked for their geometry)."""
 
     setpoints: dict[int, np.ndarray] = field(default_factory=dict)
     iterations: int = 0
@@ -75,6 +77,7 @@ class TickOutputs:
     stop_nodes: list[int] = field(default_factory=list)
     lost: frozenset = frozenset()
     residual: float | None = None
+    geometry_wanted: list[int] = field(default_factory=list)
 
 
 class ControllerCore:
@@ -83,14 +86,17 @@ class ControllerCore:
     grasp: the held grasp at start-up; geometries: node -> geometry it was
     built from; max_iterations: K; clock: s, for the compute deadline;
     executor: where a regrasp is prepared (default: one worker thread; a
-    replay hands in one that finishes it when the log says it finished).
-    The sub-grasps without up to ``config.max_lost`` fingers are prepared here.
+    replay hands in one that finishes it when the log says it finished);
+    start_point: where the held grasp started ("measured", "initial_forces"
+    or "phase_one"). The sub-grasps without up to ``config.max_lost``
+    fingers are prepared here.
     """
 
     def __init__(self, config: ControllerConfig, grasp: HeldGrasp, geometries: dict[int, ContactGeometry],
                  max_iterations: int, clock: Callable[[], float],
-                 executor: concurrent.futures.Executor | None = None):
+                 executor: concurrent.futures.Executor | None = None, *, start_point: str = "phase_one"):
         self.config = config
+        self.start_point = start_point
         self.grasp = grasp
         self.nodes = list(grasp.nodes)
         self.geometries = dict(geometries)
@@ -111,6 +117,7 @@ class ControllerCore:
         self.wrench, self.wrench_wire = grasp.wrench.copy(), grasp.wrench_wire
         self.sub_grasps: SubGrasps = prepare_sub_grasps(grasp.plan, config.max_lost, grasp.wrench)
         self.regrasping: set[int] = set()  # fingers whose new geometry is not (yet) a usable grasp
+        self.mismatched: set[int] = set()  # fingers reporting a geometry version other than the one held
         self.found: set[int] = set()  # regrasped fingers not yet back in the iterate
         self.columns = {node: grasp.plan.columns(node) for node in self.nodes}  # of the reported geometry
         self.lost: frozenset = frozenset()
@@ -145,6 +152,7 @@ class ControllerCore:
             out.faults |= Fault.FRAME_ERROR
         self._note_nodes(inputs, out)
         self._note_geometry(inputs, out)
+        self._note_versions(inputs, out)
         wrench = inputs.wrench if inputs.wrench is not None else inputs.late_wrench
         wire = inputs.wrench_wire if inputs.wrench is not None else inputs.late_wrench_wire
         if wrench is not None:
@@ -164,7 +172,7 @@ class ControllerCore:
             out.faults |= Fault.INFEASIBLE_WRENCH
         # never a setpoint computed for another geometry than the one a finger reports
         setpoints = {node: self.last_valid[node] for node in self.plan.nodes
-                     if node in self.last_valid and node not in self.regrasping | self.found}
+                     if node in self.last_valid and node not in self.regrasping | self.found | self.mismatched}
         out.setpoints = self._safe_behaviour(out, setpoints, bool(excused))
         self.taken |= {node: force for node, force in out.setpoints.items() if self.last_seen[node] == self.tick}
         out.lost = self.lost
@@ -237,10 +245,11 @@ class ControllerCore:
     # lost fingers ----------------------------------------------------------
 
     def _lost_now(self) -> frozenset:
-        """Fingers in fault, not operational, stale, or with a geometry that is not a usable grasp yet."""
+        """Fingers in fault, not operational, stale, reporting a geometry the
+        controller does not hold, or with one that is not a usable grasp yet."""
         stale = self.config.stale_ticks
         return frozenset(node for node in self.nodes if self.node_states[node] != NodeState.OPERATIONAL
-                         or self.tick - self.last_seen[node] > stale or node in self.regrasping)
+                         or self.tick - self.last_seen[node] > stale or node in self.regrasping | self.mismatched)
 
     def _follow_lost_fingers(self, out: TickOutputs) -> bool:
         """Flag lost fingers and move the load; True when every lost finger's
@@ -252,7 +261,7 @@ class ControllerCore:
             out.faults |= Fault.NODE_FAULT
         if any(self.tick - self.last_seen[node] > self.config.stale_ticks for node in faulty):
             out.faults |= Fault.STALE_NODE
-        if self.regrasping:
+        if self.regrasping or self.mismatched:
             out.faults |= Fault.REGRASP
         if self.released and not faulty:
             return True
@@ -302,7 +311,7 @@ class ControllerCore:
         return self.taken[node] if silent and node in self.taken else self.measured[node]
 
     def _reasons(self, nodes: frozenset) -> dict[int, str]:
-        return {node: ("regrasp" if node in self.regrasping
+        return {node: ("regrasp" if node in self.regrasping | self.mismatched
                        else "stale" if self.tick - self.last_seen[node] > self.config.stale_ticks
                        else self.node_states[node].name.lower()) for node in nodes}
 
@@ -425,6 +434,23 @@ class ControllerCore:
                                                          self.wrench.copy())
         self.regrasp_ticks.append(self.tick - self.regrasp_started)
         self._regrasp = None
+
+    def _note_versions(self, inputs: TickInputs, out: TickOutputs) -> None:
+        """Every state frame names the geometry version its finger holds; a
+        finger that reports one the controller does not hold (a regrasp whose
+        pages are lost or still coming) is lost from that tick, is never sent
+        a setpoint of the old geometry again, and is asked for its geometry."""
+        for node, state in (inputs.late_states | inputs.states).items():
+            if node not in self.geometries:
+                continue
+            if state.geometry_version == self.geometries[node].version:
+                self.mismatched.discard(node)
+                continue
+            if node not in self.mismatched:
+                self.mismatched.add(node)
+                self.events["geometry_mismatches"] += 1
+                self.last_valid.pop(node, None)
+            out.geometry_wanted.append(node)
 
     def _note_columns(self, node: int) -> None:
         """W's columns (6, 3) of the geometry finger ``node`` reports; the old

@@ -30,6 +30,7 @@ from .optim import GraspError
 from .realtime import RealtimeOptions
 from .report import plots, table
 from .session import StartupError, run, start
+from .stop_signals import StopOnSignals
 
 PEER_GROUP = "grasp_force.bus_peers"
 VCAN_HELP = ("SocketCAN vcan0 does not exist. Create it with\n"
@@ -134,8 +135,12 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
           f"K = {session.core.max_iterations}, bus load {session.bus_load:.1%} at {config.bitrate} bit/s"
           + (f" (warning: {session.load_warning})" if session.load_warning else ""), file=sys.stderr)
     progress = ProgressLine(ticks)
-    report = run(session, ticks, realtime=realtime, progress=progress)
+    with StopOnSignals() as stop:  # SIGINT/SIGTERM: stop at a tick boundary, safe state, report, exit 0
+        report = run(session, ticks, realtime=realtime, progress=progress, stop=stop)
     progress.end()
+    if stop():
+        print(f"controller: {stop.received} after {report['ticks']} ticks: safe state {config.safe_state}",
+              file=sys.stderr)
     if peer is not None:
         peer.shutdown()
         report["peer"] = peer.summary()

@@ -26,9 +26,10 @@ import numpy as np
 from hand_protocol import ContactGeometry
 
 from .arithmetic import ARITHMETICS, FixedIterate, FloatIterate
-from .fixedpoint import FixedPointRecursion, QFormat, parse_q_format
+from .fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, QFormat, parse_q_format
 from .fixedpoint.qformat import DEFAULT_Q_FORMAT, q_format_for
 from .optim import GraspProblem, InfeasibleGraspError, solve, starting_point
+from .optim.compiled import CompiledRecursion, resolve_kernel
 from .optim.costs import Cost, make_cost
 from .optim.grasp import Contact, build_grasp_matrix
 from .optim.phase_one import strictly_feasible_forces
@@ -60,7 +61,9 @@ class GraspPlan:
     projector: "reduced" or "literal" form of (17)'s precomputed Q-bar.
     arith: "float" or "fixed" (:mod:`controller.arithmetic`); q_format: the
     fixed-point format, or "auto" (:func:`q_format_for` with max_force_n,
-    the fingers' largest mu, wi and the margin).
+    the fingers' largest mu, wi and the margin). kernel: "compiled" (numba,
+    compiled or loaded from the cache here, before any tick) or "numpy" (the
+    reference); None: the process default (:func:`resolve_kernel`).
 
     Holds the nodes, mu, W, the affine set and projector of (17), the
     fixed-point recursion (fixed), and an internal force ``W e = 0`` strictly
@@ -70,7 +73,8 @@ class GraspPlan:
 
     def __init__(self, geometries: dict[int, ContactGeometry], *, margin: float, wp: float = 1.0,
                  wi: float = 0.512, projector: str = "reduced", arith: str = "float",
-                 q_format: QFormat | str = DEFAULT_Q_FORMAT, max_force_n: float = 25.0):
+                 q_format: QFormat | str = DEFAULT_Q_FORMAT, max_force_n: float = 25.0, kernel: str | None = None):
+        kernel = resolve_kernel(kernel)
         if arith not in ARITHMETICS:
             raise ValueError(f"arith: must be one of {ARITHMETICS}, got {arith!r}")
         self.geometries = dict(geometries)
@@ -86,7 +90,9 @@ class GraspPlan:
         self.cost: Cost = make_cost("phi", self.problem)
         self.affine = AffineSet(self.problem)
         self.range = np.linalg.svd(self.grasp_matrix)[0][:, :self.affine.rank]  # orthonormal basis of W's range
-        self.recursion = ProjectedGradientRecursion(self.cost, self.affine, projector)
+        compiled = kernel == "compiled"
+        self.recursion = (CompiledRecursion if compiled and arith == "float" else ProjectedGradientRecursion)(
+            self.cost, self.affine, projector)
         self.internal_force = _internal_force(self.problem)
         self.fixed: FixedPointRecursion | None = None
         self.q: QFormat | None = None
@@ -96,9 +102,11 @@ class GraspPlan:
             if q_format == "auto":
                 q_format = q_format_for(max_force_n, float(np.max(self.mu)), wi, margin)
             self.q = parse_q_format(q_format) if isinstance(q_format, str) else q_format
-            self.fixed = FixedPointRecursion(self.problem, self.recursion.projector, self.q)
+            self.fixed = (CompiledFixedPointRecursion if compiled else FixedPointRecursion)(
+                self.problem, self.recursion.projector, self.q)
+        self.kernel = kernel
         self.options = {"margin": margin, "wp": wp, "wi": wi, "projector": projector, "arith": arith,
-                        "q_format": self.q or DEFAULT_Q_FORMAT, "max_force_n": max_force_n}
+                        "q_format": self.q or DEFAULT_Q_FORMAT, "max_force_n": max_force_n, "kernel": kernel}
 
     def without(self, lost: frozenset[int]) -> "GraspPlan":
         """The plan of the same grasp without the fingers ``lost`` (node ids),
@@ -155,7 +163,7 @@ def start_grasp(plan: GraspPlan, wrench: np.ndarray, *, initial_forces: np.ndarr
                                   else np.asarray(initial_forces, float).ravel())
     forces = starting_point(problem, AffineSet(problem))
     if initial_forces is None:
-        forces = solve(problem, "phi", "dikin", start=forces.ravel()).forces.reshape(-1, 3)
+        forces = solve(problem, "phi", "dikin", start=forces.ravel(), kernel=plan.kernel).forces.reshape(-1, 3)
     return HeldGrasp(plan, forces, wrench, wrench_wire)
 
 

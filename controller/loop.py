@@ -10,7 +10,8 @@ period has passed is skipped; the next one runs at once, late but within
 its period), with "restart" it restarts at the late moment; both count the
 whole periods that passed without their tick as missed cycles.
 Clock and sleep are injected, so the timing logic is testable without a
-real clock.
+real clock. At the start of a tick the controller's heartbeat goes out when
+its period (the DBC's, 100 ms) has passed: the fingers' watchdogs consume it.
 """
 
 from __future__ import annotations
@@ -22,12 +23,17 @@ from typing import Callable
 
 import numpy as np
 
-from hand_protocol import ControllerStatus, ForceSetpoint, GeometryRequest, Nmt, NmtCommand, Sync
+from hand_protocol import (CONTROLLER_NODE, ControllerStatus, ForceSetpoint, GeometryRequest, Heartbeat, Nmt,
+                           NmtCommand, NodeState, database)
 
 from .config import ControllerConfig
 from .core import ControllerCore, TickOutputs
 from .port import BusPort
 from .safety import Fault
+
+
+#: The controller's heartbeat period (s): the DBC's cycle time of CONTROLLER_HEARTBEAT (CiA 301 object 0x1017).
+HEARTBEAT_PERIOD_S = database().get_message_by_name("CONTROLLER_HEARTBEAT").cycle_time / 1000
 
 
 @dataclass(frozen=True)
@@ -55,13 +61,15 @@ class ScheduleCounts:
 
 
 def run_schedule(period: float, ticks: int, body: Callable[[int, float, int], float], policy: str,
-                 counts: ScheduleCounts, clock: Callable[[], float], sleep: Callable[[float], None]) -> None:
+                 counts: ScheduleCounts, clock: Callable[[], float], sleep: Callable[[float], None],
+                 stop: Callable[[], bool] = lambda: False) -> None:
     """Call ``body(index, due, missed_before)`` at absolute due times (s)
-    until it has run ``ticks`` times (skipped cycles are not ticks); ``body``
-    returns when its outputs left (s). Updates ``counts`` live."""
+    until it has run ``ticks`` times (skipped cycles are not ticks) or
+    ``stop()`` says so between two ticks; ``body`` returns when its outputs
+    left (s). Updates ``counts`` live."""
     start = clock()
     index = missed = done = 0
-    while done < ticks:
+    while done < ticks and not stop():
         done += 1
         due = start + index * period
         remaining = due - clock()
@@ -96,9 +104,14 @@ class TickLoop:
         self.stats = SetpointStats()
         self._counters = {node: 0 for node in core.nodes}
         self._bus_errors = 0
+        self._geometry_wanted: list[int] = []
+        self._heartbeat_due = -math.inf
+        self.first_setpoints: tuple[int, dict[int, np.ndarray]] | None = None  # (tick, node -> (3,) N)
 
-    def run(self, ticks: int, progress: Callable[[TickRecord], None] | None = None) -> list[TickRecord]:
-        """Run ``ticks`` ticks (skipped cycles are not counted as ticks)."""
+    def run(self, ticks: int, progress: Callable[[TickRecord], None] | None = None,
+            stop: Callable[[], bool] = lambda: False) -> list[TickRecord]:
+        """Run ``ticks`` ticks (skipped cycles are not counted as ticks), or
+        fewer when ``stop()`` turns True (checked at each tick boundary)."""
         def body(index: int, due: float, missed: int) -> float:
             record = self._tick(index, due, missed)
             self.records.append(record)
@@ -107,19 +120,33 @@ class TickLoop:
             return record.sent
 
         run_schedule(self.config.period_s, ticks, body, self.config.overrun_policy, self.counts,
-                     self.clock, self.sleep)
+                     self.clock, self.sleep, stop)
         return self.records
+
+    def stop_safely(self) -> list[int]:
+        """The safe state of a run stopped before its end: with "release"
+        NMT stop to every finger (returned), with "grip" nothing, so each
+        finger keeps its last valid setpoint."""
+        if self.config.safe_state != "release":
+            return []
+        for node in self.core.nodes:
+            self.port.send(Nmt(NmtCommand.STOP, node))
+        return list(self.core.nodes)
 
     def _tick(self, index: int, due: float, missed: int) -> TickRecord:
         port, config = self.port, self.config
         started = self.clock()
         inputs = port.drain()
-        for node in port.geometry_requests(config.geometry_retry_s, config.geometry_poll_s):
+        if started >= self._heartbeat_due:  # the heartbeat the fingers' watchdogs consume, at the tick's start
+            port.send(Heartbeat(CONTROLLER_NODE, NodeState.OPERATIONAL))
+            self._heartbeat_due = max(self._heartbeat_due, started - HEARTBEAT_PERIOD_S) + HEARTBEAT_PERIOD_S
+        for node in port.geometry_requests(config.geometry_retry_s, config.geometry_poll_s, self._geometry_wanted):
             port.send(GeometryRequest(node))
-        port.send(Sync.of_tick(index))
+        port.send_sync()
         port.gather(due + config.receive_window * config.period_s, self.core.nodes, inputs)
         received = self.clock()
         outputs = self.core.update(inputs, due + config.compute_fraction * config.period_s)
+        self._geometry_wanted = outputs.geometry_wanted
         computed = self.clock()
         self._send(outputs, index)
         sent = self.clock()
@@ -136,6 +163,8 @@ class TickLoop:
             self._counters[node] = (self._counters[node] + 1) % 16
             port.send(ForceSetpoint(node, self._counters[node], *(float(value) for value in force)))
         if outputs.setpoints:
+            if self.first_setpoints is None:
+                self.first_setpoints = (index, dict(outputs.setpoints))
             core = self.core
             sent = sorted(outputs.setpoints)  # checked against the geometry each finger reports
             self.stats.add(index, np.array([outputs.setpoints[node] for node in sent]),

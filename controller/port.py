@@ -4,7 +4,8 @@
 Per tick it drains what arrived since the last window (state and wrench
 frames arriving then are *late* and dropped), then gathers the tick's
 contact states and wrench until all expected have arrived or the window
-closes. Every decode failure is counted by kind and never raised; a frame
+closes. A state or wrench frame answers the SYNC whose counter (mod 16) it
+carries: one that answers an earlier SYNC is late in any window. Every decode failure is counted by kind and never raised; a frame
 whose counter the E2E check refuses (too far, behind, re-synchronising:
 bad_counter; repeated: duplicate) is dropped. With a :class:`~controller.buslog.BusLog`, every frame
 sent or received is recorded in the order the controller handled it, which
@@ -13,6 +14,7 @@ is what :mod:`controller.replay` needs.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -21,8 +23,8 @@ from typing import Callable, Iterable, Iterator
 import can
 import numpy as np
 
-from hand_protocol import (ContactGeometry, ContactState, CounterError, DecodeError, Decoder, Emergency,
-                           GeometryAssembler, GeometryPage, Heartbeat, NodeState, WRENCH_NODE, WrenchForce,
+from hand_protocol import (ContactGeometry, ContactState, CounterError, DecodeError, Decoder, Emergency, decode,
+                           GeometryAssembler, GeometryPage, Heartbeat, NodeState, Sync, WRENCH_NODE, WrenchForce,
                            WrenchTorque, encode)
 
 from .buslog import BusLog
@@ -60,16 +62,23 @@ class TickInputs:
 
 
 class BusPort:
-    """bus: any can.BusABC; clock: s. ``frames`` counts sent, received,
-    late, missing, duplicates, unpaired wrench halves (dropped at the end of
-    their window) and each decode error kind."""
+    """bus: any can.BusABC; clock: s; max_delta_counter: E2E
+    MaxDeltaCounter; max_drain_frames: frames handled between windows per
+    tick. ``frames`` counts sent, received, late, missing, duplicates,
+    unpaired wrench halves (dropped at the end of their window), frames
+    dropped in a flood and each decode error kind."""
 
     def __init__(self, bus: can.BusABC, clock: Callable[[], float] = time.perf_counter,
-                 log: BusLog | None = None):
+                 log: BusLog | None = None, max_delta_counter: int = 1, max_drain_frames: int = 128):
         self.bus = bus
+        self.max_drain_frames = max_drain_frames
         self.log = log
         self.clock = clock
-        self.decoder = Decoder()
+        self.decoder = Decoder(max_delta_counter)
+        self._answer_counter: int | None = None
+        self._behind: dict[int, tuple[bytes, int]] = {}  # frame id -> the last late frame refused as behind,
+        # and the SYNC it came after
+        self.syncs_sent = 0
         self.assembler = GeometryAssembler(clock)
         self._asked: dict[int, float] = {}
         self._polled = clock()
@@ -79,7 +88,10 @@ class BusPort:
         self._torque: dict[int, WrenchTorque] = {}
 
     def send(self, message) -> bool:
-        """Encode and send; False (counted) when the bus refuses it."""
+        """Encode and send; False (counted) when the bus refuses it. A SYNC
+        sets the counter that the answers of its window must carry."""
+        if isinstance(message, Sync):
+            self.expect_answers_to(message)
         frame_id, data = encode(message)
         try:
             frame = can.Message(timestamp=time.time(), arbitration_id=frame_id, data=data, is_extended_id=False,
@@ -93,20 +105,45 @@ class BusPort:
             self.log.record(frame)
         return True
 
+    def send_sync(self) -> bool:
+        """Send the next SYNC: its counter runs 1..240 over every SYNC this
+        port sends (start-up's and the loop's alike), so that the answers'
+        counters step by one."""
+        self.syncs_sent += 1
+        return self.send(Sync.of_tick(self.syncs_sent - 1))
+
+    def expect_answers_to(self, sync: Sync) -> None:
+        """The SYNC of the window to come (sent, or read from a log): its
+        state and wrench frames carry its counter mod 16 (any counter for a
+        SYNC without one)."""
+        self._answer_counter = None if sync.count is None else sync.answer_counter(0)
+
     def drain(self) -> TickInputs:
         """Frames that arrived between windows: asynchronous ones (heartbeats,
-        geometry, emergencies) are taken; states and wrench are late."""
-        return self.drained(iter(lambda: self._recv(0.0), None))
+        geometry, emergencies) are taken; states and wrench are late. At most
+        ``max_drain_frames`` are handled per tick; beyond them a flood is
+        under way: up to as many more are read and dropped unread (counted
+        ``flood_dropped``, a frame error of the tick), the rest wait."""
+        waiting = iter(lambda: self._recv(0.0), None)
+        inputs = self.drained(itertools.islice(waiting, self.max_drain_frames))
+        dropped = sum(1 for _ in itertools.islice(waiting, self.max_drain_frames))
+        if dropped:
+            self.frames["flood_dropped"] += dropped
+            inputs.errors["flood_dropped"] += dropped
+        return inputs
 
     def drained(self, frames: Iterable[can.Message]) -> TickInputs:
         """:meth:`drain` over given frames (a replayed log's, say)."""
         inputs = TickInputs()
         for frame in frames:
             message = self._decode(frame, inputs)
+            if self._answers_earlier_sync(message):
+                self._late(message, inputs)
+                continue
             if isinstance(message, (ContactState, WrenchForce, WrenchTorque)):
                 self.frames["late"] += 1
             self._take(message, inputs)
-        inputs.late_states, inputs.states = inputs.states, {}
+        inputs.late_states, inputs.states = inputs.late_states | inputs.states, {}
         inputs.late_wrench, inputs.wrench = inputs.wrench, None
         inputs.late_wrench_wire, inputs.wrench_wire = inputs.wrench_wire, None
         return inputs
@@ -129,19 +166,27 @@ class BusPort:
             frame = next(frames, None)
             if frame is None:
                 break
-            self._take(self._decode(frame, inputs), inputs)
+            message = self._decode(frame, inputs)
+            if self._answers_earlier_sync(message):
+                self._late(message, inputs)
+                continue
+            self._take(message, inputs)
         missing = sum(1 for node in nodes if node not in inputs.states) + (inputs.wrench is None)
         self.frames["missing"] += missing
         return inputs
 
-    def geometry_requests(self, retry_s: float, poll_s: float) -> list[int]:
+    def geometry_requests(self, retry_s: float, poll_s: float, wanted: Iterable[int] = ()) -> list[int]:
         """Nodes to send a GeometryRequest (0: every finger), counted: a
         finger whose geometry version is incomplete (a page lost or refused)
-        for ``retry_s`` since its first page or since it was last asked, and
-        everyone every ``poll_s`` (a change whose pages were all lost)."""
+        for ``retry_s`` since its first page or since it was last asked; a
+        ``wanted`` one (its state frames report a version not held) at once
+        and then every ``retry_s``; and everyone every ``poll_s``."""
         now, nodes = self.clock(), []
-        for node, (_, first_seen) in self.assembler.pending().items():
-            if now - max(first_seen, self._asked.get(node, -float("inf"))) >= retry_s:
+        never = -float("inf")
+        waiting = {node: first_seen for node, (_, first_seen) in self.assembler.pending().items()}
+        waiting |= {node: never for node in wanted if node not in waiting}
+        for node, first_seen in sorted(waiting.items()):
+            if now - max(first_seen, self._asked.get(node, never)) >= retry_s:
                 self._asked[node] = now
                 nodes.append(node)
         if now - self._polled >= poll_s:
@@ -149,6 +194,17 @@ class BusPort:
             nodes = [0]
         self.frames["geometry_requests"] += len(nodes)
         return nodes
+
+    def _answers_earlier_sync(self, message) -> bool:
+        return (isinstance(message, (ContactState, WrenchForce, WrenchTorque)) and self._answer_counter is not None
+                and message.counter != self._answer_counter)
+
+    def _late(self, message, inputs: TickInputs) -> None:
+        """A state or wrench frame that answers an earlier SYNC: a state shows
+        its finger alive (unless a newer one is in); an earlier wrench is unused."""
+        self.frames["late"] += 1
+        if isinstance(message, ContactState):
+            inputs.late_states.setdefault(message.node, message)
 
     def _new_window(self) -> None:
         """Wrench halves pair only within one SYNC's answer: its window and
@@ -178,20 +234,38 @@ class BusPort:
         return frame
 
     def _decode(self, frame: can.Message, inputs: TickInputs):
+        """The frame's message, or None when refused (counted by kind). A
+        state or wrench frame that answers an earlier SYNC is late whatever
+        its counter: in sequence it advances the E2E counter as any frame
+        does, a repeat is a duplicate, and out of sequence (delayed behind a
+        newer one) it is returned without moving the counter's reference
+        back, which would make the fresh frames after it look out of
+        sequence; a second copy of that one is a duplicate too."""
         self.frames["received"] += 1
         try:
-            return self.decoder.decode(frame.arbitration_id, frame.data, extended=frame.is_extended_id,
-                                       remote=frame.is_remote_frame)
+            message = decode(frame.arbitration_id, frame.data, extended=frame.is_extended_id,
+                             remote=frame.is_remote_frame)
+            if not self._answers_earlier_sync(message):
+                return self.decoder.check(frame.arbitration_id, message)
+            try:
+                return self.decoder.check(frame.arbitration_id, message, resync_behind=False)
+            except CounterError as error:
+                copy = (bytes(frame.data), self.syncs_sent)  # a copy comes with its original, in one window
+                if error.kind == "repeat" or self._behind.get(frame.arbitration_id) == copy:
+                    return self._refused("duplicate", inputs)
+                self._behind[frame.arbitration_id] = copy
+                return message  # late anyway: dropped as late by the caller
         except CounterError as error:  # refused by the E2E counter check: its data is not used
-            name = "duplicate" if error.kind == "repeat" else "bad_counter"
-            self.frames[name] += 1
-            inputs.errors[name] += 1
-            return None
+            return self._refused("duplicate" if error.kind == "repeat" else "bad_counter", inputs)
         except DecodeError as error:
             name = ERROR_NAMES.get(type(error).__name__, "undecodable")
             self.frames[name] += 1
             inputs.errors[name] += 1
             return None
+
+    def _refused(self, name: str, inputs: TickInputs) -> None:
+        self.frames[name] += 1
+        inputs.errors[name] += 1
 
     def _take(self, message, inputs: TickInputs) -> None:
         if isinstance(message, ContactState):

@@ -42,9 +42,10 @@ class ReplayError(ValueError):
 
 @dataclass
 class LoggedTick:
-    """One tick as logged: drained and gathered frames (received), the
-    setpoints sent (node -> (3,) N) and the status frame (None if lost)."""
+    """One tick as logged: its SYNC, drained and gathered frames (received),
+    the setpoints sent (node -> (3,) N) and the status frame (None if lost)."""
 
+    sync: Sync = field(default_factory=Sync)
     drained: list[can.Message] = field(default_factory=list)
     gathered: list[can.Message] = field(default_factory=list)
     setpoints: dict[int, np.ndarray] = field(default_factory=dict)
@@ -55,6 +56,7 @@ class LoggedTick:
 class LoggedRun:
     """Start-up frames before and after its SYNC, then the ticks."""
 
+    first_sync: Sync = field(default_factory=Sync)
     startup: list[can.Message] = field(default_factory=list)
     after_sync: list[can.Message] = field(default_factory=list)
     ticks: list[LoggedTick] = field(default_factory=list)
@@ -127,10 +129,10 @@ def split_ticks(frames: Iterable[can.Message]) -> LoggedRun:
         if isinstance(message, Sync):
             syncs += 1
             if syncs == 1:
-                received = run.after_sync
+                received, run.first_sync = run.after_sync, message
                 continue
             ended_between = run.ticks and received is not run.ticks[-1].gathered
-            run.ticks.append(LoggedTick(drained=received if ended_between else []))
+            run.ticks.append(LoggedTick(message, drained=received if ended_between else []))
             received = run.ticks[-1].gathered
             continue
         if not run.ticks:
@@ -193,12 +195,13 @@ def replay(run: LoggedRun, config: ControllerConfig, *, from_tick: int = 0, tick
     the setpoints of ticks ``from_tick`` to ``from_tick + ticks`` (all
     later ticks when None); every earlier tick is replayed for its state."""
     end = len(run.ticks) if ticks is None else min(len(run.ticks), from_tick + ticks)
-    port = BusPort(None)  # frames are handed in; nothing is sent or received
+    port = BusPort(None, max_delta_counter=config.max_delta_counter)  # frames handed in, none sent
     startup = port.drained(run.startup)
     geometries = {geometry.node: geometry for geometry in startup.geometries}
     if not geometries:
         raise ReplayError("the log has no finger geometry before its first SYNC (not the start of a run)")
     after_sync = iter(run.after_sync)
+    port.expect_answers_to(run.first_sync)
     first = port.gathered(after_sync, sorted(geometries), TickInputs())
     if first.wrench is None:
         raise ReplayError("the log has no wrench after its first SYNC (not the start of a run)")
@@ -211,6 +214,7 @@ def replay(run: LoggedRun, config: ControllerConfig, *, from_tick: int = 0, tick
         for number, tick in enumerate(run.ticks[:end]):
             inputs = port.drained(carried + tick.drained)
             remaining = iter(tick.gathered)
+            port.expect_answers_to(tick.sync)
             port.gathered(remaining, core.nodes, inputs)
             carried = list(remaining)
             if tick.status is not None:

@@ -34,6 +34,20 @@ def latencies(records) -> dict:
             for column, name in enumerate(("jitter", "receive", "compute", "tick"))}
 
 
+def takeover_summary(session) -> dict:
+    """How start-up found the bus (nodes already operational, NMT starts
+    sent, the start point) and the first setpoints: the tick (counted from
+    1) and their largest component change from the forces measured at
+    start-up (N; None without such a measurement)."""
+    found = dict(session.takeover)
+    measured = found.pop("measured_n", {})
+    first = session.loop.first_setpoints
+    jumps = [] if first is None else [float(np.max(np.abs(np.asarray(force) - measured[node])))
+                                      for node, force in first[1].items() if node in measured]
+    return found | {"ticks_to_first_setpoint": None if first is None else first[0] + 1,
+                    "first_setpoint_jump_n": max(jumps, default=None)}
+
+
 def build_report(session) -> dict:
     """The JSON report of a finished session."""
     loop, core, port, config = session.loop, session.core, session.port, session.config
@@ -45,7 +59,7 @@ def build_report(session) -> dict:
     frames = {key: int(port.frames.get(key, 0)) for key in
               ("sent", "received", "late", "missing", "bad_crc", "bad_counter", "bad_dlc", "unknown",
                "duplicate", "bad_range", "bad_mux", "undecodable", "unpaired_wrench", "bad_geometry",
-               "geometry_requests")}
+               "geometry_requests", "flood_dropped")}
     stats = loop.stats
     latency = latencies(records)
     return {
@@ -72,9 +86,12 @@ def build_report(session) -> dict:
                    "slip_reports": core.slip_reports,
                    "node_states": {str(node): state.name for node, state in core.node_states.items()}},
         "regrasp_ticks": core.regrasp_ticks,
+        "stopped_by_signal": session.stop,
+        "takeover": takeover_summary(session),
         "degraded": core.degraded.summary(),
         "sub_grasps": core.sub_grasps.summary(),
         "arith": config.arith,
+        "kernel": grasp.plan.kernel,
         "q_format": grasp.state.q_format,
         "fixed_overflow_steps": grasp.overflow_steps,
         "fixed_point_flags": grasp.state.flags(),

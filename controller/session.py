@@ -1,25 +1,32 @@
 # Start-up and one controller run: discover the fingers, check the bus load, build the grasp, tick, report.
 """A controller session over a bus handed in from outside.
 
-Start-up: NMT start to every node, a geometry request, wait for the
-fingers' geometry pages, one SYNC for the first wrench; then the held grasp
-(projector, internal force, strictly feasible start) and the iteration cap.
-The bus load of the configuration is stated and a tick rate the bitrate
-cannot carry is refused.
+Start-up joins the bus as it is, fresh or running (a controller that
+replaces one that died): a geometry request, then the fingers' geometry
+pages and every node's heartbeat; NMT start only to the nodes that are not
+operational; one SYNC for the current contact states and wrench. The held
+grasp (projector, internal force) starts from the forces the fingers
+measure when the least shift that balances the wrench leaves them inside
+every cone by the margin and within the limits (bumpless), else from the
+configured initial forces, else from phase I and the offline optimum. The
+bus load of the configuration is stated and a tick rate the bitrate cannot
+carry is refused.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable
 
 import can
+import numpy as np
 
-from hand_protocol import (BusLoadConfig, ContactGeometry, GeometryRequest, Nmt, NmtCommand, Sync, bus_load,
-                           check_bus_load)
+from hand_protocol import (WRENCH_NODE, BusLoadConfig, ContactGeometry, GeometryRequest, Nmt, NmtCommand, NodeState,
+                           bus_load, check_bus_load)
 
 from .budget import auto_iterations
 from .buslog import BusLog
@@ -32,7 +39,9 @@ from .optim import GraspError
 from .port import BusPort, TickInputs
 from .realtime import RealtimeOptions, apply_realtime, release_realtime
 from .report import build_report
-from .safety import wire_resolution_n
+from .optim.projection import AffineSet
+from .safety import setpoint_problems, wire_resolution_n
+from .stop_signals import StopOnSignals
 
 #: After the last new geometry page, wait this long for more fingers (s).
 GEOMETRY_SETTLE_S = 0.15
@@ -57,27 +66,32 @@ class Session:
     bus_load: float
     load_warning: str | None
     realtime: dict = field(default_factory=dict)
+    stop: dict | None = None  # how a run stopped by a signal ended (see run)
+    takeover: dict = field(default_factory=dict)  # how start-up found the bus (see start)
 
 
 def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], float] = time.perf_counter,
           sleep: Callable[[float], None] = time.sleep, log: BusLog | None = None) -> Session:
     """Discover the fingers and prepare the loop; raises StartupError or BusLoadError.
     ``log``: record every frame of the session (start-up included)."""
-    port = BusPort(bus, clock, log)
-    port.send(Nmt(NmtCommand.START, 0))
-    geometries = {}
+    port = BusPort(bus, clock, log, config.max_delta_counter, config.max_drain_frames)
+    geometries: dict[int, ContactGeometry] = {}
+    heartbeats: dict[int, NodeState] = {}
     deadline = clock() + config.geometry_timeout_s
     last_new = asked = None
     while clock() < deadline:
-        if config.fingers is None and last_new is not None and clock() - last_new >= GEOMETRY_SETTLE_S:
+        heard = all(node in heartbeats for node in [*geometries, WRENCH_NODE])
+        if config.fingers is None and last_new is not None and clock() - last_new >= GEOMETRY_SETTLE_S and heard:
             break
-        if config.fingers is not None and len(geometries) >= config.fingers:
+        if config.fingers is not None and len(geometries) >= config.fingers and heard:
             break
         if asked is None or clock() - asked >= GEOMETRY_RETRY_S:
             port.send(GeometryRequest(0))
             asked = clock()
         sleep(0.01)
-        for geometry in port.drain().geometries:
+        drained = port.drain()
+        heartbeats |= drained.heartbeats
+        for geometry in drained.geometries:
             geometries[geometry.node] = geometry
             last_new = clock()
     if not geometries or (config.fingers is not None and len(geometries) < config.fingers):
@@ -85,13 +99,20 @@ def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], floa
                            + (f", expected {config.fingers}" if config.fingers else ""))
     load = bus_load(BusLoadConfig(len(geometries), config.tick_hz, config.bitrate))
     warning = check_bus_load(load, config.warn_load)
-    port.send(Sync.of_tick(0))
+    operational = sorted(node for node, state in heartbeats.items() if state == NodeState.OPERATIONAL)
+    started = [node for node in [*sorted(geometries), WRENCH_NODE] if node not in operational]
+    for node in started:  # a node without a heartbeat yet is started too
+        port.send(Nmt(NmtCommand.START, node))
+    port.send_sync()
     inputs = port.gather(clock() + config.wrench_timeout_s, sorted(geometries), TickInputs())
     if inputs.wrench is None:
         raise StartupError(f"no wrench from the wrench source within {config.wrench_timeout_s} s of SYNC")
     core = prepare_core(config, geometries, inputs, clock)
     loop = TickLoop(port, core, config, clock=clock, sleep=sleep)
-    return Session(loop, port, core, config, load.load, warning)
+    takeover = {"operational_at_start": operational, "nmt_start_to": started, "start_point": core.start_point,
+                "measured_n": {node: [state.normal, state.tangent1, state.tangent2]
+                               for node, state in sorted(inputs.states.items())}}
+    return Session(loop, port, core, config, load.load, warning, takeover=takeover)
 
 
 def prepare_core(config: ControllerConfig, geometries: dict[int, ContactGeometry], inputs: TickInputs,
@@ -101,9 +122,15 @@ def prepare_core(config: ControllerConfig, geometries: dict[int, ContactGeometry
     or the target model's)."""
     margin = config.cone_margin_n + 2 * wire_resolution_n()  # rounding to the wire keeps the margin
     plan = GraspPlan(geometries, margin=margin, wp=config.wp, wi=config.wi, projector=config.projector,
-                     arith=config.arith, q_format=config.q_format,
+                     arith=config.arith, q_format=config.q_format, kernel=config.kernel,
                      max_force_n=max(config.max_normal_n, config.max_tangential_n))
-    grasp = start_grasp(plan, inputs.wrench, initial_forces=config.initial_forces, wrench_wire=inputs.wrench_wire)
+    start_point, initial = "phase_one", None
+    measured = _measured_forces(inputs, plan.nodes)
+    for kind, forces in (("measured", measured), ("initial_forces", config.initial_forces)):
+        if forces is not None and _balanced_if_valid(plan, inputs.wrench, forces, config) is not None:
+            start_point, initial = kind, forces
+            break
+    grasp = start_grasp(plan, inputs.wrench, initial_forces=initial, wrench_wire=inputs.wrench_wire)
     share = config.compute_fraction - config.receive_window
     if config.max_iterations:
         iterations = config.max_iterations
@@ -112,15 +139,37 @@ def prepare_core(config: ControllerConfig, geometries: dict[int, ContactGeometry
         iterations = max(1, math.floor(share * config.period_s / per_iteration))
     else:
         iterations = auto_iterations(len(geometries), config.period_s, share, config.target_mflops)
-    return ControllerCore(config, grasp, geometries, iterations, clock, executor)
+    return ControllerCore(config, grasp, geometries, iterations, clock, executor, start_point=start_point)
+
+
+def _measured_forces(inputs: TickInputs, nodes: list[int]) -> np.ndarray | None:
+    """(N, 3) N: the contact states' measured forces, when every finger answered in contact."""
+    states = [inputs.states.get(node) for node in nodes]
+    if any(state is None or not state.in_contact for state in states):
+        return None
+    return np.array([[state.normal, state.tangent1, state.tangent2] for state in states])
+
+
+def _balanced_if_valid(plan: GraspPlan, wrench: np.ndarray, forces, config: ControllerConfig) -> np.ndarray | None:
+    """``forces`` (3N,) or (N, 3) N moved by the least shift onto W c = -f_ext,
+    if they then pass the setpoint check with the plan's margin; else None."""
+    problem = dataclasses.replace(plan.problem, external_wrench=np.array(wrench, float))
+    balanced = AffineSet(problem).project(np.asarray(forces, float).reshape(-1, 3))
+    if setpoint_problems(balanced, plan.mu, plan.margin, config.max_normal_n, config.max_tangential_n):
+        return None
+    return balanced
 
 
 def run(session: Session, ticks: int, *, realtime: RealtimeOptions = RealtimeOptions(),
-        progress: Callable[[TickRecord], None] | None = None) -> dict:
-    """Run the loop for ``ticks`` ticks and return the JSON report."""
+        progress: Callable[[TickRecord], None] | None = None, stop: StopOnSignals | None = None) -> dict:
+    """Run the loop for ``ticks`` ticks, or until ``stop`` has a signal
+    (then the safe state follows), and return the JSON report."""
     session.realtime = apply_realtime(realtime)
     try:
-        session.loop.run(ticks, progress)
+        session.loop.run(ticks, progress, stop or (lambda: False))
+        if stop is not None and stop():
+            session.stop = {"signal": stop.received, "after_ticks": len(session.loop.records),
+                            "safe_state": session.config.safe_state, "nmt_stop_to": session.loop.stop_safely()}
     finally:
         release_realtime(realtime)
         session.core.close()

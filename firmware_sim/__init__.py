@@ -3,7 +3,9 @@
 
 :class:`FingerBusSimulator` runs N finger nodes and a wrench source on any
 ``can.BusABC`` handed in, speaking :mod:`hand_protocol`. It never imports
-the controller.
+the controller. Each finger watches the controller's heartbeat and its own
+setpoints, and holds, then ramps down or opens when they stop
+(:mod:`firmware_sim.watchdog`).
 """
 
 from .errors import ScenarioError, SimulatorError

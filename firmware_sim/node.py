@@ -7,7 +7,8 @@ stop, enter-pre-operational and reset work as in CANopen; an emergency puts
 it in FAULT until a reset: it ignores setpoints but still measures and
 answers SYNC (the fault bit set). In FAULT and in STOPPED it follows the
 actuator's ``fault_behaviour``: its force held, or with "limp" decaying to
-zero through the lag. The actuator
+zero through the lag. Operational, its :class:`~firmware_sim.watchdog.FingerWatchdog`
+watches the controller; every lifecycle change disarms it. The actuator
 moves the applied force towards the setpoint through a first-order lag
 (time constant tau, s) after clamping each component to the force limit
 (N; the normal to [0, limit]); the measured force is the applied one plus
@@ -20,10 +21,12 @@ import math
 
 import numpy as np
 
-from hand_protocol import ContactGeometry, ContactState, Heartbeat, NodeState, geometry_pages
+from hand_protocol import (GEOMETRY_VERSIONS, ContactGeometry, ContactState, Heartbeat, NodeState, Sync,
+                           geometry_pages)
 from hand_protocol.messages import GeometryPage
 
 from .scenario import Actuator, Contact
+from .watchdog import FingerWatchdog, WatchdogConfig
 
 #: Applied normal force (N) above which the finger reports contact.
 CONTACT_THRESHOLD_N = 0.05
@@ -37,14 +40,17 @@ def cone_margin(force: np.ndarray, mu: float) -> float:
 
 
 class FingerNode:
-    """node: CANopen node id 1..8; contact: its geometry; rng: noise source."""
+    """node: CANopen node id 1..8; contact: its geometry; rng: noise source;
+    watchdog: its watchdog's configuration (None: off)."""
 
-    def __init__(self, node: int, contact: Contact, actuator: Actuator, rng: np.random.Generator):
+    def __init__(self, node: int, contact: Contact, actuator: Actuator, rng: np.random.Generator,
+                 watchdog: WatchdogConfig | None = None):
         self.node = node
         self.contact = contact
         self.actuator = actuator
         self.rng = rng
-        self.state = NodeState.BOOT
+        self.watchdog = FingerWatchdog(watchdog)
+        self._state = NodeState.BOOT
         self.geometry_version = 0
         self.target = np.zeros(3)
         self.applied = np.zeros(3)
@@ -73,6 +79,17 @@ class FingerNode:
         self.state = NodeState.PRE_OPERATIONAL
         return [boot_up, *self.geometry()]
 
+    @property
+    def state(self) -> NodeState:
+        return self._state
+
+    @state.setter
+    def state(self, state: NodeState) -> None:
+        """A lifecycle change disarms the watchdog."""
+        if state != self._state:
+            self.watchdog.disarm()
+        self._state = state
+
     def geometry(self) -> list[GeometryPage]:
         """The four geometry pages of the current contact, to be sent now:
         each page has a frame id of its own and the four are always sent
@@ -86,7 +103,7 @@ class FingerNode:
     def change_contact(self, contact: Contact) -> list[GeometryPage]:
         """A regrasp: new geometry under the next version number."""
         self.contact = contact
-        self.geometry_version = (self.geometry_version + 1) % 16
+        self.geometry_version = (self.geometry_version + 1) % GEOMETRY_VERSIONS
         return self.geometry()
 
     def heartbeat(self) -> Heartbeat:
@@ -102,10 +119,19 @@ class FingerNode:
     def _safe_behaviour(self, now: float) -> None:
         """The actuator's ``fault_behaviour`` from ``now`` (s): "hold" keeps
         the force, "limp" lets it decay to zero (target zero, through the lag)."""
-        self.advance(now)
         if self.actuator.fault_behaviour == "limp":
-            self.target = np.zeros(3)
-            self.saturated = False
+            self.release(now)
+        else:
+            self.advance(now)
+
+    def release(self, now: float, at_once: bool = False) -> None:
+        """Let go from ``now`` (s): the target becomes zero and the applied
+        force decays through the lag, or with ``at_once`` is zero now."""
+        self.advance(now)
+        self.target = np.zeros(3)
+        self.saturated = False
+        if at_once:
+            self.applied = np.zeros(3)
 
     @property
     def answers_sync(self) -> bool:
@@ -134,20 +160,23 @@ class FingerNode:
         self.saturated = bool(np.any(clamped != requested))
         self.target = clamped
         self.setpoints_accepted += 1
+        self.watchdog.took_setpoint(now)
         return True
 
-    def contact_state(self, now: float) -> ContactState:
-        """The state frame answering SYNC: measured force and status bits."""
+    def contact_state(self, now: float, sync: Sync) -> ContactState:
+        """The state frame answering ``sync``: its counter, the geometry
+        version held, measured force and status bits."""
         self.advance(now)
         slipping = cone_margin(self.applied, self.contact.mu) < 0 and bool(np.any(self.applied[1:] != 0))
         if slipping and not self.in_slip:
             self.slip_events += 1
         self.in_slip = slipping
         measured = self.applied + self.rng.normal(0.0, self.actuator.noise_n, 3)
-        self.counter = (self.counter + 1) % 16
+        self.counter = sync.answer_counter(self.counter)
         return ContactState(self.node, self.counter, *(float(v) for v in measured),
                             in_contact=bool(self.applied[0] > CONTACT_THRESHOLD_N), slip=slipping,
-                            saturated=self.saturated, fault=self.state == NodeState.FAULT)
+                            saturated=self.saturated, fault=self.state == NodeState.FAULT,
+                            geometry_version=self.geometry_version)
 
     def advance(self, now: float) -> None:
         """Move the applied force along the first-order lag up to ``now`` (s)."""

@@ -3,7 +3,8 @@
 
 Per SYNC the simulator records the residual ``|W c_applied + f_ext|`` (N,
 N m) of the forces the fingers really apply. After each event (up to the
-next event or the end of the run) :func:`after_events` says how many SYNCs
+next event or the end of the run; a wrench ``step`` counts as an event,
+``wrench_step``) :func:`after_events` says how many SYNCs
 passed before the residual came under SETTLED for good, and the largest
 residual before and after that. This is what a controller's own report is
 checked against. :func:`after_startup` gives the same figures for the whole

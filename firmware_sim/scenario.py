@@ -16,14 +16,28 @@ Keys, all optional but the grasp:
   grasp's external wrench, constant.
 * ``events``: ``{"at": s, "kind": ..., "finger": 1-based index}`` and the
   kind's own keys: ``contact_change`` a ``contact`` (an object like the
-  grasp's), ``dropout`` a ``duration`` (s, silent and holding its force),
-  ``reboot`` none, ``emergency`` an optional ``code`` (EMCY error code).
+  grasp's) and ``pages_lost`` (true: the change's geometry pages never reach
+  the bus; the finger sends them again only when asked), ``dropout`` a ``duration`` (s, silent and holding its force),
+  ``reboot`` none, ``emergency`` an optional ``code`` (EMCY error code);
+  ``wrench_source_reboot`` (no ``finger``): the wrench source (node 9)
+  resets, sends its boot-up heartbeat and waits pre-operational.
 * ``faults``: rates in [0, 1] per sent frame for ``drop``, ``delay``,
   ``duplicate``, ``corrupt``, ``bad_crc``, ``wrong_dlc``, ``unknown_id``,
   ``noise_burst``, with ``delay_s``, ``burst_length`` and ``frames`` (which
   frame kinds they hit: ``state``, ``wrench``, ``heartbeat``, ``geometry``).
 * ``bus_timing``: ``{"bitrate": bit/s}`` to release frames no faster than
   the bus carries them.
+* ``watchdog``: each finger's watchdog over the controller
+  (:mod:`firmware_sim.watchdog`): ``heartbeat_timeout_s`` (s without the
+  controller's heartbeat, or ``"auto"``, the default: three of its periods,
+  100 ms or its tick if longer), ``setpoint_timeout_s`` (s without a
+  setpoint, or ``"auto"``, the default: five of the controller's ticks as
+  the finger measures them, at least 20 ms), ``hold_s`` (s a tripped
+  finger holds its force, default 0.5) and ``then`` (``"hold"``, the
+  default, ``"ramp_down"`` or ``"open"``). It arms
+  only when a controller shows itself (its heartbeat; its status frames and
+  a setpoint taken), so a scenario driven without one never trips;
+  ``null`` switches it off.
 * ``seed``: seeds noise and faults.
 * ``name``, ``notes``: documentation.
 
@@ -42,16 +56,20 @@ from typing import Any
 from hand_protocol.json_keys import CONTACT_KEYS, refuse_unknown_grasp_keys, refuse_unknown_keys
 
 from .errors import ScenarioError
+from .watchdog import THEN_BEHAVIOURS, WatchdogConfig
 from .wrench import WrenchSchedule
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parent / "scenarios" / "paper.json"
 FRAME_KINDS = ("state", "wrench", "heartbeat", "geometry")
 FAULT_KINDS = ("drop", "delay", "duplicate", "corrupt", "bad_crc", "wrong_dlc", "unknown_id", "noise_burst")
 FAULT_BEHAVIOURS = ("hold", "limp")
-SCENARIO_KEYS = ("grasp", "actuator", "heartbeat_period_s", "wrench", "events", "faults", "bus_timing", "seed",
-                 "name", "notes")
+SCENARIO_KEYS = ("grasp", "actuator", "heartbeat_period_s", "wrench", "events", "faults", "bus_timing", "watchdog",
+                 "seed", "name", "notes")
 #: Each event kind's own keys, besides at, kind and finger.
-EVENT_KEYS = {"contact_change": ("contact",), "dropout": ("duration",), "reboot": (), "emergency": ("code",)}
+EVENT_KEYS = {"contact_change": ("contact", "pages_lost"), "dropout": ("duration",), "reboot": (), "emergency": ("code",),
+              "wrench_source_reboot": ()}
+#: Events of the wrench source (node 9), which name no finger.
+WRENCH_SOURCE_EVENTS = ("wrench_source_reboot",)
 FAULT_KEYS = (*FAULT_KINDS, "delay_s", "burst_length", "frames")
 
 
@@ -90,11 +108,12 @@ class Actuator:
 @dataclass(frozen=True)
 class Event:
     """A scheduled event at time ``at`` (s from start) on finger ``finger``
-    (1-based); ``data`` holds the kind's own fields."""
+    (1-based; None for the wrench source's own); ``data`` holds the kind's
+    own fields."""
 
     at: float
     kind: str
-    finger: int
+    finger: int | None
     data: dict = field(default_factory=dict)
 
 
@@ -122,6 +141,7 @@ class Scenario:
     bitrate: int | None = None
     seed: int = 0
     name: str = "scenario"
+    watchdog: WatchdogConfig | None = WatchdogConfig()  # None: off
 
 
 def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
@@ -172,19 +192,22 @@ def scenario_from_dict(data: Any, base: Path = Path("."), name: str = "scenario"
     faults = _faults(data.get("faults", {}))
     timing = data.get("bus_timing")
     bitrate = None if timing is None else _bitrate(timing)
+    watchdog = _watchdog(data["watchdog"]) if "watchdog" in data else WatchdogConfig()
     seed = data.get("seed", 0)
     if not isinstance(seed, int):
         raise ScenarioError(f"seed: must be an integer, got {seed!r}")
     return Scenario(contacts, wrench, actuator, heartbeat, segments, events, faults, bitrate, seed,
-                    str(data.get("name", name)))
+                    str(data.get("name", name)), watchdog)
 
 
 def parse_contact(raw: Any, field_name: str) -> Contact:
-    """One contact object (position, normal, tangent1, tangent2, mu)."""
+    """One contact object (position, normal, tangent1, tangent2, mu); mu may
+    be 0, a frictionless contact, which a finger reports as it is (the
+    controller refuses such a geometry)."""
     item = _dict(raw, field_name)
     vectors = {key: _vector(item.get(key), f"{field_name}.{key}", 3)
                for key in ("position", "normal", "tangent1", "tangent2")}
-    mu = _positive(item.get("mu"), f"{field_name}.mu")
+    mu = _non_negative(item.get("mu"), f"{field_name}.mu")
     for key in ("normal", "tangent1", "tangent2"):
         if abs(math.hypot(*vectors[key]) - 1.0) > 1e-6:
             raise ScenarioError(f"{field_name}.{key}: must be a unit vector")
@@ -212,15 +235,19 @@ def _event(raw: Any, index: int, n_fingers: int) -> Event:
     kind = item.pop("kind", None)
     if kind not in EVENT_KEYS:
         raise ScenarioError(f"{field_name}.kind: must be one of {tuple(EVENT_KEYS)}, got {kind!r}")
-    refuse_unknown_keys(raw, ("at", "kind", "finger", *EVENT_KEYS[kind]), field_name, ScenarioError)
+    with_finger = kind not in WRENCH_SOURCE_EVENTS
+    refuse_unknown_keys(raw, ("at", "kind", *(("finger",) if with_finger else ()), *EVENT_KEYS[kind]), field_name,
+                        ScenarioError)
     at = _non_negative(item.pop("at", None), f"{field_name}.at")
     finger = item.pop("finger", None)
-    if not isinstance(finger, int) or not 1 <= finger <= n_fingers:
+    if with_finger and (not isinstance(finger, int) or not 1 <= finger <= n_fingers):
         raise ScenarioError(f"{field_name}.finger: must be 1..{n_fingers}, got {finger!r}")
     if kind == "contact_change":
         contact = _dict(item.get("contact"), f"{field_name}.contact")
         refuse_unknown_keys(contact, CONTACT_KEYS, f"{field_name}.contact", ScenarioError)
         parse_contact(contact, f"{field_name}.contact")
+        if not isinstance(item.get("pages_lost", False), bool):
+            raise ScenarioError(f"{field_name}.pages_lost: must be true or false, got {item['pages_lost']!r}")
     if kind == "dropout":
         _positive(item.get("duration"), f"{field_name}.duration")
     code = item.get("code", 0x1000)
@@ -247,6 +274,29 @@ def _faults(raw: Any) -> Faults:
         if kind not in FRAME_KINDS:
             raise ScenarioError(f"faults.frames: unknown frame kind {kind!r}, expected {FRAME_KINDS}")
     return Faults(rates, delay, burst, frames)
+
+
+def _watchdog(raw: Any) -> WatchdogConfig | None:
+    """The ``watchdog`` object, or None for ``null`` (switched off)."""
+    if raw is None:
+        return None
+    item = _dict(raw, "watchdog")
+    refuse_unknown_keys(item, [each.name for each in fields(WatchdogConfig)], "watchdog", ScenarioError)
+    defaults = WatchdogConfig()
+    timeouts = []
+    for key in ("heartbeat_timeout_s", "setpoint_timeout_s"):
+        value = item.get(key, getattr(defaults, key))
+        if value != "auto":
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                    or value <= 0:
+                raise ScenarioError(f"watchdog.{key}: must be a number > 0 (s) or \"auto\", got {value!r}")
+            value = float(value)
+        timeouts.append(value)
+    hold = _non_negative(item.get("hold_s", defaults.hold_s), "watchdog.hold_s")
+    then = item.get("then", defaults.then)
+    if then not in THEN_BEHAVIOURS:
+        raise ScenarioError(f"watchdog.then: must be one of {THEN_BEHAVIOURS}, got {then!r}")
+    return WatchdogConfig(*timeouts, hold, then)
 
 
 def _bitrate(raw: Any) -> int:

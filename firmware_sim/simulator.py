@@ -9,8 +9,16 @@ fixed period; scenario events and seeded faults happen on schedule. Per
 SYNC it also plays the object: the residual wrench ``|W c_applied + f_ext|``
 (kept per SYNC, and summed up after each event by
 :func:`~firmware_sim.object_view.after_events`) and the smallest cone margin
-of the applied forces. Everything it sees and does is counted in
-:meth:`summary`.
+of the applied forces. Each finger's watchdog (:mod:`firmware_sim.watchdog`)
+hears the controller's heartbeat and status frames and the finger's
+setpoints; its checks are due in the simulator's own clock-driven schedule,
+at the earliest deadline of an armed monitor, and judged once every frame
+already received is handled (the bus idle, or WATCH_DRAIN_S later at most):
+a frame that waited because the simulator itself was held up is not a lost
+one. So a trip comes at its timeout (to the loop's poll, POLL_S) and
+exactly at it under an injected clock. A trip sends the finger's EMCY, and
+after ``hold_s`` does the watchdog's ``then``.
+Everything it sees and does is counted in :meth:`summary`.
 """
 
 from __future__ import annotations
@@ -27,8 +35,8 @@ from typing import Callable
 import can
 import numpy as np
 
-from hand_protocol import (WRENCH_NODE, DecodeError, Decoder, EncodeError, ForceSetpoint,
-                           GeometryRequest, Heartbeat, Nmt, NmtCommand, NodeState, Sync, WrenchForce,
+from hand_protocol import (CONTROLLER_NODE, WRENCH_NODE, ControllerStatus, DecodeError, Decoder, EncodeError,
+                           ForceSetpoint, GeometryRequest, Heartbeat, Nmt, NmtCommand, NodeState, Sync, WrenchForce,
                            WrenchTorque, encode, frame_bits)
 from hand_protocol.messages import Emergency, GeometryPage
 
@@ -36,10 +44,13 @@ from .faults import FaultInjector
 from .node import COUNTER_AT_BOOT, FingerNode, cone_margin
 from .object_view import STARTUP_TIME_CONSTANTS, after_events, after_startup
 from .scenario import Contact, Scenario, parse_contact
+from .watchdog import ERROR_REGISTER, Trip
 from .wrench import WrenchSchedule
 
 #: Longest wait for a frame before looking at the schedule again, s.
 POLL_S = 0.002
+#: Longest wait for the bus to fall idle before a watchdog check is judged anyway, s.
+WATCH_DRAIN_S = 0.01
 _NMT_STATES = {NmtCommand.START: NodeState.OPERATIONAL, NmtCommand.STOP: NodeState.STOPPED,
                NmtCommand.ENTER_PREOPERATIONAL: NodeState.PRE_OPERATIONAL}
 
@@ -65,7 +76,7 @@ class FingerBusSimulator:
         self.clock = clock
         self.summary_path = summary_path
         rng = np.random.default_rng(scenario.seed)
-        self.fingers = [FingerNode(index + 1, contact, scenario.actuator, rng)
+        self.fingers = [FingerNode(index + 1, contact, scenario.actuator, rng, scenario.watchdog)
                         for index, contact in enumerate(scenario.contacts)]
         self.grasp_matrix = grasp_matrix(list(scenario.contacts))
         self.wrench = WrenchSchedule(scenario.wrench, scenario.external_wrench)
@@ -89,6 +100,9 @@ class FingerBusSimulator:
         self.late_frames = 0
         self.max_lateness_s = 0.0
         self.internal_errors = 0
+        self.watchdog_log: list[dict] = []  # each trip: at_s (from start), finger, code, timeout_s
+        self._watch_at: float | None = None  # when the next watchdog check is due (clock s)
+        self._judge_from: float | None = None  # when the check waiting for an idle bus fell due (clock s)
         self._bus_free_at = 0.0
         self._queue: list = []
         self._sequence = itertools.count()
@@ -109,6 +123,9 @@ class FingerBusSimulator:
         self._boot_wrench_source()
         for event in self.scenario.events:
             self._at(self.started_at + event.at, lambda event=event: self._apply_event(event))
+        for at in self.wrench.step_times():  # a load step is an event the object feels too
+            self._at(self.started_at + at, lambda: self.events_log.append((self.clock() - self.started_at,
+                                                                           "wrench_step", None)))
         self._at(now + self.scenario.heartbeat_period_s, self._heartbeats)
         self._thread = threading.Thread(target=self._run, name="firmware-sim", daemon=True)
         self._thread.start()
@@ -159,6 +176,9 @@ class FingerBusSimulator:
                 "late_frames": self.late_frames,
                 "max_lateness_s": self.max_lateness_s,
                 "internal_errors": self.internal_errors,
+                "watchdog_trips": sum(finger.watchdog.trips for finger in self.fingers),
+                "watchdog_trips_per_finger": [finger.watchdog.trips for finger in self.fingers],
+                "watchdog_log": list(self.watchdog_log),
             }
 
     # the loop --------------------------------------------------------------
@@ -177,6 +197,8 @@ class FingerBusSimulator:
                 continue
             if message is not None:
                 self._guarded(lambda: self._handle(message))
+            if self._judge_from is not None and (message is None or self.clock() >= self._judge_from + WATCH_DRAIN_S):
+                self._guarded(self._judge)
 
     def _guarded(self, action: Callable[[], None]) -> None:
         """Run an action; nothing the bus sends may stop the simulator."""
@@ -200,13 +222,22 @@ class FingerBusSimulator:
             return
         self.received[type(message).__name__] += 1
         if isinstance(message, Sync):
-            self._on_sync(now)
+            self._on_sync(message, now)
         elif isinstance(message, ForceSetpoint):
             finger = self._finger(message.node)
             if finger is not None and not self._dropped(finger, now):
                 finger.command(message.normal, message.tangent1, message.tangent2, now)
                 if self.controlled_at is None and all(each.setpoints_accepted for each in self.fingers):
                     self.controlled_at = now - self.started_at  # every finger has taken a setpoint
+                self._schedule_watch()
+        elif isinstance(message, ControllerStatus):
+            for finger in self._listening(now):
+                finger.watchdog.heard_status(now, lost=bool(message.lost_fingers >> (finger.node - 1) & 1))
+            self._schedule_watch()
+        elif isinstance(message, Heartbeat) and message.node == CONTROLLER_NODE:
+            for finger in self._listening(now):
+                finger.watchdog.heard_heartbeat(now)
+            self._schedule_watch()
         elif isinstance(message, Nmt):
             self._on_nmt(message, now)
         elif isinstance(message, GeometryRequest):
@@ -214,23 +245,24 @@ class FingerBusSimulator:
                 if message.node in (0, finger.node) and not self._dropped(finger, now):
                     self._send_all(finger.geometry())
 
-    def _on_sync(self, now: float) -> None:
+    def _on_sync(self, sync: Sync, now: float) -> None:
         self.ticks_served += 1
         delay = self.scenario.actuator.response_delay_s
         if delay > 0:
-            self._at(now + delay, self._answer_sync)
+            self._at(now + delay, lambda: self._answer_sync(sync))
         else:
-            self._answer_sync()
+            self._answer_sync(sync)
 
-    def _answer_sync(self) -> None:
+    def _answer_sync(self, sync: Sync) -> None:
         """The state of every finger operational or in FAULT (not dropped out),
-        then the wrench; then the object's view."""
+        then the wrench, each with the counter of the SYNC answered; then the
+        object's view."""
         now = self.clock()
         for finger in self.fingers:
             if finger.answers_sync and not self._dropped(finger, now):
-                self._send(finger.contact_state(now), "state")
+                self._send(finger.contact_state(now, sync), "state")
         if self.wrench_state == NodeState.OPERATIONAL:
-            self._send_wrench()
+            self._send_wrench(sync)
         self._observe_object(now)
 
     def _on_nmt(self, message: Nmt, now: float) -> None:
@@ -262,18 +294,73 @@ class FingerBusSimulator:
         self.margins.append(margin)
         self.min_margin = min(self.min_margin, margin)
 
+    # the watchdog -----------------------------------------------------------
+
+    def _listening(self, now: float) -> list[FingerNode]:
+        """The fingers whose watchdog hears the controller: operational, not dropped out."""
+        return [finger for finger in self.fingers
+                if finger.state == NodeState.OPERATIONAL and not self._dropped(finger, now)]
+
+    def _schedule_watch(self) -> None:
+        """Have a check fall due at the earliest deadline of an armed
+        monitor, unless one is due before it (a restarted monitor's deadline
+        only moves later; that check finds nothing and schedules the next)."""
+        due = min((deadline for finger in self.fingers if (deadline := finger.watchdog.deadline()) is not None),
+                  default=None)
+        if due is not None and (self._watch_at is None or due < self._watch_at):
+            self._watch_at = due
+            self._at(due, self._check_due)
+
+    def _check_due(self) -> None:
+        """A check fell due: the loop judges it once the frames received so far are handled."""
+        if self._judge_from is None:
+            self._judge_from = self.clock()
+
+    def _judge(self) -> None:
+        """Trip every finger whose monitor expired, then schedule the next check."""
+        now = self.clock()
+        self._watch_at = self._judge_from = None
+        for finger in self.fingers:
+            trip = finger.watchdog.expire(now)
+            if trip is not None:
+                self._trip(finger, trip, now)
+        self._schedule_watch()
+
+    def _trip(self, finger: FingerNode, trip: Trip, now: float) -> None:
+        """The finger's EMCY; its force holds, and ``then`` follows after ``hold_s``."""
+        finger.advance(now)
+        finger.target = finger.applied.copy()  # it holds the force it applies now
+        finger.error_code = trip.code
+        self.watchdog_log.append({"at_s": now - self.started_at, "finger": finger.node, "code": trip.code,
+                                  "timeout_s": trip.timeout_s})
+        self._send_all([Emergency(finger.node, trip.code, ERROR_REGISTER, 0)])
+        config = self.scenario.watchdog
+        if config.then != "hold":
+            self._at(now + config.hold_s, lambda number=finger.watchdog.trips: self._after_hold(finger, number))
+
+    def _after_hold(self, finger: FingerNode, number: int) -> None:
+        """``then`` for trip ``number`` of ``finger``, if that trip still holds (no resume, no lifecycle change)."""
+        if finger.watchdog.tripped is not None and finger.watchdog.trips == number:
+            finger.release(self.clock(), at_once=self.scenario.watchdog.then == "open")
+
     # events ----------------------------------------------------------------
 
     def _apply_event(self, event) -> None:
-        finger = self.fingers[event.finger - 1]
         now = self.clock()
         self.events_applied[event.kind] += 1
         self.events_log.append((now - self.started_at, event.kind, event.finger))
+        if event.kind == "wrench_source_reboot":
+            self._boot_wrench_source()
+            return
+        finger = self.fingers[event.finger - 1]
         if event.kind == "contact_change":
-            self._send_all(finger.change_contact(parse_contact(event.data["contact"], "contact")))
+            pages = finger.change_contact(parse_contact(event.data["contact"], "contact"))
+            if not event.data.get("pages_lost", False):
+                self._send_all(pages)
             self.grasp_matrix = grasp_matrix([each.contact for each in self.fingers])
-        elif event.kind == "dropout":
+        elif event.kind == "dropout":  # deaf too: its watchdog starts over when the finger is back
             self.dropped_until[finger.node] = now + float(event.data["duration"])
+            finger.watchdog.disarm()
         elif event.kind == "reboot":
             self._reboot(finger, now)
         elif event.kind == "emergency":
@@ -309,9 +396,9 @@ class FingerBusSimulator:
         self._send(Heartbeat(WRENCH_NODE, NodeState.BOOT), "heartbeat")
         self.wrench_state = NodeState.PRE_OPERATIONAL
 
-    def _send_wrench(self) -> None:
+    def _send_wrench(self, sync: Sync) -> None:
         wrench = self.wrench.at(self.clock() - self.started_at)
-        self.wrench_counter = (self.wrench_counter + 1) % 16
+        self.wrench_counter = sync.answer_counter(self.wrench_counter)
         self._send(WrenchForce(self.wrench_counter, *wrench[:3]), "wrench")
         self._send(WrenchTorque(self.wrench_counter, *wrench[3:]), "wrench")
 

@@ -73,6 +73,10 @@ class WrenchSchedule:
         self.segments = sorted(parsed, key=lambda item: item[0])
         self.base = tuple(float(v) for v in base)
 
+    def step_times(self) -> list[float]:
+        """When (s from the start) a ``step`` segment changes the load at once."""
+        return [start for start, kind, *_ in self.segments if kind == "step" and start > 0]
+
     def at(self, time_s: float) -> tuple[float, ...]:
         """f_ext at ``time_s`` s from the start."""
         held = self.base

@@ -1,4 +1,4 @@
-# The hand's CAN protocol: the DBC file and a thin cantools encode/decode layer; no bus I/O.
+# The hand's CAN protocol: the DBC file and a codec compiled from it, checked against cantools; no bus I/O.
 """CAN protocol between the hand computer (controller) and the finger bus.
 
 ``hand.dbc`` is the single source of truth for ids, scaling and units. This
@@ -15,14 +15,14 @@ from .errors import (CounterError, CrcError, DecodeError, EncodeError, GeometryE
 from .geometry import ContactGeometry, GeometryAssembler, check_geometry, geometry_pages
 from .messages import (ContactState, ControllerStatus, Emergency, ForceSetpoint, FrictionPage,
                        GeometryPage, GeometryRequest, Heartbeat, Nmt, NmtCommand, NodeState, NormalPage,
-                       PositionPage, SYNC_OVERFLOW, Sync, TangentPage, WrenchForce, WrenchTorque)
+                       PositionPage, SYNC_OVERFLOW, GEOMETRY_VERSIONS, Sync, TangentPage, WrenchForce, WrenchTorque)
 
 __all__ = [
     "BusLoad", "BusLoadConfig", "BusLoadError", "CONTROLLER_NODE", "ContactGeometry", "ContactState",
     "ControllerStatus", "CounterError", "CrcError", "DecodeError", "Decoder", "Emergency", "EncodeError",
     "ForceSetpoint", "FrictionPage", "GeometryAssembler", "GeometryError", "GeometryPage", "GeometryRequest", "Heartbeat",
     "LengthError", "MAX_FINGERS", "MultiplexerError", "Nmt", "NmtCommand", "NodeState", "NormalPage",
-    "PositionPage", "ProtocolError", "RangeError", "SYNC_OVERFLOW", "Sync", "TangentPage", "UnknownFrameError", "WRENCH_NODE",
+    "PositionPage", "GEOMETRY_VERSIONS", "ProtocolError", "RangeError", "SYNC_OVERFLOW", "Sync", "TangentPage", "UnknownFrameError", "WRENCH_NODE",
     "WrenchForce", "WrenchTorque", "bus_load", "check_bus_load", "check_geometry", "database", "dbc_path", "decode", "encode",
     "frame_bits", "geometry_pages", "wire_scales",
 ]

@@ -1,69 +1,47 @@
 # Encode typed messages to CAN frames and decode frames back, with E2E CRC, range and counter checks.
-"""Frames to messages and back, through cantools and the shipped DBC.
+"""Frames to messages and back, compiled from the shipped DBC.
 
 ``encode(message) -> (frame_id, data)`` and ``decode(frame_id, data)`` are
 pure functions; :class:`Decoder` adds the per-id counter continuity check.
 Decoding checks, in order: id (standard 11-bit data frame in the DBC), DLC,
-E2E profile 2 CRC-8 (``cantools.autosar.end_to_end``, the data id chosen by
-the frame's counter from the DBC's ``E2EDataIdList``), multiplexer value,
-signal ranges, and enumerated values.
-Every failure is a :class:`~hand_protocol.errors.DecodeError` subclass.
+E2E profile 2 CRC-8 (:mod:`hand_protocol.crc8`, the data id chosen by the
+frame's counter from the DBC's ``E2EDataIdList``), signal ranges, and
+enumerated values. Every failure is a :class:`~hand_protocol.errors.DecodeError`
+subclass; the DBC has no multiplexed message (:mod:`hand_protocol.frame_plans`
+refuses to compile one), so MultiplexerError comes only from the reference.
+
+At import every DBC message gets an encoder and a decoder: Python source
+generated from its frame plan and its message class, one call per frame with
+the ranges, scales and field names as constants. Values at the edge of a
+range, which rounding or cantools' tolerance could move across it, take a
+slow path with the same checks as :mod:`hand_protocol.reference`, the
+cantools codec this one is tested against.
 """
 
 from __future__ import annotations
 
-import enum
 import math
 import re
-from dataclasses import MISSING, fields
-from fractions import Fraction
-from functools import lru_cache
-from typing import Any
+from dataclasses import fields
+from typing import Any, Callable
 
-import cantools
-from cantools.autosar.end_to_end import apply_profile2_crc, check_profile2_crc
-
+# The generated code finds len, check_profile2_crc, compute_profile2_crc, the
+# error classes and the slow paths below among these globals.
 from . import messages as m
-from .database import CONTROLLER_NODE, WRENCH_NODE, database, e2e_data_ids
-from .errors import (CounterError, CrcError, DecodeError, EncodeError, LengthError,
-                     MultiplexerError, RangeError, UnknownFrameError)
+from .crc8 import check_profile2_crc, compute_profile2_crc
+from .database import database
+from .errors import (CounterError, CrcError, DecodeError, EncodeError, LengthError, RangeError,
+                     UnknownFrameError)
+from .frame_plans import FramePlan, frame_plans
 from .geometry import GeometryAssembler
+from .message_map import CONVERTERS as _CONVERTERS
+from .message_map import EXTRA_SIGNALS, field_types, wire_scales
+from .message_map import frame_kinds as _frame_plan
+from .message_map import in_range as _in_range
 
 Frame = tuple[int, bytes]
 
-_FINGER_KINDS = {"STATE": m.ContactState, "SETPOINT": m.ForceSetpoint, "HEARTBEAT": m.Heartbeat,
-                 "EMERGENCY": m.Emergency, **{f"GEOMETRY_{page.KIND}": page for page in m.GEOMETRY_PAGES.values()}}
-_SINGLE = {"NMT": m.Nmt, "SYNC": m.Sync, "WRENCH_FORCE": m.WrenchForce, "WRENCH_TORQUE": m.WrenchTorque,
-           "GEOMETRY_REQUEST": m.GeometryRequest, "CONTROLLER_STATUS": m.ControllerStatus,
-           "WRENCH_HEARTBEAT": m.Heartbeat, "WRENCH_EMERGENCY": m.Emergency,
-           "CONTROLLER_HEARTBEAT": m.Heartbeat}
-#: dataclass field annotation -> conversion of the decoded signal value
-_CONVERTERS = {"int": lambda value: int(value), "int | None": lambda value: int(value), "float": float, "bool": bool,
-               "NmtCommand": lambda value: m.NmtCommand(int(value)),
-               "NodeState": lambda value: m.NodeState(int(value))}
-
-
-@lru_cache(maxsize=1)
-def _frame_plan() -> dict[int, tuple[type, int | None]]:
-    """frame id -> (message class, node id or None), from the DBC's names."""
-    plan = {}
-    for message in database().messages:
-        finger = re.fullmatch(r"FINGER_(\d)_([A-Z_]+)", message.name)
-        if finger:
-            plan[message.frame_id] = (_FINGER_KINDS[finger.group(2)], int(finger.group(1)))
-        else:
-            node = WRENCH_NODE if message.name.startswith("WRENCH_") else (
-                CONTROLLER_NODE if message.name.startswith("CONTROLLER_HEARTBEAT") else None)
-            plan[message.frame_id] = (_SINGLE[message.name], node)
-    return plan
-
-
-def _dbc_message(message: Any) -> cantools.database.can.Message:
-    try:
-        return database().get_message_by_name(message.message_name())
-    except KeyError:
-        raise EncodeError(None, f"{type(message).__name__}: no DBC message "
-                                f"{message.message_name()!r} (node out of range?)") from None
+__all__ = ["Decoder", "EVENT_MAX_DELTA", "Frame", "decode", "encode", "wire_scales"]
 
 
 def encode(message: Any) -> Frame:
@@ -72,122 +50,222 @@ def encode(message: Any) -> Frame:
     Raises EncodeError for a value outside its DBC range, a non-finite value,
     or a node without such a message; never wraps a value silently.
     """
-    dbc = _dbc_message(message)
-    if isinstance(message, m.Sync) and message.count is None:
-        return dbc.frame_id, b""  # CiA 301's SYNC without a counter
-    signals: dict[str, float | int] = {}
-    for field, signal in type(message).SIGNALS.items():
-        value = getattr(message, field)
-        if isinstance(value, float) and not math.isfinite(value):
-            raise EncodeError(dbc.frame_id, f"{signal}: value must be finite, got {value}")
-        signals[signal] = int(value) if isinstance(value, (bool, enum.IntEnum)) else value
-    if isinstance(message, m.GeometryPage):
-        signals["GeometryVersion"] = message.version
-    data_ids = _data_ids(dbc.frame_id)
-    if data_ids is not None:
-        signals["Crc"] = 0
-        signals["Counter"] = message.counter
-    try:
-        data = dbc.encode(signals, scaling=True, strict=True)
-    except (cantools.database.errors.EncodeError, ValueError, TypeError, KeyError) as error:
-        raise EncodeError(dbc.frame_id, str(error)) from None
-    inner = _inner_ranges(dbc.frame_id)
-    for name, value in signals.items():  # the value rounded to the wire grid, which decode checks
-        low, high, signal = inner[name]
-        if low <= value <= high:
-            continue  # more than a step inside the range: its grid point is inside too
-        sent = signal.conversion.raw_to_scaled(signal.conversion.numeric_scaled_to_raw(value), decode_choices=False)
-        if not _in_range(signal, sent):
-            raise EncodeError(dbc.frame_id, f"{name}: {value} is {sent} on the wire, outside "
-                                            f"[{signal.minimum}, {signal.maximum}]")
-    if data_ids is not None:
-        data = apply_profile2_crc(data, data_ids[data[1] & 0x0F])
-    return dbc.frame_id, bytes(data)
-
-
-@lru_cache(maxsize=None)
-def _data_ids(frame_id: int) -> tuple[int, ...] | None:
-    """The DataIDList of a frame id (None: not E2E protected)."""
-    return e2e_data_ids(database().get_message_by_frame_id(frame_id))
-
-
-@lru_cache(maxsize=None)
-def _inner_ranges(frame_id: int) -> dict[str, tuple[float, float, cantools.database.can.Signal]]:
-    """Signal name -> (low, high, signal): the range less one scale step at
-    each end, where rounding to the wire grid cannot leave the range."""
-    return {signal.name: (signal.minimum + abs(signal.scale), signal.maximum - abs(signal.scale), signal)
-            for signal in database().get_message_by_frame_id(frame_id).signals}
-
-
-def _in_range(signal: cantools.database.can.Signal, value: float) -> bool:
-    """Within the DBC range, give or take cantools' own encode tolerance of
-    1e-6 step (6.5535 is 65535 * 0.0001 = 6.5535000000000005 in floats)."""
-    tolerance = abs(signal.scale) * 1e-6
-    return signal.minimum - tolerance <= value <= signal.maximum + tolerance
+    encoder = _ENCODERS.get(message.message_name())
+    if encoder is None:
+        raise EncodeError(None, f"{type(message).__name__}: no DBC message "
+                                f"{message.message_name()!r} (node out of range?)")
+    return encoder(message)
 
 
 def decode(frame_id: int, data: bytes, *, extended: bool = False, remote: bool = False) -> Any:
     """The typed message of a received frame; raises DecodeError subclasses only."""
     try:
-        return _decode(frame_id, bytes(data), extended, remote)
+        if extended or remote:
+            raise UnknownFrameError(frame_id, "extended or remote frames are not part of the protocol")
+        decoder = _DECODERS.get(frame_id)
+        if decoder is None:
+            if _frame_plan().get(frame_id) is None:
+                raise UnknownFrameError(frame_id, "id not in the protocol")
+            raise DecodeError(frame_id, "undecodable: the id has no frame plan")
+        return decoder(bytes(data))
     except DecodeError:
         raise
-    except Exception as error:  # a cantools corner we did not foresee: still typed
+    except Exception as error:  # a corner we did not foresee: still typed
         raise DecodeError(frame_id, f"undecodable: {error}") from None
 
 
-def _decode(frame_id: int, data: bytes, extended: bool, remote: bool) -> Any:
-    if extended or remote:
-        raise UnknownFrameError(frame_id, "extended or remote frames are not part of the protocol")
-    plan = _frame_plan().get(frame_id)
-    if plan is None:
-        raise UnknownFrameError(frame_id, "id not in the protocol")
-    kind, node = plan
-    dbc = database().get_message_by_frame_id(frame_id)
-    if kind is m.Sync and not data:
-        return m.Sync()  # CiA 301: a SYNC may come without its counter (DLC 0)
-    if len(data) != dbc.length:
-        raise LengthError(frame_id, f"{dbc.name}: {len(data)} data bytes, expected {dbc.length}")
-    data_ids = _data_ids(frame_id)
-    if data_ids is not None and not check_profile2_crc(data, data_ids[data[1] & 0x0F]):
-        raise CrcError(frame_id, f"{dbc.name}: CRC 0x{data[0]:02X} does not match the payload")
+# --- the slow paths of the generated code: values at the edge of a range ---------------------
+
+def _edge_raw(plan: FramePlan, index: int, value: Any) -> int:
+    """The wire integer of ``value`` for signal ``index``, which lies outside
+    the signal's inner range, with the reference codec's checks: finite,
+    cantools' strict range check (tolerance 1e-6 step, enumerated values
+    exempt), within the bits, and its wire grid point within the range."""
+    signal = plan.signals[index].signal
+    name, frame_id = signal.name, plan.frame_id
+    if isinstance(value, float) and not math.isfinite(value):
+        raise EncodeError(frame_id, f"{name}: value must be finite, got {value}")
     try:
-        values = dbc.decode(data, decode_choices=False, scaling=True)
-    except cantools.database.errors.DecodeError as error:
-        raise MultiplexerError(frame_id, f"{dbc.name}: {error}") from None
-    for signal in dbc.signals:
-        if signal.name in values and not _in_range(signal, values[signal.name]):
-            raise RangeError(frame_id, f"{dbc.name}.{signal.name}: {values[signal.name]} outside "
-                                       f"[{signal.minimum}, {signal.maximum}]")
-    arguments: dict[str, Any] = {}
-    types = {field.name: field.type for field in fields(kind)}
-    for field, signal in kind.SIGNALS.items():
+        raw = signal.conversion.numeric_scaled_to_raw(value)
+        tolerance = abs(signal.scale) * 1e-6
+        if not (signal.choices and raw in signal.choices) and (
+                value < signal.minimum - tolerance or value > signal.maximum + tolerance):
+            raise EncodeError(frame_id, f'Expected signal "{name}" value within [{signal.minimum}, '
+                                        f'{signal.maximum}] in message "{plan.message.name}", but got {value}.')
+    except (TypeError, ValueError, ArithmeticError) as error:  # 1e308 / 0.001 is inf, which round() refuses
+        raise EncodeError(frame_id, f"{name}: {value}: {error}") from None
+    low, high = plan.signals[index].raw_low, plan.signals[index].raw_high
+    if not low <= raw <= high:
+        raise EncodeError(frame_id, f"{name}: {value} is {raw} on the wire, outside the {signal.length} bits")
+    sent = signal.conversion.raw_to_scaled(raw, decode_choices=False)
+    if not _in_range(signal, sent):
+        raise EncodeError(frame_id, f"{name}: {value} is {sent} on the wire, outside "
+                                    f"[{signal.minimum}, {signal.maximum}]")
+    return raw
+
+
+def _check_ranges(plan: FramePlan, raws: tuple[int, ...]) -> None:
+    """RangeError for the first signal whose decoded value is outside its
+    DBC range (called when some wire integer lies outside its band)."""
+    for signal_plan, raw in zip(plan.signals, raws):
+        if signal_plan.band_low <= raw <= signal_plan.band_high:
+            continue
+        signal = signal_plan.signal
+        value = signal.conversion.raw_to_scaled(raw, decode_choices=False)
+        if not _in_range(signal, value):
+            raise RangeError(plan.frame_id, f"{plan.message.name}.{signal.name}: {value} outside "
+                                            f"[{signal.minimum}, {signal.maximum}]")
+
+
+def _unknown_value(plan: FramePlan, kind: type, raws: tuple[int, ...], error: ValueError) -> DecodeError:
+    """The error of a decoded value that its field's type refused (an
+    enumeration without that value)."""
+    types = field_types(kind)
+    names = [signal_plan.name for signal_plan in plan.signals]
+    for field, signal_name in kind.SIGNALS.items():
+        signal = plan.signals[names.index(signal_name)].signal
+        value = signal.conversion.raw_to_scaled(raws[names.index(signal_name)], decode_choices=False)
         try:
-            arguments[field] = _CONVERTERS[types[field]](values[signal])
+            _CONVERTERS[types[field]](value)
         except ValueError:
-            raise RangeError(frame_id, f"{dbc.name}.{signal}: {values[signal]} is not a known value") from None
-    if "node" in types and "node" not in arguments:
-        arguments["node"] = node
-    if "counter" in types:
-        arguments["counter"] = int(values["Counter"])
-    if "version" in types:
-        arguments["version"] = int(values["GeometryVersion"])
-    if "wire" in types:  # the integers as sent, for fixed-point receivers
-        raw = dbc.decode(data, decode_choices=False, scaling=False)
-        arguments["wire"] = tuple(int(raw[signal]) for signal in kind.SIGNALS.values())
-    return kind(**arguments)
+            return RangeError(plan.frame_id, f"{plan.message.name}.{signal_name}: {value} is not a known value")
+    return DecodeError(plan.frame_id, f"undecodable: {error}")
 
 
-def wire_scales(kind: type) -> tuple[Fraction, ...]:
-    """The exact scale (physical unit per wire integer, e.g. 1/1000 N) of
-    each field of a message class, in ``SIGNALS`` order (per-finger
-    messages: finger 1's, which every finger shares)."""
-    dbc = database().get_message_by_name(kind(*_placeholder_arguments(kind)).message_name())
-    return tuple(Fraction(str(dbc.get_signal_by_name(signal).scale)) for signal in kind.SIGNALS.values())
+# --- code generation --------------------------------------------------------------------------
+
+def _field_sources(plan: FramePlan, kind: type, node: int | None) -> dict[str, str]:
+    """Field name -> Python expression of its decoded value from the wire
+    integers ``r0, r1, ...`` (as the reference: converters on the field
+    signals, ``int`` on the extra signals, the node of the frame id, the wire
+    integers of the field signals)."""
+    index = {signal_plan.name: position for position, signal_plan in enumerate(plan.signals)}
+    types = field_types(kind)
+    sources = {}
+    for field, signal_name in kind.SIGNALS.items():
+        position = index[signal_name]
+        sources[field] = f"_CONVERTERS[{types[field]!r}]({plan.signals[position].value_source(f'r{position}')})"
+    if "node" in types and "node" not in sources:
+        sources["node"] = repr(node)
+    for field, signal_name in EXTRA_SIGNALS.items():
+        if field in types and signal_name in index:
+            position = index[signal_name]
+            sources[field] = f"r{position}" if plan.signals[position].identity else f"int(r{position})"
+    if "wire" in types:
+        sources["wire"] = "(" + "".join(f"r{index[signal]}, " for signal in kind.SIGNALS.values()) + ")"
+    return sources
 
 
-def _placeholder_arguments(kind: type) -> list:
-    return [1 for field in fields(kind) if field.default is MISSING]
+def _constructs_directly(kind: type, sources: dict[str, str]) -> bool:
+    """Whether a decoded message may be made by filling its ``__dict__``
+    (every field given, nothing run at construction), skipping the frozen
+    dataclass ``__init__`` and its per-field ``object.__setattr__``."""
+    return (set(sources) == {field.name for field in fields(kind)} and not hasattr(kind, "__post_init__")
+            and not hasattr(kind, "__slots__"))
+
+
+def _decoder_source(plan: FramePlan, kind: type, node: int | None) -> list[str]:
+    """``decode(data)`` of one message: the checks from the DLC on, in the
+    order of the module docstring, then the message."""
+    name, frame_id = plan.message.name, plan.frame_id
+    raws = [f"r{position}" for position in range(len(plan.signals))]
+    raw_tuple = "(" + "".join(raw + ", " for raw in raws) + ")"
+    lines = ["def decode(data):"]
+    if kind is m.Sync:
+        lines += ["    if not data:", "        return kind()  # CiA 301: a SYNC may come without its counter (DLC 0)"]
+    lines += [f"    if len(data) != {plan.length}:",
+              f"        raise LengthError({frame_id}, f'{name}: {{len(data)}} data bytes, expected {plan.length}')"]
+    if plan.data_ids is not None:
+        lines += ["    if not check_profile2_crc(data, data_ids[data[1] & 15]):",
+                  f"        raise CrcError({frame_id}, f'{name}: CRC 0x{{data[0]:02X}} does not match the payload')"]
+    lines += [f"    {statement}" for statement in plan.unpack_statements]
+    checks = [f"{s.band_low} <= r{position} <= {s.band_high}" for position, s in enumerate(plan.signals)
+              if (s.band_low, s.band_high) != (s.raw_low, s.raw_high)]
+    if checks:
+        lines += [f"    if not ({' and '.join(checks)}):", f"        _check_ranges(plan, {raw_tuple})"]
+    sources = _field_sources(plan, kind, node)
+    arguments = ", ".join(f"{field}={source}" for field, source in sources.items())
+    lines.append("    try:")
+    if _constructs_directly(kind, sources):
+        lines += ["        message = new(kind)", f"        message.__dict__.update({arguments})",
+                  "        return message"]
+    else:
+        lines.append(f"        return kind({arguments})")
+    lines += ["    except ValueError as error:",
+              f"        raise _unknown_value(plan, kind, {raw_tuple}, error) from None"]
+    return lines
+
+
+def _encoder_source(plan: FramePlan, kind: type) -> list[str]:
+    """``encode(message)`` of one message: each signal's wire integer,
+    inside its inner range at once, else through :func:`_edge_raw`."""
+    types = field_types(kind)
+    fields_of = {signal: field for field, signal in kind.SIGNALS.items()}
+    fields_of.update({signal: field for field, signal in EXTRA_SIGNALS.items() if field in types})
+    lines = ["def encode(message):"]
+    if kind is m.Sync:
+        lines += ["    if message.count is None:",
+                  f"        return {plan.frame_id}, b''  # CiA 301's SYNC without a counter"]
+    lines.append("    try:")
+    raws = []
+    for position, signal_plan in enumerate(plan.signals):
+        if signal_plan.name == "Crc" and plan.data_ids is not None:
+            raws.append("0")  # set below, once the rest is packed
+            continue
+        value, raw, field = f"v{position}", f"r{position}", fields_of[signal_plan.name]
+        lines.append(f"        {value} = message.{field}")
+        test = "if"
+        if types[field] == "bool" and signal_plan.identity and signal_plan.inner_low <= 0 < 1 <= signal_plan.inner_high:
+            lines += [f"        if {value} is True:", f"            {raw} = 1",  # a flag as it should be
+                      f"        elif {value} is False:", f"            {raw} = 0"]
+            test = "elif"
+        lines += [f"        {test} {signal_plan.inner_low!r} <= {value} <= {signal_plan.inner_high!r}:",
+                  f"            {raw} = {signal_plan.raw_source(value, f'conversions[{position}]')}",
+                  "        else:", f"            {raw} = _edge_raw(plan, {position}, {value})"]
+        raws.append(raw)
+    lines += ["    except TypeError as error:", f"        raise EncodeError({plan.frame_id}, str(error)) from None",
+              f"    packed = {_substitute(plan.packed_expression, raws)}",
+              f"    data = packed.to_bytes({plan.length}, 'little')"]
+    if plan.data_ids is not None:  # profile 2's CRC is byte 0, the low byte of the packed integer
+        lines += ["    crc = compute_profile2_crc(data, data_ids[data[1] & 15])",
+                  f"    return {plan.frame_id}, (packed | crc).to_bytes({plan.length}, 'little')"]
+    else:
+        lines.append(f"    return {plan.frame_id}, data")
+    return lines
+
+
+def _substitute(expression: str, sources: list[str]) -> str:
+    """``expression`` of ``r0, r1, ...`` with each replaced by its source."""
+    return re.sub(r"\br(\d+)\b", lambda match: sources[int(match.group(1))], expression)
+
+
+def _compile(plan: FramePlan, kind: type, node: int | None) -> tuple[Callable[[bytes], Any], Callable[[Any], Frame]]:
+    """The decoder and encoder of one DBC message, generated and compiled.
+
+    Their constants (the plan, the message class, the data ids) are closure
+    variables; everything else they find in this module's globals, so a
+    test that replaces ``len``, ``check_profile2_crc`` or ``_CONVERTERS``
+    here changes them too, as it would hand-written code.
+    """
+    constants = {**plan.namespace, "plan": plan, "kind": kind, "new": object.__new__, "data_ids": plan.data_ids,
+                 "conversions": [signal_plan.signal.conversion for signal_plan in plan.signals]}
+    body = _decoder_source(plan, kind, node) + [""] + _encoder_source(plan, kind) + ["", "return decode, encode"]
+    source = "\n".join([f"def make({', '.join(constants)}):", *(f"    {line}" if line else "" for line in body), ""])
+    made: dict = {}
+    exec(compile(source, f"<codec {plan.message.name}>", "exec"), globals(), made)
+    return made["make"](**constants)
+
+
+def _compile_all() -> tuple[dict[int, Callable[[bytes], Any]], dict[str, Callable[[Any], Frame]]]:
+    """Decoder by frame id and encoder by DBC message name, for every message."""
+    plans = frame_plans(database())
+    decoders, encoders = {}, {}
+    for frame_id, (kind, node) in _frame_plan().items():
+        decoders[frame_id], encoders[plans[frame_id].message.name] = _compile(plans[frame_id], kind, node)
+    return decoders, encoders
+
+
+_DECODERS, _ENCODERS = _compile_all()
 
 
 #: MaxDeltaCounter of the event frames (geometry pages, sent on request):
@@ -252,7 +330,15 @@ class Decoder:
     def decode(self, frame_id: int, data: bytes, *, extended: bool = False, remote: bool = False) -> Any:
         """Decode a frame, check its counter against the last valid one and,
         for a geometry page, the geometry it completes."""
-        message = decode(frame_id, data, extended=extended, remote=remote)
+        return self.check(frame_id, decode(frame_id, data, extended=extended, remote=remote))
+
+    def check(self, frame_id: int, message: Any, *, resync_behind: bool = True) -> Any:
+        """The counter and geometry checks of :meth:`decode` on a message
+        already decoded from ``frame_id``; returns it. ``resync_behind``
+        False: a counter behind the reference is refused without becoming
+        the reference (for a frame the receiver knows to be an old one, a
+        late answer to an earlier SYNC delayed behind newer ones, which must
+        not make the fresh frames after it look out of sequence)."""
         counter = getattr(message, "counter", None)
         if counter is None:
             return message
@@ -261,21 +347,21 @@ class Decoder:
             self._last_counter[frame_id] = counter
         else:
             limit = EVENT_MAX_DELTA if isinstance(message, m.GeometryPage) else self.max_delta_counter
-            kind = self._judge(frame_id, (counter - last) % 16, counter, limit)
+            kind = self._judge(frame_id, (counter - last) % 16, counter, limit, resync_behind)
             if kind is not None:
                 raise CounterError(frame_id, kind, (last + 1) % 16, counter, message)
         if isinstance(message, m.GeometryPage):
             self._geometry.add(message, frame_id)  # raises GeometryError for a refused geometry
         return message
 
-    def _judge(self, frame_id: int, delta: int, counter: int, limit: int) -> str | None:
+    def _judge(self, frame_id: int, delta: int, counter: int, limit: int, resync_behind: bool) -> str | None:
         """Profile 2's check of a counter ``delta`` (mod 16) past the last
         valid one, at most ``limit``; updates the state and returns the
         refusal kind, or None."""
         if delta == 0:
             return "repeat"
         if delta > limit:
-            if self.sync_frames:
+            if self.sync_frames and (resync_behind or delta < 8):
                 self._last_counter[frame_id] = counter
                 self._syncing[frame_id] = self.sync_frames
             return "skip" if delta < 8 else "behind"

@@ -55,6 +55,8 @@ class Nmt:
         return "NMT"
 
 
+#: Geometry versions cycle 0..GEOMETRY_VERSIONS-1 (3 bits in pages and state frames).
+GEOMETRY_VERSIONS = 8
 #: CiA 301 object 0x1019: the SYNC counter runs 1..SYNC_OVERFLOW, then starts at 1 again.
 SYNC_OVERFLOW = 240
 
@@ -73,14 +75,23 @@ class Sync:
         """The SYNC of tick ``tick`` (0, 1, ...): its counter cycles 1..240."""
         return Sync(tick % SYNC_OVERFLOW + 1)
 
+    def answer_counter(self, previous: int) -> int:
+        """The E2E counter (0..15) of a frame answering this SYNC: the SYNC
+        counter mod 16, or ``previous`` + 1 for a SYNC without a counter."""
+        return (previous + 1) % 16 if self.count is None else self.count % 16
+
     def message_name(self) -> str:
         return "SYNC"
 
 
 @dataclass(frozen=True)
 class ContactState:
-    """A finger's measured contact force (N, contact frame) and status bits.
-    counter: 4-bit rolling counter of the E2E protection."""
+    """A finger's measured contact force (N, contact frame, 2 mN steps) and
+    status bits. counter: the E2E counter, which is the counter of the SYNC
+    that this frame answers mod 16 (240 is a multiple of 16, so it still
+    steps by one per SYNC across the SYNC counter's wrap), or the next
+    rolling value when the SYNC came without one; geometry_version: the
+    version (0..7) of the geometry the finger holds now."""
 
     node: int
     counter: int
@@ -91,9 +102,11 @@ class ContactState:
     slip: bool = False
     saturated: bool = False
     fault: bool = False
+    geometry_version: int = 0
     SIGNALS: ClassVar[dict[str, str]] = {
         "normal": "MeasuredNormal", "tangent1": "MeasuredTangent1", "tangent2": "MeasuredTangent2",
-        "in_contact": "InContact", "slip": "Slip", "saturated": "Saturated", "fault": "Fault"}
+        "in_contact": "InContact", "slip": "Slip", "saturated": "Saturated", "fault": "Fault",
+        "geometry_version": "GeometryVersion"}
 
     def message_name(self) -> str:
         return _node_name(self.node, "STATE")
@@ -152,7 +165,8 @@ class WrenchTorque:
 class GeometryPage:
     """One page of a finger's contact geometry, a message of its own
     (``FINGER_<node>_GEOMETRY_<KIND>``); all four pages of one geometry
-    share ``version`` (4 bits). counter: 4-bit rolling counter of the E2E
+    share ``version`` (0..GEOMETRY_VERSIONS-1), which the finger's state
+    frames carry too. counter: 4-bit rolling counter of the E2E
     protection, per page (keyword only)."""
 
     node: int

@@ -53,7 +53,7 @@ def protocol_table() -> str:
               "- Each finger's contact geometry travels as four pages, each a message of its own "
               "(`FINGER_<n>_GEOMETRY_POSITION`, `_NORMAL`, `_TANGENT`, `_FRICTION`: the page kind is the id). "
               "Every page is E2E protected like the state and setpoint frames: byte 0 `Crc`, byte 1 `Counter` "
-              "(low nibble) and `GeometryVersion` (high nibble, shared by the four pages of one geometry), "
+              "(low nibble) and `GeometryVersion` (bits 12-14, 0..7, shared by the four pages of one geometry), "
               "bytes 2-7 the three 16-bit values (the friction page: `Mu` in bytes 2-3, `LeftHanded` bit 32).",
               "- A finger sends all four at boot, on a contact change (next version) and on a GEOMETRY_REQUEST, "
               "with one counter value for the four (each page id keeps its own counter sequence). The receiver "
@@ -66,5 +66,13 @@ def protocol_table() -> str:
               "finger with an incomplete version (on the assembler's clock), so the controller can send a "
               "GEOMETRY_REQUEST when a version stays incomplete too long; a refused or lost page leaves its "
               "version pending, and a resend of the four pages completes it.",
+              "- Every `FINGER_<n>_STATE` carries the `GeometryVersion` its finger holds: the controller "
+              "checks it every tick, takes a finger that reports a version it does not hold out of control "
+              "at once (no setpoint of another geometry) and asks it for its geometry.",
+              "", "Answers to SYNC:", "",
+              "- A state or wrench frame's `Counter` is the counter of the SYNC it answers, mod 16 (the SYNC "
+              "counter runs 1..240, a multiple of 16, so the E2E counter still steps by one per SYNC across "
+              "its wrap; after a SYNC without a counter it steps by one). A frame that answers an earlier SYNC "
+              "is late in whatever window it arrives; both wrench halves of one tick carry the same counter.",
               "", "C sources for an embedded node: `cantools generate_c_source hand_protocol/hand.dbc`.", ""]
     return "\n".join(lines)

@@ -11,7 +11,10 @@ seeds), both paths of the reduced (17) on Phi from the same start point:
   the fixed path is an emulation, so its wall time says nothing about a
   target), multiplies, divides and adds (counted by the fixed ALU; modelled
   for float in :func:`controller.budget.float_operations`), and the
-  modelled time on each target of :mod:`controller.fixedpoint.targets`.
+  modelled time on each target of :mod:`controller.fixedpoint.targets`;
+* both paths' wall time with the compiled kernels next to the numpy
+  reference's, in the same run: the compiled fixed path takes the same
+  steps from the same words (checked: the same final words and counters).
 """
 
 from __future__ import annotations
@@ -24,9 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from ..budget import float_operations, iteration_flops
-from ..fixedpoint import FixedPointRecursion, parse_q_format
+from ..fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, parse_q_format
 from ..fixedpoint.targets import TARGETS
 from ..optim import solve, starting_point
+from ..optim.compiled import CompiledRecursion
 from ..optim.costs import make_cost
 from ..optim.projection import AffineSet
 from ..optim.random_grasp import random_grasp
@@ -47,12 +51,18 @@ def _first_within(history_forces, optimum: np.ndarray, tolerance: float) -> int 
 
 
 def run_fixed(problem, q, start: np.ndarray, max_iterations: int = MAX_FIXED_ITERATIONS) -> dict:
-    """The fixed path from ``start`` (N, 3) in N until it stops: the iterates
-    (float views), per-step wall times (s), operation counts and the reason."""
+    """The fixed path (the numpy reference) from ``start`` (N, 3) in N until
+    it stops: the iterates (float views), per-step wall times (s), operation
+    counts, the reason, and the recursion with its start words."""
     affine = AffineSet(problem)
     projector = ProjectedGradientRecursion(make_cost("phi", problem), affine, "reduced").projector
     fixed = FixedPointRecursion(problem, projector, q)
-    words = fixed.rebalance(q.from_float(start))
+    return _run_steps(fixed, fixed.rebalance(q.from_float(start)), max_iterations)
+
+
+def _run_steps(fixed: FixedPointRecursion, words: np.ndarray, max_iterations: int) -> dict:
+    """Steps of ``fixed`` from balanced ``words`` (N, 3) until one is not a step."""
+    q, start_words = fixed.q, words
     iterates, times, status, carry = [q.to_float(words)], [], "max_iterations", None
     before = fixed.alu.flags.snapshot()
     for _ in range(max_iterations):
@@ -65,7 +75,19 @@ def run_fixed(problem, q, start: np.ndarray, max_iterations: int = MAX_FIXED_ITE
         words, carry = step.forces, step.carry
         iterates.append(q.to_float(words))
     counts = fixed.alu.flags.since(before)
-    return {"iterates": iterates, "times": times, "status": status, "counts": counts, "words": words}
+    return {"iterates": iterates, "times": times, "status": status, "counts": counts, "words": words,
+            "recursion": fixed, "start_words": start_words}
+
+
+def run_compiled_fixed(reference: dict) -> dict:
+    """The compiled fixed path (:meth:`CompiledFixedPointRecursion.of` the
+    reference's recursion) over the same steps from the same words; "same":
+    whether it ended on the reference's words with its counts."""
+    compiled = CompiledFixedPointRecursion.of(reference["recursion"])
+    run = _run_steps(compiled, reference["start_words"], len(reference["times"]))
+    run["same"] = (np.array_equal(run["words"], reference["words"]) and run["status"] == reference["status"]
+                   and vars(run["counts"]) == vars(reference["counts"]))
+    return run
 
 
 def _case(label: str, problem, q, max_iterations: int) -> dict:
@@ -75,13 +97,19 @@ def _case(label: str, problem, q, max_iterations: int) -> dict:
     reference = solve(problem, "phi", "rec17", tolerance=1e-9, start=start.ravel())
     floating = solve(problem, "phi", "rec17", start=start.ravel())
     recursion = ProjectedGradientRecursion(cost, affine, "reduced")
-    float_times = []
+    compiled_recursion = CompiledRecursion(cost, affine, "reduced")
+    float_times, compiled_float_times = [], []
     for record in floating.history[1:11]:
-        gradient = cost.euclidean_gradient(record.forces)
         begin = time.perf_counter()
+        gradient = cost.euclidean_gradient(record.forces)
         recursion.step(record.forces, gradient, cost.force_gradient(record.forces))
         float_times.append(time.perf_counter() - begin)
+        forces = np.ascontiguousarray(record.forces)
+        begin = time.perf_counter()
+        compiled_recursion.advance(forces, np.empty_like(forces))
+        compiled_float_times.append(time.perf_counter() - begin)
     fixed = run_fixed(problem, q, start, max_iterations)
+    compiled = run_compiled_fixed(fixed)
     steps = max(1, len(fixed["times"]))
     counts = {"multiplies": fixed["counts"].multiplies / steps, "divides": fixed["counts"].divides / steps,
               "adds": fixed["counts"].adds / steps}
@@ -93,12 +121,15 @@ def _case(label: str, problem, q, max_iterations: int) -> dict:
                   "iterations_within_quality": _first_within([r.forces for r in floating.history], reference.forces,
                                                              QUALITY_N),
                   "error_n": float(np.max(np.abs(floating.forces - reference.forces))),
-                  "iteration_s": float(np.median(float_times)), "operations": float_counts,
+                  "iteration_s": float(np.median(float_times)),
+                  "compiled_iteration_s": float(np.median(compiled_float_times)), "operations": float_counts,
                   "modelled_s": {cpu.name: cpu.float_time_s(iteration_flops(n)) for cpu in TARGETS}},
         "fixed": {"iterations_until_stop": len(fixed["iterates"]) - 1, "stop": fixed["status"],
                   "iterations_within_quality": _first_within(fixed["iterates"], reference.forces, QUALITY_N),
                   "error_n": float(np.max(np.abs(fixed["iterates"][-1].ravel() - reference.forces))),
-                  "iteration_s": float(np.median(fixed["times"])), "operations": counts,
+                  "iteration_s": float(np.median(fixed["times"])),
+                  "compiled_iteration_s": float(np.median(compiled["times"])), "compiled_same_path": compiled["same"],
+                  "operations": counts,
                   "overflows": fixed["counts"].overflows, "underflows": fixed["counts"].underflows,
                   "modelled_s": {cpu.name: cpu.fixed_time_s(**counts) for cpu in TARGETS}},
     }
@@ -131,8 +162,8 @@ def _print_table(report: dict) -> None:
     short = [name.split()[0] for name in names]
     print(f"fixed point {report['q_format']} against float64, reduced (17) on Phi; quality = within "
           f"{report['quality_n']:g} N of the float optimum")
-    print(f"{'case':<11} {'path':<6} {'iters':>6} {'to 1e-3':>7} {'error N':>9} {'µs/iter':>8} {'mul':>6} {'div':>5} "
-          f"{'add':>6} " + " ".join(f"{name:>12}" for name in short))
+    print(f"{'case':<11} {'path':<6} {'iters':>6} {'to 1e-3':>7} {'error N':>9} {'µs/iter':>8} {'compiled':>8} "
+          f"{'numpy/':>7} {'mul':>6} {'div':>5} {'add':>6} " + " ".join(f"{name:>12}" for name in short))
     for label, case in report["cases"].items():
         for path in ("float", "fixed"):
             entry = case[path]
@@ -140,9 +171,14 @@ def _print_table(report: dict) -> None:
             ops = entry["operations"]
             within = entry["iterations_within_quality"]
             print(f"{label:<11} {path:<6} {iterations:>6} {within if within is not None else '-':>7} "
-                  f"{entry['error_n']:>9.1e} {entry['iteration_s'] * 1e6:>8.0f} {ops['multiplies']:>6.0f} "
+                  f"{entry['error_n']:>9.1e} {entry['iteration_s'] * 1e6:>8.0f} "
+                  f"{entry['compiled_iteration_s'] * 1e6:>8.1f} {entry['iteration_s'] / entry['compiled_iteration_s']:>6.0f}x "
+                  f"{ops['multiplies']:>6.0f} "
                   f"{ops['divides']:>5.0f} {ops['adds']:>6.0f} "
                   + " ".join(f"{entry['modelled_s'][name] * 1e6:>9.0f} µs" for name in names))
+    same = all(case["fixed"]["compiled_same_path"] for case in report["cases"].values())
+    print(f"µs/iter: the numpy reference; compiled: the numba kernels, same run "
+          f"({'the same words and counts as the reference in every case' if same else 'A PATH DIFFERS'})")
     print(f"float iterations: to stationarity {DEFAULT_TOLERANCE:g}; fixed: until it stops (at most "
           f"{report['max_fixed_iterations']}). Modelled times per iteration on {', '.join(names)} use the cycle costs in "
           "controller/fixedpoint/targets.py (assumed, not measured); float on the MC68040 is its FPU variant, "

@@ -3,7 +3,8 @@
 hand computer (MC68EC040, 68LC040, Cortex-M0/M3) would run it."""
 
 from .alu import FixedALU
+from .compiled import CompiledFixedPointRecursion
 from .qformat import QFormat, parse_q_format
 from .recursion import FixedPointRecursion
 
-__all__ = ["FixedALU", "FixedPointRecursion", "QFormat", "parse_q_format"]
+__all__ = ["CompiledFixedPointRecursion", "FixedALU", "FixedPointRecursion", "QFormat", "parse_q_format"]

@@ -1,4 +1,4 @@
-# The grasp-force optimizer: the paper's formulation and all of its algorithms (numpy only, no CAN).
+# The grasp-force optimizer: the paper's formulation and all of its algorithms (numpy and numba, no CAN).
 """Grasp force optimization by semidefinite embedding of friction cones."""
 
 from .errors import GraspError, GraspFormatError, InfeasibleGraspError, MethodError

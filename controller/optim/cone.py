@@ -61,6 +61,15 @@ def inverse(forces: np.ndarray, mu: np.ndarray) -> np.ndarray:
     return adjugate / determinant[:, None, None]
 
 
+def block_product(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """``left @ right`` per block (N, 3, 3), each entry summed in the fixed
+    order ``(l0 r0 + l1 r1) + l2 r2``: elementwise operations only, so the
+    compiled kernels (:mod:`kernels`) reproduce it bit for bit, which a BLAS
+    product (its own order, fused multiply-adds) would not allow."""
+    return (left[:, :, 0, None] * right[:, None, 0, :] + left[:, :, 1, None] * right[:, None, 1, :]
+            + left[:, :, 2, None] * right[:, None, 2, :])
+
+
 def log_det(forces: np.ndarray, mu: np.ndarray) -> float:
     """``log det P`` summed over contacts; -inf outside the open cones."""
     a = mu * forces[:, 0]
@@ -101,8 +110,19 @@ def power(forces: np.ndarray, mu: np.ndarray, exponent: float) -> np.ndarray:
     zero, half = np.zeros_like(a), np.sqrt(0.5)
     vectors = (np.stack([u2, -u1, zero], axis=1), half * np.stack([u1, u2, np.ones_like(a)], axis=1),
                half * np.stack([u1, u2, -np.ones_like(a)], axis=1))
-    return sum(value[:, None, None] ** exponent * vector[:, :, None] * vector[:, None, :]
+    return sum(_power_of(value, exponent)[:, None, None] * vector[:, :, None] * vector[:, None, :]
                for value, vector in zip((a, a + radius, a - radius), vectors))
+
+
+def _power_of(values: np.ndarray, exponent: float) -> np.ndarray:
+    """``values ** exponent``, the square roots (exponent +-1/2) from np.sqrt:
+    correctly rounded wherever it runs, where numpy's vectorised pow may
+    differ in the last bit from libm's (and so from the compiled kernels)."""
+    if exponent == 0.5:
+        return np.sqrt(values)
+    if exponent == -0.5:
+        return 1.0 / np.sqrt(values)
+    return values ** exponent
 
 
 def whitened_basis(inverse_root: np.ndarray, mu: np.ndarray) -> np.ndarray:
@@ -115,5 +135,5 @@ def whitened_basis(inverse_root: np.ndarray, mu: np.ndarray) -> np.ndarray:
     def symmetric_outer(left: np.ndarray, right: np.ndarray) -> np.ndarray:
         return left[:, :, None] * right[:, None, :] + right[:, :, None] * left[:, None, :]
 
-    return np.stack([mu[:, None, None] * (inverse_root @ inverse_root), symmetric_outer(first, third),
+    return np.stack([mu[:, None, None] * block_product(inverse_root, inverse_root), symmetric_outer(first, third),
                      symmetric_outer(second, third)], axis=1)

@@ -49,7 +49,7 @@ class Cost:
         """The Euclidean gradient in whitened coordinates, ``P^1/2 grad P^1/2
         = linear - barrier``, as its two terms (N, 3, 3) each: ``P^1/2 Wp P^1/2``
         and the barrier's, given ``root`` = P^1/2 and ``inverse_root`` = P^-1/2."""
-        return root @ self.wp @ root, self._whitened_barrier(inverse_root)
+        return cone.block_product(cone.block_product(root, self.wp), root), self._whitened_barrier(inverse_root)
 
     def _whitened_barrier(self, inverse_root: np.ndarray) -> np.ndarray:
         raise NotImplementedError
@@ -85,7 +85,7 @@ class InverseBarrierCost(Cost):
 
     def euclidean_gradient(self, forces: np.ndarray) -> np.ndarray:
         p_inverse = cone.inverse(forces, self.mu)
-        return self.wp - p_inverse @ self.wi @ p_inverse
+        return self.wp - cone.block_product(cone.block_product(p_inverse, self.wi), p_inverse)
 
     def hessian_vector_product(self, forces: np.ndarray, step_blocks: np.ndarray) -> np.ndarray:
         p_inverse = cone.inverse(forces, self.mu)
@@ -93,7 +93,8 @@ class InverseBarrierCost(Cost):
         return p_inverse @ step_blocks @ inner + inner @ step_blocks @ p_inverse
 
     def _whitened_barrier(self, inverse_root: np.ndarray) -> np.ndarray:
-        return inverse_root @ self.wi @ inverse_root  # P^1/2 (P^-1 Wi P^-1) P^1/2
+        # P^1/2 (P^-1 Wi P^-1) P^1/2
+        return cone.block_product(cone.block_product(inverse_root, self.wi), inverse_root)
 
 
 class LogDetBarrierCost(Cost):

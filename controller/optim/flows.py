@@ -21,7 +21,7 @@ import numpy as np
 from . import cone
 from .costs import Cost
 from .errors import MethodError
-from .metric import constrained_gradient
+from .metric import ConstrainedGradient, constrained_gradient
 from .projection import AffineSet
 from .result import IterationRecord, OptimizerResult
 
@@ -68,6 +68,14 @@ class GradientFlow:
             return self.affine.euclidean_direction(self.cost.force_gradient(forces))
         return -constrained_gradient(self.cost, self.affine, forces).gradient
 
+    def measure(self, forces: np.ndarray) -> ConstrainedGradient:
+        """The stopping measure (:mod:`metric`) at forces (N, 3)."""
+        return constrained_gradient(self.cost, self.affine, forces)
+
+    def value(self, forces: np.ndarray) -> float:
+        """The cost at forces (N, 3)."""
+        return self.cost.value(forces)
+
     def run(self, start: np.ndarray, *, tolerance: float, max_steps: int, deadline: float | None = None,
             clock: Callable[[], float] = time.perf_counter) -> OptimizerResult:
         """Integrate from start (N, 3) until the stationarity (:mod:`metric`)
@@ -78,8 +86,8 @@ class GradientFlow:
         local_tolerance = INTEGRATION_TOLERANCE_RATIO * tolerance
         forces = start
         rate = self.velocity(forces)
-        measure = constrained_gradient(self.cost, self.affine, forces)
-        history = [IterationRecord(self.cost.value(forces), 0.0, forces.copy(), measure.stationarity)]
+        measure = self.measure(forces)
+        history = [IterationRecord(self.value(forces), 0.0, forces.copy(), measure.stationarity)]
         step = 0.01 * np.linalg.norm(forces) / max(np.linalg.norm(rate), 1e-300)
         accepted = 0
         reason = "max_iterations"
@@ -106,8 +114,8 @@ class GradientFlow:
             if error_norm <= 1.0:
                 accepted += 1
                 forces, rate = candidate, stages[-1]
-                measure = constrained_gradient(self.cost, self.affine, forces)
-                history.append(IterationRecord(self.cost.value(forces), step, forces.copy(),
+                measure = self.measure(forces)
+                history.append(IterationRecord(self.value(forces), step, forces.copy(),
                                                measure.stationarity))
             step *= min(5.0, max(0.2, 0.9 * error_norm ** -0.2 if error_norm > 0 else 5.0))
         return OptimizerResult(forces.ravel().copy(), history[-1].cost, accepted,

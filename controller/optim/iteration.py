@@ -20,6 +20,19 @@ from .result import IterationRecord, OptimizerResult
 StepMap = Callable[[np.ndarray, np.ndarray, np.ndarray], "tuple[np.ndarray, float, float]"]
 
 
+def stop_reason(measure, tolerance: float, iterations: int, max_iterations: int, deadline: float | None,
+                clock: Callable[[], float]) -> str | None:
+    """Why the loop stops before another step ("converged", "max_iterations"
+    or "time_limit"), or None to go on; ``measure`` has ``converged(tolerance)``."""
+    if measure.converged(tolerance):
+        return "converged"
+    if iterations >= max_iterations:
+        return "max_iterations"
+    if deadline is not None and clock() >= deadline:
+        return "time_limit"
+    return None
+
+
 def iterate(step: StepMap, cost: Cost, affine: AffineSet, start: np.ndarray, *,
             tolerance: float, max_iterations: int, method: str,
             deadline: float | None = None,
@@ -40,14 +53,8 @@ def iterate(step: StepMap, cost: Cost, affine: AffineSet, start: np.ndarray, *,
     history = [IterationRecord(value, 0.0, forces.copy(), measure.stationarity)]
     iterations = 0
     while True:
-        if measure.converged(tolerance):
-            reason = "converged"
-            break
-        if iterations >= max_iterations:
-            reason = "max_iterations"
-            break
-        if deadline is not None and clock() >= deadline:
-            reason = "time_limit"
+        reason = stop_reason(measure, tolerance, iterations, max_iterations, deadline, clock)
+        if reason is not None:
             break
         candidate, alpha, change = step(forces, gradient, force_gradient)
         if not change < 0:

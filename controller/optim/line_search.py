@@ -54,6 +54,14 @@ def quadratic_forms(wi: np.ndarray | None, n_contacts: int) -> np.ndarray:
     return np.stack([radial, adjugate], axis=1)
 
 
+def _bilinear(pair: np.ndarray, forms: np.ndarray) -> np.ndarray:
+    """``pair' F pair`` (N, k, 2, 2) for pair (N, 3, 2) and forms F (N, k, 3, 3),
+    summed in a fixed order (elementwise operations, so that the compiled
+    kernel reproduces it bit for bit): ``sum_c (sum_r pair_r F_rc) pair_c``."""
+    rows = sum(pair[:, None, r, :, None] * forms[:, :, r, None, :] for r in range(3))  # (N, k, 2, 3)
+    return sum(rows[..., c, None] * pair[:, None, None, c, :] for c in range(3))
+
+
 class LineFunction:
     """``phi(alpha) - phi(0)`` along ``forces + alpha direction``.
 
@@ -71,7 +79,7 @@ class LineFunction:
         self.slope = float(direction.ravel() @ linear_gradient)
         pair = np.array([forces * scale, direction * scale]).transpose(1, 2, 0)
         # per contact and form F: [[v'Fv, v'F dv], [dv'F v, dv'F dv]]
-        products = (np.swapaxes(pair, 1, 2)[:, None] @ forms @ pair[:, None]).tolist()
+        products = _bilinear(pair, forms).tolist()
         self.is_log_det = forms.shape[1] == 1
         eigenvalues = []
         terms = []

@@ -3,24 +3,27 @@ import numpy as np
 import pytest
 
 from controller.optim import MethodError, cone, solve
+from controller.optim.compiled import KERNELS
 
 PAIRS = [("rec17", "phi"), ("rec17", "psi"), ("dikin", "phi"), ("dikin", "psi"),
          ("flow14", "phi"), ("flow15", "phi"), ("flow16", "psi")]
 
 
+@pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize("method,cost", PAIRS)
-def test_reaches_the_papers_optimum_from_the_papers_start(paper, paper_data, method, cost):
+def test_reaches_the_papers_optimum_from_the_papers_start(paper, paper_data, method, cost, kernel):
     expected = paper_data["expected"]
-    result = solve(paper, cost, method)
+    result = solve(paper, cost, method, kernel=kernel)
     assert result.converged, result.stopping_reason
     optimum = np.array(expected[f"{cost}_optimum"])
     assert np.max(np.abs(result.forces - optimum)) <= expected["abs_tolerance"]
     assert np.allclose(result.history[0].forces.ravel(), paper.initial_forces, atol=1e-4)
 
 
+@pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize("method,cost", PAIRS)
-def test_every_iterate_is_feasible_and_balances_the_wrench(paper, method, cost):
-    result = solve(paper, cost, method)
+def test_every_iterate_is_feasible_and_balances_the_wrench(paper, method, cost, kernel):
+    result = solve(paper, cost, method, kernel=kernel)
     for record in result.history:
         assert cone.is_strictly_feasible(record.forces, paper.mu)
         assert np.max(np.abs(paper.grasp_matrix @ record.forces.ravel() + paper.external_wrench)) < 1e-9

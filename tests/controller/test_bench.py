@@ -27,6 +27,40 @@ def test_bench_solver_writes_a_report(tmp_path, capsys):
     assert "target: warm (17) iteration" in printed and "JSON report" in printed
 
 
+def test_bench_codec_prints_the_three_paths_and_writes_a_report(tmp_path, capsys):
+    from controller.cli import main
+
+    out = tmp_path / "codec.json"
+    assert main(["bench", "codec", "--runs", "5", "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    printed = capsys.readouterr().out
+    assert report["runs"] == 5 and report["tick"]["frames"] == 12
+    assert {"ContactState", "ForceSetpoint", "Sync", "WrenchForce", "ControllerStatus"} <= set(report["kinds"])
+    for entry in [*report["kinds"].values(), report["tick"]]:
+        for operation in ("encode", "decode"):
+            cells = entry[operation]
+            assert all(cells[path]["p99_us"] >= cells[path]["median_us"] > 0 for path in ("compiled", "reference",
+                                                                                         "cantools"))
+            assert cells["compiled_over_cantools"] == cells["compiled"]["median_us"] / cells["cantools"]["median_us"]
+    assert "tick (12 frames)" in printed and "x cantools' strict path" in printed and "JSON report" in printed
+
+
+def test_bench_codec_baselines_do_the_codecs_work():
+    """The cantools path encodes each benchmarked message to the codec's own
+    bytes and decodes them to its signals, so the ratios compare like work."""
+    import hand_protocol
+    from controller.bench.codec import calls, kinds, tick_messages
+
+    for message in [*kinds().values(), *tick_messages()]:
+        frame_id, data = hand_protocol.encode(message)
+        paths = calls(message)
+        assert bytes(paths["encode"]["cantools"]()) == data
+        values = paths["decode"]["cantools"]()
+        decoded = hand_protocol.decode(frame_id, data)
+        assert {signal: values[signal] for signal in type(message).SIGNALS.values()} == {
+            signal: getattr(decoded, field) for field, signal in type(message).SIGNALS.items()}, message
+
+
 # Integer operations of the fixed-point recursion (17) on Phi, counted by hand
 # from controller/fixedpoint/recursion.py with the ALU's rules (a 32x32->64
 # product is a multiply, a 64/32 quotient a divide, an add, subtract or compare

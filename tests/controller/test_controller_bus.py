@@ -23,19 +23,28 @@ def _scenario(**changes):
     return scenario_from_dict(data, base=DEFAULT_SCENARIO.parent, name="test")
 
 
-def run_hand(ticks, config=None, **scenario_changes):
+def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, **scenario_changes):
     """Simulator, observer and controller on one virtual channel; returns
-    (report, session, simulator summary, observed frames)."""
+    (report, session, simulator summary, observed frames). ``third_peer``:
+    called with the channel name once the controller has started, it returns
+    the function that stops it after the run; ``controller_bus_as``: wraps
+    the controller's bus (a failing adapter, say)."""
     channel = f"controller-test-{next(_channels)}"
     buses = [can.Bus(interface="virtual", channel=channel) for _ in range(3)]
+    if controller_bus_as is not None:
+        buses[2] = controller_bus_as(buses[2])
     sim_bus, observer_bus, controller_bus = buses
     observed = can.BufferedReader()
     notifier = can.Notifier(observer_bus, [observed])
     simulator = FingerBusSimulator(sim_bus, _scenario(**scenario_changes)).start()
+    stop_peer = lambda: None  # noqa: E731
     try:
         session = start(controller_bus, config or ControllerConfig())
+        if third_peer is not None:
+            stop_peer = third_peer(channel)
         report = run(session, ticks)
     finally:
+        stop_peer()
         simulator.shutdown()
         notifier.stop()
         for bus in buses:
@@ -175,8 +184,9 @@ def test_soak_20000_ticks_with_every_fault(paper):
     expected = summary["faults_expected_detections"]
     # equal but for the frames still in flight when the run ends: a frame or two, or one noise burst
     # (burst_length unknown ids at once; the geometry poll's answers can be that late on a loaded
-    # machine), or, once in 256 double hits, a bit flip that a CRC change undoes
-    in_flight = 2 + ALL_FAULTS["burst_length"]
+    # machine), or, once in 256 double hits, a bit flip that a CRC change undoes; and the frames a
+    # stalled tick found beyond its drain budget, dropped unread (any kind)
+    in_flight = 2 + ALL_FAULTS["burst_length"] + counted["flood_dropped"]
     for mine, theirs in (("bad_crc", "CrcError"), ("bad_dlc", "LengthError"), ("unknown", "UnknownFrameError"),
                          ("duplicate", "repeat")):
         assert abs(counted[mine] - expected[theirs]) <= in_flight, (mine, counted[mine], expected[theirs])

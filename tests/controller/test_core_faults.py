@@ -59,11 +59,13 @@ class FakeClock:
 
 def assert_valid_outputs(core: ControllerCore, out: TickOutputs) -> None:
     """What the core may send: every controlled finger or none, never a lost
-    one nor one whose geometry changed since its setpoint was computed; each
+    one nor one whose geometry changed since its setpoint was computed or
+    which reports a geometry version the core does not hold; each
     setpoint finite, on the wire grid, inside its cone by ``cone_margin_n``
     and within the limits."""
     config = core.config
-    assert set(out.setpoints) in (set(), set(core.plan.nodes) - core.regrasping - core.found), out.setpoints
+    assert set(out.setpoints) in (set(), set(core.plan.nodes) - core.regrasping - core.found - core.mismatched), \
+        out.setpoints
     assert not set(out.setpoints) & out.lost and out.lost == core.lost
     for index, node in enumerate(core.plan.nodes):
         if node not in out.setpoints:
@@ -118,13 +120,26 @@ def wrench(paper):
     return paper.external_wrench.copy()
 
 
+#: node -> the geometry version each finger reports in its state frames: that of the last geometry
+#: a test handed in for it (as a finger reports the geometry it sent), else 0.
+REPORTED_VERSIONS: dict[int, int] = {}
+
+
+@pytest.fixture(autouse=True)
+def fingers_report_version_zero():
+    REPORTED_VERSIONS.clear()
+
+
 def states(nodes=NODES, **bits) -> dict[int, ContactState]:
-    """A contact state (1 N measured, counter 0) for each node."""
-    return {node: ContactState(node, 0, 1.0, 0.0, 0.0, **bits) for node in nodes}
+    """A contact state (1 N measured, counter 0, the version in REPORTED_VERSIONS) for each node."""
+    return {node: ContactState(node, 0, 1.0, 0.0, 0.0, **({"geometry_version": REPORTED_VERSIONS.get(node, 0)} | bits))
+            for node in nodes}
 
 
 def healthy(wrench, /, **fields) -> TickInputs:
-    """Every finger's state and the wrench, plus ``fields``."""
+    """Every finger's state and the wrench, plus ``fields``; the fingers of
+    ``geometries`` report those versions from this tick on."""
+    REPORTED_VERSIONS.update({geometry.node: geometry.version for geometry in fields.get("geometries", ())})
     return TickInputs(**({"states": states(), "wrench": np.array(wrench, float)} | fields))
 
 
@@ -442,6 +457,36 @@ def test_a_long_regrasp_held_by_the_others_does_not_lead_to_the_safe_state(make_
     assert core.grasp.versions[3] == 1 and core.degraded.summary()["events"][-1]["returned"] == [3]
 
 
+def test_a_state_frame_naming_a_geometry_version_not_held_takes_the_finger_out_at_once(make_core, wrench,
+                                                                                      paper_geometries):
+    """Finger 3 moved and no page of its change arrived: its state frames name version 1, so it is out
+    of control from that tick (never a setpoint of the old geometry), the others hold the object, it is
+    asked for its geometry every tick, and it comes back through the new grasp once the pages arrive."""
+    core = make_core(max_lost=1, hold_ticks=1)
+    core.update(healthy(wrench), NO_DEADLINE)
+    REPORTED_VERSIONS[3] = 1
+    outputs = [core.update(healthy(wrench), NO_DEADLINE) for _ in range(4)]
+    assert fault_sequence(outputs) == [Fault.REGRASP] * 4 and core.hold == 0        # held: no safe state
+    assert all(sorted(out.setpoints) == [1, 2, 4] and out.lost == {3} and out.geometry_wanted == [3]
+               for out in outputs)
+    assert core.events["geometry_mismatches"] == 1 and core.events["regrasps"] == 0
+    core.update(healthy(wrench, geometries=[_moved(paper_geometries[3], position=(0.04, 0.02, 0.0))]), NO_DEADLINE)
+    back = core.update(healthy(wrench), NO_DEADLINE)
+    assert back.faults == Fault(0) and sorted(back.setpoints) == NODES and back.geometry_wanted == []
+    assert core.grasp.versions[3] == 1 and core.events["regrasps"] == 1
+
+
+def test_a_geometry_version_not_held_without_sub_grasps_holds_the_others_then_the_safe_state(make_core, wrench):
+    core = make_core(hold_ticks=1)                                     # max_lost 0
+    held = as_array(core.update(healthy(wrench), NO_DEADLINE))
+    REPORTED_VERSIONS[2] = 1
+    outputs = [core.update(healthy(wrench), NO_DEADLINE) for _ in range(4)]
+    assert fault_sequence(outputs) == [Fault.REGRASP] + [Fault.REGRASP | Fault.SAFE_STATE] * 3
+    for out in outputs:     # the others hold (no squeeze: finger 2's share would be missing), finger 2 gets none
+        assert sorted(out.setpoints) == [1, 3, 4] and out.iterations == 0 and out.geometry_wanted == [2]
+        np.testing.assert_array_equal(np.array([out.setpoints[n] for n in (1, 3, 4)]), held[[0, 2, 3]])
+
+
 def test_a_geometry_of_the_same_version_or_an_unknown_node_is_no_regrasp(make_core, wrench, paper_geometries):
     core = make_core()
     same_version = _moved(paper_geometries[2], version=0)
@@ -594,7 +639,7 @@ def test_after_a_release_the_stopped_fingers_are_started_again_when_the_fault_en
 
 class AnsweringBus:
     """A stand-in finger bus: answers every SYNC before tick ``silent_from``
-    with each finger's state and the wrench (counters advancing by one);
+    with each finger's state and the wrench (counters: the SYNC's mod 16);
     ``refuse(tick, message)`` True makes that send raise can.CanError, and
     the first recv in tick ``failing_recv_tick`` raises it too. A recv with
     nothing queued lets its timeout pass on the fake clock."""
@@ -608,7 +653,6 @@ class AnsweringBus:
         self.sent: list = []
         self.tick = -1
         self._queue: deque = deque()
-        self._counter = 15
 
     def send(self, frame: can.Message, timeout=None) -> None:
         message = decode(frame.arbitration_id, frame.data)
@@ -618,9 +662,9 @@ class AnsweringBus:
             raise can.CanError("bus-off")
         self.sent.append((self.tick, message))
         if isinstance(message, Sync) and self.tick < self.silent_from:
-            self._counter = (self._counter + 1) % 16
-            answers = [ContactState(node, self._counter, 1.0, 0.0, 0.0) for node in NODES]
-            answers += [WrenchForce(self._counter, *self.wrench[:3]), WrenchTorque(self._counter, *self.wrench[3:])]
+            counter = message.count % 16
+            answers = [ContactState(node, counter, 1.0, 0.0, 0.0) for node in NODES]
+            answers += [WrenchForce(counter, *self.wrench[:3]), WrenchTorque(counter, *self.wrench[3:])]
             self._queue.extend(encode(answer) for answer in answers)
 
     def recv(self, timeout=None) -> can.Message | None:

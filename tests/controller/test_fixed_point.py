@@ -11,7 +11,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from controller.arithmetic import FixedIterate
-from controller.fixedpoint import FixedALU, FixedPointRecursion, parse_q_format
+from controller.fixedpoint import CompiledFixedPointRecursion, FixedALU, FixedPointRecursion, parse_q_format
 from controller.fixedpoint import alu as alu_module
 from controller.fixedpoint import recursion as recursion_module
 from controller.fixedpoint import wire as wire_module
@@ -327,11 +327,11 @@ def test_a_shift_below_zero_is_an_exact_left_shift_that_saturates(q):
 
 
 @pytest.mark.parametrize("q_format", ["Q18.6", "Q16.2", "Q20.4"])
-def test_formats_with_few_fraction_bits_run_the_tick(paper, q_format):
+def test_formats_with_few_fraction_bits_run_the_tick(paper, q_format, recursion_class):
     """The paper's first direction is tens of N, beyond 2**n for these formats:
     the steps run (or stop as converged), never raise, never leave the cones."""
     q = parse_q_format(q_format)
-    fixed, start = _fixed(paper, q)
+    fixed, start = _fixed(paper, q, recursion_class)
     words = fixed.rebalance(q.from_float(start))
     _, exponent = fixed.scaled_direction(fixed.direction(fixed.gradient(words)))
     assert q.fraction_bits + exponent < 0  # the case that raised
@@ -371,10 +371,16 @@ class IntegerOnly(np.ndarray):
         return result.view(IntegerOnly) if isinstance(result, np.ndarray) else result
 
 
-def _fixed(problem, q=Q16):
+def _fixed(problem, q=Q16, recursion_class=FixedPointRecursion):
     affine = AffineSet(problem)
     recursion = ProjectedGradientRecursion(make_cost("phi", problem), affine, "reduced")
-    return FixedPointRecursion(problem, recursion.projector, q), starting_point(problem, affine)
+    return recursion_class(problem, recursion.projector, q), starting_point(problem, affine)
+
+
+@pytest.fixture(params=[FixedPointRecursion, CompiledFixedPointRecursion], ids=["numpy", "compiled"])
+def recursion_class(request):
+    """The fixed-point recursion of each kernel (tests/controller/test_kernels_fixed.py: the same path)."""
+    return request.param
 
 
 def test_no_float_operation_anywhere_in_a_step(paper):
@@ -429,7 +435,7 @@ def _run(fixed, words, limit):
             break
         words, carry = step.forces, step.carry
         assert np.all((0 <= carry) & (carry < 1 << recursion_module.CARRY_BITS))
-        iterates.append(words)
+        iterates.append(words.copy())  # the compiled recursion reuses its buffers
     return iterates
 
 
@@ -443,8 +449,8 @@ def _strictly_feasible_exactly(words, mu, q):
     return True
 
 
-def test_paper_example_within_1e3_n_of_float_and_every_iterate_strictly_feasible(paper):
-    fixed, start = _fixed(paper)
+def test_paper_example_within_1e3_n_of_float_and_every_iterate_strictly_feasible(paper, recursion_class):
+    fixed, start = _fixed(paper, Q16, recursion_class)
     iterates = _run(fixed, fixed.rebalance(Q16.from_float(start)), 400)
     reference = solve(paper, "phi", "rec17", tolerance=1e-9)
     final = Q16.to_float(iterates[-1]).ravel()
@@ -459,13 +465,13 @@ def test_paper_example_within_1e3_n_of_float_and_every_iterate_strictly_feasible
 
 # measured after 1500 iterations: at most 4.4e-4 N (Q16.16) and 3.3e-5 N (Q12.20); seed 8 is the worst
 @pytest.mark.parametrize("q_format, tolerance", [("Q16.16", 1e-3), ("Q12.20", 1e-4)])
-def test_random_grasps_within_the_stated_tolerance(q_format, tolerance):
+def test_random_grasps_within_the_stated_tolerance(q_format, tolerance, recursion_class):
     q = parse_q_format(q_format)
     errors = []
     for seed in (0, 1, 2, 3, 4, 5, 8):
         rng = np.random.default_rng(500 + seed)
         problem = random_grasp(rng, int(rng.integers(3, 9)))
-        fixed, start = _fixed(problem, q)
+        fixed, start = _fixed(problem, q, recursion_class)
         iterates = _run(fixed, fixed.rebalance(q.from_float(start)), 1500)
         assert all(_strictly_feasible_exactly(words, problem.mu, q) for words in iterates[::25] + iterates[-1:])
         reference = solve(problem, "phi", "rec17", tolerance=1e-9)
@@ -474,8 +480,8 @@ def test_random_grasps_within_the_stated_tolerance(q_format, tolerance):
     assert max(errors) <= tolerance, errors
 
 
-def test_an_overflowing_step_is_refused_and_flagged(paper):
-    fixed, start = _fixed(paper)
+def test_an_overflowing_step_is_refused_and_flagged(paper, recursion_class):
+    fixed, start = _fixed(paper, Q16, recursion_class)
     words = fixed.rebalance(Q16.from_float(start))
     huge = words.copy()
     huge[:, 0] = 1000 * Q16.one  # a = mu c1 >= 400 N: a^2 does not fit Q16.16

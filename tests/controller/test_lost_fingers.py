@@ -31,7 +31,9 @@ CONTACT_N = 0.05
 class Plant:
     """Fingers that apply their setpoints at once; ``lost``: node -> "hold"
     or "limp" (in fault: it ignores setpoints and reports the fault bit);
-    ``silent``: fingers that neither answer nor take setpoints (a dropout)."""
+    ``silent``: fingers that neither answer nor take setpoints (a dropout);
+    ``versions``: the geometry version each reports (that of the last
+    geometry handed in for it, else 0)."""
 
     def __init__(self, core: ControllerCore, wrench: np.ndarray):
         self.core = core
@@ -39,10 +41,12 @@ class Plant:
         self.applied = {node: np.array(core.last_valid[node]) for node in NODES}
         self.lost: dict[int, str] = {}
         self.silent: set[int] = set()
+        self.versions = {node: 0 for node in NODES}
 
     def inputs(self, **fields) -> TickInputs:
+        self.versions |= {geometry.node: geometry.version for geometry in fields.get("geometries", ())}
         states = {node: ContactState(node, 0, *(float(v) for v in force), in_contact=bool(force[0] > CONTACT_N),
-                                     fault=node in self.lost)
+                                     fault=node in self.lost, geometry_version=self.versions[node])
                   for node, force in self.applied.items() if node not in self.silent}
         return TickInputs(**({"states": states, "wrench": self.wrench.copy(), "wrench_wire": _wire(self.wrench)}
                              | fields))

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from controller.config import ControllerConfig
-from hand_protocol import ControllerStatus, Emergency, ForceSetpoint, decode
+from hand_protocol import ContactState, ControllerStatus, Emergency, ForceSetpoint, GeometryPage, Sync, decode
 from tests.controller.test_controller_bus import assert_all_setpoints_valid, run_hand
 
 NODES = (1, 2, 3, 4)
@@ -122,24 +122,27 @@ def test_a_rebooted_finger_rejoins_through_the_full_grasp():
 def test_a_regrasp_is_a_finger_lost_and_found_and_no_setpoint_is_for_its_old_contact():
     """Finger 2 moves to a contact with mu 0.15. The simulator re-reads its force in the new frame at
     once (a slip the controller cannot prevent: it learns of the change from the geometry pages);
-    from then on every setpoint the observer sees is inside the cone of the geometry its finger
-    reported last, the object settles within a few SYNCs, and the report checks the same thing."""
+    from the next SYNC on (setpoints already computed may still be on their way) every setpoint the
+    observer sees is inside the cone of the geometry its finger reported last, the object settles
+    within a few SYNCs, and the report checks the same thing."""
     from controller.grasp_model import contact_of
-    from hand_protocol import GeometryAssembler, GeometryPage
+    from hand_protocol import GeometryAssembler
 
     contact = {"position": [0.12, -0.02, 0.0], "normal": [0.0, 1.0, 0.0], "tangent1": [1.0, 0.0, 0.0],
                "tangent2": [0.0, 0.0, 1.0], "mu": 0.15}
     config = ControllerConfig(tick_hz=TICK_HZ)
     report, session, summary, frames = run_hand(TICKS, config, events=[{"at": LOSS_S, "kind": "contact_change",
                                                                         "finger": 2, "contact": contact}])
-    assembler, geometries, margins = GeometryAssembler(), {}, []
+    assembler, reported, geometries, margins = GeometryAssembler(), {}, {}, []
     for message in decoded(frames):
         if isinstance(message, GeometryPage) and (geometry := assembler.add(message)) is not None:
-            geometries[geometry.node] = geometry
+            reported[geometry.node] = geometry
+        elif isinstance(message, Sync):
+            geometries = dict(reported)             # what the controller can know in this tick
         elif isinstance(message, ForceSetpoint):
             mu = contact_of(geometries[message.node]).mu
             margins.append(mu * message.normal - np.hypot(message.tangent1, message.tangent2))
-    assert geometries[2].mu == pytest.approx(0.15) and min(margins) >= config.cone_margin_n
+    assert reported[2].mu == pytest.approx(0.15) and min(margins) >= config.cone_margin_n
     assert report["setpoints"]["min_cone_margin"] == pytest.approx(min(margins), abs=1e-9)
     (after,) = summary["after_events"]
     assert after["syncs_to_settle"] is not None and after["syncs_to_settle"] <= SETTLE_SYNCS, after
@@ -165,3 +168,33 @@ def test_lost_geometry_pages_are_asked_for_again_and_the_regrasp_still_happens()
     assert_all_setpoints_valid(frames)
     (after,) = summary["after_events"]
     assert after["syncs_to_settle"] is not None and after["syncs_to_settle"] <= 30, after   # pages asked for: a few SYNCs more
+
+
+def test_a_regrasp_whose_pages_are_all_lost_is_seen_in_the_state_frames_and_fetched_at_once():
+    """Finger 3 moves and no page of its change reaches the bus (before, nothing showed it until the
+    1 s geometry poll). Its state frames name the new version: the controller takes it out within the
+    tick, asks for its geometry and regrasps. An observer sees no setpoint to finger 3 from the SYNC
+    after its first state frame of version 1 (one in the window is seen in that tick; a late one in
+    the next) until the pages of version 1, and the object settles within a few SYNCs."""
+    contact = {"position": [0.04, 0.02, 0.0], "normal": [0.0, -1.0, 0.0], "tangent1": [1.0, 0.0, 0.0],
+               "tangent2": [0.0, 0.0, 1.0], "mu": 0.4}
+    config = ControllerConfig(tick_hz=TICK_HZ, fingers=4)
+    report, session, summary, frames = run_hand(TICKS, config, events=[
+        {"at": LOSS_S, "kind": "contact_change", "finger": 3, "contact": contact, "pages_lost": True}])
+    assert session.core.grasp.versions[3] == 1 and session.core.events["geometry_mismatches"] == 1
+    assert report["frames"]["geometry_requests"] >= 1
+    assert_all_setpoints_valid(frames)
+    reported = known = fetched = False
+    for message in decoded(frames):
+        if isinstance(message, ContactState) and message.node == 3:
+            reported |= message.geometry_version == 1
+        elif isinstance(message, GeometryPage) and message.node == 3:
+            fetched |= message.version == 1
+        elif isinstance(message, Sync):
+            known = reported
+        elif isinstance(message, ForceSetpoint) and message.node == 3:
+            assert fetched or not known, "a setpoint of the old geometry after the finger reported the new one"
+    assert known and fetched
+    (after,) = summary["after_events"]
+    assert after["syncs_to_settle"] is not None and after["syncs_to_settle"] <= SETTLE_SYNCS, after
+    assert summary["slip_events_per_finger"] == [0, 0, 0, 0]

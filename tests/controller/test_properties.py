@@ -5,6 +5,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from controller.optim import InfeasibleGraspError, cone, solve
+from controller.optim.compiled import KERNELS
 from controller.optim.grasp import Contact, GraspProblem, build_grasp_matrix
 from controller.optim.random_grasp import random_grasp
 
@@ -13,12 +14,13 @@ SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
 RECURSIONS = st.sampled_from([("rec17", "phi"), ("rec17", "psi"), ("dikin", "phi"), ("dikin", "psi")])
 
 
+@pytest.mark.parametrize("kernel", KERNELS)
 @SETTINGS
 @given(seed=st.integers(0, 2 ** 32 - 1), n_contacts=st.integers(2, 8), pair=RECURSIONS)
-def test_every_iterate_balances_the_wrench_inside_the_cones(seed, n_contacts, pair):
+def test_every_iterate_balances_the_wrench_inside_the_cones(seed, n_contacts, pair, kernel):
     problem = random_grasp(np.random.default_rng(seed), n_contacts)
     method, cost = pair
-    result = solve(problem, cost, method, max_iterations=300)
+    result = solve(problem, cost, method, max_iterations=300, kernel=kernel)
     scale = max(1.0, np.max(np.abs(problem.external_wrench)))
     for record in result.history:
         assert cone.is_strictly_feasible(record.forces, problem.mu)

@@ -193,7 +193,7 @@ def test_a_contact_change_moves_the_object_s_grasp_matrix():
 def test_the_same_seed_gives_the_same_measurements():
     answers = []
     for _ in range(2):
-        sim = operational(simulator())
+        sim = operational(simulator(actuator={"noise_n": 0.02}))   # 10 wire steps of 2 mN
         for finger in sim.fingers:
             finger.command(3.0, 0.2, -0.1, sim.clock())
         sim._handle(frame(Sync(1)))
@@ -350,7 +350,9 @@ def test_the_summary_before_any_sync_and_its_file(tmp_path):
                             "max_residual", "last_residual", "min_cone_margin", "frames_sent", "frames_received",
                             "rx_errors", "faults_injected", "faults_expected_detections", "events_applied",
                             "setpoints_accepted", "setpoints_ignored", "node_states", "late_frames",
-                            "max_lateness_s", "internal_errors", "after_events", "after_startup"}
+                            "max_lateness_s", "internal_errors", "after_events", "after_startup", "watchdog_trips",
+                            "watchdog_trips_per_finger", "watchdog_log"}
+    assert summary["watchdog_trips"] == 0 and summary["watchdog_trips_per_finger"] == [0] * 4
     assert summary["scenario"] == "paper" and summary["duration_s"] == 2.5 and summary["after_events"] == []
     assert summary["ticks_served"] == 0 and summary["last_residual"] is None and summary["min_cone_margin"] is None
     assert summary["late_frames"] == 0 and summary["max_lateness_s"] == 0.0 and summary["internal_errors"] == 0

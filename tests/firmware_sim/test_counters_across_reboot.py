@@ -1,4 +1,4 @@
-# A node that boots restarts its E2E counters; the controller's BusPort forgets their history on the boot-up heartbeat.
+# A node that boots forgets the setpoints' counter history and answers SYNC with the SYNC's counter; the controller's BusPort forgets its history on the boot-up heartbeat.
 import time
 
 import pytest
@@ -41,7 +41,7 @@ def port_and_simulator(buses):
 @pytest.mark.parametrize("node", [3, 9])
 def test_first_frame_after_an_nmt_reset_is_fresh(port_and_simulator, node):
     port, simulator = port_and_simulator
-    run_ticks(port, 1, 7)                               # counters at 6: a restart at 0 would be a skip of 9
+    run_ticks(port, 1, 7)                               # answers carry SYNC counters 2..8
     port.send(Nmt(NmtCommand.RESET_NODE, node))
     time.sleep(0.05)
     port.send(Nmt(NmtCommand.START, node))
@@ -50,10 +50,10 @@ def test_first_frame_after_an_nmt_reset_is_fresh(port_and_simulator, node):
     assert port.frames["bad_counter"] == 0 and port.frames["duplicate"] == 0
     if node == 9:
         assert all(inputs.wrench is not None for inputs in after)
-        assert simulator.wrench_counter == 2            # restarted: 0, 1, 2 after the reset
+        assert simulator.wrench_counter == Sync.of_tick(10).count % 16     # the last SYNC's, as before the reset
     else:
         assert all(node in inputs.states for inputs in after)
-        assert [inputs.states[node].counter for inputs in after] == [0, 1, 2]
+        assert [inputs.states[node].counter for inputs in after] == [Sync.of_tick(i).count % 16 for i in (8, 9, 10)]
     assert "CounterError" not in simulator.summary()["rx_errors"]
 
 
@@ -71,7 +71,7 @@ def test_first_frames_after_a_reboot_event_are_fresh(port_and_simulator):
     port.send(ForceSetpoint(2, 5, 1.0, 0.0, 0.0))       # no repeat: the finger forgot the setpoints' counter
     time.sleep(0.05)
     after = run_ticks(port, index, 3)
-    assert [inputs.states[2].counter for inputs in after] == [0, 1, 2]
+    assert [inputs.states[2].counter for inputs in after] == [Sync.of_tick(index + i).count % 16 for i in range(3)]
     assert port.frames["bad_counter"] == 0 and port.frames["duplicate"] == 0
     summary = simulator.summary()
     assert "CounterError" not in summary["rx_errors"] and summary["setpoints_accepted"] == 2

@@ -100,7 +100,7 @@ def test_command_line_refuses_a_bad_scenario(tmp_path, capsys):
 BAD = {
     "no grasp": ({"grasp": None}, "grasp"),
     "bad mu": ({"grasp": {"contacts": [{"position": [0, 0, 0], "normal": [0, 1, 0], "tangent1": [1, 0, 0],
-                                        "tangent2": [0, 0, 1], "mu": 0}]}}, "grasp.contacts[0].mu"),
+                                        "tangent2": [0, 0, 1], "mu": -0.1}]}}, "grasp.contacts[0].mu"),
     "negative lag": ({"actuator": {"time_constant_s": -1}}, "actuator.time_constant_s"),
     "unknown event": ({"events": [{"at": 0, "kind": "explode", "finger": 1}]}, "events[0].kind"),
     "event finger": ({"events": [{"at": 0, "kind": "reboot", "finger": 9}]}, "events[0].finger"),

@@ -185,8 +185,10 @@ def grid_messages(draw, pool=TEMPLATES):
                     values[field.name] = raws[field.name]
                 else:
                     values[field.name] = raws[field.name] * signal.scale + signal.offset
-        elif field.name in ("counter", "version"):
+        elif field.name == "counter":
             values[field.name] = draw(st.integers(0, 15))
+        elif field.name == "version":
+            values[field.name] = draw(st.integers(0, m.GEOMETRY_VERSIONS - 1))
     return dataclasses.replace(template, **values), raws
 
 
@@ -431,6 +433,9 @@ def check_random_frame(frame_id: int, data: bytes, flags: dict) -> None:
         assert_error(outcome, expected, frame_id, what)
         return
     assert not isinstance(outcome, Exception), f"{what}: expected a message, got {outcome!r}"
+    if not data:  # CiA 301's SYNC without a counter: no bit to misread
+        assert encode(outcome) == (frame_id, b""), f"{what}: read as {outcome}"
+        return
     dbc_message = BY_ID[frame_id]
     mask = defined_bits(page_signals(dbc_message, data)).to_bytes(len(data), "little")
     defined = bytes(byte & bits for byte, bits in zip(data, mask))

@@ -127,7 +127,7 @@ def test_round_trip_with_a_scale_off_by_one_step(monkeypatch):
 
 def test_round_trip_with_a_field_lost(monkeypatch):
     message = m.ContactState(1, 4, 1.0, 0.0, 0.0, saturated=True)
-    raws = {"normal": 1000, "tangent1": 0, "tangent2": 0, "in_contact": 1, "slip": 0, "saturated": 1, "fault": 0}
+    raws = {"normal": 500, "tangent1": 0, "tangent2": 0, "in_contact": 1, "slip": 0, "saturated": 1, "fault": 0}
     fuzz.check_round_trip(message, raws)
     monkeypatch.setitem(codec._CONVERTERS, "bool", lambda value: False)
     with pytest.raises(AssertionError, match="in_contact"):

@@ -122,7 +122,7 @@ def test_quantised_unit_frames_pass_within_the_tolerance():
     assert unit_tolerance() == pytest.approx(4 / 16384, rel=1e-5)
     for index in range(200):
         rotation, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-        geometry = ContactGeometry(1, index % 16, (0.0, 0.0, 0.0), tuple(rotation[:, 0]), tuple(rotation[:, 1]),
+        geometry = ContactGeometry(1, index % 8, (0.0, 0.0, 0.0), tuple(rotation[:, 0]), tuple(rotation[:, 1]),
                                    0.3)
         assembler = GeometryAssembler()
         rebuilt = [assembler.add(decode(*encode(page))) for page in geometry_pages(geometry, index % 16)][-1]

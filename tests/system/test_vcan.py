@@ -47,6 +47,9 @@ SIMULATOR_KINDS = {ContactState: "state", WrenchForce: "wrench", WrenchTorque: "
 #: still in flight then is at most one tick's frames, which the count comparisons allow.
 SETTLE_S = 1.0
 RECEIVERS = Path("/proc/net/can/rcvlist_all")
+#: The numpy reference kernels: these tests check the bus, not speed, and numba's cache, keyed by the
+#: CPU, does not carry over into the VM, where a cold compile takes minutes.
+KERNEL = ["--kernel", "numpy"]
 
 
 def _start(arguments, log=None):
@@ -98,10 +101,24 @@ def _answering(watcher: can.BusABC, process, what: str) -> None:
     pytest.fail(f"{what}: no heartbeat on vcan0 within {TIMING.ready_s:g} s")
 
 
+def scenario_file(out_dir, scenario=None):
+    """``scenario`` (a JSON file; None: the paper's grasp) with the fingers'
+    watchdog timeouts scaled to this machine, written to ``out_dir``: the
+    default heartbeat timeout (three of the controller's 100 ms heartbeats)
+    is for a native tick loop, not for one TIMING.slowdown times slower."""
+    data = json.loads(Path(scenario).read_text()) if scenario else {
+        "grasp": str(REPOSITORY / "firmware_sim" / "scenarios" / "paper_example.json")}
+    data.setdefault("watchdog", {"heartbeat_timeout_s": TIMING.scaled(0.5), "hold_s": TIMING.scaled(0.5)})
+    path = out_dir / "scenario-scaled.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
 def run_on_vcan(out_dir, scenario=None, inject=False):
     """Observers, then the finger bus, then (with ``inject``) the third
     process, each waited for, then the controller for ``TIMING.ticks`` ticks;
     returns the report, candump's frames, the logger's log, the simulator's summary."""
+    scenario = scenario_file(out_dir, scenario)
     candump_log = out_dir / "candump.log"
     logger_log = out_dir / "can_logger.log"
     started = []
@@ -116,7 +133,7 @@ def run_on_vcan(out_dir, scenario=None, inject=False):
         _listening(logger, before, "can.logger")
         with can.Bus(interface="socketcan", channel="vcan0") as watcher:
             simulator = _start(["-m", "firmware_sim", "run", *BUS, "--summary", str(out_dir / "sim.json"),
-                                *(["--scenario", str(scenario)] if scenario else [])], (out_dir / "sim.txt").open("w"))
+                                "--scenario", str(scenario)], (out_dir / "sim.txt").open("w"))
             started.append(simulator)
             _answering(watcher, simulator, "firmware_sim")
         injector = None
@@ -127,7 +144,7 @@ def run_on_vcan(out_dir, scenario=None, inject=False):
                                         start_new_session=True)
             started.append(injector)
             _listening(injector, before, "the injector")
-        controller = subprocess.run([sys.executable, "-m", "controller", "run", *BUS,
+        controller = subprocess.run([sys.executable, "-m", "controller", "run", *BUS, *KERNEL,
                                      "--tick-hz", str(TIMING.tick_hz), "--duration", repr(TIMING.duration_s),
                                      "--report", str(out_dir / "report.json"), "--fingers", str(FINGERS),
                                      "--geometry-timeout", repr(TIMING.geometry_timeout_s),

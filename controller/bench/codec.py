@@ -1,0 +1,185 @@
+# `bench codec`: µs per frame of the compiled codec against the cantools reference and cantools' own strict path.
+"""Codec benchmark.
+
+Three paths on the same frames, interleaved call by call in one run:
+
+- compiled: ``hand_protocol.encode`` / ``decode`` (frame plans, table CRC);
+- reference: ``hand_protocol.reference.encode`` / ``decode``, the same
+  contract through cantools, as the codec was before it was compiled;
+- cantools: cantools' own strict path and nothing else, the message object
+  and data ids looked up beforehand: ``Message.encode(signals, strict=True)``
+  then ``apply_profile2_crc``; ``check_profile2_crc`` then
+  ``Message.decode(data, decode_choices=False)``.
+
+For one message of each kind (finger 1's for per-finger kinds) and for one
+tick's frames (SYNC, 4 setpoints, 4 states, the two wrench halves, the
+controller status): median and p99 µs per call of each path (each call timed
+on its own with ``perf_counter_ns``; the timer's own cost is reported), and
+the ratios of the medians. Targets of issue 14: at most 3 µs median per frame
+for encode and decode, and one tick's frames at most 0.25x cantools' strict
+path (stretch 0.1x). Prints a table, writes JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+from cantools.autosar.end_to_end import apply_profile2_crc, check_profile2_crc
+
+import hand_protocol
+from hand_protocol import messages as m
+from hand_protocol import reference
+from hand_protocol.database import e2e_data_ids
+from hand_protocol.message_map import dbc_message
+
+FRAME_TARGET_US = 3.0
+TICK_RATIO_TARGET = 0.25
+TICK_RATIO_STRETCH = 0.1
+PATHS = ("compiled", "reference", "cantools")
+
+
+def kinds() -> dict[str, Any]:
+    """One message of each kind, by class name."""
+    items = [m.Sync(7), m.ForceSetpoint(1, 2, 4.0, 0.5, -0.5), m.ContactState(1, 3, 3.0, 0.1, -0.2, slip=True),
+             m.WrenchForce(4, 1.0, 1.0, -1.0), m.WrenchTorque(4, 0.0, 0.5, 0.5), m.ControllerStatus(1, 3, 0, 0, 27.94),
+             m.Heartbeat(1, m.NodeState.OPERATIONAL), m.Emergency(1, 0x8110, 1, 42), m.Nmt(m.NmtCommand.START, 0),
+             m.GeometryRequest(0), m.PositionPage(1, 1, -0.1, -0.02, 0.0, counter=3),
+             m.NormalPage(1, 1, 0.0, 0.0, 1.0, counter=3), m.TangentPage(1, 1, 1.0, 0.0, 0.0, counter=3),
+             m.FrictionPage(1, 1, 0.4, True, counter=3)]
+    return {type(message).__name__: message for message in items}
+
+
+def tick_messages(fingers: int = 4) -> list[Any]:
+    """The frames of one tick on the bus: SYNC, a setpoint and a state per
+    finger, the wrench in two halves, the controller status."""
+    return [m.Sync(7), *(m.ForceSetpoint(node, 2, 4.0 + node, 0.5, -0.5) for node in range(1, fingers + 1)),
+            *(m.ContactState(node, 2, 3.0 + node, 0.1, -0.2) for node in range(1, fingers + 1)),
+            m.WrenchForce(2, 1.0, 1.0, -1.0), m.WrenchTorque(2, 0.0, 0.5, 0.5), m.ControllerStatus(9, 3, 0, 0, 27.94)]
+
+
+def _cantools_calls(message: Any) -> tuple[Callable[[], Any], Callable[[], Any]]:
+    """cantools' own strict encode and decode of ``message`` (with the
+    profile 2 CRC when the message is protected)."""
+    dbc = dbc_message(message)
+    signals = reference.signal_values(message, dbc)
+    data_ids = e2e_data_ids(dbc)
+    data = hand_protocol.encode(message)[1]
+    if data_ids is None:
+        return (lambda: dbc.encode(signals, strict=True)), (lambda: dbc.decode(data, decode_choices=False))
+
+    def encode() -> bytes:
+        encoded = dbc.encode(signals, strict=True)
+        return apply_profile2_crc(encoded, data_ids[encoded[1] & 0x0F])
+
+    def decode() -> dict:
+        if not check_profile2_crc(data, data_ids[data[1] & 0x0F]):
+            raise ValueError("CRC")
+        return dbc.decode(data, decode_choices=False)
+
+    return encode, decode
+
+
+def calls(message: Any) -> dict[str, dict[str, Callable[[], Any]]]:
+    """operation ("encode", "decode") -> path -> a call without arguments."""
+    frame_id, data = hand_protocol.encode(message)
+    if reference.encode(message) != (frame_id, data):
+        raise RuntimeError(f"{message}: the compiled and the reference codec make different frames")
+    cantools_encode, cantools_decode = _cantools_calls(message)
+    return {"encode": {"compiled": lambda: hand_protocol.encode(message),
+                       "reference": lambda: reference.encode(message), "cantools": cantools_encode},
+            "decode": {"compiled": lambda: hand_protocol.decode(frame_id, data),
+                       "reference": lambda: reference.decode(frame_id, data), "cantools": cantools_decode}}
+
+
+def time_calls(groups: list[list[Callable[[], Any]]], runs: int) -> list[np.ndarray]:
+    """ns per run of each group (its calls one after the other), the groups
+    interleaved within each run so that they share the machine's moods."""
+    clock = time.perf_counter_ns
+    samples = [np.empty(runs) for _ in groups]
+    for run in range(runs):
+        for index, group in enumerate(groups):
+            start = clock()
+            for call in group:
+                call()
+            samples[index][run] = clock() - start
+    return samples
+
+
+def _summary(samples_ns: np.ndarray) -> dict[str, float]:
+    return {"median_us": float(np.median(samples_ns) / 1e3), "p99_us": float(np.percentile(samples_ns, 99) / 1e3)}
+
+
+def measure(runs: int) -> dict:
+    """The report: per kind and per tick, each operation, each path."""
+    report: dict = {"runs": runs, "kinds": {}, "tick": {}}
+    report["timer_overhead_us"] = _summary(time_calls([[]], runs)[0])["median_us"]
+    for name, message in kinds().items():
+        print(f"\rbench codec: {name:<24}", end="", file=sys.stderr, flush=True)
+        per_operation = calls(message)
+        report["kinds"][name] = {}
+        for operation, paths in per_operation.items():
+            samples = time_calls([[paths[path]] for path in PATHS], runs)
+            report["kinds"][name][operation] = _entry(dict(zip(PATHS, samples)))
+    print(f"\rbench codec: one tick{'':<20}", file=sys.stderr)
+    tick = [calls(message) for message in tick_messages()]
+    report["tick"]["frames"] = len(tick)
+    for operation in ("encode", "decode"):
+        samples = time_calls([[frame[operation][path] for frame in tick] for path in PATHS], runs)
+        report["tick"][operation] = _entry(dict(zip(PATHS, samples)))
+    both = {path: report["tick"]["encode"][path]["median_us"] + report["tick"]["decode"][path]["median_us"]
+            for path in PATHS}
+    report["tick"]["encode_and_decode_median_us"] = both
+    report["targets"] = _targets(report, both)
+    return report
+
+
+def _entry(samples: dict[str, np.ndarray]) -> dict:
+    entry = {path: _summary(values) for path, values in samples.items()}
+    entry["compiled_over_cantools"] = entry["compiled"]["median_us"] / entry["cantools"]["median_us"]
+    entry["compiled_over_reference"] = entry["compiled"]["median_us"] / entry["reference"]["median_us"]
+    entry["reference_over_cantools"] = entry["reference"]["median_us"] / entry["cantools"]["median_us"]
+    return entry
+
+
+def _targets(report: dict, both: dict[str, float]) -> dict:
+    slowest = max(entry[operation]["compiled"]["median_us"] for entry in report["kinds"].values()
+                  for operation in ("encode", "decode"))
+    ratio = both["compiled"] / both["cantools"]
+    return {"frame_median_us_max": slowest, "frame_target_us": FRAME_TARGET_US,
+            "frame_met": slowest <= FRAME_TARGET_US, "tick_over_cantools": ratio,
+            "tick_target": TICK_RATIO_TARGET, "tick_met": ratio <= TICK_RATIO_TARGET,
+            "tick_stretch": TICK_RATIO_STRETCH, "tick_stretch_met": ratio <= TICK_RATIO_STRETCH}
+
+
+def _print_table(report: dict) -> None:
+    print(f"{'frame':<17} {'op':<6} " + " ".join(f"{path + ' med':>13} {'p99':>7}" for path in PATHS)
+          + f" {'/cantools':>9} {'/reference':>10}")
+    rows = [(name, entry) for name, entry in report["kinds"].items()]
+    rows.append((f"tick ({report['tick']['frames']} frames)", {op: report["tick"][op] for op in ("encode", "decode")}))
+    for name, entry in rows:
+        for operation in ("encode", "decode"):
+            cells = entry[operation]
+            print(f"{name:<17} {operation:<6} " + " ".join(
+                f"{cells[path]['median_us']:>13.2f} {cells[path]['p99_us']:>7.2f}" for path in PATHS)
+                + f" {cells['compiled_over_cantools']:>9.3f} {cells['compiled_over_reference']:>10.3f}")
+    targets = report["targets"]
+    print(f"(µs per call; timer overhead {report['timer_overhead_us']:.2f} µs included)")
+    print(f"target: every frame's median <= {FRAME_TARGET_US:g} µs for encode and decode: slowest "
+          f"{targets['frame_median_us_max']:.2f} µs ({'met' if targets['frame_met'] else 'NOT met'})")
+    print(f"target: one tick's frames (encode + decode) <= {TICK_RATIO_TARGET}x cantools' strict path: "
+          f"{targets['tick_over_cantools']:.3f}x ({'met' if targets['tick_met'] else 'NOT met'}; stretch "
+          f"{TICK_RATIO_STRETCH}x {'met' if targets['tick_stretch_met'] else 'not met'})")
+
+
+def run_codec_bench(runs: int = 2000, out: str = "bench_codec.json") -> int:
+    """Run the benchmark, print its table and write the JSON report to ``out``."""
+    report = measure(runs)
+    Path(out).write_text(json.dumps(report, indent=2))
+    _print_table(report)
+    print(f"\nJSON report: {out}")
+    return 0

@@ -1,0 +1,177 @@
+# The compiled fixed-point step against the numpy reference: bit-identical words, statuses and every ALU counter.
+import numpy as np
+import pytest
+
+from controller.fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, parse_q_format
+from controller.fixedpoint import kernels
+from controller.fixedpoint.alu import ArithmeticFlags
+from controller.optim import starting_point
+from controller.optim.costs import make_cost
+from controller.optim.projection import AffineSet
+from controller.optim.random_grasp import random_grasp
+from controller.optim.recursion import ProjectedGradientRecursion
+
+Q16 = parse_q_format("Q16.16")
+RANDOM = [random_grasp(np.random.default_rng(7000 + index), 2 + index % 7) for index in range(12)]
+
+
+def _pair(problem, q):
+    """The reference and the compiled recursion of one grasp, and the balanced start words."""
+    affine = AffineSet(problem)
+    projector = ProjectedGradientRecursion(make_cost("phi", problem), affine, "reduced").projector
+    reference = FixedPointRecursion(problem, projector, q)
+    compiled = CompiledFixedPointRecursion(problem, projector, q)
+    start = q.from_float(starting_point(problem, affine))
+    words = reference.rebalance(start)
+    assert np.array_equal(compiled.rebalance(start), words)
+    reference.alu.flags, compiled.alu.flags = ArithmeticFlags(), ArithmeticFlags()  # count the steps only
+    return reference, compiled, words
+
+
+def _trace(recursion, words, steps):
+    """(words, status, carry, every counter) after each step until one is not a step."""
+    trace, carry = [], None
+    for _ in range(steps):
+        step = recursion.step(words, carry)
+        trace.append((step.forces.tolist(), step.status, step.carry.tolist(), dict(vars(recursion.alu.flags))))
+        if step.status != "step":
+            break
+        words, carry = step.forces, step.carry
+    return trace
+
+
+def _assert_same_path(problem, q, steps, words=None):
+    reference, compiled, start = _pair(problem, q)
+    words = start if words is None else words
+    ours, theirs = _trace(compiled, words, steps), _trace(reference, words, steps)
+    assert len(ours) == len(theirs)
+    for index, (mine, expected) in enumerate(zip(ours, theirs)):
+        assert mine == expected, f"step {index}"
+    return compiled, ours
+
+
+def test_paper_example_bit_identical_with_every_counter(paper):
+    """400 steps of Q16.16 on the paper example: the same words, carries,
+    statuses and counts of multiplies, divides, adds, overflows, underflows
+    and zero divides after every step (the same operations on the same
+    path), all of it in the compiled kernel."""
+    compiled, trace = _assert_same_path(paper, Q16, 400)
+    assert compiled.reference_steps == 0
+    assert trace[-1][3]["multiplies"] > 0 and trace[-1][3]["underflows"] > 0  # counted, not trivially zero
+
+
+@pytest.mark.parametrize("q_format", ["Q16.16", "Q12.20", "Q20.12"])
+def test_random_grasps_bit_identical(q_format):
+    q = parse_q_format(q_format)
+    for problem in RANDOM:
+        _assert_same_path(problem, q, 150)
+
+
+def test_a_sum_beyond_64_bits_hands_the_step_to_the_reference():
+    """Q12.20's products of an inverse block and Wi can pass 2**63 in a sum:
+    the ALU sums those exactly in Python integers; the kernel hands such a
+    step to the reference, and the path is still the same."""
+    fallbacks = 0
+    for problem in RANDOM:
+        compiled, _ = _assert_same_path(problem, parse_q_format("Q12.20"), 150)
+        fallbacks += compiled.reference_steps
+    assert fallbacks > 0
+
+
+@pytest.mark.parametrize("q_format", ["Q18.6", "Q16.2", "Q20.4"])
+def test_formats_with_few_fraction_bits_take_the_same_path(paper, q_format):
+    """Directions beyond 2**n (a negative block exponent): left shifts that saturate."""
+    _assert_same_path(paper, parse_q_format(q_format), 20)
+
+
+def test_an_overflowing_step_is_refused_the_same_way(paper):
+    reference, compiled, words = _pair(paper, Q16)
+    huge = words.copy()
+    huge[:, 0] = 1000 * Q16.one  # a^2 does not fit Q16.16
+    huge[:, 1:] = 0
+    for recursion in (reference, compiled):
+        step = recursion.step(huge)
+        assert step.status == "overflow" and np.array_equal(step.forces, huge)
+    assert vars(compiled.alu.flags) == vars(reference.alu.flags) and compiled.alu.flags.overflows > 0
+
+
+def test_a_zero_divide_is_counted_the_same_way(paper):
+    """A contact on the cone's edge (s = a^2 - |t|^2 = 0): nine zero divides per
+    such contact, saturated quotients, the step refused as an overflow."""
+    reference, compiled, words = _pair(paper, Q16)
+    edge = words.copy()
+    edge[0] = [Q16.one, 0, 0]
+    edge[0, 1] = (compiled.mu[0] * edge[0, 0]) >> Q16.fraction_bits  # |c2| = a exactly
+    statuses = [recursion.step(edge).status for recursion in (reference, compiled)]
+    assert statuses[0] == statuses[1]
+    assert vars(compiled.alu.flags) == vars(reference.alu.flags) and compiled.alu.flags.zero_divides >= 9
+
+
+def test_the_step_returns_buffers_that_the_next_step_does_not_overwrite(paper):
+    _, compiled, words = _pair(paper, Q16)
+    first = compiled.step(words)
+    kept = first.forces.copy()
+    second = compiled.step(first.forces, first.carry)
+    assert second.status == "step" and np.array_equal(first.forces, kept)
+    assert second.forces is not first.forces
+
+
+def test_counters_name_the_alu_flags_in_order():
+    names = list(vars(ArithmeticFlags()))
+    assert [names.index(name) for name in ("multiplies", "divides", "adds", "overflows", "underflows",
+                                           "zero_divides", "probe_overflows")] == [
+        kernels.MULTIPLIES, kernels.DIVIDES, kernels.ADDS, kernels.OVERFLOWS, kernels.UNDERFLOWS,
+        kernels.ZERO_DIVIDES, kernels.PROBE_OVERFLOWS]
+
+
+def test_rebalance_and_the_cone_test_match_the_reference():
+    rng = np.random.default_rng(3)
+    for problem in RANDOM:
+        reference, compiled, words = _pair(problem, Q16)
+        for _ in range(5):
+            moved = words + rng.integers(-Q16.one, Q16.one, size=words.shape)
+            assert np.array_equal(compiled.rebalance(moved), reference.rebalance(moved))
+            for margin in (0, Q16.one // 4, 4 * Q16.one):
+                assert compiled.inside(moved, margin) == reference.inside(moved, margin)
+        assert vars(compiled.alu.flags) == vars(reference.alu.flags)
+
+
+def test_a_held_fixed_point_grasp_takes_the_same_ticks(paper, paper_geometries):
+    """The held grasp of each kernel through wrench changes (shift, squeeze
+    search, refusals) and iterations: the same words and counters at every tick."""
+    from controller.grasp_model import GraspPlan, start_grasp
+    from controller.optim import InfeasibleGraspError
+    from hand_protocol import WrenchForce, WrenchTorque, decode, encode
+
+    def wire(wrench):
+        return decode(*encode(WrenchForce(1, *wrench[:3]))).wire + decode(*encode(WrenchTorque(1, *wrench[3:]))).wire
+
+    wrench = paper.external_wrench
+    grasps = [start_grasp(GraspPlan(paper_geometries, margin=0.01, arith="fixed", q_format="Q6.26", kernel=kernel),
+                          wrench, wrench_wire=wire(wrench)) for kernel in ("compiled", "numpy")]
+    assert isinstance(grasps[0].state.recursion, CompiledFixedPointRecursion)
+    assert type(grasps[1].state.recursion) is FixedPointRecursion
+    # Q6.26 holds +-32 N: tick 30 saturates, tick 40 needs a squeeze beyond the range (both refused)
+    beyond = {30: (30.0, 6.0), 40: (20.0, 1.0)}
+    seen = set()
+    for tick in range(60):
+        force_scale, torque_scale = beyond.get(tick, (1.0 + 0.5 * np.sin(tick / 5.0), 1 + 0.2 * np.cos(tick / 7.0)))
+        target = np.concatenate([force_scale * wrench[:3], torque_scale * wrench[3:]])
+        outcomes = []
+        for grasp in grasps:
+            try:
+                grasp.retarget(target, wire(target))
+                outcomes.append("taken")
+            except InfeasibleGraspError as error:
+                outcomes.append(str(error))
+            grasp.iterate()
+        assert outcomes[0] == outcomes[1]
+        seen.add(outcomes[0].split(" is out")[0])
+        assert np.array_equal(grasps[0].state.words, grasps[1].state.words), tick
+        assert grasps[0].state.flags() == grasps[1].state.flags(), tick
+    assert grasps[0].overflow_steps == grasps[1].overflow_steps == 2
+    assert seen == {"taken", "the wrench (a result saturated)", "the squeeze the new wrench needs"}
+
+
+def test_a_one_contact_grasp_takes_the_same_path():
+    _assert_same_path(random_grasp(np.random.default_rng(0), 1), Q16, 5)

@@ -1,0 +1,238 @@
+# A controller that joins a running hand, a flood of frames, and a stop by SIGINT or SIGTERM, on the virtual bus.
+"""In process (the vcan0 versions with real processes are in tests/system):
+a second controller takes over a hand that the first one left holding the
+object; a third bus peer floods the bus while the controller ticks; the
+demo stopped by a signal applies its safe state and writes its report.
+Each is judged by the simulator's figures and the frames an observer saw.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from controller.config import ControllerConfig
+from controller.safety import Fault
+from controller.session import run, start
+from firmware_sim import FingerBusSimulator
+from hand_protocol import Emergency, decode, encode
+from tests.controller.test_controller_bus import _scenario, assert_all_setpoints_valid, run_hand
+
+REPOSITORY = Path(__file__).resolve().parents[2]
+_channels = itertools.count()
+
+
+def test_a_new_controller_takes_over_a_running_hand_from_the_measured_forces():
+    """The first controller holds the object for 100 ticks and is gone (no NMT, no last word). A second
+    one joins: every node is operational, so it starts none, and it starts from the forces the fingers
+    measure (bumpless): its first setpoints differ from them by a few mN, and the object never slips."""
+    channel = f"takeover-{next(_channels)}"
+    config = ControllerConfig(tick_hz=100.0)
+    sim_bus = can.Bus(interface="virtual", channel=channel)
+    simulator = FingerBusSimulator(sim_bus, _scenario()).start()
+    try:
+        with can.Bus(interface="virtual", channel=channel) as first_bus:
+            first = run(start(first_bus, config), 100)
+        with can.Bus(interface="virtual", channel=channel) as second_bus:
+            second = run(start(second_bus, config), 100)
+    finally:
+        simulator.shutdown()
+        sim_bus.shutdown()
+    summary = simulator.summary()
+    assert first["takeover"]["start_point"] == "phase_one" and first["takeover"]["nmt_start_to"] == [1, 2, 3, 4, 9]
+    takeover = second["takeover"]
+    assert takeover["operational_at_start"] == [1, 2, 3, 4, 9] and takeover["nmt_start_to"] == []
+    assert takeover["start_point"] == "measured" and takeover["ticks_to_first_setpoint"] == 1
+    assert takeover["first_setpoint_jump_n"] <= 0.05, takeover
+    assert summary["slip_events"] == 0 and summary["after_startup"]["max_residual"] <= 0.05
+    assert second["setpoints"]["min_cone_margin"] >= config.cone_margin_n
+
+
+def flooder(frames: list[tuple[int, bytes]], rate_hz: float | None, burst_at_s: float | None = None,
+            burst: int = 0):
+    """A third bus peer: ``frames`` (id, data) in turn at ``rate_hz`` (None: none), and ``burst`` frames at
+    once ``burst_at_s`` after it starts. Returns the starter run_hand calls with the channel."""
+    def begin(channel: str):
+        bus = can.Bus(interface="virtual", channel=channel)
+        done = threading.Event()
+        sent = {"count": 0}
+
+        def flood():
+            started, cycle = time.monotonic(), itertools.cycle(frames)
+            burst_done = burst_at_s is None
+            while not done.is_set():
+                if not burst_done and time.monotonic() - started >= burst_at_s:
+                    for _ in range(burst):
+                        frame_id, data = next(cycle)
+                        bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+                    sent["count"] += burst
+                    burst_done = True
+                if rate_hz:
+                    frame_id, data = next(cycle)
+                    bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+                    sent["count"] += 1
+                done.wait(1.0 / rate_hz if rate_hz else 0.001)
+
+        thread = threading.Thread(target=flood, daemon=True)
+        thread.start()
+
+        def stop():
+            done.set()
+            thread.join()
+            bus.shutdown()
+            flooder.sent = sent["count"]
+        return stop
+    return begin
+
+
+def test_a_burst_of_unknown_frames_is_dropped_beyond_the_drain_budget_and_the_tick_goes_on():
+    """3000 frames of an unknown id at once, mid-run: the drain handles 128 and drops as many more per
+    tick (counted, a frame error of those ticks) until the flood is gone; every tick runs, every
+    setpoint stays valid, and the object does not slip."""
+    config = ControllerConfig(tick_hz=100.0, stale_ticks=10, hold_ticks=50)
+    report, session, summary, frames = run_hand(150, config, third_peer=flooder([(0x7AB, bytes(8))], None, 0.5,
+                                                                                3000))
+    assert report["ticks"] == 150
+    assert report["frames"]["flood_dropped"] >= 1000 and report["frames"]["unknown"] >= 128
+    assert report["frames"]["flood_dropped"] + report["frames"]["unknown"] <= 3000 + 200   # the rest of the run
+    assert_all_setpoints_valid(frames)
+    statuses = [message for message in (decode(f.arbitration_id, f.data) for f in frames if f.arbitration_id == 0x490)]
+    assert any(status.faults & Fault.FRAME_ERROR for status in statuses)
+    assert all(status.faults == 0 for status in statuses[-20:])                 # over
+    assert summary["slip_events"] == 0
+
+
+def test_valid_frames_from_a_third_peer_near_line_rate_do_not_starve_the_tick():
+    """A third peer sends well-formed EMCY frames of an absent finger 8 as fast as it can (up to 7 kHz,
+    classic CAN's line rate at 1 Mbit/s): each is decoded, counted and of no consequence; every tick
+    runs, its status frame goes out, every setpoint stays valid and the object does not slip."""
+    config = ControllerConfig(tick_hz=100.0)
+    report, session, summary, frames = run_hand(150, config,
+                                                third_peer=flooder([encode(Emergency(8, 0x1000, 1, 0))], 7000.0))
+    assert report["ticks"] == 150 and flooder.sent > 1000
+    assert len([frame for frame in frames if frame.arbitration_id == 0x490]) == 150
+    assert report["faults"]["events"]["emergencies"] >= flooder.sent - 200       # but those still in flight
+    assert_all_setpoints_valid(frames)
+    assert summary["slip_events"] == 0 and report["degraded"]["lost_fingers"] == []
+
+
+@pytest.mark.parametrize("stop_signal,safe_state", [(signal.SIGTERM, "release"), (signal.SIGINT, "grip")])
+def test_a_signal_stops_the_demo_at_a_tick_boundary_with_its_safe_state_and_its_report(tmp_path, stop_signal,
+                                                                                        safe_state):
+    report_path = tmp_path / "report.json"
+    process = subprocess.Popen([sys.executable, "-m", "controller", "demo", "--duration", "120", "--tick-hz", "100",
+                                "--safe-state", safe_state, "--report", str(report_path)], cwd=REPOSITORY,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for line in process.stderr:
+            if line.startswith("controller: fingers"):
+                break
+        time.sleep(1.0)
+        process.send_signal(stop_signal)
+        out, err = process.communicate(timeout=60)
+    finally:
+        process.kill()
+    assert process.returncode == 0, err
+    report = json.loads(report_path.read_text())
+    stop = report["stopped_by_signal"]
+    assert stop["signal"] == stop_signal.name and stop["safe_state"] == safe_state
+    assert 50 <= report["ticks"] == stop["after_ticks"] < 12_000
+    states = report["peer"]["node_states"]
+    if safe_state == "release":
+        assert stop["nmt_stop_to"] == [1, 2, 3, 4] and set(states.values()) == {"STOPPED"}
+    else:
+        assert stop["nmt_stop_to"] == [] and "STOPPED" not in states.values()
+    assert f"{stop_signal.name} after {report['ticks']} ticks" in err
+
+
+def test_a_simulator_that_dies_brings_the_controller_to_its_safe_state_within_the_hold():
+    """The finger bus stops answering mid-run (its process killed): every finger and the wrench go
+    stale after ``stale_ticks``, the last valid setpoints hold for ``hold_ticks`` and then the safe
+    state follows, tick by tick as the status frames say."""
+    channel = f"simulator-loss-{next(_channels)}"
+    config = ControllerConfig(tick_hz=100.0, stale_ticks=3, hold_ticks=10)
+    sim_bus, observer_bus = (can.Bus(interface="virtual", channel=channel) for _ in range(2))
+    observed = can.BufferedReader()
+    notifier = can.Notifier(observer_bus, [observed])
+    simulator = FingerBusSimulator(sim_bus, _scenario()).start()
+    try:
+        with can.Bus(interface="virtual", channel=channel) as controller_bus:
+            session = start(controller_bus, config)
+            threading.Timer(0.5, simulator.shutdown).start()
+            report = run(session, 100)
+    finally:
+        simulator.shutdown()
+        notifier.stop()
+        sim_bus.shutdown()
+        observer_bus.shutdown()
+    frames = []
+    while (frame := observed.get_message(0.0)) is not None:
+        frames.append(frame)
+    statuses = [decode(frame.arbitration_id, frame.data) for frame in frames if frame.arbitration_id == 0x490]
+    stale = [index for index, status in enumerate(statuses) if status.faults & Fault.STALE_NODE]
+    safe = [index for index, status in enumerate(statuses) if status.faults & Fault.SAFE_STATE]
+    assert report["ticks"] == 100 and stale and safe
+    assert safe[0] - stale[0] == config.hold_ticks, (stale[:3], safe[:3])
+    assert all(status.faults & Fault.SAFE_STATE for status in statuses[safe[0]:])
+    assert_all_setpoints_valid(frames)
+
+
+class FailingBus(can.BusABC):
+    """A python-can bus that raises CanOperationError on every send and receive while ``down`` (the
+    link gone, an adapter unplugged), and otherwise passes through to ``bus``."""
+
+    def __init__(self, bus: can.BusABC):
+        self.bus, self.down = bus, False
+        super().__init__(channel=None)
+
+    def send(self, message, timeout=None):
+        if self.down:
+            raise can.CanOperationError("Network is down", 100)
+        self.bus.send(message, timeout)
+
+    def _recv_internal(self, timeout):
+        if self.down:
+            raise can.CanOperationError("Network is down", 100)
+        return self.bus.recv(timeout), False
+
+    def shutdown(self):
+        super().shutdown()
+        self.bus.shutdown()
+
+
+def test_a_bus_that_goes_down_is_a_bus_error_and_the_run_resumes():
+    """The controller's bus raises CanOperationError for 0.3 s mid-run (the link gone, an adapter
+    unplugged): those ticks send nothing and count their bus errors, the loop goes on, the first
+    status frame after the link returns flags BUS_ERROR, and the run ends clean; the fingers keep
+    their setpoints, so the object is held throughout."""
+    holder = []
+
+    def wrap(bus):
+        holder.append(FailingBus(bus))
+        return holder[0]
+
+    def take_the_link_down(channel):
+        timers = [threading.Timer(0.5, lambda: setattr(holder[0], "down", True)),
+                  threading.Timer(0.8, lambda: setattr(holder[0], "down", False))]
+        for timer in timers:
+            timer.start()
+        return lambda: [timer.cancel() for timer in timers]
+
+    report, session, summary, frames = run_hand(150, ControllerConfig(tick_hz=100.0), third_peer=take_the_link_down,
+                                                controller_bus_as=wrap)
+    assert report["ticks"] == 150 and report["bus_errors"] > 20
+    statuses = [decode(frame.arbitration_id, frame.data) for frame in frames if frame.arbitration_id == 0x490]
+    assert 150 - 40 <= len(statuses) <= 150 - 20                 # about 30 ticks' frames never left
+    assert any(status.faults & Fault.BUS_ERROR for status in statuses)
+    assert all(status.faults == 0 for status in statuses[-20:])
+    assert_all_setpoints_valid(frames)
+    assert summary["slip_events"] == 0 and summary["after_startup"]["max_residual"] <= 0.05

@@ -1,0 +1,212 @@
+# A process lost, a flood and the bus going down, with real processes on SocketCAN vcan0, observed by candump.
+"""Each test starts candump and firmware_sim (as tests/system/test_vcan.py
+does), then the controller, and breaks something: kill -9 of the
+controller (every finger's watchdog trips and holds; a new controller takes
+over), kill -9 of the simulator (the controller reaches its safe state), a
+flood from a third process, vcan0 down for a while. candump's frames are
+checked: every setpoint inside its cone and within the limits. The in-process
+versions are tests/controller/test_takeover_flood_stop.py and
+tests/firmware_sim/test_watchdog.py.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import can
+import numpy as np
+import pytest
+
+from controller.grasp_model import contact_of
+from controller.safety import Fault, setpoint_problems
+from hand_protocol import (ControllerStatus, DecodeError, Emergency, ForceSetpoint, GeometryAssembler, GeometryPage,
+                           decode)
+from tests.conftest import REPOSITORY
+from tests.system.conftest import TIMING
+from tests.system.test_vcan import BUS, FINGERS, KERNEL, LIMITS, _answering, _listening, _receivers, _start, scenario_file
+
+pytestmark = pytest.mark.vcan
+#: CiA 301 EMCY codes of a watchdog trip: heartbeat lost, setpoints (RPDO) lost (firmware_sim.watchdog).
+WATCHDOG_ERRORS = (0x8130, 0x8250)
+HOLD_TICKS = 10
+
+
+def _controller(out_dir, name, duration_s, *extra):
+    return _start(["-m", "controller", "run", *BUS, *KERNEL, "--tick-hz", str(TIMING.tick_hz), "--duration", repr(duration_s),
+                   "--report", str(out_dir / f"{name}.json"), "--fingers", str(FINGERS),
+                   "--geometry-timeout", repr(TIMING.geometry_timeout_s),
+                   "--wrench-timeout", repr(TIMING.wrench_timeout_s), *extra],
+                  (out_dir / f"{name}.txt").open("w"))
+
+
+def _statuses(watcher: can.BusABC, count: int, process, what: str) -> None:
+    """Wait until ``watcher`` has seen ``count`` controller status frames."""
+    seen, deadline = 0, time.monotonic() + TIMING.process_s
+    while seen < count:
+        assert process.poll() is None, f"{what} exited with {process.returncode}"
+        assert time.monotonic() < deadline, f"{what}: {seen} status frames within {TIMING.process_s:g} s"
+        frame = watcher.recv(0.5)
+        seen += frame is not None and frame.arbitration_id == 0x490
+
+
+class Observed:
+    """candump, then the simulator (waited for each), as a context; ``frames()`` reads candump's log."""
+
+    def __init__(self, out_dir, scenario):
+        self.out_dir, self.scenario, self.started = out_dir, scenario, []
+
+    def __enter__(self):
+        before = _receivers()
+        self.candump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=(self.out_dir / "candump.log").open("w"),
+                                        start_new_session=True)
+        self.started.append(self.candump)
+        _listening(self.candump, before, "candump")
+        self.watcher = can.Bus(interface="socketcan", channel="vcan0")
+        self.simulator = _start(["-m", "firmware_sim", "run", *BUS, "--summary", str(self.out_dir / "sim.json"),
+                                 "--scenario", str(self.scenario)], (self.out_dir / "sim.txt").open("w"))
+        self.started.append(self.simulator)
+        _answering(self.watcher, self.simulator, "firmware_sim")
+        return self
+
+    def __exit__(self, *exception):
+        self.watcher.shutdown()
+        for process in reversed(self.started):
+            if process.poll() is None and process is not self.candump:
+                os.killpg(process.pid, signal.SIGKILL if exception[0] else signal.SIGINT)
+                process.wait(timeout=TIMING.stop_s)
+        time.sleep(TIMING.quiet_s)
+        self.candump.send_signal(signal.SIGINT)
+        self.candump.wait(timeout=TIMING.stop_s)
+
+    def frames(self) -> list[can.Message]:
+        return list(can.LogReader(str(self.out_dir / "candump.log")))
+
+
+def _messages(frames):
+    for frame in frames:
+        try:
+            yield frame, decode(frame.arbitration_id, frame.data)
+        except DecodeError:
+            continue
+
+
+def _assert_setpoints_valid(frames) -> int:
+    """Every setpoint candump saw, inside the cone of its finger's geometry and within the limits; their count."""
+    assembler, geometries, count = GeometryAssembler(), {}, 0
+    for _, message in _messages(frames):
+        if isinstance(message, GeometryPage) and (geometry := assembler.add(message)) is not None:
+            geometries[geometry.node] = geometry
+        elif isinstance(message, ForceSetpoint):
+            setpoint = np.array([message.normal, message.tangent1, message.tangent2])
+            problems = setpoint_problems(setpoint[None, :], np.array([contact_of(geometries[message.node]).mu]),
+                                         LIMITS.cone_margin_n, LIMITS.max_normal_n, LIMITS.max_tangential_n)
+            assert not problems, f"finger {message.node}: setpoint {setpoint}: {problems}"
+            count += 1
+    return count
+
+
+def test_a_killed_controller_trips_every_watchdog_and_a_new_one_takes_over(out_dir):
+    with Observed(out_dir, scenario_file(out_dir)) as observed:
+        first = _controller(out_dir, "first", TIMING.process_s)
+        observed.started.append(first)
+        _statuses(observed.watcher, 10, first, "the first controller")
+        os.killpg(first.pid, signal.SIGKILL)                        # no NMT, no last word
+        killed_at = time.time()
+        first.wait(timeout=TIMING.stop_s)
+        second = _controller(out_dir, "second", TIMING.duration_s)
+        observed.started.append(second)
+        assert second.wait(timeout=TIMING.process_s) == 0, (out_dir / "second.txt").read_text()
+        time.sleep(TIMING.scaled(0.5))
+    frames = observed.frames()
+    summary = json.loads((out_dir / "sim.json").read_text())
+    report = json.loads((out_dir / "second.json").read_text())
+    trips = [(frame.timestamp, message.node) for frame, message in _messages(frames)
+             if isinstance(message, Emergency) and message.code in WATCHDOG_ERRORS and frame.timestamp > killed_at]
+    assert sorted({node for _, node in trips}) == list(range(1, FINGERS + 1)), trips
+    # the first of the two monitors trips, at the latest the heartbeat timeout after the last heartbeat,
+    # sent at most a tick before the kill
+    assert all(at - killed_at <= TIMING.scaled(0.5) + 2 / TIMING.tick_hz + TIMING.scaled(0.1) for at, _ in trips)
+    assert summary["watchdog_trips"] >= FINGERS and summary["slip_events"] == 0
+    takeover = report["takeover"]
+    assert takeover["operational_at_start"] == [1, 2, 3, 4, 9] and takeover["nmt_start_to"] == []
+    assert takeover["start_point"] == "measured" and takeover["first_setpoint_jump_n"] <= 0.1, takeover
+    assert _assert_setpoints_valid(frames) > 0
+
+
+def test_a_killed_simulator_brings_the_controller_to_its_safe_state_within_the_hold(out_dir):
+    with Observed(out_dir, scenario_file(out_dir)) as observed:
+        controller = _controller(out_dir, "report", TIMING.duration_s, "--hold-ticks", str(HOLD_TICKS))
+        observed.started.append(controller)
+        _statuses(observed.watcher, 10, controller, "the controller")
+        os.killpg(observed.simulator.pid, signal.SIGKILL)
+        observed.simulator.wait(timeout=TIMING.stop_s)
+        assert controller.wait(timeout=TIMING.process_s) == 0, (out_dir / "report.txt").read_text()
+    report = json.loads((out_dir / "report.json").read_text())
+    statuses = [message for _, message in _messages(observed.frames()) if isinstance(message, ControllerStatus)]
+    stale = [index for index, status in enumerate(statuses) if status.faults & Fault.STALE_NODE]
+    safe = [index for index, status in enumerate(statuses) if status.faults & Fault.SAFE_STATE]
+    assert stale and safe and safe[0] - stale[0] <= HOLD_TICKS + 1, (stale[:3], safe[:3])
+    assert all(status.faults & Fault.SAFE_STATE for status in statuses[safe[0]:])
+    assert report["ticks"] == TIMING.ticks and _assert_setpoints_valid(observed.frames()) > 0
+
+
+FLOODER = """
+import sys, time, can
+seconds = float(sys.argv[1])
+with can.Bus(interface="socketcan", channel="vcan0") as bus:
+    end, sent = time.monotonic() + seconds, 0
+    while time.monotonic() < end:
+        for _ in range(100):
+            try:
+                bus.send(can.Message(arbitration_id=0x7AB, data=bytes(8), is_extended_id=False))
+                sent += 1
+            except can.CanError:   # the socket's queue is full: the flood is at line rate
+                time.sleep(0.0005)
+print(sent)
+"""
+
+
+def test_a_flood_from_a_third_process_does_not_starve_the_tick(out_dir):
+    with Observed(out_dir, scenario_file(out_dir)) as observed:
+        controller = _controller(out_dir, "report", TIMING.duration_s)
+        observed.started.append(controller)
+        _statuses(observed.watcher, 5, controller, "the controller")
+        flooder = subprocess.run([sys.executable, "-c", FLOODER, repr(TIMING.duration_s / 3)], cwd=REPOSITORY,
+                                 capture_output=True, text=True, timeout=TIMING.process_s)
+        assert flooder.returncode == 0, flooder.stderr
+        assert controller.wait(timeout=TIMING.process_s) == 0, (out_dir / "report.txt").read_text()
+    report = json.loads((out_dir / "report.json").read_text())
+    sent = int(flooder.stdout)
+    assert report["ticks"] == TIMING.ticks and sent > 1000
+    assert report["frames"]["unknown"] + report["frames"]["flood_dropped"] > 0
+    assert _assert_setpoints_valid(observed.frames()) > 0
+
+
+def test_vcan0_down_and_up_mid_run_is_a_bus_error_and_the_run_resumes(out_dir):
+    with Observed(out_dir, scenario_file(out_dir)) as observed:
+        controller = _controller(out_dir, "report", TIMING.duration_s)
+        observed.started.append(controller)
+        _statuses(observed.watcher, 5, controller, "the controller")
+        subprocess.run(["ip", "link", "set", "vcan0", "down"], check=True)   # candump ends here
+        time.sleep(TIMING.scaled(0.3))
+        subprocess.run(["ip", "link", "set", "vcan0", "up"], check=True)
+        before = _receivers()
+        after_log = out_dir / "candump-after.log"
+        candump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=after_log.open("w"), start_new_session=True)
+        observed.started.append(candump)
+        _listening(candump, before, "candump after the link came back")
+        assert controller.wait(timeout=TIMING.process_s) == 0, (out_dir / "report.txt").read_text()
+        candump.send_signal(signal.SIGINT)
+        candump.wait(timeout=TIMING.stop_s)
+    report = json.loads((out_dir / "report.json").read_text())
+    assert report["ticks"] == TIMING.ticks and report["bus_errors"] > 0
+    assert report["faults"]["ticks_with"].get("BUS_ERROR", 0) > 0
+    # after the link came back the controller ticked on, its status frames clean of bus errors at the end,
+    # and its setpoints valid
+    after = list(can.LogReader(str(after_log)))
+    statuses = [message for _, message in _messages(after) if isinstance(message, ControllerStatus)]
+    assert statuses and not statuses[-1].faults & Fault.BUS_ERROR
+    assert _assert_setpoints_valid(observed.frames() + after) > 0
