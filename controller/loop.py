@@ -171,11 +171,15 @@ class TickLoop:
                            np.array([core.reported_mu(node) for node in sent]),
                            outputs.residual, np.array([outputs.setpoints[node][0] if node in outputs.setpoints
                                                        else np.nan for node in core.nodes]))
-        faults = outputs.faults | (Fault.BUS_ERROR if port.bus_errors > self._bus_errors else Fault(0))
-        self._bus_errors = port.bus_errors
-        port.send(ControllerStatus(index % 65536, min(outputs.iterations, 255), min(self.counts.overruns, 255),
-                                   int(faults), min(max(outputs.cost, 0.0), 655.35),
-                                   sum(1 << (node - 1) for node in outputs.lost)))
+        # BUS_ERROR: sends or receives failed since the last status frame that went out (a link that was
+        # down for many ticks shows in the first status after it), counted with the core's fault ticks
+        bus_error = port.bus_errors > self._bus_errors
+        faults = outputs.faults | (Fault.BUS_ERROR if bus_error else Fault(0))
+        if port.send(ControllerStatus(index % 65536, min(outputs.iterations, 255), min(self.counts.overruns, 255),
+                                      int(faults), min(max(outputs.cost, 0.0), 655.35),
+                                      sum(1 << (node - 1) for node in outputs.lost))):
+            self._bus_errors = port.bus_errors
+            self.core.fault_ticks["BUS_ERROR"] += bus_error
 
 
 class SetpointStats:

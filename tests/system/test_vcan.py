@@ -182,9 +182,9 @@ def _check_log(report, frames, logger_log, summary):
     for frame in frames:
         try:
             message = decoder.decode(frame.arbitration_id, frame.data)
-        except CounterError as error:  # a skip's data is fresh and counted by type; a repeat is a duplicate
-            errors += 1
-            if error.kind == "repeat":
+        except CounterError as error:  # a repeat is a duplicate; a skip's data is fresh (a state frame
+            if error.kind == "repeat":  # carries its SYNC's counter, so one after a silence skips)
+                errors += 1
                 continue
             message = error.message
         except DecodeError:

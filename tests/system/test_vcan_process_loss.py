@@ -123,12 +123,15 @@ def test_a_killed_controller_trips_every_watchdog_and_a_new_one_takes_over(out_d
     frames = observed.frames()
     summary = json.loads((out_dir / "sim.json").read_text())
     report = json.loads((out_dir / "second.json").read_text())
-    trips = [(frame.timestamp, message.node) for frame, message in _messages(frames)
-             if isinstance(message, Emergency) and message.code in WATCHDOG_ERRORS and frame.timestamp > killed_at]
-    assert sorted({node for _, node in trips}) == list(range(1, FINGERS + 1)), trips
+    trips = {}      # finger -> its first watchdog EMCY after the kill (the second run's end trips them again)
+    for frame, message in _messages(frames):
+        if isinstance(message, Emergency) and message.code in WATCHDOG_ERRORS and frame.timestamp > killed_at:
+            trips.setdefault(message.node, frame.timestamp)
+    assert sorted(trips) == list(range(1, FINGERS + 1)), trips
     # the first of the two monitors trips, at the latest the heartbeat timeout after the last heartbeat,
     # sent at most a tick before the kill
-    assert all(at - killed_at <= TIMING.scaled(0.5) + 2 / TIMING.tick_hz + TIMING.scaled(0.1) for at, _ in trips)
+    assert all(at - killed_at <= TIMING.scaled(0.5) + 2 / TIMING.tick_hz + TIMING.scaled(0.1)
+               for at in trips.values()), trips
     assert summary["watchdog_trips"] >= FINGERS and summary["slip_events"] == 0
     takeover = report["takeover"]
     assert takeover["operational_at_start"] == [1, 2, 3, 4, 9] and takeover["nmt_start_to"] == []
@@ -203,7 +206,7 @@ def test_vcan0_down_and_up_mid_run_is_a_bus_error_and_the_run_resumes(out_dir):
         candump.wait(timeout=TIMING.stop_s)
     report = json.loads((out_dir / "report.json").read_text())
     assert report["ticks"] == TIMING.ticks and report["bus_errors"] > 0
-    assert report["faults"]["ticks_with"].get("BUS_ERROR", 0) > 0
+    assert report["faults"]["ticks_with"].get("BUS_ERROR", 0) >= 1    # the first status out after the link
     # after the link came back the controller ticked on, its status frames clean of bus errors at the end,
     # and its setpoints valid
     after = list(can.LogReader(str(after_log)))
