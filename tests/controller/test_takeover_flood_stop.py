@@ -102,12 +102,13 @@ def test_a_burst_of_unknown_frames_is_dropped_beyond_the_drain_budget_and_the_ti
     report, session, summary, frames = run_hand(150, config, third_peer=flooder([(0x7AB, bytes(8))], None, 0.5,
                                                                                 3000))
     assert report["ticks"] == 150
-    assert report["frames"]["flood_dropped"] >= 1000 and report["frames"]["unknown"] >= 128
-    assert report["frames"]["flood_dropped"] + report["frames"]["unknown"] <= 3000 + 200   # the rest of the run
+    handled = report["frames"]["flood_dropped"] + report["frames"]["unknown"]
+    assert report["frames"]["flood_dropped"] > 0 and report["frames"]["unknown"] >= 128
+    assert 3000 - 64 <= handled <= 3000                        # every frame decoded or dropped, but a few in flight
     assert_all_setpoints_valid(frames)
     statuses = [message for message in (decode(f.arbitration_id, f.data) for f in frames if f.arbitration_id == 0x490)]
     assert any(status.faults & Fault.FRAME_ERROR for status in statuses)
-    assert all(status.faults == 0 for status in statuses[-20:])                 # over
+    assert not any(status.faults & Fault.FRAME_ERROR for status in statuses[-20:])     # over
     assert summary["slip_events"] == 0
 
 

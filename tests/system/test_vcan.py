@@ -29,7 +29,7 @@ from controller.optim.grasp import build_grasp_matrix
 from controller.safety import Fault, setpoint_problems
 from hand_protocol import (CONTROLLER_NODE, ContactState, ControllerStatus, CounterError, DecodeError, Decoder,
                            Emergency, ForceSetpoint, GeometryAssembler, GeometryPage, Heartbeat, NodeState,
-                           WrenchForce, WrenchTorque, dbc_path)
+                           Sync, WrenchForce, WrenchTorque, dbc_path)
 from tests.conftest import REPOSITORY
 from tests.system.conftest import TIMING
 
@@ -179,11 +179,15 @@ def _check_log(report, frames, logger_log, summary):
     geometries, wrench, force, setpoints, errors, sent_this_tick = {}, None, None, {}, 0, set()
     worst_residual, smallest_margin, checked_ticks = 0.0, np.inf, 0
     sent_by_controller, controller_kinds, simulator_kinds, flagged = 0, Counter(), Counter(), Counter()
+    syncs, answered = 0, {}  # SYNCs seen; frame id -> the SYNC its state or wrench frame last answered
     for frame in frames:
         try:
             message = decoder.decode(frame.arbitration_id, frame.data)
-        except CounterError as error:  # a repeat is a duplicate; a skip's data is fresh (a state frame
-            if error.kind == "repeat":  # carries its SYNC's counter, so one after a silence skips)
+        except CounterError as error:
+            # a state or wrench frame carries its SYNC's counter: after a silence it skips (its data is
+            # fresh), and after 16k SYNCs of silence it looks like a repeat while it answers a new SYNC
+            answer = isinstance(error.message, (ContactState, WrenchForce, WrenchTorque))
+            if error.kind == "repeat" and not (answer and answered.get(frame.arbitration_id) != syncs):
                 errors += 1
                 continue
             message = error.message
@@ -192,6 +196,10 @@ def _check_log(report, frames, logger_log, summary):
             continue
         if isinstance(message, Heartbeat) and message.state == NodeState.BOOT:
             decoder.reset_node(message.node)  # a booted node's counters start again, as the controller's port knows
+        if isinstance(message, (ContactState, WrenchForce, WrenchTorque)):
+            answered[frame.arbitration_id] = syncs
+        elif isinstance(message, Sync):
+            syncs += 1
         if frame.arbitration_id in CONTROLLER_IDS:
             sent_by_controller += 1
             controller_kinds[type(message).__name__] += 1
