@@ -104,7 +104,9 @@ def test_a_burst_of_unknown_frames_is_dropped_beyond_the_drain_budget_and_the_ti
     assert report["ticks"] == 150
     handled = report["frames"]["flood_dropped"] + report["frames"]["unknown"]
     assert report["frames"]["flood_dropped"] > 0 and report["frames"]["unknown"] >= 128
-    assert 3000 - 64 <= handled <= 3000                        # every frame decoded or dropped, but a few in flight
+    # every frame of the burst decoded or dropped (but a few in flight); the frames dropped unread can
+    # include the fingers' own that were queued among them
+    assert handled >= 3000 - 64
     assert_all_setpoints_valid(frames)
     statuses = [message for message in (decode(f.arbitration_id, f.data) for f in frames if f.arbitration_id == 0x490)]
     assert any(status.faults & Fault.FRAME_ERROR for status in statuses)
