@@ -76,7 +76,6 @@ class BusPort:
         self.clock = clock
         self.decoder = Decoder(max_delta_counter)
         self._answer_counter: int | None = None
-        self._answered: dict[int, int] = {}  # frame id -> the SYNC (number sent) it last answered
         self._behind: dict[int, tuple[bytes, int]] = {}  # frame id -> the last late frame refused as behind,
         # and the SYNC it came after
         self.syncs_sent = 0
@@ -247,7 +246,7 @@ class BusPort:
             message = decode(frame.arbitration_id, frame.data, extended=frame.is_extended_id,
                              remote=frame.is_remote_frame)
             if not self._answers_earlier_sync(message):
-                return self._checked_answer(frame.arbitration_id, message)
+                return self.decoder.check(frame.arbitration_id, message)
             try:
                 return self.decoder.check(frame.arbitration_id, message, resync_behind=False)
             except CounterError as error:
@@ -263,23 +262,6 @@ class BusPort:
             self.frames[name] += 1
             inputs.errors[name] += 1
             return None
-
-    def _checked_answer(self, frame_id: int, message):
-        """The E2E check of a frame that is not a late answer. A state or
-        wrench frame answering this SYNC whose id has not answered it yet is
-        fresh: a "repeat" then means its 4-bit counter came round after a
-        silence of 16k SYNCs, and its counter history starts again."""
-        answer = isinstance(message, (ContactState, WrenchForce, WrenchTorque))
-        try:
-            checked = self.decoder.check(frame_id, message)
-        except CounterError as error:
-            if not (answer and error.kind == "repeat" and self._answered.get(frame_id) != self.syncs_sent):
-                raise
-            self.decoder.reset(frame_id)
-            checked = self.decoder.check(frame_id, message)
-        if answer:
-            self._answered[frame_id] = self.syncs_sent
-        return checked
 
     def _refused(self, name: str, inputs: TickInputs) -> None:
         self.frames[name] += 1

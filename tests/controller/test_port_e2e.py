@@ -95,19 +95,3 @@ def test_an_incomplete_geometry_version_is_asked_for_again_after_the_retry_time(
     clock.now = 10.0
     assert port.geometry_requests(0.05, 10.0) == [0]           # the slow poll asks everyone
 
-
-def test_a_wrench_answering_a_new_sync_after_exactly_16_silent_ones_is_fresh_not_a_repeat():
-    """The wrench frames carry their SYNC's counter mod 16: after a silence of exactly 16 SYNCs the
-    fresh answer has the last accepted counter again. The port knows it answers a SYNC not answered
-    before, so it is taken (its counter history starts again); a true copy in the same window is not."""
-    from hand_protocol import Sync
-
-    port = BusPort(NoBus())
-    port.expect_answers_to(Sync(4))
-    assert gather(port, *wrench(4, 5.0)).wrench[2] == pytest.approx(5.0)
-    port.syncs_sent = 17                                      # 16 SYNCs later, none answered
-    port.expect_answers_to(Sync(20))                          # 20 mod 16 = 4 again
-    assert gather(port, *wrench(4, 2.0)).wrench[2] == pytest.approx(2.0)
-    assert port.frames["duplicate"] == 0
-    copy = gather(port, *wrench(4, 2.0))                      # the same SYNC's answer again: a duplicate
-    assert copy.wrench is None and port.frames["duplicate"] == 2
