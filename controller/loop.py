@@ -179,7 +179,8 @@ class TickLoop:
                                       int(faults), min(max(outputs.cost, 0.0), 655.35),
                                       sum(1 << (node - 1) for node in outputs.lost))):
             self._bus_errors = port.bus_errors
-            self.core.fault_ticks["BUS_ERROR"] += bus_error
+            if bus_error:
+                self.core.fault_ticks["BUS_ERROR"] += 1
 
 
 class SetpointStats:
