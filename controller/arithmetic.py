@@ -14,6 +14,12 @@ wrench, and if that leaves the margin, the smallest multiple of an internal
 force (``W e = 0``, e strictly inside every cone) that restores it, found on
 an integer grid of SQUEEZE_STEP N by doubling and bisection
 (:func:`smallest_passing`).
+
+On a :class:`CompiledRecursion`, ``FloatIterate``'s retarget (shift and
+squeeze search) and squeeze run compiled (:class:`CompiledRetarget`, the
+same numbers to the bit; this numpy code is their reference), and the
+plan's setpoint check is compiled too (:mod:`controller.safety`): their
+kernels are compiled or loaded when the iterate is made, never in a tick.
 """
 
 from __future__ import annotations
@@ -24,10 +30,10 @@ import numpy as np
 
 from hand_protocol import ForceSetpoint, WrenchForce, WrenchTorque, wire_scales
 
-from .fixedpoint import FixedPointRecursion, QFormat
+from .fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, QFormat
 from .fixedpoint.wire import WireWords
 from .optim import InfeasibleGraspError, cone
-from .optim.compiled import CompiledRecursion
+from .optim.compiled import CompiledRecursion, CompiledRetarget, warm_up_setpoint_check
 from .optim.costs import Cost
 from .optim.projection import AffineSet
 from .optim.recursion import ProjectedGradientRecursion
@@ -38,6 +44,9 @@ ARITHMETICS = ("float", "fixed")
 SQUEEZE_BITS = 16
 #: The largest squeeze searched, in grid steps (2**36 * 2**-16 = 1e6 N).
 SQUEEZE_LIMIT = 1 << 36
+#: The retargets' refusals (the fixed one refuses more: the Q format's range).
+NO_INTERNAL_FORCE = "the new wrench leaves the cones and the grasp has no internal force"
+UNBOUNDED_SQUEEZE = "the new wrench needs an unbounded squeeze (over 1e6 N)"
 
 
 def smallest_passing(passes: Callable[[int], bool], limit: int = SQUEEZE_LIMIT) -> int | None:
@@ -66,7 +75,9 @@ def _past_margin(steps: int, one: int) -> int:
 
 class FloatIterate:
     """The iterate (N, 3) in N and (17) in float64; a :class:`CompiledRecursion`
-    steps it in place (its own array, no allocation per iteration)."""
+    steps it in place (its own array, no allocation per iteration), and then
+    retargets and squeezes it compiled too (:class:`CompiledRetarget`; the
+    squeezed setpoints are its buffer, overwritten by the next squeeze)."""
 
     def __init__(self, cost: Cost, affine: AffineSet, recursion: ProjectedGradientRecursion,
                  forces: np.ndarray, internal_force: np.ndarray | None, margin: float):
@@ -77,6 +88,12 @@ class FloatIterate:
         self.margin = margin
         self.overflow_steps = 0
         self.q_format = None
+        self.retargeting: CompiledRetarget | None = None
+        if self.compiled:
+            warm_up_setpoint_check()  # the plan's setpoint check runs compiled too (:mod:`controller.safety`)
+            if CompiledRetarget.available():
+                self.retargeting = CompiledRetarget(affine, cost.mu, internal_force, margin, SQUEEZE_BITS,
+                                                    SQUEEZE_LIMIT)
 
     def flags(self) -> dict[str, int] | None:
         """No fixed-point counters in float."""
@@ -90,20 +107,30 @@ class FloatIterate:
         self.forces, _, _ = self.recursion.step(self.forces, gradient, cone.force_gradient(gradient, self.cost.mu))
 
     def retarget(self, old_wrench: np.ndarray, new_wrench: np.ndarray, wire) -> None:
+        if self.retargeting is not None:
+            if self.retargeting.retarget(self.forces, old_wrench, new_wrench) == CompiledRetarget.NONE:
+                self._refuse_retarget()
+            return
         moved = self.forces + self.affine.shift(old_wrench, new_wrench)
         if not self._inside(moved):
             if self.internal_force is None:
-                raise InfeasibleGraspError("the new wrench leaves the cones and the grasp has no internal force")
+                raise InfeasibleGraspError(NO_INTERNAL_FORCE)
             unit = self.internal_force / (1 << SQUEEZE_BITS)
             steps = smallest_passing(lambda j: self._inside(moved + j * unit))
             if steps is None:
-                raise InfeasibleGraspError("the new wrench needs an unbounded squeeze (over 1e6 N)")
+                raise InfeasibleGraspError(UNBOUNDED_SQUEEZE)
             moved = moved + _past_margin(steps, 1 << SQUEEZE_BITS) * unit
         self.forces = moved
+
+    def _refuse_retarget(self) -> NoReturn:
+        """The compiled retarget found no squeeze: the reference's error."""
+        raise InfeasibleGraspError(NO_INTERNAL_FORCE if self.internal_force is None else UNBOUNDED_SQUEEZE)
 
     def squeezed(self, normal_force: float) -> np.ndarray:
         if self.internal_force is None:
             return self.forces
+        if self.retargeting is not None:
+            return self.retargeting.squeezed(self.forces, normal_force)
         return self.forces + normal_force * self.internal_force
 
     def setpoints(self) -> np.ndarray:
@@ -129,6 +156,8 @@ class FixedIterate:
         self.margin = int(np.ceil(margin * q.one))
         self.overflow_steps = 0
         self.q_format = str(q)
+        if isinstance(recursion, CompiledFixedPointRecursion):
+            warm_up_setpoint_check()  # the plan's setpoint check runs compiled (:mod:`controller.safety`)
         if wrench_wire is not None:
             overflows = recursion.alu.flags.overflows
             recursion.set_wrench(self.wrench_words.to_words(wrench_wire))
@@ -178,7 +207,7 @@ class FixedIterate:
             self._refuse_if_saturated(overflows)
             if not recursion.inside(moved, self.margin):
                 if self.internal is None:
-                    raise InfeasibleGraspError("the new wrench leaves the cones and the grasp has no internal force")
+                    raise InfeasibleGraspError(NO_INTERNAL_FORCE)
                 steps = smallest_passing(squeeze_passes, limit=self.q.max_raw)
                 if steps is None:
                     self._refuse("the squeeze the new wrench needs")

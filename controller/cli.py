@@ -3,12 +3,13 @@
 
 run [python-can bus options] [--tick-hz HZ] [--duration S] [--max-iter K|auto] [--report PATH]
 demo [--duration S] [--tick-hz HZ] [--report PATH] [--plots DIR]
-solve GRASP.json|NAME [--cost phi|psi] [--method flow14|flow15|flow16|rec17|dikin]
+solve GRASP.json|NAME [--cost phi|psi] [--method flow14|flow15|flow16|rec17|dikin|newton]
       [--tol T] [--max-iter K] [--time-limit S] [--json]
-bench solver|loop|arith|codec [--runs R] [--out PATH] [--arith float|fixed] [--q-format Q16.16]
+bench solver|loop|arith|codec [--runs R] [--out PATH] [--arith float|fixed] [--q-format Q16.16] [-i IFACE -c CHANNEL [--fd]]
 report [--out DIR] [--runs R] [--duration S] [--points P] [--max-fingers N] [--repeats K]
 replay LOG [--json] [--from-tick N] [--ticks N] [--cone-margin N] [--hold-ticks T] [--max-lost N] ...
-run and demo take --log FILE (repeatable): every frame through python-can's writers.
+run and demo take --log FILE (repeatable): every frame through python-can's writers, and --fd
+[--data-bitrate BITRATE] (python-can's own options): the CAN FD bus profile.
 """
 
 from __future__ import annotations
@@ -114,6 +115,16 @@ def _solve_command(arguments: argparse.Namespace) -> int:
     return status
 
 
+def _bench_bus_options(arguments: argparse.Namespace) -> dict | None:
+    """``bench loop``'s python-can bus (None: in process on a virtual bus):
+    the bus options given, ``fd`` saying whether the bus carries CAN FD."""
+    if getattr(arguments, "interface", None) is None:  # python-can leaves options not given out of the namespace
+        return None
+    options = {key: getattr(arguments, key) for key in ("interface", "channel", "bitrate", "data_bitrate", "timing")
+               if getattr(arguments, key, None) is not None}
+    return options | (getattr(arguments, "bus_kwargs", None) or {}) | {"fd": bool(getattr(arguments, "fd", False))}
+
+
 def _bench_command(arguments: argparse.Namespace) -> int:
     if arguments.suite == "arith" and arguments.q_format == "auto":
         print("error: --q-format: bench arith measures one format Qm.n, got auto", file=sys.stderr)
@@ -122,7 +133,8 @@ def _bench_command(arguments: argparse.Namespace) -> int:
         from .bench.loop import run_loop_bench
 
         return run_loop_bench(duration_s=arguments.duration, out=arguments.out or "bench_loop.json",
-                              arith=arguments.arith, q_format=arguments.q_format, scenario=arguments.scenario)
+                              arith=arguments.arith, q_format=arguments.q_format, scenario=arguments.scenario,
+                              bus_options=_bench_bus_options(arguments), profiles=arguments.profile)
     if arguments.suite == "codec":
         from .bench.codec import run_codec_bench
 
@@ -248,11 +260,31 @@ def _loop_options(parser: argparse.ArgumentParser, default_duration: float) -> N
     parser.add_argument("--gc-freeze", action="store_true", help="freeze the garbage collector during the loop")
 
 
+def _bus_profile(arguments: argparse.Namespace) -> dict:
+    """ControllerConfig's fd and data_bitrate from python-can's ``--fd`` and
+    ``--data-bitrate`` (absent from the namespace unless given); ValueError
+    for a data bitrate without ``--fd``."""
+    fd, data_bitrate = getattr(arguments, "fd", False), getattr(arguments, "data_bitrate", None)
+    if data_bitrate is not None and not fd:
+        raise ValueError(f"--data-bitrate {data_bitrate}: the data phase is CAN FD's, give --fd too")
+    return {"fd": bool(fd), **({"data_bitrate": data_bitrate} if data_bitrate is not None else {})}
+
+
+def _fd_options(parser: argparse.ArgumentParser) -> None:
+    """python-can's ``--fd`` and ``--data-bitrate`` (``can.cli.add_bus_arguments``), for ``demo``'s virtual bus."""
+    parser.add_argument("--fd", dest="fd", default=argparse.SUPPRESS, action="store_true",
+                        help="the CAN FD bus profile: CAN FD frames with bit-rate switching, one setpoint frame for "
+                             "every finger, the wrench in one frame (default: classic CAN)")
+    parser.add_argument("--data-bitrate", dest="data_bitrate", type=int, default=argparse.SUPPRESS,
+                        metavar="DATA_BITRATE", help="CAN FD data-phase bitrate for the bus load budget, bit/s "
+                                                     "(default 5000000)")
+
+
 def _config_and_realtime(arguments: argparse.Namespace, bitrate: int | None = None):
     from .config import ControllerConfig
     from .realtime import RealtimeOptions
 
-    config = ControllerConfig(tick_hz=arguments.tick_hz, max_iterations=arguments.max_iter,
+    config = ControllerConfig(**_bus_profile(arguments), tick_hz=arguments.tick_hz, max_iterations=arguments.max_iter,
                               overrun_policy=arguments.overrun_policy,
                               fingers=arguments.fingers, geometry_timeout_s=arguments.geometry_timeout,
                               wrench_timeout_s=arguments.wrench_timeout, target_mflops=arguments.target_mflops,
@@ -264,6 +296,7 @@ def _demo_command(arguments: argparse.Namespace) -> int:
     from .demo import demo
 
     try:
+        check_bus_numbers(arguments)
         config, realtime = _config_and_realtime(arguments)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
@@ -326,6 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
     _loop_options(demo_parser, default_duration=5.0)
     demo_parser.add_argument("--plots", type=writable_folder, help="write PNG plots into this folder")
     demo_parser.add_argument("--scenario", help="finger bus scenario (default: the paper's)")
+    _fd_options(demo_parser)
     demo_parser.set_defaults(handler=_demo_command)
     solve_parser = commands.add_parser("solve", help="optimise the contact forces of one grasp")
     solve_parser.add_argument("grasp", metavar="GRASP",
@@ -359,6 +393,13 @@ def build_parser() -> argparse.ArgumentParser:
                               help="loop: seconds per rate (default 10)")
     bench_parser.add_argument("--out", type=writable_file, help="JSON report path (default bench_<suite>.json)")
     bench_parser.add_argument("--scenario", help="loop: finger bus scenario (default: the paper's)")
+    from .bench.loop import PROFILES as LOOP_PROFILES
+
+    bench_parser.add_argument("--profile", action="append", choices=[profile.name for profile in LOOP_PROFILES],
+                              help="loop: a bus profile to measure (repeat for several; default all)")
+    can.cli.add_bus_arguments(bench_parser, group_title="loop: a python-can bus (default: virtual, in process); the "
+                                                        "finger bus runs as a second process on it, and the CAN FD "
+                                                        "profiles run only with --fd")
     _arith_options(bench_parser)
     bench_parser.set_defaults(handler=_bench_command)
     report_parser = commands.add_parser("report", help="the paper's figures, LP comparison, scaling, bus load: "

@@ -25,7 +25,11 @@ class ControllerConfig:
     squeeze) or "release" (stop commanding: NMT stop to the fingers).
     overrun_policy: "skip" missed cycles keeping the schedule's phase, or
     "restart" the schedule at the late tick. bitrate: bit/s, for the bus
-    load check. warn_load: warn above this bus load fraction.
+    load check (the nominal rate on CAN FD). warn_load: warn above this bus
+    load fraction. fd: the CAN FD bus profile (every frame CAN FD with
+    bit-rate switching, one SETPOINT_ALL frame for every finger, the wrench
+    in one WRENCH frame; the finger bus must be in it too); data_bitrate:
+    its data-phase bit/s, for the bus load check.
     target_mflops: sustained rate of the modelled hand computer, MFLOPS.
     wp, wi: weights of Phi. geometry_timeout_s: start-up wait for geometry.
     wrench_timeout_s: start-up wait for the first wrench after one SYNC (s).
@@ -67,6 +71,8 @@ class ControllerConfig:
     overrun_policy: str = "skip"
     bitrate: int = 1_000_000
     warn_load: float = 0.70
+    fd: bool = False
+    data_bitrate: int = 5_000_000
     target_mflops: float = 3.5
     wp: float = 1.0
     wi: float = 0.512
@@ -95,6 +101,8 @@ class ControllerConfig:
                   (self.safe_state in SAFE_STATES, f"safe_state must be one of {SAFE_STATES}"),
                   (self.overrun_policy in OVERRUN_POLICIES, f"overrun_policy must be one of {OVERRUN_POLICIES}"),
                   (self.target_mflops > 0 and self.bitrate > 0, "target_mflops and bitrate must be > 0"),
+                  (not self.fd or self.data_bitrate >= self.bitrate,
+                   f"data_bitrate must be at least the bitrate {self.bitrate}, got {self.data_bitrate}"),
                   (self.projector in ("reduced", "literal"), "projector must be reduced or literal"),
                   (self.fingers is None or 1 <= self.fingers <= 8, "fingers must be 1..8"),
                   (self.geometry_timeout_s > 0, "geometry_timeout_s must be > 0"),

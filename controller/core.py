@@ -33,6 +33,7 @@ resumes.
 from __future__ import annotations
 
 import concurrent.futures
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Callable
@@ -181,9 +182,10 @@ class ControllerCore:
                                 out.residual)
         out.cost = self.grasp.cost_value()
         self.iterations_histogram[out.iterations] += 1
-        for flag in Fault:
-            if out.faults & flag:
-                self.fault_ticks[flag.name] += 1
+        if out.faults:
+            for flag in Fault:
+                if out.faults & flag:
+                    self.fault_ticks[flag.name] += 1
         return out
 
     def _iterate_and_check(self, out: TickOutputs, deadline: float) -> None:
@@ -224,7 +226,8 @@ class ControllerCore:
         """Setpoints (N, 3) of ``plan``'s fingers rounded and checked, by node; None when they fail."""
         rounded = quantize(setpoints, self.resolution)
         config = self.config
-        if setpoint_problems(rounded, plan.mu, config.cone_margin_n, config.max_normal_n, config.max_tangential_n):
+        if setpoint_problems(rounded, plan.mu, config.cone_margin_n, config.max_normal_n, config.max_tangential_n,
+                             kernel=plan.kernel):
             self.events["setpoints_rejected"] += 1
             return None
         return {node: rounded[index] for index, node in enumerate(plan.nodes)}
@@ -247,9 +250,9 @@ class ControllerCore:
     def _lost_now(self) -> frozenset:
         """Fingers in fault, not operational, stale, reporting a geometry the
         controller does not hold, or with one that is not a usable grasp yet."""
-        stale = self.config.stale_ticks
+        stale, changing = self.config.stale_ticks, self.regrasping | self.mismatched
         return frozenset(node for node in self.nodes if self.node_states[node] != NodeState.OPERATIONAL
-                         or self.tick - self.last_seen[node] > stale or node in self.regrasping | self.mismatched)
+                         or self.tick - self.last_seen[node] > stale or node in changing)
 
     def _follow_lost_fingers(self, out: TickOutputs) -> bool:
         """Flag lost fingers and move the load; True when every lost finger's
@@ -319,6 +322,8 @@ class ControllerCore:
         """The wrench (6,) N, N m that the fingers without ``lost`` balance:
         the external one plus the lost fingers' known forces; and its wire
         integers (the external one's plus the rounded shift)."""
+        if not lost:
+            return self.wrench, self.wrench_wire
         extra = sum((self.columns[node] @ self._known_force(node) for node in lost), np.zeros(6))
         if not np.any(extra):
             return self.wrench, self.wrench_wire
@@ -338,10 +343,10 @@ class ControllerCore:
     def _residual(self, setpoints: dict[int, np.ndarray]) -> float:
         """|W c + f_ext| of ``setpoints`` with the other fingers' known
         forces, W from the geometry each finger reports and the wrench of the tick."""
-        total = self.wrench + sum((self.columns[node] @ (setpoints[node] if node in setpoints
-                                                         else self._known_force(node))
-                                   for node in self.nodes), np.zeros(6))
-        return float(np.linalg.norm(total))
+        total = self.wrench.copy()
+        for node in self.nodes:
+            total += self.columns[node] @ (setpoints[node] if node in setpoints else self._known_force(node))
+        return math.sqrt(total @ total)
 
     def reported_mu(self, node: int) -> float:
         """The friction coefficient that finger ``node`` reports."""

@@ -131,8 +131,9 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
         print(f"error: {q_format_refusal(config.q_format, error)}", file=sys.stderr)
         return 2
     ticks = max(1, round(duration_s * config.tick_hz))
+    bus_rate = (f"CAN FD {config.bitrate} / {config.data_bitrate} bit/s" if config.fd else f"{config.bitrate} bit/s")
     print(f"controller: fingers {session.core.grasp.nodes}, {config.tick_hz:g} Hz, "
-          f"K = {session.core.max_iterations}, bus load {session.bus_load:.1%} at {config.bitrate} bit/s"
+          f"K = {session.core.max_iterations}, bus load {session.bus_load:.1%} at {bus_rate}"
           + (f" (warning: {session.load_warning})" if session.load_warning else ""), file=sys.stderr)
     progress = ProgressLine(ticks)
     with StopOnSignals() as stop:  # SIGINT/SIGTERM: stop at a tick boundary, safe state, report, exit 0
@@ -164,12 +165,14 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
 
 def demo(config: ControllerConfig, duration_s: float, report_path: str | None, plots_dir: str | None,
          scenario: str | None, realtime: RealtimeOptions, log_paths: Sequence[str] = ()) -> int:
-    """The finger bus in-process and the controller on a virtual bus."""
+    """The finger bus in-process and the controller on a virtual bus (a
+    CAN FD one, with the peer in the FD profile too, for ``config.fd``)."""
     channel = f"grasp-demo-{os.getpid()}"
-    with can.Bus(interface="virtual", channel=channel) as peer_bus, \
-            can.Bus(interface="virtual", channel=channel) as bus:
+    protocol = can.CanProtocol.CAN_FD if config.fd else can.CanProtocol.CAN_20
+    with can.Bus(interface="virtual", channel=channel, protocol=protocol) as peer_bus, \
+            can.Bus(interface="virtual", channel=channel, protocol=protocol) as bus:
         try:
-            peer = load_peer()(peer_bus, scenario)
+            peer = load_peer()(peer_bus, scenario, **({"fd": True} if config.fd else {}))
         except StartupError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2

@@ -29,7 +29,7 @@ from .arithmetic import ARITHMETICS, FixedIterate, FloatIterate
 from .fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, QFormat, parse_q_format
 from .fixedpoint.qformat import DEFAULT_Q_FORMAT, q_format_for
 from .optim import GraspProblem, InfeasibleGraspError, solve, starting_point
-from .optim.compiled import CompiledRecursion, resolve_kernel
+from .optim.compiled import CompiledRecursion, Workspace, resolve_kernel
 from .optim.costs import Cost, make_cost
 from .optim.grasp import Contact, build_grasp_matrix
 from .optim.phase_one import strictly_feasible_forces
@@ -91,8 +91,11 @@ class GraspPlan:
         self.affine = AffineSet(self.problem)
         self.range = np.linalg.svd(self.grasp_matrix)[0][:, :self.affine.rank]  # orthonormal basis of W's range
         compiled = kernel == "compiled"
-        self.recursion = (CompiledRecursion if compiled and arith == "float" else ProjectedGradientRecursion)(
-            self.cost, self.affine, projector)
+        #: The compiled cost and gradients of the grasp (None on the numpy kernel).
+        self.workspace = Workspace(self.cost, self.affine) if compiled else None
+        self.recursion = (CompiledRecursion(self.cost, self.affine, projector, self.workspace)
+                          if compiled and arith == "float" else ProjectedGradientRecursion(self.cost, self.affine,
+                                                                                          projector))
         self.internal_force = _internal_force(self.problem)
         self.fixed: FixedPointRecursion | None = None
         self.q: QFormat | None = None
@@ -227,7 +230,9 @@ class HeldGrasp:
 
     def cost_value(self) -> float:
         """Phi of the current iterate (for reports)."""
-        return self.cost.value(self.state.forces)
+        if self.plan.workspace is None:
+            return self.cost.value(self.state.forces)
+        return self.plan.workspace.value(np.ascontiguousarray(self.state.forces, float))
 
     def retarget(self, wrench: np.ndarray, wire=None) -> None:
         """Move the iterate onto the affine set of a new wrench (N, N m; its

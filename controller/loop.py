@@ -12,6 +12,9 @@ whole periods that passed without their tick as missed cycles.
 Clock and sleep are injected, so the timing logic is testable without a
 real clock. At the start of a tick the controller's heartbeat goes out when
 its period (the DBC's, 100 ms) has passed: the fingers' watchdogs consume it.
+In the CAN FD profile (``config.fd``) the tick's setpoints leave in one
+SETPOINT_ALL frame with profile 5's rolling 8-bit counter instead of one
+frame per finger.
 """
 
 from __future__ import annotations
@@ -23,8 +26,8 @@ from typing import Callable
 
 import numpy as np
 
-from hand_protocol import (CONTROLLER_NODE, ControllerStatus, ForceSetpoint, GeometryRequest, Heartbeat, Nmt,
-                           NmtCommand, NodeState, database)
+from hand_protocol import (CONTROLLER_NODE, AllSetpoints, ControllerStatus, ForceSetpoint, GeometryRequest, Heartbeat,
+                           Nmt, NmtCommand, NodeState, database)
 
 from .config import ControllerConfig
 from .core import ControllerCore, TickOutputs
@@ -43,6 +46,7 @@ class TickRecord:
     tick: int
     due: float
     started: float
+    synced: float
     received: float
     computed: float
     sent: float
@@ -103,6 +107,7 @@ class TickLoop:
         self.counts = ScheduleCounts()
         self.stats = SetpointStats()
         self._counters = {node: 0 for node in core.nodes}
+        self._all_counter = 0  # SETPOINT_ALL's (CAN FD) rolling 8-bit counter
         self._bus_errors = 0
         self._geometry_wanted: list[int] = []
         self._heartbeat_due = -math.inf
@@ -143,6 +148,7 @@ class TickLoop:
         for node in port.geometry_requests(config.geometry_retry_s, config.geometry_poll_s, self._geometry_wanted):
             port.send(GeometryRequest(node))
         port.send_sync()
+        synced = self.clock()
         port.gather(due + config.receive_window * config.period_s, self.core.nodes, inputs)
         received = self.clock()
         outputs = self.core.update(inputs, due + config.compute_fraction * config.period_s)
@@ -150,7 +156,7 @@ class TickLoop:
         computed = self.clock()
         self._send(outputs, index)
         sent = self.clock()
-        return TickRecord(index, due, started, received, computed, sent, outputs.iterations, int(outputs.faults),
+        return TickRecord(index, due, started, synced, received, computed, sent, outputs.iterations, int(outputs.faults),
                           outputs.cost, missed)
 
     def _send(self, outputs: TickOutputs, index: int) -> None:
@@ -159,7 +165,10 @@ class TickLoop:
             port.send(Nmt(NmtCommand.STOP, node))
         for node in outputs.start_nodes:
             port.send(Nmt(NmtCommand.START, node))
-        for node, force in outputs.setpoints.items():
+        if self.config.fd and outputs.setpoints:
+            self._all_counter = (self._all_counter + 1) % 256
+            port.send(AllSetpoints.of(self._all_counter, outputs.setpoints))
+        for node, force in outputs.setpoints.items() if not self.config.fd else ():
             self._counters[node] = (self._counters[node] + 1) % 16
             port.send(ForceSetpoint(node, self._counters[node], *(float(value) for value in force)))
         if outputs.setpoints:

@@ -9,7 +9,10 @@ carries: one that answers an earlier SYNC is late in any window. Every decode fa
 whose counter the E2E check refuses (too far, behind, re-synchronising:
 bad_counter; repeated: duplicate) is dropped. With a :class:`~controller.buslog.BusLog`, every frame
 sent or received is recorded in the order the controller handled it, which
-is what :mod:`controller.replay` needs.
+is what :mod:`controller.replay` needs. With ``fd`` every frame goes out as
+CAN FD with bit-rate switching; the CAN FD wrench (one :class:`~hand_protocol.Wrench`
+frame, whose counter is the whole SYNC counter 1..240) is taken as the two
+classic halves are, and is late when it answers an earlier SYNC.
 """
 
 from __future__ import annotations
@@ -24,10 +27,14 @@ import can
 import numpy as np
 
 from hand_protocol import (ContactGeometry, ContactState, CounterError, DecodeError, Decoder, Emergency, decode,
-                           GeometryAssembler, GeometryPage, Heartbeat, NodeState, Sync, WRENCH_NODE, WrenchForce,
-                           WrenchTorque, encode)
+                           GeometryAssembler, GeometryPage, Heartbeat, NodeState, Sync, WRENCH_NODE, Wrench,
+                           WrenchForce, WrenchTorque, encode)
 
 from .buslog import BusLog
+
+
+#: The frames that answer a SYNC.
+_ANSWERS = (ContactState, WrenchForce, WrenchTorque, Wrench)
 
 #: Decode error class -> report counter name.
 ERROR_NAMES = {"CrcError": "bad_crc", "CounterError": "bad_counter", "LengthError": "bad_dlc",
@@ -64,18 +71,21 @@ class TickInputs:
 class BusPort:
     """bus: any can.BusABC; clock: s; max_delta_counter: E2E
     MaxDeltaCounter; max_drain_frames: frames handled between windows per
-    tick. ``frames`` counts sent, received, late, missing, duplicates,
+    tick; fd: send CAN FD frames with bit-rate switching. ``frames`` counts sent, received, late, missing, duplicates,
     unpaired wrench halves (dropped at the end of their window), frames
     dropped in a flood and each decode error kind."""
 
     def __init__(self, bus: can.BusABC, clock: Callable[[], float] = time.perf_counter,
-                 log: BusLog | None = None, max_delta_counter: int = 1, max_drain_frames: int = 128):
+                 log: BusLog | None = None, max_delta_counter: int = 1, max_drain_frames: int = 128,
+                 fd: bool = False):
         self.bus = bus
+        self.fd = fd
         self.max_drain_frames = max_drain_frames
         self.log = log
         self.clock = clock
         self.decoder = Decoder(max_delta_counter)
         self._answer_counter: int | None = None
+        self._answer_count: int | None = None  # the whole SYNC counter, which the CAN FD wrench carries
         self._behind: dict[int, tuple[bytes, int]] = {}  # frame id -> the last late frame refused as behind,
         # and the SYNC it came after
         self.syncs_sent = 0
@@ -95,7 +105,7 @@ class BusPort:
         frame_id, data = encode(message)
         try:
             frame = can.Message(timestamp=time.time(), arbitration_id=frame_id, data=data, is_extended_id=False,
-                                is_rx=False)
+                                is_rx=False, is_fd=self.fd, bitrate_switch=self.fd)
             self.bus.send(frame)
         except can.CanError:
             self.bus_errors += 1
@@ -117,6 +127,7 @@ class BusPort:
         state and wrench frames carry its counter mod 16 (any counter for a
         SYNC without one)."""
         self._answer_counter = None if sync.count is None else sync.answer_counter(0)
+        self._answer_count = sync.count
 
     def drain(self) -> TickInputs:
         """Frames that arrived between windows: asynchronous ones (heartbeats,
@@ -140,7 +151,7 @@ class BusPort:
             if self._answers_earlier_sync(message):
                 self._late(message, inputs)
                 continue
-            if isinstance(message, (ContactState, WrenchForce, WrenchTorque)):
+            if isinstance(message, _ANSWERS):
                 self.frames["late"] += 1
             self._take(message, inputs)
         inputs.late_states, inputs.states = inputs.late_states | inputs.states, {}
@@ -196,7 +207,9 @@ class BusPort:
         return nodes
 
     def _answers_earlier_sync(self, message) -> bool:
-        return (isinstance(message, (ContactState, WrenchForce, WrenchTorque)) and self._answer_counter is not None
+        if isinstance(message, Wrench):
+            return self._answer_count is not None and message.counter != self._answer_count
+        return (isinstance(message, _ANSWERS) and self._answer_counter is not None
                 and message.counter != self._answer_counter)
 
     def _late(self, message, inputs: TickInputs) -> None:
@@ -274,6 +287,9 @@ class BusPort:
             self._force[message.counter] = message
         elif isinstance(message, WrenchTorque):
             self._torque[message.counter] = message
+        elif isinstance(message, Wrench):  # the CAN FD profile's wrench: both halves in one frame
+            inputs.wrench = np.array([message.fx, message.fy, message.fz, message.tx, message.ty, message.tz])
+            inputs.wrench_wire = message.wire
         elif isinstance(message, GeometryPage):
             geometry = self.assembler.add(message)
             if geometry is not None:

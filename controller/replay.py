@@ -25,7 +25,7 @@ from typing import Callable, Iterable
 import can
 import numpy as np
 
-from hand_protocol import ControllerStatus, DecodeError, ForceSetpoint, Sync, database, decode
+from hand_protocol import AllSetpoints, ControllerStatus, DecodeError, ForceSetpoint, Sync, database, decode
 
 from .config import ControllerConfig
 from .port import BusPort, TickInputs
@@ -142,6 +142,9 @@ def split_ticks(frames: Iterable[can.Message]) -> LoggedRun:
             received = []  # the gather ended at the tick's first frame sent; the next drain begins
         if isinstance(message, ForceSetpoint):
             tick.setpoints[message.node] = np.array([message.normal, message.tangent1, message.tangent2])
+        elif isinstance(message, AllSetpoints):  # a CAN FD run's one setpoint frame for every finger
+            for node, force in message.forces().items():
+                tick.setpoints[node] = np.array(force)
         elif isinstance(message, ControllerStatus):
             tick.status = message
     if not syncs or not any(tick.status is not None for tick in run.ticks):

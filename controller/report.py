@@ -26,12 +26,22 @@ def _percentiles(values_s: np.ndarray) -> dict:
     return result
 
 
+#: The latency groups of a tick (µs), whole and by stage: jitter is the
+#: wake-up (due to start), receive is start to the last frame in (or the
+#: window's end), tick is start to the last setpoint sent; the stages split
+#: that into sync (drain, heartbeat, geometry requests, SYNC sent), wait
+#: (SYNC to the last frame in), compute and send (setpoints and status).
+LATENCY_GROUPS = ("jitter", "receive", "compute", "tick", "sync", "wait", "send")
+
+
 def latencies(records) -> dict:
-    """The latency percentiles (µs) of a list of TickRecord."""
-    array = np.array([(r.started - r.due, r.received - r.started, r.computed - r.received, r.sent - r.started)
-                      for r in records]).reshape(-1, 4)
-    return {name: _percentiles(array[:, column])
-            for column, name in enumerate(("jitter", "receive", "compute", "tick"))}
+    """The latency percentiles (µs) of a list of TickRecord, by
+    LATENCY_GROUPS, and the first tick's compute (µs; None for no tick)."""
+    array = np.array([(r.started - r.due, r.received - r.started, r.computed - r.received, r.sent - r.started,
+                       r.synced - r.started, r.received - r.synced, r.sent - r.computed)
+                      for r in records]).reshape(-1, len(LATENCY_GROUPS))
+    groups = {name: _percentiles(array[:, column]) for column, name in enumerate(LATENCY_GROUPS)}
+    return groups | {"first_tick_compute": float(array[0, 2] * 1e6) if len(array) else None}
 
 
 def takeover_summary(session) -> dict:
@@ -97,6 +107,8 @@ def build_report(session) -> dict:
         "fixed_point_flags": grasp.state.flags(),
         "bus_load": session.bus_load,
         "bus_load_warning": session.load_warning,
+        "bus": {"profile": "fd" if config.fd else "classic", "bitrate": config.bitrate,
+                "data_bitrate": config.data_bitrate if config.fd else None},
         "budget": {
             "target_mflops": config.target_mflops,
             "flops_per_iteration": iteration_flops(n),
@@ -124,7 +136,7 @@ def table(report: dict) -> str:
         f"overruns {report['overruns']} ({report['overrun_rate']:.2%}), missed cycles {report['missed_cycles']}",
         f"{'latency µs':<12} {'p50':>9} {'p99':>9} {'p99.9':>9} {'max':>9}",
     ]
-    for name in ("jitter", "receive", "compute", "tick"):
+    for name in LATENCY_GROUPS:
         values = latency[name]
         lines.append(f"{name:<12} " + " ".join(f"{(values[key] or 0):>9.1f}" for key in ("p50", "p99", "p999", "max")))
     lines += [

@@ -15,6 +15,8 @@ import numpy as np
 
 from hand_protocol import database
 
+from .optim.compiled import setpoint_problem_found
+
 
 class Fault(enum.IntFlag):
     """Bits of ControllerStatus.faults."""
@@ -41,8 +43,16 @@ def quantize(setpoints: np.ndarray, resolution: float) -> np.ndarray:
 
 
 def setpoint_problems(setpoints: np.ndarray, mu: np.ndarray, margin: float, max_normal: float,
-                      max_tangential: float) -> list[str]:
-    """Why setpoints (N, 3) in N may not be sent; empty when they may."""
+                      max_tangential: float, *, kernel: str = "numpy") -> list[str]:
+    """Why setpoints (N, 3) in N may not be sent; empty when they may.
+
+    kernel "compiled" (the tick's): a compiled pass/fail test first
+    (:func:`compiled.setpoint_problem_found`, the same tests in the same
+    arithmetic, compiled when the held grasp is made); the list below, the
+    reference, is built only when it fails, so the messages are the same.
+    """
+    if kernel == "compiled" and not setpoint_problem_found(setpoints, mu, margin, max_normal, max_tangential):
+        return []
     problems = []
     if not np.all(np.isfinite(setpoints)):
         return ["non-finite setpoint"]

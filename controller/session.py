@@ -10,7 +10,7 @@ measure when the least shift that balances the wrench leaves them inside
 every cone by the margin and within the limits (bumpless), else from the
 configured initial forces, else from phase I and the offline optimum. The
 bus load of the configuration is stated and a tick rate the bitrate cannot
-carry is refused.
+carry is refused, on classic CAN or in the CAN FD profile (``config.fd``).
 """
 
 from __future__ import annotations
@@ -74,7 +74,7 @@ def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], floa
           sleep: Callable[[float], None] = time.sleep, log: BusLog | None = None) -> Session:
     """Discover the fingers and prepare the loop; raises StartupError or BusLoadError.
     ``log``: record every frame of the session (start-up included)."""
-    port = BusPort(bus, clock, log, config.max_delta_counter, config.max_drain_frames)
+    port = BusPort(bus, clock, log, config.max_delta_counter, config.max_drain_frames, fd=config.fd)
     geometries: dict[int, ContactGeometry] = {}
     heartbeats: dict[int, NodeState] = {}
     deadline = clock() + config.geometry_timeout_s
@@ -97,7 +97,8 @@ def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], floa
     if not geometries or (config.fingers is not None and len(geometries) < config.fingers):
         raise StartupError(f"{len(geometries)} fingers sent their geometry within {config.geometry_timeout_s} s"
                            + (f", expected {config.fingers}" if config.fingers else ""))
-    load = bus_load(BusLoadConfig(len(geometries), config.tick_hz, config.bitrate))
+    load = bus_load(BusLoadConfig(len(geometries), config.tick_hz, config.bitrate, fd=config.fd,
+                                  data_bitrate=config.data_bitrate))
     warning = check_bus_load(load, config.warn_load)
     operational = sorted(node for node, state in heartbeats.items() if state == NodeState.OPERATIONAL)
     started = [node for node in [*sorted(geometries), WRENCH_NODE] if node not in operational]

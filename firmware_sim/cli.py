@@ -7,7 +7,8 @@
 
 Bus options are python-can's own (``can.cli.add_bus_arguments``), so
 ``-i socketcan -c vcan0``, ``-i virtual``, python-can config files and
-``CAN_INTERFACE`` / ``CAN_CHANNEL`` all work. ``slcan`` serves the finger
+``CAN_INTERFACE`` / ``CAN_CHANNEL`` all work; ``--fd`` (python-can's, with
+``--data-bitrate``) runs the CAN FD bus profile. ``slcan`` serves the finger
 bus behind a pseudo-terminal speaking slcan, for python-can's ``slcan``
 interface (see :mod:`firmware_sim.slcan`).
 """
@@ -26,6 +27,7 @@ from typing import Sequence
 import can
 import can.cli
 
+from hand_protocol.bus_load import DEFAULT_DATA_BITRATE
 from hand_protocol.cli_types import ArgumentParser, bus_failure, check_bus_numbers, positive_float, writable_file
 from hand_protocol.progress import Progress
 
@@ -71,8 +73,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if arguments.command == "slcan":
         return _serve_slcan(scenario, arguments)
+    fd = bool(getattr(arguments, "fd", False))
     try:
         check_bus_numbers(arguments)
+        if getattr(arguments, "data_bitrate", None) is not None and not fd:
+            raise ValueError(f"--data-bitrate {arguments.data_bitrate}: the data phase is CAN FD's, give --fd too")
         bus = can.cli.create_bus_from_namespace(arguments)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
@@ -87,7 +92,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (ValueError, OSError, can.CanError, argparse.ArgumentError) as error:
             print(f"error: --log: {error}", file=sys.stderr)
             return 2
-        return _run(FingerBusSimulator(bus, scenario, summary_path=arguments.summary), arguments.duration)
+        profile = {"fd": True, "data_bitrate": getattr(arguments, "data_bitrate", None) or DEFAULT_DATA_BITRATE} \
+            if fd else {}
+        return _run(FingerBusSimulator(bus, scenario, summary_path=arguments.summary, **profile), arguments.duration)
 
 
 def _observe(arguments: argparse.Namespace, path: str, cleanup: contextlib.ExitStack) -> None:

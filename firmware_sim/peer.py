@@ -13,8 +13,9 @@ from .scenario import DEFAULT_SCENARIO, load_scenario
 from .simulator import FingerBusSimulator
 
 
-def start_peer(bus: can.BusABC, scenario: str | None = None) -> FingerBusSimulator:
+def start_peer(bus: can.BusABC, scenario: str | None = None, *, fd: bool = False) -> FingerBusSimulator:
     """Start the finger bus on ``bus`` (scenario file or bundled name, default
-    the paper's); the caller calls ``shutdown()`` and may read ``summary()``.
-    A bad scenario raises ScenarioError, a ValueError, before anything starts."""
-    return FingerBusSimulator(bus, load_scenario(scenario or DEFAULT_SCENARIO)).start()
+    the paper's; ``fd``: in the CAN FD bus profile); the caller calls
+    ``shutdown()`` and may read ``summary()``. A bad scenario raises
+    ScenarioError, a ValueError, before anything starts."""
+    return FingerBusSimulator(bus, load_scenario(scenario or DEFAULT_SCENARIO), fd=fd).start()

@@ -19,6 +19,12 @@ one. So a trip comes at its timeout (to the loop's poll, POLL_S) and
 exactly at it under an injected clock. A trip sends the finger's EMCY, and
 after ``hold_s`` does the watchdog's ``then``.
 Everything it sees and does is counted in :meth:`summary`.
+
+With ``fd`` it speaks the CAN FD bus profile: every frame goes out as CAN FD
+with bit-rate switching, and the wrench in one WRENCH frame whose counter is
+the SYNC counter answered (1..240) instead of the two classic halves. It
+takes the controller's SETPOINT_ALL frame (each finger its forces, where its
+mask bit is set) on either profile, as well as per-finger setpoints.
 """
 
 from __future__ import annotations
@@ -35,9 +41,10 @@ from typing import Callable
 import can
 import numpy as np
 
-from hand_protocol import (CONTROLLER_NODE, WRENCH_NODE, ControllerStatus, DecodeError, Decoder, EncodeError,
-                           ForceSetpoint, GeometryRequest, Heartbeat, Nmt, NmtCommand, NodeState, Sync, WrenchForce,
-                           WrenchTorque, encode, frame_bits)
+from hand_protocol import (CONTROLLER_NODE, SYNC_OVERFLOW, WRENCH_NODE, AllSetpoints, ControllerStatus, DecodeError,
+                           Decoder, EncodeError, ForceSetpoint, GeometryRequest, Heartbeat, Nmt, NmtCommand, NodeState,
+                           Sync, Wrench, WrenchForce, WrenchTorque, encode, fd_frame_bits, fd_length, frame_bits)
+from hand_protocol.bus_load import DEFAULT_DATA_BITRATE
 from hand_protocol.messages import Emergency, GeometryPage
 
 from .faults import FaultInjector
@@ -67,11 +74,17 @@ class FingerBusSimulator:
 
     Use as a context manager, or call :meth:`start` and :meth:`shutdown`
     (safe twice). ``summary_path``: where shutdown writes the JSON summary.
+    ``fd``: the CAN FD bus profile; ``data_bitrate``: its data-phase bit/s
+    for the scenario's bus timing model (``bus_timing.bitrate`` is the
+    nominal rate then).
     """
 
     def __init__(self, bus: can.BusABC, scenario: Scenario, *, clock: Callable[[], float] = time.monotonic,
-                 summary_path: str | Path | None = None):
+                 summary_path: str | Path | None = None, fd: bool = False,
+                 data_bitrate: int = DEFAULT_DATA_BITRATE):
         self.bus = bus
+        self.fd = fd
+        self.data_bitrate = data_bitrate
         self.scenario = scenario
         self.clock = clock
         self.summary_path = summary_path
@@ -82,6 +95,7 @@ class FingerBusSimulator:
         self.wrench = WrenchSchedule(scenario.wrench, scenario.external_wrench)
         self.wrench_state = NodeState.BOOT
         self.wrench_counter = COUNTER_AT_BOOT
+        self.wrench_count = SYNC_OVERFLOW  # the CAN FD wrench's counter: the first after boot carries 1
         self.injector = FaultInjector(scenario.faults, np.random.default_rng(scenario.seed + 1))
         self.decoder = Decoder()
         self.dropped_until: dict[int, float] = {}
@@ -224,12 +238,10 @@ class FingerBusSimulator:
         if isinstance(message, Sync):
             self._on_sync(message, now)
         elif isinstance(message, ForceSetpoint):
-            finger = self._finger(message.node)
-            if finger is not None and not self._dropped(finger, now):
-                finger.command(message.normal, message.tangent1, message.tangent2, now)
-                if self.controlled_at is None and all(each.setpoints_accepted for each in self.fingers):
-                    self.controlled_at = now - self.started_at  # every finger has taken a setpoint
-                self._schedule_watch()
+            self._command(message.node, (message.normal, message.tangent1, message.tangent2), now)
+        elif isinstance(message, AllSetpoints):  # the CAN FD profile: every finger's setpoint in one frame
+            for node, force in message.forces().items():
+                self._command(node, force, now)
         elif isinstance(message, ControllerStatus):
             for finger in self._listening(now):
                 finger.watchdog.heard_status(now, lost=bool(message.lost_fingers >> (finger.node - 1) & 1))
@@ -245,6 +257,15 @@ class FingerBusSimulator:
                 if message.node in (0, finger.node) and not self._dropped(finger, now):
                     self._send_all(finger.geometry())
 
+    def _command(self, node: int, force: tuple[float, float, float], now: float) -> None:
+        """Finger ``node``'s setpoint (N, contact frame), if it hears it."""
+        finger = self._finger(node)
+        if finger is not None and not self._dropped(finger, now):
+            finger.command(*force, now)
+            if self.controlled_at is None and all(each.setpoints_accepted for each in self.fingers):
+                self.controlled_at = now - self.started_at  # every finger has taken a setpoint
+            self._schedule_watch()
+
     def _on_sync(self, sync: Sync, now: float) -> None:
         self.ticks_served += 1
         delay = self.scenario.actuator.response_delay_s
@@ -254,16 +275,19 @@ class FingerBusSimulator:
             self._answer_sync(sync)
 
     def _answer_sync(self, sync: Sync) -> None:
-        """The state of every finger operational or in FAULT (not dropped out),
-        then the wrench, each with the counter of the SYNC answered; then the
-        object's view."""
+        """The object's view at the SYNC, then the state of every finger
+        operational or in FAULT (not dropped out) and the wrench, each with
+        the counter of the SYNC answered. The view comes first (the states
+        report the same instant), so that the simulator's own work is done
+        before the controller, woken by the last answer, computes: in one
+        process the two threads share the GIL."""
         now = self.clock()
+        self._observe_object(now)
         for finger in self.fingers:
             if finger.answers_sync and not self._dropped(finger, now):
                 self._send(finger.contact_state(now, sync), "state")
         if self.wrench_state == NodeState.OPERATIONAL:
             self._send_wrench(sync)
-        self._observe_object(now)
 
     def _on_nmt(self, message: Nmt, now: float) -> None:
         targets = [finger for finger in self.fingers if message.node in (0, finger.node)]
@@ -392,12 +416,17 @@ class FingerBusSimulator:
     def _boot_wrench_source(self) -> None:
         """Power-up or reset of node 9: its counter restarts, boot-up heartbeat, pre-operational."""
         self.wrench_counter = COUNTER_AT_BOOT
+        self.wrench_count = SYNC_OVERFLOW
         self.wrench_state = NodeState.BOOT
         self._send(Heartbeat(WRENCH_NODE, NodeState.BOOT), "heartbeat")
         self.wrench_state = NodeState.PRE_OPERATIONAL
 
     def _send_wrench(self, sync: Sync) -> None:
         wrench = self.wrench.at(self.clock() - self.started_at)
+        if self.fd:
+            self.wrench_count = sync.answer_count(self.wrench_count)
+            self._send(Wrench(self.wrench_count, *wrench), "wrench")
+            return
         self.wrench_counter = sync.answer_counter(self.wrench_counter)
         self._send(WrenchForce(self.wrench_counter, *wrench[:3]), "wrench")
         self._send(WrenchTorque(self.wrench_counter, *wrench[3:]), "wrench")
@@ -426,7 +455,7 @@ class FingerBusSimulator:
         now = self.clock()
         if self.scenario.bitrate:
             release = max(now, self._bus_free_at)
-            self._bus_free_at = release + frame_bits(min(len(data), 8)) / self.scenario.bitrate
+            self._bus_free_at = release + self._frame_time_s(len(data))
             if release > now:
                 self.late_frames += 1
                 self.max_lateness_s = max(self.max_lateness_s, release - now)
@@ -434,9 +463,17 @@ class FingerBusSimulator:
                 return
         self._put(frame_id, data, kind)
 
+    def _frame_time_s(self, length: int) -> float:
+        """Worst-case time (s) on the bus of a frame of ``length`` bytes at the scenario's bitrate."""
+        if not self.fd:
+            return frame_bits(min(length, 8)) / self.scenario.bitrate
+        nominal, data = fd_frame_bits(fd_length(min(length, 64)))
+        return nominal / self.scenario.bitrate + data / self.data_bitrate
+
     def _put(self, frame_id: int, data: bytes, kind: str) -> None:
         try:
-            self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+            self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=self.fd,
+                                      bitrate_switch=self.fd))
             self.sent[kind] += 1
         except can.CanError:
             self.rx_errors["send"] += 1

@@ -3,22 +3,23 @@
 
 ``hand.dbc`` is the single source of truth for ids, scaling and units. This
 package turns typed messages into ``(frame_id, data)`` and back, checks
-integrity (DLC, E2E CRC-8, rolling counters, ranges, multiplexers) with
+integrity (DLC, E2E CRC-8 and, for CAN FD frames, CRC-16, rolling counters, ranges, multiplexers) with
 typed errors, and budgets bus load. It never touches a bus.
 """
 
-from .bus_load import BusLoad, BusLoadConfig, BusLoadError, bus_load, check_bus_load, frame_bits
+from .bus_load import (BusLoad, BusLoadConfig, BusLoadError, bus_load, check_bus_load, fd_frame_bits, fd_length,
+                       frame_bits)
 from .codec import Decoder, decode, encode, wire_scales
 from .database import CONTROLLER_NODE, MAX_FINGERS, WRENCH_NODE, database, dbc_path
 from .errors import (CounterError, CrcError, DecodeError, EncodeError, GeometryError, LengthError,
                      MultiplexerError, ProtocolError, RangeError, UnknownFrameError)
 from .geometry import ContactGeometry, GeometryAssembler, check_geometry, geometry_pages
-from .messages import (ContactState, ControllerStatus, Emergency, ForceSetpoint, FrictionPage,
+from .messages import (AllSetpoints, ContactState, ControllerStatus, Emergency, ForceSetpoint, FrictionPage,
                        GeometryPage, GeometryRequest, Heartbeat, Nmt, NmtCommand, NodeState, NormalPage,
-                       PositionPage, SYNC_OVERFLOW, GEOMETRY_VERSIONS, Sync, TangentPage, WrenchForce, WrenchTorque)
+                       PositionPage, SYNC_OVERFLOW, GEOMETRY_VERSIONS, Sync, TangentPage, Wrench, WrenchForce, WrenchTorque)
 
 __all__ = [
-    "BusLoad", "BusLoadConfig", "BusLoadError", "CONTROLLER_NODE", "ContactGeometry", "ContactState",
+    "AllSetpoints", "Wrench", "fd_frame_bits", "fd_length", "BusLoad", "BusLoadConfig", "BusLoadError", "CONTROLLER_NODE", "ContactGeometry", "ContactState",
     "ControllerStatus", "CounterError", "CrcError", "DecodeError", "Decoder", "Emergency", "EncodeError",
     "ForceSetpoint", "FrictionPage", "GeometryAssembler", "GeometryError", "GeometryPage", "GeometryRequest", "Heartbeat",
     "LengthError", "MAX_FINGERS", "MultiplexerError", "Nmt", "NmtCommand", "NodeState", "NormalPage",

@@ -7,6 +7,21 @@ start-of-frame to the end of the CRC, worst-case stuffing of those (one bit
 per four after the first), then CRC delimiter, ACK, end of frame and
 intermission (13). This is the Linux ``can_frame_bits()`` convention: 135 bits
 at n = 8, 55 at n = 0.
+
+A CAN FD frame (ISO 11898-1:2015) with an 11-bit id, n data bytes (0-8,
+12, 16, 20, 24, 32, 48 or 64) and bit-rate switching has two phases.
+At the nominal (arbitration) rate: SOF, id, RRS, IDE, FDF, res, BRS (17
+bits, at most 4 stuff bits), and after the CRC the CRC delimiter, ACK slot
+and delimiter, end of frame and intermission (1 + 2 + 7 + 3): 34 bits. At the
+data rate: ESI and DLC (5), the data (8n), the worst-case dynamic stuff bits
+of SOF to the end of the data less those of the arbitration part
+(``floor((22 + 8n - 1) / 4) - 4``), the stuff count (4: 3-bit Gray count
+and parity), the CRC (17 bits up to 16 data bytes, else 21) and its fixed
+stuff bits (one before the stuff count and one after every 4 bits of stuff
+count and CRC: 6 with CRC-17, 7 with CRC-21). So 8 bytes are 34 nominal +
+113 data bits, 16 bytes 34 + 193, 64 bytes 34 + 678. Without bit-rate
+switching all of it runs at the nominal rate. The load of a schedule is the
+fraction of each second the bus is busy.
 """
 
 from __future__ import annotations
@@ -19,7 +34,14 @@ from .errors import ProtocolError
 #: Messages that flow once per tick by default: "{node}" is each finger.
 DEFAULT_TICK_MESSAGES = ("SYNC", "FINGER_{node}_STATE", "WRENCH_FORCE", "WRENCH_TORQUE",
                          "FINGER_{node}_SETPOINT", "CONTROLLER_STATUS")
+#: The same on a CAN FD bus: one wrench frame, one setpoint frame for every finger.
+FD_TICK_MESSAGES = ("SYNC", "FINGER_{node}_STATE", "WRENCH", "SETPOINT_ALL", "CONTROLLER_STATUS")
 DEFAULT_WARN_LOAD = 0.70
+#: The default CAN FD bus: 1 Mbit/s nominal, 5 Mbit/s in the data phase.
+DEFAULT_BITRATE = 1_000_000
+DEFAULT_DATA_BITRATE = 5_000_000
+#: The data lengths a CAN FD frame can have (DLC 0-15).
+FD_DATA_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 
 
 class BusLoadError(ProtocolError):
@@ -35,23 +57,52 @@ def frame_bits(data_length: int) -> int:
     return unstuffed + (unstuffed - 1) // 4 + 13
 
 
+def fd_frame_bits(data_length: int) -> tuple[int, int]:
+    """Worst-case (nominal-rate bits, data-rate bits) of a CAN FD frame with
+    an 11-bit id and ``data_length`` bytes (one of FD_DATA_LENGTHS), with
+    bit-rate switching (see the module docstring)."""
+    if data_length not in FD_DATA_LENGTHS:
+        raise ValueError(f"data_length: a CAN FD frame has one of {FD_DATA_LENGTHS} bytes, got {data_length}")
+    arbitration_stuff = (17 - 1) // 4
+    dynamic_stuff = (22 + 8 * data_length - 1) // 4
+    crc = 17 if data_length <= 16 else 21
+    fixed_stuff = 1 + (4 + crc) // 4
+    nominal = 17 + arbitration_stuff + 1 + 2 + 7 + 3
+    data = 5 + 8 * data_length + dynamic_stuff - arbitration_stuff + 4 + crc + fixed_stuff
+    return nominal, data
+
+
+def fd_length(data_length: int) -> int:
+    """The smallest CAN FD data length that holds ``data_length`` bytes."""
+    return next(length for length in FD_DATA_LENGTHS if length >= data_length)
+
+
 @dataclass(frozen=True)
 class BusLoadConfig:
-    """n_fingers: 1..8; tick_hz: Hz; bitrate: bit/s; tick_messages: DBC
-    message names sent once per tick ("{node}" expands to every finger);
-    heartbeats: add every node's heartbeat at its DBC cycle time."""
+    """n_fingers: 1..8; tick_hz: Hz; bitrate: bit/s (the nominal rate on CAN
+    FD); tick_messages: DBC message names sent once per tick ("{node}"
+    expands to every finger; None: DEFAULT_TICK_MESSAGES, or
+    FD_TICK_MESSAGES with ``fd``); heartbeats: add every node's heartbeat at
+    its DBC cycle time. fd: every frame is a CAN FD frame, with bit-rate
+    switching to ``data_bitrate`` (bit/s, None: DEFAULT_DATA_BITRATE) when
+    ``bitrate_switch``."""
 
     n_fingers: int
     tick_hz: float
-    bitrate: int = 1_000_000
-    tick_messages: tuple[str, ...] = DEFAULT_TICK_MESSAGES
+    bitrate: int = DEFAULT_BITRATE
+    tick_messages: tuple[str, ...] | None = None
     heartbeats: bool = True
+    fd: bool = False
+    data_bitrate: int | None = None
+    bitrate_switch: bool = True
 
 
 @dataclass(frozen=True)
 class BusLoad:
-    """load: fraction of the bitrate (1.0 = full); bits_per_second: bit/s;
-    frames: (message name, frames per second, bits per frame)."""
+    """load: fraction of the time the bus is busy (1.0 = full; classic CAN:
+    of the bitrate); bits_per_second: bit times per second at the (nominal)
+    bitrate; frames: (message name, frames per second, bits per frame; on
+    CAN FD bit times at the nominal rate, data phase included, a float)."""
 
     load: float
     bits_per_second: float
@@ -60,18 +111,33 @@ class BusLoad:
 
 def bus_load(config: BusLoadConfig) -> BusLoad:
     """Worst-case load of ``config`` on its bus."""
-    if not 1 <= config.n_fingers <= 8 or not config.tick_hz > 0 or not config.bitrate > 0:
+    data_bitrate = config.data_bitrate or DEFAULT_DATA_BITRATE
+    if not 1 <= config.n_fingers <= 8 or not config.tick_hz > 0 or not config.bitrate > 0 or not data_bitrate > 0:
         raise ValueError(f"bus load: bad configuration {config}")
+    if config.fd:
+        if config.bitrate_switch and data_bitrate < config.bitrate:
+            raise ValueError(f"bus load: the data bitrate {data_bitrate} is below the nominal {config.bitrate}")
+        data_share = config.bitrate / data_bitrate if config.bitrate_switch else 1.0
+
+        def bits(length: int) -> float:
+            nominal, data = fd_frame_bits(fd_length(length))
+            return nominal + data * data_share
+    else:
+        bits = frame_bits
     db = database()
     frames = []
-    for name in config.tick_messages:
+    tick_messages = config.tick_messages or (FD_TICK_MESSAGES if config.fd else DEFAULT_TICK_MESSAGES)
+    for name in tick_messages:
         names = [name.format(node=node) for node in range(1, config.n_fingers + 1)] if "{node}" in name else [name]
         for each in names:
-            frames.append((each, config.tick_hz, frame_bits(db.get_message_by_name(each).length)))
+            message = db.get_message_by_name(each)
+            if message.is_fd and not config.fd:
+                raise ValueError(f"bus load: {each} is a CAN FD frame, on a classic CAN bus")
+            frames.append((each, config.tick_hz, bits(message.length)))
     if config.heartbeats:
         beats = [finger_message("HEARTBEAT", node) for node in range(1, config.n_fingers + 1)]
         beats += [db.get_message_by_name(name) for name in ("WRENCH_HEARTBEAT", "CONTROLLER_HEARTBEAT")]
-        frames += [(beat.name, 1.0 / cycle_time_s(beat), frame_bits(beat.length)) for beat in beats]
+        frames += [(beat.name, 1.0 / cycle_time_s(beat), bits(beat.length)) for beat in beats]
     bits = sum(rate * length for _, rate, length in frames)
     return BusLoad(bits / config.bitrate, bits, frames)
 
@@ -85,3 +151,36 @@ def check_bus_load(load: BusLoad, warn_above: float = DEFAULT_WARN_LOAD) -> str 
     if load.load > warn_above:
         return f"bus load {load.load:.0%} is above {warn_above:.0%}"
     return None
+
+
+def budget_rows(fingers: tuple[int, ...] = (4, 8), rates_hz: tuple[float, ...] = (250.0, 500.0, 1000.0),
+                bitrate: int = DEFAULT_BITRATE, data_bitrate: int = DEFAULT_DATA_BITRATE,
+                warn_above: float = DEFAULT_WARN_LOAD) -> list[dict]:
+    """The default schedule's load for each finger count and rate, classic
+    CAN at ``bitrate`` and CAN FD at ``bitrate``/``data_bitrate``: dicts
+    with fingers, tick_hz, bus ("classic" or "fd"), load and verdict
+    ("ok", "warn": above ``warn_above``, "refused": above the whole bus)."""
+    rows = []
+    for count in fingers:
+        for rate in rates_hz:
+            for fd in (False, True):
+                load = bus_load(BusLoadConfig(count, rate, bitrate, fd=fd, data_bitrate=data_bitrate)).load
+                verdict = "refused" if load > 1.0 else ("warn" if load > warn_above else "ok")
+                rows.append({"fingers": count, "tick_hz": rate, "bus": "fd" if fd else "classic", "load": load,
+                             "verdict": verdict})
+    return rows
+
+
+def budget_table(bitrate: int = DEFAULT_BITRATE, data_bitrate: int = DEFAULT_DATA_BITRATE) -> str:
+    """Markdown: :func:`budget_rows` as one row per finger count and rate."""
+    rows = budget_rows(bitrate=bitrate, data_bitrate=data_bitrate)
+    pairs = {}
+    for row in rows:
+        pairs.setdefault((row["fingers"], row["tick_hz"]), {})[row["bus"]] = row
+    lines = [f"| fingers | tick rate | classic CAN {bitrate / 1e6:g} Mbit/s | "
+             f"CAN FD {bitrate / 1e6:g} / {data_bitrate / 1e6:g} Mbit/s |", "| ---: | ---: | ---: | ---: |"]
+    for (count, rate), both in pairs.items():
+        cells = [f"{both[bus]['load']:.1%}" + {"ok": "", "warn": " (above 70 %)", "refused": " refused"}[
+            both[bus]["verdict"]] for bus in ("classic", "fd")]
+        lines.append(f"| {count} | {rate:g} Hz | {cells[0]} | {cells[1]} |")
+    return "\n".join(lines) + "\n"

@@ -5,8 +5,10 @@
 pure functions; :class:`Decoder` adds the per-id counter continuity check.
 Decoding checks, in order: id (standard 11-bit data frame in the DBC), DLC,
 E2E profile 2 CRC-8 (:mod:`hand_protocol.crc8`, the data id chosen by the
-frame's counter from the DBC's ``E2EDataIdList``), signal ranges, and
-enumerated values. Every failure is a :class:`~hand_protocol.errors.DecodeError`
+frame's counter from the DBC's ``E2EDataIdList``) or, for the CAN FD
+messages, profile 5's CRC-16 (:mod:`hand_protocol.crc16`, the DBC's
+``E2EProfile5DataId``), signal ranges, and enumerated values. Every failure
+is a :class:`~hand_protocol.errors.DecodeError`
 subclass; the DBC has no multiplexed message (:mod:`hand_protocol.frame_plans`
 refuses to compile one), so MultiplexerError comes only from the reference.
 
@@ -25,11 +27,12 @@ import re
 from dataclasses import fields
 from typing import Any, Callable
 
-# The generated code finds len, check_profile2_crc, compute_profile2_crc, the
+# The generated code finds len, check_profile2_crc, compute_profile2_crc (and profile 5's), the
 # error classes and the slow paths below among these globals.
 from . import messages as m
 from .crc8 import check_profile2_crc, compute_profile2_crc
-from .database import database
+from .crc16 import check_profile5_crc, compute_profile5_crc
+from .database import counter_modulus, database
 from .errors import (CounterError, CrcError, DecodeError, EncodeError, LengthError, RangeError,
                      UnknownFrameError)
 from .frame_plans import FramePlan, frame_plans
@@ -178,6 +181,10 @@ def _decoder_source(plan: FramePlan, kind: type, node: int | None) -> list[str]:
     if plan.data_ids is not None:
         lines += ["    if not check_profile2_crc(data, data_ids[data[1] & 15]):",
                   f"        raise CrcError({frame_id}, f'{name}: CRC 0x{{data[0]:02X}} does not match the payload')"]
+    elif plan.profile5_data_id is not None:
+        lines += [f"    if not check_profile5_crc(data, {plan.profile5_data_id}):",
+                  f"        raise CrcError({frame_id}, f'{name}: CRC 0x{{data[1]:02X}}{{data[0]:02X}} does not match "
+                  "the payload')"]
     lines += [f"    {statement}" for statement in plan.unpack_statements]
     checks = [f"{s.band_low} <= r{position} <= {s.band_high}" for position, s in enumerate(plan.signals)
               if (s.band_low, s.band_high) != (s.raw_low, s.raw_high)]
@@ -209,7 +216,7 @@ def _encoder_source(plan: FramePlan, kind: type) -> list[str]:
     lines.append("    try:")
     raws = []
     for position, signal_plan in enumerate(plan.signals):
-        if signal_plan.name == "Crc" and plan.data_ids is not None:
+        if signal_plan.name == "Crc" and (plan.data_ids is not None or plan.profile5_data_id is not None):
             raws.append("0")  # set below, once the rest is packed
             continue
         value, raw, field = f"v{position}", f"r{position}", fields_of[signal_plan.name]
@@ -220,8 +227,10 @@ def _encoder_source(plan: FramePlan, kind: type) -> list[str]:
                       f"        elif {value} is False:", f"            {raw} = 0"]
             test = "elif"
         lines += [f"        {test} {signal_plan.inner_low!r} <= {value} <= {signal_plan.inner_high!r}:",
-                  f"            {raw} = {signal_plan.raw_source(value, f'conversions[{position}]')}",
-                  "        else:", f"            {raw} = _edge_raw(plan, {position}, {value})"]
+                  f"            {raw} = {signal_plan.raw_source(value, f'conversions[{position}]')}"]
+        if _zero_at_the_edge(signal_plan):  # e.g. a normal force of 0 N: exactly the range's end, on the grid
+            lines += [f"        elif {value} == 0:", f"            {raw} = 0"]
+        lines += ["        else:", f"            {raw} = _edge_raw(plan, {position}, {value})"]
         raws.append(raw)
     lines += ["    except TypeError as error:", f"        raise EncodeError({plan.frame_id}, str(error)) from None",
               f"    packed = {_substitute(plan.packed_expression, raws)}",
@@ -229,9 +238,21 @@ def _encoder_source(plan: FramePlan, kind: type) -> list[str]:
     if plan.data_ids is not None:  # profile 2's CRC is byte 0, the low byte of the packed integer
         lines += ["    crc = compute_profile2_crc(data, data_ids[data[1] & 15])",
                   f"    return {plan.frame_id}, (packed | crc).to_bytes({plan.length}, 'little')"]
+    elif plan.profile5_data_id is not None:  # profile 5's CRC is bytes 0-1 little-endian: the low 16 bits
+        lines += [f"    crc = compute_profile5_crc(data, {plan.profile5_data_id})",
+                  f"    return {plan.frame_id}, (packed | crc).to_bytes({plan.length}, 'little')"]
     else:
         lines.append(f"    return {plan.frame_id}, data")
     return lines
+
+
+def _zero_at_the_edge(signal_plan) -> bool:
+    """Whether 0 is a valid value outside the signal's inner range (the
+    range ends at 0, as setpoint normals do): its wire integer is 0, which
+    the slow path would find after all its checks."""
+    signal = signal_plan.signal
+    return (signal.offset == 0 and signal.minimum <= 0 <= signal.maximum and signal_plan.raw_low <= 0
+            <= signal_plan.raw_high and not signal_plan.inner_low <= 0 <= signal_plan.inner_high)
 
 
 def _substitute(expression: str, sources: list[str]) -> str:
@@ -266,6 +287,10 @@ def _compile_all() -> tuple[dict[int, Callable[[bytes], Any]], dict[str, Callabl
 
 
 _DECODERS, _ENCODERS = _compile_all()
+#: frame id -> (lowest counter value, number of values): 4-bit (0, 16) for profile 2, (0, 256) for
+#: profile 5's rolling counter, (1, 240) for the FD wrench's SYNC counter
+_COUNTER_CYCLES = {message.frame_id: cycle for message in database().messages
+                   if (cycle := counter_modulus(message)) is not None}
 
 
 #: MaxDeltaCounter of the event frames (geometry pages, sent on request):
@@ -281,6 +306,10 @@ class Decoder:
     MaxDeltaCounter; 1 accepts only the next counter, 2 one lost frame);
     sync_frames: after a refused step, how many frames in sequence with the
     refused one must follow before data is used again (SyncCounterInit).
+
+    Counters step modulo their DBC range: 16 for profile 2's 4-bit counter,
+    256 for profile 5's 8-bit one, 240 for the FD wrench's SYNC counter
+    (1..240); "behind" is a step of half the cycle or more.
 
     The first frame of an id is taken as it is (profile 2's INITIAL). Then a
     repeated counter, a step beyond ``max_delta_counter`` ("skip") or back
@@ -347,24 +376,27 @@ class Decoder:
             self._last_counter[frame_id] = counter
         else:
             limit = EVENT_MAX_DELTA if isinstance(message, m.GeometryPage) else self.max_delta_counter
-            kind = self._judge(frame_id, (counter - last) % 16, counter, limit, resync_behind)
+            low, cycle = _COUNTER_CYCLES.get(frame_id, (0, 16))
+            kind = self._judge(frame_id, (counter - last) % cycle, counter, limit, resync_behind, cycle)
             if kind is not None:
-                raise CounterError(frame_id, kind, (last + 1) % 16, counter, message)
+                raise CounterError(frame_id, kind, (last + 1 - low) % cycle + low, counter, message, cycle)
         if isinstance(message, m.GeometryPage):
             self._geometry.add(message, frame_id)  # raises GeometryError for a refused geometry
         return message
 
-    def _judge(self, frame_id: int, delta: int, counter: int, limit: int, resync_behind: bool) -> str | None:
-        """Profile 2's check of a counter ``delta`` (mod 16) past the last
-        valid one, at most ``limit``; updates the state and returns the
+    def _judge(self, frame_id: int, delta: int, counter: int, limit: int, resync_behind: bool,
+               cycle: int = 16) -> str | None:
+        """Profile 2's check of a counter ``delta`` (mod ``cycle``) past the
+        last valid one, at most ``limit``; updates the state and returns the
         refusal kind, or None."""
         if delta == 0:
             return "repeat"
         if delta > limit:
-            if self.sync_frames and (resync_behind or delta < 8):
+            ahead = delta < cycle // 2
+            if self.sync_frames and (resync_behind or ahead):
                 self._last_counter[frame_id] = counter
                 self._syncing[frame_id] = self.sync_frames
-            return "skip" if delta < 8 else "behind"
+            return "skip" if ahead else "behind"
         self._last_counter[frame_id] = counter
         if self._syncing.get(frame_id):
             self._syncing[frame_id] -= 1

@@ -58,3 +58,25 @@ def e2e_data_ids(message: cantools.database.can.Message) -> tuple[int, ...] | No
 def cycle_time_s(message: cantools.database.can.Message) -> float | None:
     """The message's ``GenMsgCycleTime`` in s, or None if it is not periodic."""
     return message.cycle_time / 1000.0 if message.cycle_time else None
+
+
+def e2e_profile5_data_id(message: cantools.database.can.Message) -> int | None:
+    """The E2E profile 5 data id (16 bits, DBC attribute ``E2EProfile5DataId``)
+    of a CAN FD message protected by profile 5, or None."""
+    attribute = message.dbc.attributes.get("E2EProfile5DataId") if message.dbc else None
+    if attribute is None:
+        return None
+    if not 0 <= int(attribute.value) <= 0xFFFF:
+        raise ValueError(f"{message.name}: E2EProfile5DataId must be in 0..65535, got {attribute.value!r}")
+    return int(attribute.value)
+
+
+def counter_modulus(message: cantools.database.can.Message) -> tuple[int, int] | None:
+    """(lowest value, number of values) of a protected message's ``Counter``
+    from its DBC range: (0, 16) for profile 2's 4-bit counter, (0, 256) for
+    profile 5's rolling 8-bit one, (1, 240) for the FD wrench's SYNC counter;
+    None without a Counter signal."""
+    signal = next((signal for signal in message.signals if signal.name == "Counter"), None)
+    if signal is None:
+        return None
+    return int(signal.minimum), int(signal.maximum) - int(signal.minimum) + 1

@@ -44,7 +44,9 @@ class CrcError(DecodeError):
 
 
 class CounterError(DecodeError):
-    """The 4-bit rolling counter was refused (E2E profile 2 check).
+    """The E2E counter was refused (profile 2's check; profile 5's for the
+    CAN FD frames, whose counters run modulo ``cycle``: 256, or 240 for the
+    FD wrench's SYNC counter).
 
     kind: "repeat" (same counter again), "skip" (beyond the max delta),
     "behind" (an older frame) or "sync" (in sequence, but still
@@ -53,12 +55,12 @@ class CounterError(DecodeError):
     decoded message, whose CRC was good (its data is not to be used).
     """
 
-    def __init__(self, frame_id: int, kind: str, expected: int, received: int, message=None):
+    def __init__(self, frame_id: int, kind: str, expected: int, received: int, message=None, cycle: int = 16):
         self.kind = kind
         self.message = message
         self.expected = expected
         self.received = received
-        self.missed = 0 if kind == "repeat" else (received - expected) % 16
+        self.missed = 0 if kind == "repeat" else (received - expected) % cycle
         super().__init__(frame_id, f"counter {kind}: expected {expected}, got {received}")
 
 

@@ -21,7 +21,7 @@ from typing import Callable
 
 import cantools
 
-from .database import e2e_data_ids
+from .database import e2e_data_ids, e2e_profile5_data_id
 
 #: struct codes of byte-aligned little-endian signals: length in bits -> (unsigned, signed)
 #: (a signal of one byte is that byte, read by indexing)
@@ -88,7 +88,9 @@ class FramePlan:
     unpack(data) -> the wire integers of ``signals``, in DBC order, from a
     payload of exactly ``length`` bytes; pack(*raws) -> the payload of those
     wire integers (each within its bits; bits of no signal are 0).
-    data_ids: the E2E profile 2 DataIDList (None: not protected).
+    data_ids: the E2E profile 2 DataIDList (None: not protected by profile 2);
+    profile5_data_id: the E2E profile 5 data id of a CAN FD message (None:
+    not protected by profile 5).
     unpack_statements, packed_expression, namespace: the source of both, for
     code that inlines them (wire integers named ``r0, r1, ...``, the
     payload ``data``, ``packed_expression`` the payload as a little-endian
@@ -104,6 +106,7 @@ class FramePlan:
     unpack: Callable[[bytes], tuple[int, ...]] = field(repr=False)
     pack: Callable[..., bytes] = field(repr=False)
     source: str = field(repr=False)
+    profile5_data_id: int | None = None
 
     @property
     def frame_id(self) -> int:
@@ -221,7 +224,7 @@ def frame_plan(message: cantools.database.can.Message) -> FramePlan:
     compiled = dict(namespace)
     exec(compile(source, f"<frame plan {message.name}>", "exec"), compiled)
     return FramePlan(message, signals, e2e_data_ids(message), tuple(statements), packed_expression, namespace,
-                     compiled["unpack"], compiled["pack"], source)
+                     compiled["unpack"], compiled["pack"], source, e2e_profile5_data_id(message))
 
 
 def frame_plans(database: cantools.database.can.Database) -> dict[int, FramePlan]:

@@ -28,7 +28,7 @@ _FINGER_KINDS = {"STATE": m.ContactState, "SETPOINT": m.ForceSetpoint, "HEARTBEA
 _SINGLE = {"NMT": m.Nmt, "SYNC": m.Sync, "WRENCH_FORCE": m.WrenchForce, "WRENCH_TORQUE": m.WrenchTorque,
            "GEOMETRY_REQUEST": m.GeometryRequest, "CONTROLLER_STATUS": m.ControllerStatus,
            "WRENCH_HEARTBEAT": m.Heartbeat, "WRENCH_EMERGENCY": m.Emergency,
-           "CONTROLLER_HEARTBEAT": m.Heartbeat}
+           "CONTROLLER_HEARTBEAT": m.Heartbeat, "WRENCH": m.Wrench, "SETPOINT_ALL": m.AllSetpoints}
 #: dataclass field annotation -> conversion of the decoded signal value
 CONVERTERS = {"int": lambda value: int(value), "int | None": lambda value: int(value), "float": float, "bool": bool,
               "NmtCommand": lambda value: m.NmtCommand(int(value)),
@@ -46,7 +46,7 @@ def frame_kinds() -> dict[int, tuple[type, int | None]]:
         if finger:
             plan[message.frame_id] = (_FINGER_KINDS[finger.group(2)], int(finger.group(1)))
         else:
-            node = WRENCH_NODE if message.name.startswith("WRENCH_") else (
+            node = WRENCH_NODE if message.name.startswith("WRENCH") else (
                 CONTROLLER_NODE if message.name.startswith("CONTROLLER_HEARTBEAT") else None)
             plan[message.frame_id] = (_SINGLE[message.name], node)
     return plan

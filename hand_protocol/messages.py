@@ -9,7 +9,7 @@ into frames and back. Forces are in N, positions in m, torques in N m.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, make_dataclass
 from typing import ClassVar
 
 from .database import CONTROLLER_NODE, WRENCH_NODE
@@ -79,6 +79,12 @@ class Sync:
         """The E2E counter (0..15) of a frame answering this SYNC: the SYNC
         counter mod 16, or ``previous`` + 1 for a SYNC without a counter."""
         return (previous + 1) % 16 if self.count is None else self.count % 16
+
+    def answer_count(self, previous: int) -> int:
+        """The counter (1..240) of a CAN FD :class:`Wrench` answering this
+        SYNC: the SYNC counter itself, or ``previous`` + 1 (240 wraps to 1)
+        for a SYNC without a counter."""
+        return previous % SYNC_OVERFLOW + 1 if self.count is None else self.count
 
     def message_name(self) -> str:
         return "SYNC"
@@ -288,3 +294,75 @@ class ControllerStatus:
 
     def message_name(self) -> str:
         return "CONTROLLER_STATUS"
+
+
+# --- the CAN FD profile: frames longer than 8 bytes, E2E profile 5 ------------------------------
+
+@dataclass(frozen=True)
+class Wrench:
+    """The whole f_ext in one CAN FD frame: force (N, object frame) and
+    torque (N m about the centre of mass). counter: the counter (1..240) of
+    the SYNC this frame answers, which profile 5's 8-bit counter carries
+    whole (not mod 16: a frame up to 239 SYNCs late is still told apart).
+    wire: the integers (fx, fy, fz in mN, tx, ty, tz in 0.1 mN m) as they
+    were on the wire, set by decode."""
+
+    counter: int
+    fx: float
+    fy: float
+    fz: float
+    tx: float
+    ty: float
+    tz: float
+    wire: tuple[int, ...] | None = field(default=None, compare=False)
+    SIGNALS: ClassVar[dict[str, str]] = {"fx": "WrenchFx", "fy": "WrenchFy", "fz": "WrenchFz",
+                                         "tx": "WrenchTx", "ty": "WrenchTy", "tz": "WrenchTz"}
+
+    def message_name(self) -> str:
+        return "WRENCH"
+
+
+def _setpoint_fields() -> list[tuple[str, str, object]]:
+    return [(f"{component}_{node}", "float", field(default=0.0))
+            for node in range(1, 9) for component in ("normal", "tangent1", "tangent2")]
+
+
+def _setpoint_signals() -> dict[str, str]:
+    names = {"normal": "SetpointNormal", "tangent1": "SetpointTangent1", "tangent2": "SetpointTangent2"}
+    return {"mask": "FingerMask", **{f"{component}_{node}": f"{names[component]}_{node}"
+                                       for node in range(1, 9) for component in names}}
+
+
+class _AllSetpointsMethods:
+    """The methods of :class:`AllSetpoints` (a dataclass made field by field below)."""
+
+    @classmethod
+    def of(cls, counter: int, setpoints: dict) -> "AllSetpoints":
+        """The frame of ``setpoints`` (node 1..8 -> (normal, tangent1,
+        tangent2) N); the other fingers' mask bits stay clear."""
+        values = {}
+        for node, force in setpoints.items():
+            if not 1 <= node <= 8:
+                raise ValueError(f"AllSetpoints: node must be 1..8, got {node}")
+            values |= dict(zip((f"normal_{node}", f"tangent1_{node}", f"tangent2_{node}"),
+                               (float(value) for value in force)))
+        return cls(counter, sum(1 << (node - 1) for node in setpoints), **values)
+
+    def forces(self) -> dict[int, tuple[float, float, float]]:
+        """node -> (normal, tangent1, tangent2) N, for the fingers in the mask."""
+        return {node: (getattr(self, f"normal_{node}"), getattr(self, f"tangent1_{node}"),
+                       getattr(self, f"tangent2_{node}"))
+                for node in range(1, 9) if self.mask >> (node - 1) & 1}
+
+    def message_name(self) -> str:
+        return "SETPOINT_ALL"
+
+
+#: The force setpoints of all fingers in one CAN FD frame (``SETPOINT_ALL``):
+#: counter (profile 5's rolling 8-bit counter), mask (bit n-1: finger n has
+#: a setpoint in this frame), then ``normal_n``, ``tangent1_n``,
+#: ``tangent2_n`` in N, contact frame, for n = 1..8 (0 where not in the mask).
+AllSetpoints = make_dataclass("AllSetpoints", [("counter", "int"), ("mask", "int"), *_setpoint_fields()],
+                              bases=(_AllSetpointsMethods,), frozen=True,
+                              namespace={"SIGNALS": _setpoint_signals(), "__module__": __name__,
+                                         "__doc__": "The force setpoints of all fingers in one CAN FD frame."})

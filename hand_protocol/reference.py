@@ -4,9 +4,10 @@
 Same contract as :func:`hand_protocol.encode` and :func:`hand_protocol.decode`
 (the same checks in the same order, the same typed errors), computed with
 ``Message.encode(strict=True)``, ``Message.decode`` and
-``cantools.autosar.end_to_end``'s profile 2 CRC, looked up per call: slower,
-and independent of :mod:`hand_protocol.frame_plans` and
-:mod:`hand_protocol.crc8`. Tests and ``bench codec`` compare the two.
+``cantools.autosar.end_to_end``'s profile 2 CRC (profile 5's for the CAN FD
+messages), looked up per call: slower, and independent of
+:mod:`hand_protocol.frame_plans`, :mod:`hand_protocol.crc8` and
+:mod:`hand_protocol.crc16`. Tests and ``bench codec`` compare the two.
 """
 
 from __future__ import annotations
@@ -17,10 +18,11 @@ from functools import lru_cache
 from typing import Any
 
 import cantools
-from cantools.autosar.end_to_end import apply_profile2_crc, check_profile2_crc
+from cantools.autosar.end_to_end import (apply_profile2_crc, apply_profile5_crc, check_profile2_crc,
+                                         check_profile5_crc)
 
 from . import messages as m
-from .database import database, e2e_data_ids
+from .database import database, e2e_data_ids, e2e_profile5_data_id
 from .errors import CrcError, DecodeError, EncodeError, LengthError, MultiplexerError, RangeError, UnknownFrameError
 from .message_map import CONVERTERS, EXTRA_SIGNALS, dbc_message, field_types, frame_kinds, in_range
 
@@ -53,6 +55,8 @@ def encode(message: Any) -> Frame:
                                             f"[{signal.minimum}, {signal.maximum}]")
     if data_ids is not None:
         data = apply_profile2_crc(data, data_ids[data[1] & 0x0F])
+    elif _profile5_data_id(dbc.frame_id) is not None:
+        data = apply_profile5_crc(data, _profile5_data_id(dbc.frame_id))
     return dbc.frame_id, bytes(data)
 
 
@@ -69,7 +73,7 @@ def signal_values(message: Any, dbc: cantools.database.can.Message) -> dict[str,
     for field, signal in EXTRA_SIGNALS.items():
         if hasattr(message, field) and signal in _inner_ranges(dbc.frame_id):
             signals[signal] = getattr(message, field)
-    if _data_ids(dbc.frame_id) is not None:
+    if _data_ids(dbc.frame_id) is not None or _profile5_data_id(dbc.frame_id) is not None:
         signals["Crc"] = 0
     return signals
 
@@ -78,6 +82,12 @@ def signal_values(message: Any, dbc: cantools.database.can.Message) -> dict[str,
 def _data_ids(frame_id: int) -> tuple[int, ...] | None:
     """The DataIDList of a frame id (None: not E2E protected)."""
     return e2e_data_ids(database().get_message_by_frame_id(frame_id))
+
+
+@lru_cache(maxsize=None)
+def _profile5_data_id(frame_id: int) -> int | None:
+    """The profile 5 data id of a frame id (None: not protected by profile 5)."""
+    return e2e_profile5_data_id(database().get_message_by_frame_id(frame_id))
 
 
 @lru_cache(maxsize=None)
@@ -113,6 +123,9 @@ def _decode(frame_id: int, data: bytes, extended: bool, remote: bool) -> Any:
     data_ids = _data_ids(frame_id)
     if data_ids is not None and not check_profile2_crc(data, data_ids[data[1] & 0x0F]):
         raise CrcError(frame_id, f"{dbc.name}: CRC 0x{data[0]:02X} does not match the payload")
+    data_id = _profile5_data_id(frame_id)
+    if data_id is not None and not check_profile5_crc(data, data_id):
+        raise CrcError(frame_id, f"{dbc.name}: CRC 0x{data[1]:02X}{data[0]:02X} does not match the payload")
     try:
         values = dbc.decode(data, decode_choices=False, scaling=True)
     except cantools.database.errors.DecodeError as error:

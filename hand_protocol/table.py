@@ -3,7 +3,8 @@
 
 from __future__ import annotations
 
-from .database import cycle_time_s, database, e2e_data_ids
+from .bus_load import budget_table
+from .database import cycle_time_s, database, e2e_data_ids, e2e_profile5_data_id
 
 
 def _number(value: float | None) -> str:
@@ -19,21 +20,26 @@ def protocol_table() -> str:
         "Generated from `hand_protocol/hand.dbc` by `python -m hand_protocol table`; "
         "do not edit by hand (a test fails when this file and the DBC drift apart).",
         "",
-        "Classic CAN, 11-bit ids, little-endian signals. Nodes: fingers 1-8, wrench source 9, "
+        "Classic CAN, 11-bit ids, little-endian signals, and two CAN FD messages for the FD bus profile "
+        "(DLC over 8; see below). Nodes: fingers 1-8, wrench source 9, "
         "controller 16. Frames with an E2E data id carry `Crc` (CRC-8 AUTOSAR, E2E profile 2) "
         "in byte 0 and a 4-bit rolling `Counter` in the low nibble of byte 1; the CRC covers bytes 1-7 and then "
         "the data id that the counter picks from the message's 16 E2E ids (profile 2's DataIDList, in "
-        "counter order).",
+        "counter order). The CAN FD messages carry E2E profile 5: `Crc` (CRC-16 CCITT-FALSE) little-endian "
+        "in bytes 0-1 over bytes 2.. and then the message's one 16-bit data id (low byte first), an 8-bit "
+        "`Counter` in byte 2; the E2E ids column shows that data id as `P5 0x....`.",
         "",
         "| id | message | sender | period ms | DLC | E2E ids | signal | bits | unit | factor | offset | range |",
         "| --- | --- | --- | ---: | ---: | ---: | --- | --- | --- | ---: | ---: | --- |",
     ]
     for message in sorted(database().messages, key=lambda item: item.frame_id):
         period = cycle_time_s(message)
-        data_ids = e2e_data_ids(message)
-        lines.append(f"| 0x{message.frame_id:03X} | {message.name} | {', '.join(message.senders)} | "
-                     f"{'' if period is None else f'{period * 1000:g}'} | {message.length} | "
-                     f"{'' if data_ids is None else ' '.join(map(str, data_ids))} | | | | | | |")
+        data_ids, profile5 = e2e_data_ids(message), e2e_profile5_data_id(message)
+        ids = ' '.join(map(str, data_ids)) if data_ids is not None else (
+            f"P5 0x{profile5:04X}" if profile5 is not None else "")
+        lines.append(f"| 0x{message.frame_id:03X} | {message.name}{' (FD)' if message.is_fd else ''} | "
+                     f"{', '.join(message.senders)} | "
+                     f"{'' if period is None else f'{period * 1000:g}'} | {message.length} | {ids} | | | | | | |")
         for signal in message.signals:
             mux = f" (page {', '.join(map(str, signal.multiplexer_ids))})" if signal.multiplexer_ids else ""
             kind = "mux " if signal.is_multiplexer else ""
@@ -74,5 +80,22 @@ def protocol_table() -> str:
               "counter runs 1..240, a multiple of 16, so the E2E counter still steps by one per SYNC across "
               "its wrap; after a SYNC without a counter it steps by one). A frame that answers an earlier SYNC "
               "is late in whatever window it arrives; both wrench halves of one tick carry the same counter.",
+              "", "The CAN FD bus profile (`--fd`, `--data-bitrate` on `controller run`, `controller demo` and "
+              "`firmware_sim run`):", "",
+              "- Every frame goes out as a CAN FD frame with bit-rate switching (those of 8 bytes or fewer too, "
+              "decoded as on classic CAN). The four finger setpoint frames become one `SETPOINT_ALL` (0x200, "
+              "64 bytes: finger n's three forces where bit n-1 of `FingerMask` is set; a finger without its bit, "
+              "lost or stopped, gets no setpoint that tick), and the two wrench halves one `WRENCH` (0x18B, 16 "
+              "bytes). Each finger stays its own node with its own 8-byte, profile 2 `FINGER_<n>_STATE` (an FD frame "
+              "on the FD bus, its layout the classic one).",
+              "- Counters: `SETPOINT_ALL`'s is profile 5's rolling 8-bit counter (0..255, then 0). `WRENCH`'s "
+              "is the counter of the SYNC it answers, 1..240, whole: the state frames' convention (their 4-bit "
+              "counter is that counter mod 16), without the mod, so a frame up to 239 SYNCs late is still told "
+              "apart; the receiver's MaxDeltaCounter check counts modulo 240 (240 is followed by 1), late and "
+              "duplicate frames are handled as the classic wrench halves are.",
+              "- Default bus: 1 Mbit/s nominal, 5 Mbit/s data; classic CAN stays the default. Worst-case bus "
+              "load of the default schedule (`python -m hand_protocol budget`; SYNC, states, wrench, setpoints, "
+              "status per tick, heartbeats every 100 ms; over 70 % is a warning, over 100 % refused):", "",
+              *budget_table().splitlines(),
               "", "C sources for an embedded node: `cantools generate_c_source hand_protocol/hand.dbc`.", ""]
     return "\n".join(lines)

@@ -95,7 +95,7 @@ def _cases() -> dict[str, tuple[list[str], str]]:
     add("demo", ("--plots", "{tmp}/a_file/plots"))
     add("solve", ("/nonexistent-folder/grasp.json",), "grasp")
     add("solve", ("{tmp}/typo_grasp.json",), "contacts[0].nromal")
-    for options in [("--cost", "chi"), ("--method", "newton"), ("--tol", "0"), ("--tol", "-1"), ("--tol", "nan"),
+    for options in [("--cost", "chi"), ("--method", "simplex"), ("--tol", "0"), ("--tol", "-1"), ("--tol", "nan"),
                     ("--tol", "inf"), ("--max-iter", "-1"), ("--max-iter", "x")]:
         add("solve", ("paper_example", *options))
     add("bench", ("everything",), "suite")

@@ -8,12 +8,14 @@ Three paths on the same frames, interleaved call by call in one run:
   contract through cantools, as the codec was before it was compiled;
 - cantools: cantools' own strict path and nothing else, the message object
   and data ids looked up beforehand: ``Message.encode(signals, strict=True)``
-  then ``apply_profile2_crc``; ``check_profile2_crc`` then
+  then ``apply_profile2_crc`` (``apply_profile5_crc`` for the CAN FD
+  messages); ``check_profile2_crc`` (``check_profile5_crc``) then
   ``Message.decode(data, decode_choices=False)``.
 
 For one message of each kind (finger 1's for per-finger kinds) and for one
 tick's frames (SYNC, 4 setpoints, 4 states, the two wrench halves, the
-controller status): median and p99 µs per call of each path (each call timed
+controller status; and the CAN FD profile's tick: SYNC, 4 states, one
+WRENCH, one SETPOINT_ALL, the status): median and p99 µs per call of each path (each call timed
 on its own with ``perf_counter_ns``; the timer's own cost is reported), and
 the ratios of the medians. Targets of issue 14: at most 3 µs median per frame
 for encode and decode, and one tick's frames at most 0.25x cantools' strict
@@ -29,18 +31,20 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-from cantools.autosar.end_to_end import apply_profile2_crc, check_profile2_crc
+from cantools.autosar.end_to_end import apply_profile2_crc, apply_profile5_crc, check_profile2_crc, check_profile5_crc
 
 import hand_protocol
 from hand_protocol import messages as m
 from hand_protocol import reference
-from hand_protocol.database import e2e_data_ids
+from hand_protocol.database import e2e_data_ids, e2e_profile5_data_id
 from hand_protocol.message_map import dbc_message
 
 FRAME_TARGET_US = 3.0
 TICK_RATIO_TARGET = 0.25
 TICK_RATIO_STRETCH = 0.1
 PATHS = ("compiled", "reference", "cantools")
+#: The CAN FD messages (16 and 64 bytes), outside the per-frame target of issue 14's classic frames.
+FD_KINDS = ("Wrench", "AllSetpoints")
 
 
 def kinds() -> dict[str, Any]:
@@ -50,7 +54,8 @@ def kinds() -> dict[str, Any]:
              m.Heartbeat(1, m.NodeState.OPERATIONAL), m.Emergency(1, 0x8110, 1, 42), m.Nmt(m.NmtCommand.START, 0),
              m.GeometryRequest(0), m.PositionPage(1, 1, -0.1, -0.02, 0.0, counter=3),
              m.NormalPage(1, 1, 0.0, 0.0, 1.0, counter=3), m.TangentPage(1, 1, 1.0, 0.0, 0.0, counter=3),
-             m.FrictionPage(1, 1, 0.4, True, counter=3)]
+             m.FrictionPage(1, 1, 0.4, True, counter=3), m.Wrench(7, 1.0, 1.0, -1.0, 0.0, 0.5, 0.5),
+             m.AllSetpoints.of(2, {node: (4.0 + node, 0.5, -0.5) for node in range(1, 5)})]
     return {type(message).__name__: message for message in items}
 
 
@@ -62,6 +67,14 @@ def tick_messages(fingers: int = 4) -> list[Any]:
             m.WrenchForce(2, 1.0, 1.0, -1.0), m.WrenchTorque(2, 0.0, 0.5, 0.5), m.ControllerStatus(9, 3, 0, 0, 27.94)]
 
 
+def fd_tick_messages(fingers: int = 4) -> list[Any]:
+    """The frames of one tick in the CAN FD profile: SYNC, a state per
+    finger, one WRENCH, one SETPOINT_ALL, the controller status."""
+    return [m.Sync(7), m.AllSetpoints.of(2, {node: (4.0 + node, 0.5, -0.5) for node in range(1, fingers + 1)}),
+            *(m.ContactState(node, 7, 3.0 + node, 0.1, -0.2) for node in range(1, fingers + 1)),
+            m.Wrench(7, 1.0, 1.0, -1.0, 0.0, 0.5, 0.5), m.ControllerStatus(9, 3, 0, 0, 27.94)]
+
+
 def _cantools_calls(message: Any) -> tuple[Callable[[], Any], Callable[[], Any]]:
     """cantools' own strict encode and decode of ``message`` (with the
     profile 2 CRC when the message is protected)."""
@@ -69,6 +82,17 @@ def _cantools_calls(message: Any) -> tuple[Callable[[], Any], Callable[[], Any]]
     signals = reference.signal_values(message, dbc)
     data_ids = e2e_data_ids(dbc)
     data = hand_protocol.encode(message)[1]
+    data_id = e2e_profile5_data_id(dbc)
+    if data_id is not None:
+        def encode_fd() -> bytes:
+            return apply_profile5_crc(dbc.encode(signals, strict=True), data_id)
+
+        def decode_fd() -> dict:
+            if not check_profile5_crc(data, data_id):
+                raise ValueError("CRC")
+            return dbc.decode(data, decode_choices=False)
+
+        return encode_fd, decode_fd
     if data_ids is None:
         return (lambda: dbc.encode(signals, strict=True)), (lambda: dbc.decode(data, decode_choices=False))
 
@@ -135,6 +159,14 @@ def measure(runs: int) -> dict:
             for path in PATHS}
     report["tick"]["encode_and_decode_median_us"] = both
     report["targets"] = _targets(report, both)
+    fd_tick = [calls(message) for message in fd_tick_messages()]
+    report["tick_fd"] = {"frames": len(fd_tick)}
+    for operation in ("encode", "decode"):
+        samples = time_calls([[frame[operation][path] for frame in fd_tick] for path in PATHS], runs)
+        report["tick_fd"][operation] = _entry(dict(zip(PATHS, samples)))
+    report["tick_fd"]["encode_and_decode_median_us"] = {
+        path: report["tick_fd"]["encode"][path]["median_us"] + report["tick_fd"]["decode"][path]["median_us"]
+        for path in PATHS}
     return report
 
 
@@ -147,8 +179,8 @@ def _entry(samples: dict[str, np.ndarray]) -> dict:
 
 
 def _targets(report: dict, both: dict[str, float]) -> dict:
-    slowest = max(entry[operation]["compiled"]["median_us"] for entry in report["kinds"].values()
-                  for operation in ("encode", "decode"))
+    slowest = max(entry[operation]["compiled"]["median_us"] for name, entry in report["kinds"].items()
+                  if name not in FD_KINDS for operation in ("encode", "decode"))
     ratio = both["compiled"] / both["cantools"]
     return {"frame_median_us_max": slowest, "frame_target_us": FRAME_TARGET_US,
             "frame_met": slowest <= FRAME_TARGET_US, "tick_over_cantools": ratio,
@@ -161,6 +193,9 @@ def _print_table(report: dict) -> None:
           + f" {'/cantools':>9} {'/reference':>10}")
     rows = [(name, entry) for name, entry in report["kinds"].items()]
     rows.append((f"tick ({report['tick']['frames']} frames)", {op: report["tick"][op] for op in ("encode", "decode")}))
+    if "tick_fd" in report:
+        rows.append((f"FD tick ({report['tick_fd']['frames']})",
+                     {op: report["tick_fd"][op] for op in ("encode", "decode")}))
     for name, entry in rows:
         for operation in ("encode", "decode"):
             cells = entry[operation]
@@ -169,7 +204,7 @@ def _print_table(report: dict) -> None:
                 + f" {cells['compiled_over_cantools']:>9.3f} {cells['compiled_over_reference']:>10.3f}")
     targets = report["targets"]
     print(f"(µs per call; timer overhead {report['timer_overhead_us']:.2f} µs included)")
-    print(f"target: every frame's median <= {FRAME_TARGET_US:g} µs for encode and decode: slowest "
+    print(f"target: every classic frame's median <= {FRAME_TARGET_US:g} µs for encode and decode: slowest "
           f"{targets['frame_median_us_max']:.2f} µs ({'met' if targets['frame_met'] else 'NOT met'})")
     print(f"target: one tick's frames (encode + decode) <= {TICK_RATIO_TARGET}x cantools' strict path: "
           f"{targets['tick_over_cantools']:.3f}x ({'met' if targets['tick_met'] else 'NOT met'}; stretch "

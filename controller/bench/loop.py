@@ -1,35 +1,71 @@
-# `bench loop`: the demo at 250 Hz and 1 kHz against an empty loop of the same period, in the same run.
+# `bench loop`: the demo in each bus profile (250 Hz classic, 1 and 2 kHz CAN FD) against an empty loop of the same period, in the same run.
 """Tick-loop benchmark.
 
-For each rate: an empty loop on the same absolute-deadline schedule (the
-machine's own jitter floor, like cyclictest), then the demo (controller and
-in-process finger bus on a virtual bus). Reports overrun rates and latency
-percentiles of both, and the goal at 1 kHz: overrun rate at most 1.5 times
-the empty loop's, compute p99 under 10% of the period.
+For each profile: an empty loop on the same absolute-deadline schedule
+(the machine's own jitter floor, like cyclictest), then the demo: the
+controller and the finger bus on a bus. By default both are in this process
+on a virtual bus, the demo run twice, at Python's GIL switch interval and
+at LOW_SWITCH_INTERVAL_S (the handover between the controller's thread and
+the simulator's). With a python-can bus (``-i socketcan -c vcan0``, a real
+adapter) the finger bus runs as a second process (``firmware_sim run`` on
+the same bus) and the controller in this one.
+
+Per profile it reports overrun rates, the per-stage latencies of the tick
+(wake-up, SYNC sent, last frame in, compute, last setpoint sent), the
+fraction of state and wrench frames that missed their receive window, and
+the goals: overruns at most 1.5 times the empty loop's (+0.2 percentage
+points for noise), under 1 % of the frames missing the window, compute p99
+under 10 % of the period.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import can
 import numpy as np
 
+from hand_protocol import BusLoadError
+
 from ..config import ControllerConfig
 from ..demo import load_peer, q_format_refusal
 from ..loop import ScheduleCounts, run_schedule
 from ..report import tick_series
-from ..session import run, start
+from ..session import StartupError, run, start
 
-RATES_HZ = (250.0, 1000.0)
-#: Four fingers at 1 kHz need 1.57 Mbit/s, more than classic CAN's 1 Mbit/s
-#: (hand_protocol's budget refuses it); the virtual bus has no bitrate, so
-#: the 1 kHz case assumes a 2 Mbit/s bus, and the report says so.
-BITRATES = {250.0: 1_000_000, 1000.0: 2_000_000}
+
+@dataclass(frozen=True)
+class Profile:
+    """A bus profile to measure: tick rate (Hz), CAN FD or classic, and the
+    nominal and data bit rates (bit/s) of the bus-load budget."""
+
+    name: str
+    tick_hz: float
+    fd: bool
+    bitrate: int = 1_000_000
+    data_bitrate: int = 5_000_000
+
+
+PROFILES = (Profile("250 Hz classic", 250.0, False), Profile("1 kHz FD", 1000.0, True),
+            Profile("2 kHz FD", 2000.0, True))
+#: The switch interval (s) measured beside Python's own (0.005 s): a thread
+#: that wants the GIL waits up to one interval for the running one to give it up.
+LOW_SWITCH_INTERVAL_S = 0.0005
+#: The goals: overrun rate at most OVERRUN_RATIO times the empty loop's plus
+#: OVERRUN_NOISE; missed frames under MISSED_FRAMES_GOAL; compute p99 under
+#: COMPUTE_SHARE_GOAL of the period.
+OVERRUN_RATIO, OVERRUN_NOISE = 1.5, 0.002
+MISSED_FRAMES_GOAL = 0.01
+COMPUTE_SHARE_GOAL = 0.10
+#: s the finger bus process gets to start before the controller gives up on its geometry (a bound: the
+#: controller goes on once the geometry has come).
+EXTERNAL_STARTUP_S = 60.0
 
 
 def empty_loop(tick_hz: float, ticks: int) -> dict:
@@ -50,80 +86,172 @@ def empty_loop(tick_hz: float, ticks: int) -> dict:
                           "p999": float(np.percentile(values, 99.9) * 1e6), "max": float(values.max() * 1e6)}}
 
 
-def demo_loop(tick_hz: float, ticks: int, scenario: str | None = None, arith: str = "float",
-              q_format: str = "Q16.16") -> tuple[dict, dict]:
-    """The demo for ``ticks`` ticks at ``tick_hz`` on the finger bus
-    ``scenario`` (default the peer's): the report's timing part and the
-    per-tick series (:func:`controller.report.tick_series`)."""
-    channel = f"bench-loop-{os.getpid()}-{tick_hz:g}"
-    with can.Bus(interface="virtual", channel=channel) as peer_bus, \
-            can.Bus(interface="virtual", channel=channel) as bus:
-        peer = load_peer()(peer_bus, scenario)
-        try:
-            session = start(bus, ControllerConfig(tick_hz=tick_hz, bitrate=BITRATES[tick_hz], arith=arith,
-                                                  q_format=q_format))
-            report = run(session, ticks)
-        finally:
-            peer.shutdown()
+def _config(profile: Profile, arith: str, q_format: str, **extra) -> ControllerConfig:
+    return ControllerConfig(tick_hz=profile.tick_hz, bitrate=profile.bitrate, fd=profile.fd,
+                            data_bitrate=profile.data_bitrate, arith=arith, q_format=q_format, **extra)
+
+
+def _timing(report: dict, profile: Profile) -> dict:
+    """The report's timing part, with the fraction of state and wrench frames that missed their window."""
     timing = {key: report[key] for key in ("ticks", "overruns", "overrun_rate", "missed_cycles", "latency_us",
                                             "iterations_per_tick", "frames", "bus_load", "final_cost_gap",
                                             "fixed_overflow_steps")}
-    return timing | {"bitrate": BITRATES[tick_hz]}, tick_series(session)
+    expected = report["ticks"] * (len(report["fingers"]) + 1)  # every finger's state and the wrench, per tick
+    return timing | {"missed_frames": report["frames"]["missing"] / max(1, expected),
+                     "bitrate": profile.bitrate, "data_bitrate": profile.data_bitrate if profile.fd else None}
 
 
-def measure_loops(duration_s: float, rates=RATES_HZ, scenario: str | None = None, arith: str = "float",
-                  q_format: str = "Q16.16") -> tuple[dict, dict]:
-    """Empty loop and demo at each rate for ``duration_s`` s; returns the
-    results (with the 1 kHz goal when 1 kHz is among the rates) and the
-    demo's per-tick series per rate."""
+def demo_loop(profile: Profile, ticks: int, scenario: str | None = None, arith: str = "float",
+              q_format: str = "Q16.16", switch_interval: float | None = None) -> tuple[dict, dict]:
+    """The demo in-process on a virtual bus for ``ticks`` ticks in ``profile``
+    on the finger bus ``scenario`` (default the peer's), at the GIL switch
+    interval ``switch_interval`` s (None: as it is): the timing part of the
+    report and the per-tick series (:func:`controller.report.tick_series`)."""
+    channel = f"bench-loop-{os.getpid()}-{profile.tick_hz:g}-{profile.fd}"
+    protocol = can.CanProtocol.CAN_FD if profile.fd else can.CanProtocol.CAN_20
+    previous = sys.getswitchinterval()
+    with can.Bus(interface="virtual", channel=channel, protocol=protocol) as peer_bus, \
+            can.Bus(interface="virtual", channel=channel, protocol=protocol) as bus:
+        peer = load_peer()(peer_bus, scenario, **({"fd": True} if profile.fd else {}))
+        try:
+            session = start(bus, _config(profile, arith, q_format))
+            sys.setswitchinterval(switch_interval or previous)
+            report = run(session, ticks)
+        finally:
+            sys.setswitchinterval(previous)
+            peer.shutdown()
+    return _timing(report, profile) | {"switch_interval_s": switch_interval or previous}, tick_series(session)
+
+
+def external_demo(profile: Profile, ticks: int, bus_options: dict, scenario: str | None = None,
+                  arith: str = "float", q_format: str = "Q16.16") -> dict:
+    """The demo on a python-can bus (``bus_options``: interface, channel and
+    the rest of ``can.Bus``'s arguments) with the finger bus as a second
+    process, ``python -m firmware_sim run``, on the same bus."""
+    command = [sys.executable, "-m", "firmware_sim", "run", "-i", str(bus_options["interface"]),
+               "-c", str(bus_options["channel"]), "--duration", f"{EXTERNAL_STARTUP_S + 2 * ticks / profile.tick_hz:g}"]
+    command += ["--fd"] if profile.fd else []
+    command += ["--scenario", scenario] if scenario else []
+    options = dict(bus_options, fd=profile.fd)
+    simulator = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        with can.Bus(**options) as bus:
+            session = start(bus, _config(profile, arith, q_format, geometry_timeout_s=EXTERNAL_STARTUP_S))
+            report = run(session, ticks)
+    finally:
+        simulator.terminate()
+        errors = simulator.communicate(timeout=30)[1]
+    if simulator.returncode not in (0, -15):
+        raise RuntimeError(f"firmware_sim run exited {simulator.returncode}: {errors.strip()[-300:]}")
+    return _timing(report, profile)
+
+
+def goals(empty: dict, demo: dict, profile: Profile) -> dict:
+    """The three goals of a profile's demo against its empty loop."""
+    allowed = OVERRUN_RATIO * empty["overrun_rate"] + OVERRUN_NOISE
+    compute_share = demo["latency_us"]["compute"]["p99"] * 1e-6 * profile.tick_hz
+    result = {"overrun_rate_allowed": allowed, "overruns_met": demo["overrun_rate"] <= allowed,
+              "missed_frames_met": demo["missed_frames"] < MISSED_FRAMES_GOAL,
+              "compute_p99_share": compute_share, "compute_met": compute_share < COMPUTE_SHARE_GOAL}
+    return result | {"met": result["overruns_met"] and result["missed_frames_met"] and result["compute_met"]}
+
+
+def measure_loops(duration_s: float, profiles=PROFILES, scenario: str | None = None, arith: str = "float",
+                  q_format: str = "Q16.16", bus_options: dict | None = None) -> tuple[dict, dict]:
+    """Empty loop and demo in each profile for ``duration_s`` s; returns the
+    results and the demos' per-tick series (in process only), by profile name. A profile the bus-load budget or the bus refuses is
+    reported as refused, with the reason."""
     results, series = {}, {}
-    for rate in rates:
-        ticks = max(1, int(duration_s * rate))
-        print(f"bench loop: {rate:g} Hz, empty loop, {ticks} ticks", file=sys.stderr)
-        empty = empty_loop(rate, ticks)
-        print(f"bench loop: {rate:g} Hz, demo, {ticks} ticks", file=sys.stderr)
-        demo, series[f"{rate:g}"] = demo_loop(rate, ticks, scenario, arith, q_format)
-        results[f"{rate:g}"] = {"empty": empty, "demo": demo}
-    if "1000" in results:
-        fast = results["1000"]
-        goal = {"overrun_ratio": fast["demo"]["overrun_rate"]
-                / max(fast["empty"]["overrun_rate"], 1.0 / fast["empty"]["ticks"]),
-                "compute_p99_share": fast["demo"]["latency_us"]["compute"]["p99"] / 1000.0}
-        goal["met"] = goal["overrun_ratio"] <= 1.5 and goal["compute_p99_share"] < 0.10
-        results["goal_1khz"] = goal
+    for profile in profiles:
+        ticks = max(1, int(duration_s * profile.tick_hz))
+        print(f"bench loop: {profile.name}, empty loop, {ticks} ticks", file=sys.stderr)
+        entry: dict = {"tick_hz": profile.tick_hz, "fd": profile.fd, "empty": empty_loop(profile.tick_hz, ticks)}
+        print(f"bench loop: {profile.name}, demo, {ticks} ticks", file=sys.stderr)
+        if bus_options is not None and profile.fd and not bus_options.get("fd"):
+            results[profile.name] = entry | {"refused": "the bus was opened without --fd"}
+            continue
+        try:
+            if bus_options is None:
+                entry["demo"], series[profile.name] = demo_loop(profile, ticks, scenario, arith, q_format)
+                print(f"bench loop: {profile.name}, demo at switch interval {LOW_SWITCH_INTERVAL_S * 1e3:g} ms",
+                      file=sys.stderr)
+                entry["demo_low_switch_interval"] = demo_loop(profile, ticks, scenario, arith, q_format,
+                                                              LOW_SWITCH_INTERVAL_S)[0]
+            else:
+                entry["demo"] = external_demo(profile, ticks, bus_options, scenario, arith, q_format)
+        except (BusLoadError, StartupError, can.CanError, OSError) as error:
+            entry["refused"] = f"{type(error).__name__}: {error}"
+            results[profile.name] = entry
+            continue
+        entry["goals"] = goals(entry["empty"], entry["demo"], profile)
+        results[profile.name] = entry
     return results, series
 
 
+def _row(profile: str, name: str, entry: dict) -> str:
+    if name == "empty":
+        jitter, compute, missed = entry["jitter_us"], "", ""
+    else:
+        jitter = entry["latency_us"]["jitter"]
+        compute = f"{entry['latency_us']['compute']['p99']:.0f}"
+        missed = f"{100 * entry['missed_frames']:.2f}"
+    return (f"{profile:<15} {name:<16} {entry['ticks']:>6} {100 * entry['overrun_rate']:>9.2f} {jitter['p50']:>8.0f} "
+            f"{jitter['p99']:>8.0f} {jitter['max']:>8.0f} {compute:>11} {missed:>9}")
+
+
+def print_table(results: dict) -> None:
+    """The readable table of :func:`measure_loops`' results."""
+    print(f"{'profile':<15} {'loop':<16} {'ticks':>6} {'overrun %':>9} {'wake p50':>8} {'p99':>8} {'max':>8} "
+          f"{'compute p99':>11} {'missed %':>9}")
+    for profile, entry in results.items():
+        print(_row(profile, "empty", entry["empty"]))
+        if "refused" in entry:
+            print(f"{profile:<15} {'demo':<16} refused: {entry['refused']}")
+            continue
+        print(_row(profile, "demo", entry["demo"]))
+        if "demo_low_switch_interval" in entry:
+            print(_row(profile, f"demo {LOW_SWITCH_INTERVAL_S * 1e3:g} ms GIL", entry["demo_low_switch_interval"]))
+    print("(wake: due time to the tick's start, µs; compute: µs; missed: state and wrench frames past their window)")
+    for profile, entry in results.items():
+        if "goals" in entry:
+            goal = entry["goals"]
+            print(f"{profile}: overruns {'met' if goal['overruns_met'] else 'NOT met'} "
+                  f"(<= {100 * goal['overrun_rate_allowed']:.2f} %), missed frames "
+                  f"{'met' if goal['missed_frames_met'] else 'NOT met'} (< {100 * MISSED_FRAMES_GOAL:g} %), "
+                  f"compute p99 {100 * goal['compute_p99_share']:.1f} % of the period "
+                  f"({'met' if goal['compute_met'] else 'NOT met'}, < {100 * COMPUTE_SHARE_GOAL:g} %)")
+        stages = entry.get("demo", {}).get("latency_us")
+        if stages:
+            print(f"{profile}: tick p50 by stage, µs: " + ", ".join(
+                f"{name} {stages[name]['p50']:.0f}" for name in ("jitter", "sync", "wait", "compute", "send")))
+
+
 def run_loop_bench(duration_s: float = 10.0, out: str = "bench_loop.json", arith: str = "float",
-                   q_format: str = "Q16.16", scenario: str | None = None) -> int:
-    """Run both rates on the finger bus ``scenario``, print the table, write JSON."""
-    try:  # a bad scenario fails now, not after the first empty loop
-        with can.Bus(interface="virtual", channel=f"bench-loop-{os.getpid()}-check") as bus:
-            load_peer()(bus, scenario).shutdown()
-    except ValueError as error:  # the peer's ScenarioError is one
-        print(f"error: --scenario: {error}", file=sys.stderr)
-        return 2
+                   q_format: str = "Q16.16", scenario: str | None = None, bus_options: dict | None = None,
+                   profiles: list[str] | None = None) -> int:
+    """Run the profiles named (default all of PROFILES) on the finger bus
+    ``scenario`` (in process, or with ``bus_options`` on that bus with the
+    finger bus as a second process), print the table, write JSON."""
+    chosen = [profile for profile in PROFILES if not profiles or profile.name in profiles]
+    if bus_options is None:
+        try:  # a bad scenario fails now, not after the first empty loop
+            with can.Bus(interface="virtual", channel=f"bench-loop-{os.getpid()}-check") as bus:
+                load_peer()(bus, scenario).shutdown()
+        except ValueError as error:  # the peer's ScenarioError is one
+            print(f"error: --scenario: {error}", file=sys.stderr)
+            return 2
     try:
-        results = measure_loops(duration_s, scenario=scenario, arith=arith, q_format=q_format)[0]
+        results = measure_loops(duration_s, chosen, scenario=scenario, arith=arith, q_format=q_format,
+                                bus_options=bus_options)[0]
     except (ArithmeticError, ValueError) as error:
         if arith != "fixed":
             raise
         print(f"error: {q_format_refusal(q_format, error)}", file=sys.stderr)
         return 2
-    results["arith"] = {"arith": arith, "q_format": q_format if arith == "fixed" else None}
-    goal = results["goal_1khz"]
-    Path(out).write_text(json.dumps(results, indent=2))
-    print(f"{'rate':>6} {'loop':<6} {'ticks':>6} {'overrun %':>9} {'jitter p50':>10} {'p99':>8} {'p99.9':>8} "
-          f"{'max':>8} {'compute p99':>11}")
-    for rate in RATES_HZ:
-        for name in ("empty", "demo"):
-            entry = results[f"{rate:g}"][name]
-            jitter = entry["jitter_us"] if name == "empty" else entry["latency_us"]["jitter"]
-            compute = "" if name == "empty" else f"{entry['latency_us']['compute']['p99']:.0f} µs"
-            print(f"{rate:>6g} {name:<6} {entry['ticks']:>6} {100 * entry['overrun_rate']:>9.2f} "
-                  f"{jitter['p50']:>10.0f} {jitter['p99']:>8.0f} {jitter['p999']:>8.0f} {jitter['max']:>8.0f} "
-                  f"{compute:>11}")
-    print(f"1 kHz goal: overrun ratio {goal['overrun_ratio']:.2f} (<= 1.5), compute p99 "
-          f"{100 * goal['compute_p99_share']:.1f}% of the period (< 10%): {'met' if goal['met'] else 'NOT met'}")
+    report = {"profiles": results, "arith": {"arith": arith, "q_format": q_format if arith == "fixed" else None},
+              "bus": "virtual, in process" if bus_options is None else
+              f"{bus_options['interface']} {bus_options['channel']}, finger bus in a second process"}
+    Path(out).write_text(json.dumps(report, indent=2))
+    print_table(results)
     print(f"JSON report: {out}")
     return 0

@@ -2,7 +2,9 @@
 """cvxpy + Clarabel solution of the grasp problem, with no code shared with
 the optimizer: the blocks P_i are symmetric cvxpy variables constrained to
 the pattern of (3), the wrench balance (1) is written on their entries, and
-the costs use cvxpy's ``tr_inv`` and ``log_det`` atoms."""
+the costs use cvxpy's ``tr_inv`` and ``log_det`` atoms. For Psi there is
+also the strongest peer, the same problem on second-order and exponential
+cones (:func:`reference_solve_cones`)."""
 
 from __future__ import annotations
 
@@ -50,5 +52,36 @@ def reference_solve(problem, cost: str) -> ReferenceSolution:
     total = time.perf_counter() - start
     if program.status not in ("optimal", "optimal_inaccurate"):
         raise RuntimeError(f"Clarabel: status {program.status}")
+    return ReferenceSolution(np.asarray(forces.value, float), float(program.value), total,
+                             float(program.solver_stats.solve_time))
+
+
+def reference_solve_cones(problem) -> ReferenceSolution:
+    """Minimise Psi for a GraspProblem with Clarabel on second-order and
+    exponential cones instead of the SDP form.
+
+    Block i of (3) is ``a I + S(t)`` with ``a = mu_i c_i1`` and ``t = (c_i2,
+    c_i3)``; its determinant is ``a (a^2 - |t|^2)``. With ``s^2 <= a^2 - |t|^2``
+    (the cone ``|(t, s)| <= a``), ``-log det P_i = -log a - 2 log s`` at the
+    optimum, and ``Tr(Wp_i P_i)`` is linear in (a, t)."""
+    import cvxpy as cp
+
+    n = problem.n_contacts
+    forces = cp.Variable(3 * n)
+    slack = cp.Variable(n)
+    constraints = [problem.grasp_matrix @ forces == -problem.external_wrench]
+    objective = 0
+    for i in range(n):
+        a, x, y = problem.mu[i] * forces[3 * i], forces[3 * i + 1], forces[3 * i + 2]
+        weight = problem.wp[i]
+        objective += (a * np.trace(weight) + 2 * weight[0, 2] * x + 2 * weight[1, 2] * y
+                      - cp.log(a) - 2 * cp.log(slack[i]))
+        constraints.append(cp.SOC(a, cp.hstack([x, y, slack[i]])))
+    program = cp.Problem(cp.Minimize(objective), constraints)
+    start = time.perf_counter()
+    program.solve(solver=cp.CLARABEL, **CLARABEL_SETTINGS)
+    total = time.perf_counter() - start
+    if program.status not in ("optimal", "optimal_inaccurate"):
+        raise RuntimeError(f"Clarabel (cones): status {program.status}")
     return ReferenceSolution(np.asarray(forces.value, float), float(program.value), total,
                              float(program.solver_stats.solve_time))

@@ -5,8 +5,8 @@ For the paper example (from the paper's start point) and for random grasps
 with N = 2, 4, 8, 16 contacts (fixed seeds, phase I start): iterations and
 wall time per solve for every method and cost (median and p90 over the
 runs), and cvxpy + Clarabel on the same problems (total and solver-only
-time); (17) and Dikin once with the compiled kernels and once with the
-numpy reference. Then the time of one warm-started (17) iteration, literal
+time); (17), Dikin and Newton once with the compiled kernels and once
+with the numpy reference. Then the time of one warm-started (17) iteration, literal
 against reduced, compiled next to numpy, and the memory of each projector;
 the kernels' first-run compile time and their cached load time, each in a
 fresh process, and ``solve --json``'s ``time_s`` in a fresh process. Every
@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..optim import load_grasp, solve
+from ..optim import load_grasp
+from ..optim.solve import prepare
 from ..optim.flows import FLOWS
 from ..optim.compiled import CompiledRecursion, resolve_kernel, warm_up_solver
 from ..optim.costs import make_cost
@@ -36,18 +37,20 @@ from ..optim.random_grasp import random_grasp
 from ..optim.recursion import ProjectedGradientRecursion
 from ..optim.solve import starting_point
 from ..results.scaling import WARM_ITERATIONS, time_iteration
-from .reference import reference_solve
+from .reference import reference_solve, reference_solve_cones
 
 PAPER_GRASP = Path(__file__).resolve().parent.parent / "grasps" / "paper_example.json"
 CONTACT_COUNTS = (2, 4, 8, 16)
-PAIRS = [("rec17", "phi"), ("rec17", "psi"), ("dikin", "phi"), ("dikin", "psi")] + [
+PAIRS = [("rec17", "phi"), ("rec17", "psi"), ("dikin", "phi"), ("dikin", "psi"), ("newton", "phi"),
+         ("newton", "psi")] + [
     (name, cost) for name, (cost, _) in FLOWS.items()]
-#: Targets of the issue: one warm (17) iteration at N = 4, and a Dikin solve
-#: of the paper example against Clarabel's solver-only time.
+#: Targets of the issue: one warm (17) iteration at N = 4, and Dikin's and
+#: Newton's solves of the paper example against the strongest Clarabel
+#: peer's solver-only time.
 ITERATION_TARGET_S = 5e-6
-DIKIN_TO_CLARABEL_TARGET = 0.1
+SOLVE_TO_CLARABEL_TARGET = 0.1
 #: The methods that the kernel choice changes (the flows run the numpy code either way).
-COMPILED_METHODS = ("rec17", "dikin")
+COMPILED_METHODS = ("rec17", "dikin", "newton")
 #: Fresh processes per start-up figure (cached load, first solve); one for a smoke run of few runs.
 FRESH_RUNS = 3
 SMOKE_RUNS = 10
@@ -91,15 +94,20 @@ def measure_case(label: str, problems: list, baseline: str | None = None) -> dic
     for method, cost in PAIRS:
         entry: dict = {}
         for run_kernel in [kernel] + ([baseline] if baseline and method in COMPILED_METHODS else []):
-            iterations, times = [], []
+            iterations, times, iterating = [], [], []
             for index, problem in enumerate(problems):
                 _progress(f"bench {label}: {method}/{cost} {run_kernel} {index + 1}/{len(problems)}")
                 start = time.perf_counter()
-                result = solve(problem, cost, method, kernel=run_kernel)
-                times.append(time.perf_counter() - start)
+                prepared = prepare(problem, cost, method, kernel=run_kernel)  # what solve() does, in two parts
+                middle = time.perf_counter()
+                result = prepared.run()
+                end = time.perf_counter()
+                times.append(end - start)
+                iterating.append(end - middle)
                 iterations.append(result.iterations)
             if run_kernel == kernel:
-                entry.update({"iterations": _summary(iterations), "time_s": _summary(times)})
+                entry.update({"iterations": _summary(iterations), "time_s": _summary(times),
+                              "iterate_s": _summary(iterating)})
             else:
                 entry[f"{run_kernel}_time_s"] = _summary(times)
         case["methods"][f"{method}/{cost}"] = entry
@@ -111,6 +119,13 @@ def measure_case(label: str, problems: list, baseline: str | None = None) -> dic
             totals.append(reference.total_s)
             solver.append(reference.solver_s)
         case["clarabel"][cost] = {"total_s": _summary(totals), "solver_s": _summary(solver)}
+    totals, solver = [], []
+    for index, problem in enumerate(problems):
+        _progress(f"bench {label}: clarabel/psi on cones {index + 1}/{len(problems)}")
+        reference = reference_solve_cones(problem)
+        totals.append(reference.total_s)
+        solver.append(reference.solver_s)
+    case["clarabel"]["psi_cones"] = {"total_s": _summary(totals), "solver_s": _summary(solver)}
     return case
 
 
@@ -168,33 +183,49 @@ def measure_startup(fresh_runs: int = FRESH_RUNS) -> dict:
     """The kernels' compile time in a fresh process with an empty cache, their
     load time from that cache in the next fresh processes (median of
     ``fresh_runs``; both after the import, s), and ``solve --json``'s ``time_s``
-    for dikin on the paper example in fresh processes, compiled and numpy."""
+    for dikin and newton on the paper example in fresh processes, compiled and numpy."""
     with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
         compile_run = json.loads(_fresh(["-c", _LOAD_SCRIPT], cache))
         loads = [json.loads(_fresh(["-c", _LOAD_SCRIPT], cache)) for _ in range(fresh_runs)]
         solves: dict = {}
-        for cost in ("phi", "psi"):
-            for kernel in ("compiled", "numpy"):
-                times = [json.loads(_fresh(["-m", "controller", "solve", str(PAPER_GRASP), "--json", "--cost", cost,
-                                            "--kernel", kernel], cache))["time_s"] for _ in range(fresh_runs)]
-                solves[f"dikin/{cost}/{kernel}"] = float(np.median(times))
+        for method in ("dikin", "newton"):
+            for cost in ("phi", "psi"):
+                for kernel in ("compiled", "numpy"):
+                    times = [json.loads(_fresh(["-m", "controller", "solve", str(PAPER_GRASP), "--json", "--cost",
+                                                cost, "--method", method, "--kernel", kernel], cache))["time_s"]
+                             for _ in range(fresh_runs)]
+                    solves[f"{method}/{cost}/{kernel}"] = float(np.median(times))
     return {"compile_s": compile_run["kernels_s"], "cached_load_s": float(np.median([r["kernels_s"] for r in loads])),
             "import_s": float(np.median([r["import_s"] for r in loads])), "fresh_solve_time_s": solves}
 
 
+#: The strongest Clarabel peer per cost: Phi has only the SDP form; Psi
+#: also the second-order + exponential-cone form, faster than its SDP.
+STRONGEST_PEER = {"phi": "phi", "psi": "psi_cones"}
+
+
 def _targets(report: dict) -> dict:
+    """The issue's targets, measured: one warm (17) iteration at N = 4, and
+    Dikin's and Newton's solves of the paper example over the strongest
+    Clarabel peer's solver-only time, whole (``solve``: set-up and
+    iterations) and the iterations alone."""
     paper = report["cases"]["paper"]
-    dikin = paper["methods"]["dikin/phi"]["time_s"]["median"]
-    clarabel = paper["clarabel"]["phi"]["solver_s"]["median"]
     iteration = report["iteration"]["N4/reduced"]["compiled_iteration_s"]
-    return {
-        "rec17_iteration_N4_s": iteration, "rec17_iteration_target_s": ITERATION_TARGET_S,
-        "rec17_iteration_met": iteration < ITERATION_TARGET_S,
-        "dikin_over_clarabel_solver": dikin / clarabel,
-        "dikin_over_clarabel_target": DIKIN_TO_CLARABEL_TARGET,
-        "dikin_over_clarabel_met": dikin / clarabel < DIKIN_TO_CLARABEL_TARGET,
-        "fresh_dikin_phi_over_clarabel_solver": report["startup"]["fresh_solve_time_s"]["dikin/phi/compiled"] / clarabel,
-    }
+    targets: dict = {"rec17_iteration_N4_s": iteration, "rec17_iteration_target_s": ITERATION_TARGET_S,
+                     "rec17_iteration_met": iteration < ITERATION_TARGET_S,
+                     "solve_over_clarabel_target": SOLVE_TO_CLARABEL_TARGET, "solves": {}}
+    fresh = report["startup"]["fresh_solve_time_s"]
+    for method in ("dikin", "newton"):
+        for cost in ("phi", "psi"):
+            entry = paper["methods"][f"{method}/{cost}"]
+            peer = STRONGEST_PEER[cost]
+            clarabel = paper["clarabel"][peer]["solver_s"]["median"]
+            whole, alone = entry["time_s"]["median"] / clarabel, entry["iterate_s"]["median"] / clarabel
+            targets["solves"][f"{method}/{cost}"] = {
+                "peer": f"clarabel/{peer}", "solve_ratio": whole, "iterate_ratio": alone,
+                "fresh_solve_ratio": fresh[f"{method}/{cost}/compiled"] / clarabel,
+                "met": whole <= SOLVE_TO_CLARABEL_TARGET}
+    return targets
 
 
 def _paper_counts() -> dict[str, str]:
@@ -236,13 +267,13 @@ def _print_table(report: dict) -> None:
     startup = report["startup"]
     print(f"\nkernels, fresh process: first-run compile {startup['compile_s']:.2f} s, cached load "
           f"{startup['cached_load_s'] * 1e3:.0f} ms (after an import of {startup['import_s'] * 1e3:.0f} ms)")
-    print("solve --json time_s in a fresh process (paper example, dikin): " + ", ".join(
+    print("solve --json time_s in a fresh process (paper example): " + ", ".join(
         f"{key} {value * 1e3:.2f} ms" for key, value in startup["fresh_solve_time_s"].items()))
     targets = report["targets"]
     print(f"\ntarget: warm (17) iteration at N=4 < {ITERATION_TARGET_S * 1e6:.0f} µs, compiled: "
           f"{targets['rec17_iteration_N4_s'] * 1e6:.1f} µs "
           f"({'met' if targets['rec17_iteration_met'] else 'NOT met'})")
-    print(f"target: Dikin solve (paper) / Clarabel solver-only < {DIKIN_TO_CLARABEL_TARGET}: "
-          f"{targets['dikin_over_clarabel_solver']:.3f} "
-          f"({'met' if targets['dikin_over_clarabel_met'] else 'NOT met'}); "
-          f"fresh-process solve --json: {targets['fresh_dikin_phi_over_clarabel_solver']:.3f}")
+    for name, entry in targets["solves"].items():
+        print(f"target: {name} solve (paper) / {entry['peer']} solver-only <= {SOLVE_TO_CLARABEL_TARGET}: "
+              f"{entry['solve_ratio']:.3f} ({'met' if entry['met'] else 'NOT met'}); iterations alone "
+              f"{entry['iterate_ratio']:.3f}; fresh-process solve --json {entry['fresh_solve_ratio']:.3f}")

@@ -1,6 +1,6 @@
 # The optimizer's step maps and iteration loop on the compiled kernels, with buffers allocated once per grasp.
-"""``kernel="compiled"``: the classes of :mod:`recursion`, :mod:`dikin` and
-:mod:`flows` with their steps (the flows: their right-hand sides) run by
+"""``kernel="compiled"``: the classes of :mod:`recursion`, :mod:`dikin`,
+:mod:`newton` and :mod:`flows` with their steps (the flows: their right-hand sides) run by
 :mod:`kernels`, and :func:`iterate`, the loop of :mod:`iteration` on the
 recursions. Every buffer is allocated in the constructor (once
 per grasp); a step allocates nothing. The kernels are compiled, or loaded
@@ -22,6 +22,7 @@ from .flows import GradientFlow
 from .iteration import stop_reason
 from .jit import warm_up
 from .metric import ConstrainedGradient
+from .newton import NewtonRecursion
 from .projection import AffineSet
 from .recursion import ProjectedGradientRecursion
 from .result import IterationRecord, OptimizerResult
@@ -151,6 +152,34 @@ class CompiledDikin(DikinRecursion):
         return kernels.dikin_step(*self._arguments(forces, candidate, measured.norm))
 
 
+class CompiledNewton(NewtonRecursion):
+    """:class:`NewtonRecursion` (projected Newton, reduced form) with its step
+    compiled: one kernel call per step, into buffers allocated here (the
+    Hessian blocks, the reduced k x k system and its Cholesky factor)."""
+
+    def __init__(self, cost: Cost, affine: AffineSet, form: str = "reduced", workspace: Workspace | None = None):
+        super().__init__(cost, affine, form)
+        self.workspace = w = workspace or Workspace(cost, affine)
+        n, k = w.n_contacts, w.null_basis.shape[1]
+        self._candidate = np.empty((n, 3))
+        self._constants = (w.mu, w.wp, w.wi, w.inverse_barrier, w.scale, w.linear_gradient, w.forms, w.null_basis,
+                           w.p_inverse, np.empty((n, 3, 3)), w.gradient, w.force_gradient, np.empty((n, 3, 3, 3)),
+                           np.empty((n, 3, 3, 3)), np.empty((n, 3, 3)), np.empty((3 * n, k)), np.empty((k, k)),
+                           np.empty(k), np.empty(k), w.direction, w.terms)
+        warm_up([(kernels.newton_step, (w.probe, *self._constants, self._candidate))])
+
+    def advance(self, forces: np.ndarray, candidate: np.ndarray) -> tuple[float, float]:
+        """One Newton step from forces (N, 3) into ``candidate`` (N, 3, not
+        ``forces`` itself); returns (alpha, cost change)."""
+        return kernels.newton_step(forces, *self._constants, candidate)
+
+    def step(self, forces: np.ndarray, gradient: np.ndarray | None = None,
+             force_gradient: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
+        """The reference's step map (the gradients are recomputed inside the kernel)."""
+        alpha, change = self.advance(np.ascontiguousarray(forces, float), self._candidate)
+        return self._candidate.copy(), alpha, change
+
+
 class CompiledFlow(GradientFlow):
     """:class:`GradientFlow` ((14), (15), (16)) with its right-hand side, its
     stopping measure and the cost compiled; the Runge-Kutta integration stays
@@ -180,7 +209,7 @@ class CompiledFlow(GradientFlow):
         return self.workspace.value(np.ascontiguousarray(forces, float))
 
 
-def iterate(algorithm: CompiledRecursion | CompiledDikin, start: np.ndarray, *, tolerance: float,
+def iterate(algorithm: CompiledRecursion | CompiledDikin | CompiledNewton, start: np.ndarray, *, tolerance: float,
             max_iterations: int, method: str, deadline: float | None = None,
             clock: Callable[[], float] = time.perf_counter) -> OptimizerResult:
     """:func:`iteration.iterate` on compiled steps: the same stop tests and
@@ -215,6 +244,7 @@ def warm_up_solver() -> None:
     """Compile (or load from the cache) every float kernel, on a small grasp:
     for a caller that times its first solve."""
     from .costs import make_cost
+    from .phase_one import strictly_feasible_forces
     from .random_grasp import random_grasp
 
     problem = random_grasp(np.random.default_rng(0), 3)
@@ -223,4 +253,83 @@ def warm_up_solver() -> None:
     workspace = Workspace(cost, affine)
     CompiledRecursion(cost, affine, "reduced", workspace)
     CompiledDikin(cost, affine, "reduced", workspace)
+    CompiledNewton(cost, affine, "reduced", workspace)
     CompiledFlow("flow14", cost, affine, workspace)
+    start = strictly_feasible_forces(affine, kernel="compiled")  # phase I's kernels
+    if CompiledRetarget.available():
+        CompiledRetarget(affine, problem.mu, start, 0.01)  # (any forces serve as the internal force here)
+    warm_up_setpoint_check()
+
+
+# --- the held grasp's tick: the float retarget and squeeze, the setpoint check --------------------
+
+class CompiledRetarget:
+    """:meth:`arithmetic.FloatIterate.retarget` (the least shift, then the
+    squeeze search) and :meth:`~arithmetic.FloatIterate.squeezed` on
+    :func:`kernels.float_retarget` and :func:`kernels.squeezed`, for one
+    grasp: the shift matrix (3N, 6), the squeeze grid's unit and the buffers
+    allocated (and the kernels compiled or loaded) here, once.
+
+    internal_force: (N, 3) the plan's internal force (mean normal 1 N), or
+    None; margin: N; squeeze_bits, limit: the grid (2**-bits of the internal
+    force) and the largest squeeze searched, in grid steps.
+    """
+
+    #: :meth:`retarget`'s answer when no squeeze restores the margin.
+    NONE = -1
+
+    def __init__(self, affine: AffineSet, mu: np.ndarray, internal_force: np.ndarray | None, margin: float,
+                 squeeze_bits: int = 16, limit: int = 1 << 36):
+        n = mu.shape[0]
+        self.shift_matrix = np.ascontiguousarray(affine.shift_matrix(), float)
+        self.mu = np.ascontiguousarray(mu, float)
+        self.squeeze = internal_force is not None
+        self.one = 1 << squeeze_bits
+        self.internal = np.zeros((n, 3)) if internal_force is None else np.array(internal_force, float, order="C")
+        self.unit = self.internal / self.one
+        self.margin, self.limit = float(margin), int(limit)
+        self._change, self._moved, self._trial = np.empty(6), np.empty((n, 3)), np.empty((n, 3))
+        self._squeezed = np.empty((n, 3))
+        probe, zero = np.zeros((n, 3)), np.zeros(6)
+        warm_up([(kernels.float_retarget, (probe, self.shift_matrix, zero, zero, *self._constants())),
+                 (kernels.squeezed, (probe, self.internal, 0.0, self._squeezed))])
+
+    @staticmethod
+    def available() -> bool:
+        """Whether numpy's BLAS could be bound (:mod:`numpy_lapack`: the shift is its gemv)."""
+        from . import numpy_lapack
+
+        return numpy_lapack.available()
+
+    def _constants(self) -> tuple:
+        return (self.unit, self.squeeze, self.mu, self.margin, self.limit, self.one, self._change, self._moved,
+                self._trial)
+
+    def retarget(self, forces: np.ndarray, old_wrench: np.ndarray, new_wrench: np.ndarray) -> int:
+        """Forces (N, 3) N, C-contiguous, moved in place from a balance of
+        ``old_wrench`` (6,) to one of ``new_wrench`` (6,) inside the margin;
+        returns the squeeze in grid steps (0: none needed), or NONE (forces
+        unchanged) when no squeeze up to the limit (or no internal force)
+        restores the margin."""
+        return kernels.float_retarget(forces, self.shift_matrix, np.ascontiguousarray(old_wrench, float),
+                                      np.ascontiguousarray(new_wrench, float), *self._constants())
+
+    def squeezed(self, forces: np.ndarray, normal_force: float) -> np.ndarray:
+        """``forces + normal_force internal_force`` (N, 3) N: this object's
+        buffer, overwritten by the next call."""
+        kernels.squeezed(forces, self.internal, float(normal_force), self._squeezed)
+        return self._squeezed
+
+
+def setpoint_problem_found(setpoints: np.ndarray, mu: np.ndarray, margin: float, max_normal: float,
+                           max_tangential: float) -> bool:
+    """Whether :func:`safety.setpoint_problems` lists anything for setpoints
+    (N, 3) N (:func:`kernels.setpoint_problem_found`; call
+    :func:`warm_up_setpoint_check` first, outside the tick)."""
+    return kernels.setpoint_problem_found(np.ascontiguousarray(setpoints, float), np.ascontiguousarray(mu, float),
+                                          float(margin), float(max_normal), float(max_tangential))
+
+
+def warm_up_setpoint_check() -> None:
+    """Compile or load :func:`kernels.setpoint_problem_found`."""
+    warm_up([(kernels.setpoint_problem_found, (np.zeros((1, 3)), np.ones(1), 0.0, 1.0, 1.0))])

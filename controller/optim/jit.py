@@ -18,6 +18,7 @@ when some of them are not in the cache.
 from __future__ import annotations
 
 import sys
+import weakref
 from typing import Callable
 
 import numba
@@ -51,9 +52,19 @@ def kernel(function: Callable | None = None, *, leaf: bool = False) -> Callable:
     return numba.njit(**options)(function)
 
 
+#: Dispatchers seen compiled in this process: numba's ``signatures`` costs
+#: 20 µs a look, more than a warm solve's kernels, and compiled code stays.
+_compiled: weakref.WeakSet = weakref.WeakSet()
+
+
 def is_compiled(dispatcher) -> bool:
     """True when ``dispatcher`` has a compiled signature in this process."""
-    return bool(dispatcher.signatures)
+    if dispatcher in _compiled:
+        return True
+    if dispatcher.signatures:
+        _compiled.add(dispatcher)
+        return True
+    return False
 
 
 def in_cache(dispatcher) -> bool:

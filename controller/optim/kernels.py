@@ -1,7 +1,11 @@
 # Compiled (numba) kernels of the float optimizer, named after the numpy reference functions they mirror.
 """The hot paths of :mod:`cone`, :mod:`costs`, :mod:`line_search`,
-:mod:`recursion`, :mod:`metric` and :mod:`dikin`, compiled with numba
-(:func:`controller.optim.jit.kernel`: nopython, cached).
+:mod:`recursion`, :mod:`metric`, :mod:`dikin`, :mod:`newton` and
+:mod:`phase_one`, and of the tick's float retarget, squeeze and setpoint
+check (:mod:`controller.arithmetic`, :mod:`controller.safety`), compiled
+with numba (:func:`controller.optim.jit.kernel`: nopython, cached). Phase I
+calls numpy's own BLAS and LAPACK through :mod:`numpy_lapack`, so that its
+products and factors round as the reference's do.
 
 Each kernel has the name of the numpy function it mirrors and follows it
 line by line, so the two read side by side; the numpy code stays the
@@ -434,6 +438,127 @@ def constrained_gradient(forces, mu, wp, wi, inverse_barrier, null_basis,
     return norm, scale, ROUNDING_FACTOR * floor / scale, limit
 
 
+# --- newton.py: projected Newton (beyond the paper) ----------------------------------------------
+
+@kernel
+def times_embedding(blocks, mu, out):
+    """``X E_k`` (N, 3, 3, 3) into ``out`` for blocks X (N, 3, 3), k on axis 1
+    (:func:`newton._times_embedding`: mu X, then columns moved)."""
+    for i in range(blocks.shape[0]):
+        for r in range(3):
+            out[i, 0, r, 0] = mu[i] * blocks[i, r, 0]
+            out[i, 0, r, 1] = mu[i] * blocks[i, r, 1]
+            out[i, 0, r, 2] = mu[i] * blocks[i, r, 2]
+            out[i, 1, r, 0], out[i, 1, r, 1], out[i, 1, r, 2] = blocks[i, r, 2], 0.0, blocks[i, r, 0]
+            out[i, 2, r, 0], out[i, 2, r, 1], out[i, 2, r, 2] = 0.0, blocks[i, r, 2], blocks[i, r, 1]
+
+
+@kernel
+def cost_hessian(forces, mu, wi, inverse_barrier, p_inverse, inner, left, right, out):
+    """The Hessian blocks H_i (N, 3, 3) of Phi or Psi in the forces into
+    ``out`` (:func:`newton.cost_hessian`). Scratch: p_inverse, inner (N, 3, 3);
+    left, right (N, 3, 3, 3)."""
+    inverse(forces, mu, p_inverse)
+    times_embedding(p_inverse, mu, left)  # A_k = P^-1 E_k
+    if inverse_barrier:
+        sandwich(p_inverse, wi, p_inverse, inner)  # M = P^-1 Wi P^-1
+        times_embedding(inner, mu, right)  # B_j = M E_j
+    for i in range(forces.shape[0]):
+        for j in range(3):
+            for k in range(3):
+                total = 0.0
+                for r in range(3):
+                    for c in range(3):
+                        total += left[i, k, r, c] * (right[i, j, c, r] if inverse_barrier else left[i, j, c, r])
+                out[i, j, k] = total  # Tr(A_k B_j), or Tr(A_k A_j)
+        if inverse_barrier:
+            for j in range(3):
+                for k in range(j + 1, 3):
+                    out[i, j, k] = out[i, k, j] = out[i, j, k] + out[i, k, j]
+            for j in range(3):
+                out[i, j, j] = out[i, j, j] + out[i, j, j]
+
+
+@kernel
+def cholesky_solve(matrix, rhs, solution):
+    """x with ``matrix x = rhs`` (k, k) into ``solution`` by Cholesky, as
+    :func:`newton.cholesky_solve`; overwrites ``matrix``'s lower triangle
+    with the factor. Returns False (solution untouched) when a pivot is
+    not positive."""
+    k = matrix.shape[0]
+    for j in range(k):
+        pivot = matrix[j, j]
+        if not (pivot > 0 and np.isfinite(pivot)):
+            return False
+        root = math.sqrt(pivot)
+        matrix[j, j] = root
+        for a in range(j + 1, k):
+            matrix[a, j] = matrix[a, j] / root
+        for a in range(j + 1, k):
+            for b in range(j + 1, k):
+                matrix[a, b] = matrix[a, b] - matrix[a, j] * matrix[b, j]
+    for j in range(k):
+        solution[j] = rhs[j]
+    for j in range(k):  # L z = rhs
+        solution[j] = solution[j] / matrix[j, j]
+        for a in range(j + 1, k):
+            solution[a] = solution[a] - matrix[a, j] * solution[j]
+    for j in range(k - 1, -1, -1):  # L' x = z
+        solution[j] = solution[j] / matrix[j, j]
+        for a in range(j):
+            solution[a] = solution[a] - matrix[j, a] * solution[j]
+    return True
+
+
+@kernel
+def newton_step(forces, mu, wp, wi, inverse_barrier, scale, linear_gradient, forms, null_basis, p_inverse, inner,
+                gradient, force_gradient_, left, right, hessian, product, reduced, reduced_gradient, solution,
+                direction, terms, candidate):
+    """One projected Newton step from forces (N, 3) (:meth:`NewtonRecursion.step`):
+    the gradient g and Hessian blocks H_i, ``(Z' H Z) dy = -Z' g`` by Cholesky
+    (the projected gradient ``-Z' g`` when a pivot is not positive), ``d = Z dy``
+    and the exact line search on [0, inf). Writes the new forces into
+    ``candidate``; returns (alpha, cost change). Scratch: product (3N, k),
+    reduced (k, k), reduced_gradient and solution (k,), the rest as named."""
+    count = forces.shape[0]
+    k = null_basis.shape[1]
+    euclidean_gradient(forces, mu, wp, wi, inverse_barrier, p_inverse, gradient)
+    force_gradient(gradient, mu, force_gradient_)
+    cost_hessian(forces, mu, wi, inverse_barrier, p_inverse, inner, left, right, hessian)
+    for i in range(count):  # blockdiag(H_i) Z
+        for r in range(3):
+            for b in range(k):
+                total = 0.0
+                for j in range(3):
+                    total += hessian[i, r, j] * null_basis[3 * i + j, b]
+                product[3 * i + r, b] = total
+    for a in range(k):  # Z' g and Z' H Z, summed over the rows in order
+        total = 0.0
+        for row in range(3 * count):
+            total += null_basis[row, a] * force_gradient_[row // 3, row % 3]
+        reduced_gradient[a] = -total
+        for b in range(k):
+            total = 0.0
+            for row in range(3 * count):
+                total += null_basis[row, a] * product[row, b]
+            reduced[a, b] = total
+    if not cholesky_solve(reduced, reduced_gradient, solution):
+        for a in range(k):
+            solution[a] = reduced_gradient[a]
+    for row in range(3 * count):  # d = Z dy
+        total = 0.0
+        for a in range(k):
+            total += null_basis[row, a] * solution[a]
+        direction[row // 3, row % 3] = total
+    slope, max_step = line_function(forces, direction, scale, linear_gradient, forms, terms)
+    is_log_det = forms.shape[1] == 1
+    alpha = minimize_on_line(terms, is_log_det, slope, max_step, np.inf)
+    for i in range(count):
+        for j in range(3):
+            candidate[i, j] = forces[i, j] + alpha * direction[i, j]
+    return alpha, line_change(terms, is_log_det, slope, max_step, alpha)
+
+
 # --- dikin.py: (25), (26) ------------------------------------------------------------------------
 
 @kernel
@@ -456,3 +581,301 @@ def dikin_step(forces, gradient_direction, norm, scale, linear_gradient, forms, 
         for j in range(3):
             candidate[i, j] = forces[i, j] + alpha * direction[i, j]
     return alpha, change
+
+
+# --- imports of the blocks below (appended: the header is shared) ---------------------------------
+
+from . import numpy_lapack  # noqa: E402
+from .phase_one import CENTRING_TOLERANCE  # noqa: E402
+
+#: uplo of numpy.linalg.cholesky (the lower factor), for LAPACK by reference.
+_LOWER = np.array([ord("L")], np.uint8)
+
+
+# --- phase_one.py: Phase I's Newton steps --------------------------------------------------------
+# BLAS and LAPACK from numpy's own library (numpy_lapack), called as numpy calls them, so that every
+# product and factor is the reference's to the bit; the logarithms are libm's (numpy's SIMD log
+# differs in the last bit for about one argument in 10^4), which only the Armijo test reads.
+
+@kernel
+def _pairwise_block(values, start, count):
+    """numpy's pairwise sum of ``values[start:start + count]`` for count <= 128 (the leaf of its
+    ``pairwise_sum_DOUBLE``: eight accumulators); a plain eight-way sum beyond that."""
+    if count < 8:
+        total = 0.0
+        for i in range(start, start + count):
+            total += values[i]
+        return total
+    r0, r1, r2, r3 = values[start], values[start + 1], values[start + 2], values[start + 3]
+    r4, r5, r6, r7 = values[start + 4], values[start + 5], values[start + 6], values[start + 7]
+    i = 8
+    while i < count - count % 8:
+        r0 += values[start + i]
+        r1 += values[start + i + 1]
+        r2 += values[start + i + 2]
+        r3 += values[start + i + 3]
+        r4 += values[start + i + 4]
+        r5 += values[start + i + 5]
+        r6 += values[start + i + 6]
+        r7 += values[start + i + 7]
+        i += 8
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < count:
+        total += values[start + i]
+        i += 1
+    return total
+
+
+@kernel
+def _pairwise_halves(values, start, count):
+    """numpy's pairwise sum one split deep (count up to 240)."""
+    if count <= 128:
+        return _pairwise_block(values, start, count)
+    half = count // 2 - (count // 2) % 8
+    return _pairwise_block(values, start, half) + _pairwise_block(values, start + half, count - half)
+
+
+@kernel
+def numpy_sum(values, count):
+    """``np.sum(values[:count])`` of contiguous float64 in numpy's pairwise order, to the bit for up
+    to 480 values (numba caches no recursion, so the splits are spelled out)."""
+    if count <= 128:
+        return _pairwise_block(values, 0, count)
+    half = count // 2 - (count // 2) % 8
+    return _pairwise_halves(values, 0, half) + _pairwise_halves(values, half, count - half)
+
+
+@kernel
+def phase_one_barrier_value(point, mu, tau, logs):
+    """:func:`phase_one._barrier_value` at point (3N + 2,) = (c, t, s):
+    ``-tau s - sum_i log det(P_i(c) - s I) - log(t - s)``; +inf outside its domain (NaN too).
+    ``logs``: (N,) scratch."""
+    n = mu.shape[0]
+    margin = point[point.shape[0] - 1]
+    slack = point[3 * n] - margin
+    inside = slack > 0
+    for i in range(n):
+        a = mu[i] * point[3 * i] - margin
+        q = a * a - (point[3 * i + 1] * point[3 * i + 1] + point[3 * i + 2] * point[3 * i + 2])
+        if not (a > 0 and q > 0):
+            inside = False
+        logs[i] = math.log(a) + math.log(q) if inside else 0.0
+    if not inside:
+        return np.inf
+    return -tau * margin - numpy_sum(logs, n) - math.log(slack)
+
+
+@kernel
+def phase_one_barrier_derivatives(point, mu, tau, two, first, second, gradient, hessian):
+    """:func:`phase_one._barrier_derivatives`: the gradient (3N + 2,) and Hessian (3N + 2, 3N + 2)
+    into the buffers (the Hessian's structural zeros are never written: zero it once). ``two``: 2.0,
+    the exponent of numpy's square of its scalar ``t - s`` (libm's pow, which is not ``x * x`` to the
+    bit; an argument, so that LLVM cannot fold it into one). ``first``, ``second``: (N,) scratch."""
+    n = mu.shape[0]
+    last = point.shape[0] - 1
+    margin = point[last]
+    slack = point[3 * n] - margin
+    for i in range(n):
+        o = 3 * i
+        a = mu[i] * point[o] - margin
+        u1, u2 = point[o + 1], point[o + 2]
+        q = a * a - (u1 * u1 + u2 * u2)
+        qq = q * q
+        d_a = -1 / a - 2 * a / q
+        d_aa = 1 / (a * a) - 2 / q + 4 * a * a / qq
+        d_au1, d_au2 = -4 * a * u1 / qq, -4 * a * u2 / qq
+        first[i], second[i] = d_a, d_aa
+        gradient[o], gradient[o + 1], gradient[o + 2] = mu[i] * d_a, 2 * u1 / q, 2 * u2 / q
+        hessian[o, o] = mu[i] * mu[i] * d_aa
+        hessian[o, o + 1] = hessian[o + 1, o] = mu[i] * d_au1
+        hessian[o, o + 2] = hessian[o + 2, o] = mu[i] * d_au2
+        hessian[o + 1, o + 1] = 2.0 / q + 4 * u1 * u1 / qq
+        hessian[o + 2, o + 2] = 2.0 / q + 4 * u2 * u2 / qq
+        hessian[o + 1, o + 2] = 0.0 / q + 4 * u1 * u2 / qq
+        hessian[o + 2, o + 1] = 0.0 / q + 4 * u2 * u1 / qq
+        hessian[o, last] = hessian[last, o] = -(mu[i] * d_aa)
+        hessian[o + 1, last] = hessian[last, o + 1] = -d_au1
+        hessian[o + 2, last] = hessian[last, o + 2] = -d_au2
+    squared = slack ** two
+    gradient[3 * n] = -1 / slack
+    gradient[last] = -tau - numpy_sum(first, n) + 1 / slack
+    hessian[last, last] = numpy_sum(second, n) + 1 / squared
+    hessian[3 * n, 3 * n] = 1 / squared
+    hessian[3 * n, last] = hessian[last, 3 * n] = -1 / squared
+
+
+@kernel
+def phase_one_newton_step(reduced, gradient, diagonal, factor, system, pivots, integers, out):
+    """:func:`phase_one._newton_step`, its Cholesky branch: ``-reduced^-1 gradient`` (k,) into
+    ``out``, by potrf ('L') of the equilibrated matrix and two gesv, as numpy.linalg's cholesky and
+    solve call them. Returns False where the reference falls back to SVD least squares (not
+    positive definite, or a singular factor); ``out`` is then undefined. Scratch: diagonal (k,),
+    factor and system (k * k,) column-major, pivots (k,) int64, integers (4,) int64."""
+    k = gradient.shape[0]
+    for i in range(k):
+        diagonal[i] = math.sqrt(abs(reduced[i, i]))
+    for j in range(k):
+        for i in range(k):
+            factor[i + k * j] = reduced[i, j] / diagonal[i] / diagonal[j]
+    integers[0], integers[1], integers[2], integers[3] = k, 1, k, 0
+    lower = _LOWER
+    numpy_lapack.dpotrf(lower.ctypes, integers[0:].ctypes, factor.ctypes, integers[2:].ctypes, integers[3:].ctypes)
+    if integers[3] != 0:
+        return False
+    for j in range(k):  # L, its upper triangle zeroed (as numpy returns it)
+        for i in range(k):
+            system[i + k * j] = factor[i + k * j] if i >= j else 0.0
+        out[j] = gradient[j] / diagonal[j]
+    numpy_lapack.dgesv(integers[0:].ctypes, integers[1:].ctypes, system.ctypes, integers[2:].ctypes, pivots.ctypes,
+                       out.ctypes, integers[2:].ctypes, integers[3:].ctypes)
+    if integers[3] != 0:
+        return False
+    for j in range(k):  # L'
+        for i in range(k):
+            system[i + k * j] = factor[j + k * i] if i <= j else 0.0
+    numpy_lapack.dgesv(integers[0:].ctypes, integers[1:].ctypes, system.ctypes, integers[2:].ctypes, pivots.ctypes,
+                       out.ctypes, integers[2:].ctypes, integers[3:].ctypes)
+    if integers[3] != 0:
+        return False
+    for j in range(k):
+        out[j] = -out[j] / diagonal[j]
+    return True
+
+
+@kernel
+def phase_one_centre(point, transposed_basis, mu, tau, two, budget, logs, first, second, gradient, hessian,
+                     projected, reduced, reduced_gradient, diagonal, factor, system, pivots, integers, newton,
+                     step, trial):
+    """:func:`phase_one._centre`: up to ``budget`` Newton steps towards the centre for tau, in
+    place on point (3N + 2,), each ``Z y`` in the null space of the equality system. The basis is
+    given as Z' (k, 3N + 2), C-contiguous (the reference's Z is its F-ordered transpose), and every
+    product is numpy's BLAS call for that layout. Returns (steps used, fallback): fallback True
+    when the last step needs the reference's SVD least squares (point is as before that step, and
+    ``gradient``, ``reduced``, ``reduced_gradient`` hold that step's values). Scratch: logs, first,
+    second (N,); gradient, step, trial (3N + 2,); hessian (3N + 2, 3N + 2), zero outside the
+    structure; projected (k, 3N + 2); reduced (k, k); reduced_gradient, diagonal, newton (k,);
+    factor, system (k * k,); pivots (k,) and integers (4,) int64."""
+    k, m = transposed_basis.shape
+    value = phase_one_barrier_value(point, mu, tau, logs)
+    for used in range(1, budget + 1):
+        phase_one_barrier_derivatives(point, mu, tau, two, first, second, gradient, hessian)
+        # Z' H Z as numpy's (Z' @ H) @ Z, and Z' g: numpy's cblas calls for these layouts
+        numpy_lapack.dgemm(numpy_lapack.ROW_MAJOR, numpy_lapack.NO_TRANSPOSE, numpy_lapack.NO_TRANSPOSE, k, m, m,
+                           1.0, transposed_basis.ctypes, m, hessian.ctypes, m, 0.0, projected.ctypes, m)
+        numpy_lapack.dgemm(numpy_lapack.ROW_MAJOR, numpy_lapack.NO_TRANSPOSE, numpy_lapack.TRANSPOSE, k, k, m,
+                           1.0, projected.ctypes, m, transposed_basis.ctypes, m, 0.0, reduced.ctypes, k)
+        numpy_lapack.dgemv(numpy_lapack.COLUMN_MAJOR, numpy_lapack.TRANSPOSE, m, k, 1.0, transposed_basis.ctypes, m,
+                           gradient.ctypes, 1, 0.0, reduced_gradient.ctypes, 1)
+        if not phase_one_newton_step(reduced, reduced_gradient, diagonal, factor, system, pivots, integers, newton):
+            return used, True
+        numpy_lapack.dgemv(numpy_lapack.ROW_MAJOR, numpy_lapack.TRANSPOSE, k, m, 1.0, transposed_basis.ctypes, m,
+                           newton.ctypes, 1, 0.0, step.ctypes, 1)
+        decrement = -numpy_lapack.ddot(m, gradient.ctypes, 1, step.ctypes, 1)
+        if not decrement / 2 > CENTRING_TOLERANCE:  # centred (or a NaN step)
+            return used, False
+        alpha = 1.0
+        while True:
+            for i in range(m):
+                trial[i] = point[i] + alpha * step[i]
+            trial_value = phase_one_barrier_value(trial, mu, tau, logs)
+            if trial_value <= value - 0.25 * alpha * decrement:
+                break
+            alpha *= 0.5
+            if alpha < 1e-12:
+                return used, False
+        point[:] = trial
+        value = trial_value
+    return budget, False
+
+
+# --- arithmetic.py and safety.py: the float retarget, the squeeze, the setpoint check ------------
+
+@kernel
+def margins_above(forces, mu, margin):
+    """:meth:`FloatIterate._inside`: every cone margin ``mu c1 - |(c2, c3)|`` above margin (N)."""
+    for i in range(forces.shape[0]):
+        if not mu[i] * forces[i, 0] - math.hypot(forces[i, 1], forces[i, 2]) > margin:
+            return False
+    return True
+
+
+@kernel
+def _squeeze_passes(moved, unit, steps, mu, margin, trial):
+    """``moved + steps unit`` (N, 3) into ``trial``, and whether it passes :func:`margins_above`."""
+    for i in range(moved.shape[0]):
+        for j in range(3):
+            trial[i, j] = moved[i, j] + steps * unit[i, j]
+    return margins_above(trial, mu, margin)
+
+
+@kernel
+def float_retarget(forces, shift_matrix, old_wrench, new_wrench, unit, squeeze, mu, margin, limit, one,
+                   change, moved, trial):
+    """:meth:`FloatIterate.retarget`: forces (N, 3) plus the least shift ``S (new - old)`` (S the
+    (3N, 6) shift matrix, C-contiguous: numpy's gemv call for it), then, if that leaves the margin
+    and ``squeeze``, the least multiple j of ``unit`` (the internal force on the squeeze grid) that
+    restores it, by doubling up to ``limit`` and bisection (:func:`arithmetic.smallest_passing`),
+    and ``min(2 j, j + one)`` of it added (:func:`arithmetic._past_margin`). Writes forces in
+    place and returns 0 (no squeeze) or j; returns -1, forces unchanged, when the shifted forces
+    fail and there is no squeeze or none up to limit. Scratch: change (6,); moved, trial (N, 3)."""
+    for r in range(6):
+        change[r] = new_wrench[r] - old_wrench[r]
+    rows = shift_matrix.shape[0]
+    numpy_lapack.dgemv(numpy_lapack.COLUMN_MAJOR, numpy_lapack.TRANSPOSE, 6, rows, 1.0, shift_matrix.ctypes, 6,
+                       change.ctypes, 1, 0.0, moved.ctypes, 1)
+    for i in range(forces.shape[0]):
+        for j in range(3):
+            moved[i, j] = forces[i, j] + moved[i, j]
+    steps = 0
+    if not margins_above(moved, mu, margin):
+        if not squeeze:
+            return -1
+        high = 1
+        while not _squeeze_passes(moved, unit, high, mu, margin, trial):
+            high *= 2
+            if high > limit:
+                return -1
+        low = high // 2
+        while high - low > 1:
+            middle = (low + high) // 2
+            if _squeeze_passes(moved, unit, middle, mu, margin, trial):
+                high = middle
+            else:
+                low = middle
+        steps = high
+        extra = min(2 * steps, steps + one)
+        for i in range(moved.shape[0]):
+            for j in range(3):
+                moved[i, j] = moved[i, j] + extra * unit[i, j]
+    for i in range(forces.shape[0]):
+        for j in range(3):
+            forces[i, j] = moved[i, j]
+    return steps
+
+
+@kernel
+def squeezed(forces, internal_force, normal_force, out):
+    """:meth:`FloatIterate.squeezed`: ``forces + normal_force internal_force`` (N, 3) into ``out``."""
+    for i in range(forces.shape[0]):
+        for j in range(3):
+            out[i, j] = forces[i, j] + normal_force * internal_force[i, j]
+
+
+@kernel
+def setpoint_problem_found(setpoints, mu, margin, max_normal, max_tangential):
+    """Whether :func:`safety.setpoint_problems` finds any problem in setpoints (N, 3) N: a
+    non-finite value, a cone margin below ``margin - 1e-12``, a normal above max_normal or a
+    tangential component above max_tangential (the same tests, in the same arithmetic)."""
+    count = setpoints.shape[0]
+    for i in range(count):
+        for j in range(3):
+            if not np.isfinite(setpoints[i, j]):
+                return True
+    for i in range(count):
+        if mu[i] * setpoints[i, 0] - math.hypot(setpoints[i, 1], setpoints[i, 2]) < margin - 1e-12:
+            return True
+        if setpoints[i, 0] > max_normal:
+            return True
+        if max(abs(setpoints[i, 1]), abs(setpoints[i, 2])) > max_tangential:
+            return True
+    return False

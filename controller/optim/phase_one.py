@@ -23,6 +23,14 @@ keep ``W c + t f_ext = 0`` to rounding however ill-conditioned the barrier
 gets next to the edge of feasibility (solving the full KKT system lost it
 there by 1e-8, more than the margin); and every centring's c / t is tried,
 so a strictly feasible point once seen is returned rather than lost.
+
+``kernel="compiled"`` runs each centring's Newton steps in
+:func:`kernels.phase_one_centre` (:class:`_CompiledCentring`: buffers
+allocated once per call, BLAS and LAPACK from numpy's own library through
+:mod:`numpy_lapack`, so every product and factor is this reference's to the
+bit); the rest (the start, the candidates, tau) stays here, as does the rare
+SVD fallback of :func:`_newton_step` (taken in numpy where the kernel's
+Cholesky fails). Without numpy's library the reference runs.
 """
 
 from __future__ import annotations
@@ -45,7 +53,7 @@ CENTRING_TOLERANCE = 1e-9
 RANK_TOLERANCE = 1e-12
 
 
-def strictly_feasible_forces(affine: AffineSet) -> np.ndarray:
+def strictly_feasible_forces(affine: AffineSet, kernel: str | None = None) -> np.ndarray:
     """Forces (N, 3) in N with W c = -f_ext strictly inside every cone.
 
     The wrench is taken in units of its least-norm balance (so t is of
@@ -56,17 +64,24 @@ def strictly_feasible_forces(affine: AffineSet) -> np.ndarray:
     returned, else the best strictly feasible one seen. Raises
     InfeasibleGraspError when the wrench cannot be balanced with a
     normalised cone margin above MARGIN_FLOOR, or in MAX_NEWTON_STEPS steps.
+    kernel: "compiled" (the Newton steps in numba, the same points and
+    verdicts) or "numpy"; None: the process default (:func:`compiled.resolve_kernel`).
     """
+    from .compiled import resolve_kernel  # (compiled imports the optimizer; phase I is imported by it)
+
     mu = affine.mu
     n = mu.shape[0]
     unit = _force_unit(affine)
     point, null_basis = _start(affine, unit)
+    centre = _centre
+    if resolve_kernel(kernel) == "compiled" and _CompiledCentring.available():
+        centre = _CompiledCentring(mu, null_basis).centre
     barrier_parameter = 3 * n + 1
     tau = 1.0
     steps = 0
     best, best_margin = None, 0.0
     while steps < MAX_NEWTON_STEPS:
-        steps += _centre(point, null_basis, mu, tau, min(MAX_CENTRING_STEPS, MAX_NEWTON_STEPS - steps))
+        steps += centre(point, null_basis, mu, tau, min(MAX_CENTRING_STEPS, MAX_NEWTON_STEPS - steps))
         margin = point[-1]
         upper_bound = margin + barrier_parameter / tau
         candidate, candidate_margin = _candidate(affine, point, unit)
@@ -181,17 +196,28 @@ def _centre(point: np.ndarray, null_basis: np.ndarray, mu: np.ndarray, tau: floa
     for used in range(1, budget + 1):
         gradient, hessian = _barrier_derivatives(point, mu, tau)
         step = null_basis @ _newton_step(null_basis.T @ hessian @ null_basis, null_basis.T @ gradient)
-        decrement = -gradient @ step
-        if not decrement / 2 > CENTRING_TOLERANCE:  # centred (or a NaN step)
+        value = _damped_step(point, step, gradient, mu, tau, value)
+        if value is None:
             return used
-        alpha = 1.0
-        while not (trial := _barrier_value(point + alpha * step, mu, tau)) <= value - 0.25 * alpha * decrement:
-            alpha *= 0.5
-            if alpha < 1e-12:
-                return used
-        point += alpha * step
-        value = trial
     return budget
+
+
+def _damped_step(point: np.ndarray, step: np.ndarray, gradient: np.ndarray, mu: np.ndarray, tau: float,
+                 value: float) -> float | None:
+    """The backtracking line search along a Newton step (3N + 2,) from
+    point, which it moves in place; returns the barrier value there, or None
+    when the centring ends: centred (or a NaN step), or no step length
+    lowers the barrier enough (point unchanged)."""
+    decrement = -gradient @ step
+    if not decrement / 2 > CENTRING_TOLERANCE:  # centred (or a NaN step)
+        return None
+    alpha = 1.0
+    while not (trial := _barrier_value(point + alpha * step, mu, tau)) <= value - 0.25 * alpha * decrement:
+        alpha *= 0.5
+        if alpha < 1e-12:
+            return None
+    point += alpha * step
+    return trial
 
 
 def _newton_step(hessian: np.ndarray, gradient: np.ndarray) -> np.ndarray:
@@ -205,3 +231,55 @@ def _newton_step(hessian: np.ndarray, gradient: np.ndarray) -> np.ndarray:
         return -np.linalg.solve(factor.T, np.linalg.solve(factor, gradient / diagonal)) / diagonal
     except np.linalg.LinAlgError:
         return -np.linalg.lstsq(equilibrated, gradient / diagonal, rcond=None)[0] / diagonal
+
+
+class _CompiledCentring:
+    """:func:`_centre` on :func:`kernels.phase_one_centre`, for one phase I:
+    the buffers of N contacts and a null space of dimension k, allocated
+    once; a step allocates nothing (but the rare SVD fallback, in numpy)."""
+
+    def __init__(self, mu: np.ndarray, null_basis: np.ndarray):
+        from . import kernels
+        from .jit import warm_up
+
+        n, (m, k) = mu.shape[0], null_basis.shape
+        self.kernel = kernels.phase_one_centre
+        self.mu = np.ascontiguousarray(mu, float)
+        self.transposed_basis = np.ascontiguousarray(null_basis.T)  # the reference's Z' (Z is F-ordered)
+        self.logs, self.first, self.second = np.empty(n), np.empty(n), np.empty(n)
+        self.gradient, self.step, self.trial = np.empty(m), np.empty(m), np.empty(m)
+        self.hessian = np.zeros((m, m))
+        self.projected = np.empty((k, m))
+        self.reduced = np.empty((k, k))
+        self.reduced_gradient, self.diagonal, self.newton = np.empty(k), np.empty(k), np.empty(k)
+        self.factor, self.system = np.empty(k * k), np.empty(k * k)
+        self.pivots, self.integers = np.empty(k, np.int64), np.zeros(4, np.int64)
+        self._buffers = (self.logs, self.first, self.second, self.gradient, self.hessian, self.projected,
+                         self.reduced, self.reduced_gradient, self.diagonal, self.factor, self.system,
+                         self.pivots, self.integers, self.newton, self.step, self.trial)
+        probe = np.zeros(m)  # outside the barrier's domain: no step is taken
+        warm_up([(self.kernel, (probe, self.transposed_basis, self.mu, 1.0, 2.0, 1, *self._buffers))])
+
+    @staticmethod
+    def available() -> bool:
+        """Whether numpy's BLAS and LAPACK could be bound (:mod:`numpy_lapack`)."""
+        from . import numpy_lapack
+
+        return numpy_lapack.available()
+
+    def centre(self, point: np.ndarray, null_basis: np.ndarray, mu: np.ndarray, tau: float, budget: int) -> int:
+        """:func:`_centre` (the same arguments): the steps in the kernel; a
+        step whose Cholesky fails is finished here, as the reference does it."""
+        used = 0
+        while True:
+            steps, fallback = self.kernel(point, self.transposed_basis, self.mu, tau, 2.0, budget - used,
+                                          *self._buffers)
+            used += steps
+            if not fallback:
+                return used
+            # the kernel left this step's gradient and reduced system in its buffers
+            step = null_basis @ _newton_step(self.reduced, self.reduced_gradient)
+            if _damped_step(point, step, self.gradient, mu, tau, _barrier_value(point, mu, tau)) is None:
+                return used
+            if used == budget:
+                return used

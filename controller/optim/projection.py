@@ -19,6 +19,8 @@ row rank even for grasps with rank W < 6 (two fingers).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from . import cone
@@ -53,8 +55,12 @@ class AffineSet:
         self._singular = singular[:rank]
         self.target = self.target_for(wrench)
         self.metric = cone.frobenius_metric(problem.mu)
-        self.euclidean_projector = _metric_projector(self.constraint, 1.0 / self.metric)
         self.null_basis = np.linalg.qr(self.constraint.T, mode="complete")[0][:, rank:]
+
+    @functools.cached_property
+    def euclidean_projector(self) -> np.ndarray:
+        """Q-bar (3N, 3N), built on first use: (17) and the flows need it, Dikin and Newton do not."""
+        return _metric_projector(self.constraint, 1.0 / self.metric)
 
     def target_for(self, wrench: np.ndarray) -> np.ndarray:
         """The right-hand side (r,) of ``constraint @ c = target`` for another

@@ -37,7 +37,8 @@ from .projection import RANK_TOLERANCE
 from .result import IterationRecord, OptimizerResult
 
 #: How each method's step size changes with the units: alpha = alpha' * force^a / cost^b.
-_STEP_SIZE_POWERS = {"rec17": (2, 1), "flow14": (2, 1), "flow15": (0, 1), "flow16": (0, 1), "dikin": (0, 0)}
+_STEP_SIZE_POWERS = {"rec17": (2, 1), "flow14": (2, 1), "flow15": (0, 1), "flow16": (0, 1), "dikin": (0, 0),
+                     "newton": (0, 0)}
 
 
 @dataclass(frozen=True)

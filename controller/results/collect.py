@@ -15,7 +15,7 @@ import platform
 import sys
 from dataclasses import asdict, dataclass
 
-from ..bench.loop import measure_loops
+from ..bench.loop import PROFILES, measure_loops
 from ..bench.solver import measure_case
 from ..budget import (PAPER_OPTIMIZATION_S, dikin_iteration_flops, iteration_flops, literal_iteration_flops,
                       modelled_time_s)
@@ -25,7 +25,8 @@ from .lp_comparison import DEFAULT_AXIS, compare_along_trajectory
 from .paper_runs import paper_example, paper_runs
 from .scaling import CONTACT_COUNTS, scaling
 
-LOOP_RATES_HZ = (250.0, 1000.0)
+#: The tick-loop profiles of a report: 250 Hz on classic CAN, 1 kHz on CAN FD.
+LOOP_PROFILES = PROFILES[:2]
 #: The finger bus of the tick-loop runs: lift (ramp), hold, shake (2 Hz sine), a finger dropout.
 LOOP_SCENARIO = "lift_hold_shake"
 
@@ -66,10 +67,10 @@ def modelled_optimizations(paper: dict, loops: dict, mflops: float) -> dict:
         rows[f"{run['method']}/{run['cost']}"] = {
             "iterations": run["iterations"], "flops_per_iteration": flops(n),
             "modelled_s": modelled_time_s(n, run["iterations"], mflops, flops)}
-    for rate, entry in loops.items():
-        if rate.isdigit():
+    for name, entry in loops.items():
+        if "demo" in entry:
             k = entry["demo"]["iterations_per_tick"]
-            rows[f"tick at {rate} Hz (K = {k})"] = {
+            rows[f"tick at {name} (K = {k})"] = {
                 "iterations": k, "flops_per_iteration": iteration_flops(n),
                 "modelled_s": modelled_time_s(n, k, mflops)}
     return {"target_mflops": mflops, "paper_optimization_s": PAPER_OPTIMIZATION_S, "n_contacts": n,
@@ -83,7 +84,7 @@ def collect(options: ReportOptions) -> dict:
     problem = grasp_from_dict(paper_example(), "paper_example")
     solver = measure_case("paper", [problem] * options.runs)
     print(file=sys.stderr)
-    loops, series = measure_loops(options.loop_duration_s, LOOP_RATES_HZ, LOOP_SCENARIO)
+    loops, series = measure_loops(options.loop_duration_s, LOOP_PROFILES, LOOP_SCENARIO)
     comparison = compare_along_trajectory(problem, options.points, options.axis, _progress)
     counts = tuple(count for count in CONTACT_COUNTS if count <= options.max_fingers)
     scaled = scaling(counts, options.repeats, _progress)

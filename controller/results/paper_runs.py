@@ -12,7 +12,9 @@ stationarity at most ``DEFAULT_TOLERANCE``, docs/optimizer.md) and to the
 paper's printed optimum (every entry within
 the example's ``abs_tolerance``, 2e-4 N, of ``phi_optimum`` or
 ``psi_optimum``); the paper states 46, 27, 40 integration steps for the
-flows and 3-7 steps for the Dikin recursions.
+flows and 3-7 steps for the Dikin recursions. Beyond the paper, projected
+Newton (:mod:`optim.newton`) on both costs, with its iterations to
+stationarity 1e-6 (issue 13's target: at most 7).
 """
 
 from __future__ import annotations
@@ -30,6 +32,11 @@ PAPER_GRASP = Path(__file__).resolve().parent.parent / "grasps" / "paper_example
 FIGURES = (("2", "rec17", "phi"), ("3", "dikin", "phi"), ("4", "dikin", "psi"))
 #: (equation, method, cost) of the flows.
 FLOW_RUNS = (("14", "flow14", "phi"), ("15", "flow15", "phi"), ("16", "flow16", "psi"))
+#: Beyond the paper (issue 13): projected Newton on both costs, and the stationarity it must reach in at most
+#: NEWTON_TARGET_ITERATIONS iterations.
+NEWTON_COSTS = ("phi", "psi")
+NEWTON_TARGET_STATIONARITY = 1e-6
+NEWTON_TARGET_ITERATIONS = 7
 
 
 def paper_example() -> dict:
@@ -62,8 +69,15 @@ def _run(problem, method: str, cost: str, expected: dict) -> dict:
     }
 
 
+def _iterations_to_stationarity(problem, cost: str, tolerance: float) -> int | None:
+    """Newton's iterations from the example's start to relative stationarity
+    ``tolerance`` (the solver's own stop test), None if it stops short."""
+    result = solve(problem, cost, "newton", tolerance=tolerance)
+    return result.iterations if result.converged else None
+
+
 def paper_runs() -> dict:
-    """Figures 2 to 4 and the flows on the paper example (JSON-ready)."""
+    """Figures 2 to 4, the flows and Newton on the paper example (JSON-ready)."""
     data = paper_example()
     problem = grasp_from_dict(data, "paper_example")
     expected = data["expected"]
@@ -72,5 +86,12 @@ def paper_runs() -> dict:
     for equation, method, cost in FLOW_RUNS:
         flows[equation] = _run(problem, method, cost, expected)
         flows[equation]["paper_steps"] = expected["paper_flow_integration_steps"][f"flow_{equation}"]
-    return {"figures": figures, "flows": flows, "paper_dikin_steps": expected["paper_dikin_steps"],
+    newton = {}
+    for cost in NEWTON_COSTS:
+        newton[cost] = _run(problem, "newton", cost, expected)
+        newton[cost]["iterations_to_target_stationarity"] = _iterations_to_stationarity(
+            problem, cost, NEWTON_TARGET_STATIONARITY)
+    return {"figures": figures, "flows": flows, "newton": newton,
+            "newton_target": {"stationarity": NEWTON_TARGET_STATIONARITY, "iterations": NEWTON_TARGET_ITERATIONS},
+            "paper_dikin_steps": expected["paper_dikin_steps"],
             "tolerance_n": expected["abs_tolerance"], "stop_tolerance": DEFAULT_TOLERANCE}

@@ -48,24 +48,34 @@ def _iteration_rows(results: dict) -> list[str]:
         rows.append(f"| integration steps, flow ({equation}) on {run['cost']} | {run['iterations']} to stationarity "
                     f"{paper['stop_tolerance']:g}, {run['iterations_to_printed_optimum']} to the printed optimum | "
                     f"paper: {run['paper_steps']} | `{SOLVE_COMMAND.format(cost=run['cost'], method=run['method'])}` |")
+    target = paper.get("newton_target", {})
+    for cost, run in paper.get("newton", {}).items():
+        rows.append(f"| iterations, newton/{cost} (beyond the paper) | {run['iterations']} to stationarity "
+                    f"{paper['stop_tolerance']:g}, {run['iterations_to_target_stationarity']} to "
+                    f"{target['stationarity']:g}, {run['iterations_to_printed_optimum']} to the printed optimum "
+                    f"(±{paper['tolerance_n']:g} N) | paper: none; target: at most {target['iterations']} to "
+                    f"{target['stationarity']:g} | `{SOLVE_COMMAND.format(cost=cost, method='newton')}` |")
     return rows
 
 
 def _loop_rows(results: dict) -> list[str]:
     rows = []
-    for rate, entry in results["loops"].items():
-        if not rate.isdigit():
+    for profile, entry in results["loops"].items():
+        if "demo" not in entry:
+            rows.append(f"| tick loop {profile} | refused: {entry['refused']} | | |")
             continue
         demo, empty = entry["demo"], entry["empty"]
-        response = results["loop_series"][rate]["response_us"]
+        response = results["loop_series"][profile]["response_us"]
         ordered = sorted(response)
         p99 = ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
-        rows.append(f"| tick loop {rate} Hz, {results['loop_scenario']}, {demo['ticks']} ticks, "
+        rows.append(f"| tick loop {profile}, {results['loop_scenario']}, {demo['ticks']} ticks, "
                     f"K = {demo['iterations_per_tick']} | overruns "
                     f"{demo['overrun_rate']:.2%}; due to sent p99 {_us(p99)}, max {_us(max(response))}; "
-                    f"tick p99 {_us(demo['latency_us']['tick']['p99'])} | empty loop: overruns "
+                    f"tick p99 {_us(demo['latency_us']['tick']['p99'])}, compute p99 "
+                    f"{_us(demo['latency_us']['compute']['p99'])}; frames past their window "
+                    f"{demo['missed_frames']:.2%} | empty loop: overruns "
                     f"{empty['overrun_rate']:.2%}, wake-up p99 {_us(empty['jitter_us']['p99'])}, max "
-                    f"{_us(empty['jitter_us']['max'])}; deadline {_us(1e6 / float(rate))} | "
+                    f"{_us(empty['jitter_us']['max'])}; deadline {_us(1e6 / entry['tick_hz'])} | "
                     f"`python -m controller bench loop --duration {results['options']['loop_duration_s']:g} "
                     f"--scenario {results['loop_scenario']}` |")
     return rows

@@ -19,11 +19,11 @@ def draw(results: dict, directory: Path) -> dict[str, str]:
     paths = {f"figure_{figure}": paper_figure(figure, run, directory / f"figure_{figure}.png")
              for figure, run in results["paper"]["figures"].items()}
     paths["flows"] = flows_figure(results["paper"]["flows"], directory / "flows.png")
-    paths["realtime"] = realtime_figure(results["loop_series"]["250"], results["loops"]["250"]["empty"]["jitter_us"],
-                                        directory / "realtime_250hz.png")
-    paths["realtime_1khz"] = realtime_figure(results["loop_series"]["1000"],
-                                             results["loops"]["1000"]["empty"]["jitter_us"],
-                                             directory / "realtime_1khz.png")
+    for key, profile, name in (("realtime", "250 Hz classic", "realtime_250hz.png"),
+                               ("realtime_1khz", "1 kHz FD", "realtime_1khz.png")):
+        if profile in results["loop_series"]:
+            paths[key] = realtime_figure(results["loop_series"][profile], results["loops"][profile]["empty"]["jitter_us"],
+                                         directory / name)
     paths["lp"] = lp_figure(results["lp_comparison"], directory / "lp_comparison.png")
     paths["scaling"] = scaling_figure(results["scaling"], directory / "scaling.png")
     paths["bus_load"] = bus_load_figure(results["bus_load"], directory / "bus_load.png")

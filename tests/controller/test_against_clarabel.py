@@ -14,10 +14,11 @@ def _grasp(seed):
     return random_grasp(rng, int(rng.integers(3, 9)), scalar_weights=seed % 5 == 0)
 
 
+@pytest.mark.parametrize("method", ["dikin", "newton"])
 @pytest.mark.parametrize("cost", ["phi", "psi"])
-def test_paper_optimum_matches_clarabel(paper, cost):
+def test_paper_optimum_matches_clarabel(paper, cost, method):
     reference = reference_solve(paper, cost)
-    result = solve(paper, cost, "dikin")
+    result = solve(paper, cost, method)
     assert abs(result.cost - reference.cost) <= 1e-9 * abs(reference.cost)
     # Clarabel's log_det goes through exponential cones and lands about 1e-5 N off
     assert np.max(np.abs(result.forces - reference.forces)) <= 5e-5
@@ -28,7 +29,7 @@ def test_random_grasp_optima_match_clarabel(seed):
     problem = _grasp(seed)
     for cost in ("phi", "psi"):
         reference = reference_solve(problem, cost)
-        for method in ("dikin", "rec17") if seed % 10 == 0 else ("dikin",):
+        for method in ("dikin", "newton", "rec17") if seed % 10 == 0 else ("dikin", "newton"):
             result = solve(problem, cost, method)
             assert result.converged, (cost, method, result.stopping_reason)
             assert abs(result.cost - reference.cost) <= 1e-5 * abs(reference.cost), (cost, method)

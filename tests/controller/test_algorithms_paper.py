@@ -5,8 +5,8 @@ import pytest
 from controller.optim import MethodError, cone, solve
 from controller.optim.compiled import KERNELS
 
-PAIRS = [("rec17", "phi"), ("rec17", "psi"), ("dikin", "phi"), ("dikin", "psi"),
-         ("flow14", "phi"), ("flow15", "phi"), ("flow16", "psi")]
+PAIRS = [("rec17", "phi"), ("rec17", "psi"), ("dikin", "phi"), ("dikin", "psi"), ("newton", "phi"),
+         ("newton", "psi"), ("flow14", "phi"), ("flow15", "phi"), ("flow16", "psi")]
 
 
 @pytest.mark.parametrize("kernel", KERNELS)

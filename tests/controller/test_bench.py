@@ -5,6 +5,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
+from controller.bench.loop import LOW_SWITCH_INTERVAL_S, PROFILES, run_loop_bench
 from controller.bench.solver import run_solver_bench
 from controller.fixedpoint import FixedALU, FixedPointRecursion, parse_q_format
 from controller.fixedpoint.targets import MC68040
@@ -25,6 +26,11 @@ def test_bench_solver_writes_a_report(tmp_path, capsys):
     assert literal["projector_bytes"] == (9 * 16) ** 2 * 8 and reduced["projector_bytes"] == 12 * 12 * 8
     assert report["paper_step_counts"]["flow14/phi"] == "46"
     assert "target: warm (17) iteration" in printed and "JSON report" in printed
+    # Psi's strongest peer is on cones; every solve's iterations are part of its whole time
+    assert report["targets"]["solves"]["newton/psi"]["peer"] == "clarabel/psi_cones"
+    for name in ("dikin/phi", "dikin/psi", "newton/phi", "newton/psi"):
+        entry = paper["methods"][name]
+        assert 0 < entry["iterate_s"]["median"] < entry["time_s"]["median"], name
 
 
 def test_bench_codec_prints_the_three_paths_and_writes_a_report(tmp_path, capsys):
@@ -252,3 +258,25 @@ def test_bench_arith_counts_what_the_fixed_path_does(tmp_path, capsys, paper, re
     paper_case = report["cases"]["paper"]
     assert paper_case["fixed"]["error_n"] <= 1e-3 and paper_case["fixed"]["operations"]["divides"] > 0
     assert "Cortex-M4" in capsys.readouterr().out
+
+
+def test_bench_loop_reports_every_profile_against_its_empty_loop(tmp_path, capsys):
+    out = tmp_path / "loop.json"
+    assert run_loop_bench(duration_s=0.2, out=str(out)) == 0
+    report = json.loads(out.read_text())
+    profiles = report["profiles"]
+    assert list(profiles) == [profile.name for profile in PROFILES]
+    for profile in PROFILES:
+        entry = profiles[profile.name]
+        assert entry["empty"]["ticks"] == int(0.2 * profile.tick_hz)
+        if "refused" in entry:  # only what the bus-load budget cannot carry: 4 fingers at 2 kHz
+            assert profile.tick_hz == 2000 and "bus load" in entry["refused"]
+            continue
+        demo, low = entry["demo"], entry["demo_low_switch_interval"]
+        assert demo["ticks"] == low["ticks"] == int(0.2 * profile.tick_hz)
+        assert low["switch_interval_s"] == LOW_SWITCH_INTERVAL_S and demo["switch_interval_s"] == 0.005
+        assert 0 <= demo["missed_frames"] <= 1 and demo["data_bitrate"] == (5_000_000 if profile.fd else None)
+        goals = entry["goals"]
+        assert goals["compute_met"] == (goals["compute_p99_share"] < 0.10)
+    printed = capsys.readouterr().out
+    assert "250 Hz classic: overruns" in printed and "tick p50 by stage" in printed

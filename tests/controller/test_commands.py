@@ -8,6 +8,7 @@ import pytest
 
 from controller.budget import auto_iterations, iteration_flops, literal_iteration_flops, modelled_time_s
 from controller.cli import main
+from controller.report import LATENCY_GROUPS
 
 REPORT_KEYS = {"ticks", "tick_hz", "overruns", "missed_cycles", "latency_us", "iterations_histogram", "frames",
                "setpoints", "final_cost_gap", "faults", "bus_load", "budget", "realtime"}
@@ -25,8 +26,12 @@ def test_demo_writes_a_report_and_plots(tmp_path, capsys):
     report = json.loads(report_path.read_text())
     assert REPORT_KEYS <= set(report)
     assert report["ticks"] == 150 and report["tick_hz"] == 250.0
-    for group in ("jitter", "compute", "tick"):
+    for group in LATENCY_GROUPS:
         assert set(report["latency_us"][group]) == {"p50", "p99", "p999", "max"}
+    latency = report["latency_us"]
+    # the stages split the tick: start to SYNC sent to the last frame in, compute, setpoints sent
+    assert latency["sync"]["max"] <= latency["receive"]["max"] and latency["wait"]["p50"] <= latency["receive"]["p50"]
+    assert latency["send"]["p50"] <= latency["tick"]["p50"] and latency["first_tick_compute"] > 0
     assert report["setpoints"]["count"] > 0 and report["setpoints"]["min_cone_margin"] >= 0.01
     assert report["peer"]["ticks_served"] >= 150
     printed = capsys.readouterr()

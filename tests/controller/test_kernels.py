@@ -48,6 +48,21 @@ def test_dikin_every_iterate_equals_the_reference_on_50_random_grasps(cost):
 
 
 @pytest.mark.parametrize("cost", ["phi", "psi"])
+def test_newton_every_iterate_equals_the_reference_on_the_paper_example(paper, cost):
+    _assert_same_run(solve(paper, cost, "newton", kernel="compiled"), solve(paper, cost, "newton", kernel="numpy"))
+
+
+@pytest.mark.parametrize("cost", ["phi", "psi"])
+def test_newton_every_iterate_equals_the_reference_on_50_random_grasps(cost):
+    """Every iterate, step size and cost to 1e-12 (the reference sums its
+    Hessian, its reduced system and its Cholesky in the kernel's order:
+    they agree bit for bit here)."""
+    for problem in RANDOM:
+        _assert_same_run(solve(problem, cost, "newton", kernel="compiled", max_iterations=200),
+                         solve(problem, cost, "newton", kernel="numpy", max_iterations=200))
+
+
+@pytest.mark.parametrize("cost", ["phi", "psi"])
 @pytest.mark.parametrize("form", ["reduced", "literal"])
 def test_rec17_every_iterate_equals_the_reference(paper, cost, form):
     """(17) on the paper example (to the default tolerance) and on the random
@@ -119,6 +134,31 @@ def test_building_blocks_equal_the_reference(cost):
         assert workspace.value(-forces) == np.inf == objective.value(-forces)
 
 
+@pytest.mark.parametrize("cost", ["phi", "psi"])
+def test_newton_building_blocks_equal_the_reference(cost):
+    """kernels.cost_hessian and cholesky_solve against newton's, at random points."""
+    from controller.optim import newton
+
+    rng = np.random.default_rng(6)
+    for problem in RANDOM[:20]:
+        objective = make_cost(cost, problem)
+        forces = _random_point(problem, rng)
+        n = problem.n_contacts
+        out = np.empty((n, 3, 3))
+        kernels.cost_hessian(forces, problem.mu, np.ascontiguousarray(objective.wi), objective.inverse_barrier,
+                             np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty((n, 3, 3, 3)), np.empty((n, 3, 3, 3)),
+                             out)
+        assert _relative(out, newton.cost_hessian(objective, forces)) <= RELATIVE
+        k = 3 * n - 6 if n > 2 else 1
+        factor = rng.normal(size=(k, k))
+        matrix = factor @ factor.T + np.eye(k)
+        rhs = rng.normal(size=k)
+        solution = np.empty(k)
+        assert kernels.cholesky_solve(matrix.copy(), rhs, solution)
+        assert _relative(solution, newton.cholesky_solve(matrix, rhs)) <= RELATIVE
+    assert not kernels.cholesky_solve(np.diag([1.0, -1.0]), np.ones(2), np.empty(2))
+
+
 def _dispatchers():
     from controller.fixedpoint import kernels as fixed_kernels
 
@@ -151,7 +191,7 @@ def test_solve_compiles_nothing_once_warm(paper):
     warm_up_solver()
     before = _signatures()
     for problem in [paper] + RANDOM[:5]:
-        for method in ("rec17", "dikin"):
+        for method in ("rec17", "dikin", "newton"):
             for cost in ("phi", "psi"):
                 solve(problem, cost, method, kernel="compiled", max_iterations=5)
     assert _signatures() == before
@@ -183,5 +223,6 @@ def test_a_one_contact_grasp_is_a_point_for_both_kernels():
     """N = 1: W has rank 3, the affine set is one point, V and the direction
     are zero (an empty least-squares system in the compiled kernel)."""
     problem = random_grasp(np.random.default_rng(0), 1)
-    for method, cost in [("dikin", "phi"), ("dikin", "psi"), ("rec17", "phi"), ("flow15", "phi")]:
+    for method, cost in [("dikin", "phi"), ("dikin", "psi"), ("rec17", "phi"), ("flow15", "phi"), ("newton", "phi"),
+                         ("newton", "psi")]:
         _assert_same_run(solve(problem, cost, method, kernel="compiled"), solve(problem, cost, method, kernel="numpy"))

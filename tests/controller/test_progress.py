@@ -31,7 +31,7 @@ class Clock:
 
 
 def _record(index: int) -> TickRecord:
-    return TickRecord(index, 0.0, 0.0, 0.0, 0.0, 0.001, 2, 0, 1.0, 0)
+    return TickRecord(index, 0.0, 0.0, 0.0, 0.0, 0.0, 0.001, 2, 0, 1.0, 0)
 
 
 @pytest.mark.parametrize("every_s,expected", [(0.0, ["1/4", "2/4", "3/4", "4/4"]), (1e9, ["4/4"])])

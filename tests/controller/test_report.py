@@ -119,9 +119,10 @@ def test_lp_comparison_against_independent_solvers(paper, results):
 
 
 def test_tick_loop_numbers_match_their_series(results):
-    for rate, series in results["loop_series"].items():
-        demo = results["loops"][rate]["demo"]
-        assert demo["ticks"] == len(series["tick"]) == int(0.4 * float(rate))
+    assert set(results["loops"]) == set(results["loop_series"]) == {"250 Hz classic", "1 kHz FD"}
+    for profile, series in results["loop_series"].items():
+        demo, rate = results["loops"][profile]["demo"], results["loops"][profile]["tick_hz"]
+        assert demo["ticks"] == len(series["tick"]) == int(0.4 * rate)
         period_us = 1e6 / float(rate)
         # an overrun is a tick whose setpoints left after due + period
         assert demo["overruns"] == sum(value > period_us for value in series["response_us"])

@@ -13,7 +13,7 @@ import enum
 
 import cantools
 import pytest
-from cantools.autosar.end_to_end import compute_profile2_crc
+from cantools.autosar.end_to_end import compute_profile2_crc, compute_profile5_crc
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -36,6 +36,11 @@ def data_ids(message: cantools.database.can.Message) -> list[int] | None:
     return None if attribute is None else [int(item) for item in attribute.value.split(",")]
 
 
+def profile5_data_id(message: cantools.database.can.Message) -> int | None:
+    attribute = message.dbc.attributes.get("E2EProfile5DataId")
+    return None if attribute is None else int(attribute.value)
+
+
 def raw_bits(signal) -> tuple[int, int]:
     if signal.is_signed:
         return -(1 << (signal.length - 1)), (1 << (signal.length - 1)) - 1
@@ -56,12 +61,14 @@ def cantools_frame(message) -> tuple[int, bytes]:
     for field, signal in (("counter", "Counter"), ("version", "GeometryVersion")):
         if hasattr(message, field):
             signals[signal] = getattr(message, field)
-    ids = data_ids(dbc)
-    if ids is not None:
+    ids, data_id = data_ids(dbc), profile5_data_id(dbc)
+    if ids is not None or data_id is not None:
         signals["Crc"] = 0
     data = bytearray(dbc.encode(signals, strict=True))
     if ids is not None:
         data[0] = compute_profile2_crc(bytes(data), ids[data[1] & 0x0F])
+    if data_id is not None:  # profile 5: CRC-16 little-endian in bytes 0-1
+        data[0:2] = compute_profile5_crc(bytes(data), data_id).to_bytes(2, "little")
     return dbc.frame_id, bytes(data)
 
 
@@ -165,8 +172,11 @@ def frames(draw):
     length = dbc.length if dbc is not None and draw(st.integers(0, 4)) else draw(st.sampled_from([*range(10), 64]))
     data = bytearray(draw(st.binary(min_size=length, max_size=length)))
     ids = data_ids(dbc) if dbc is not None else None
+    data_id = profile5_data_id(dbc) if dbc is not None else None
     if ids is not None and len(data) >= 2 and draw(st.booleans()):
         data[0] = compute_profile2_crc(bytes(data), ids[data[1] & 0x0F])
+    if data_id is not None and len(data) >= 3 and draw(st.booleans()):
+        data[0:2] = compute_profile5_crc(bytes(data), data_id).to_bytes(2, "little")
     flags = draw(st.sampled_from([{}, {}, {}, {"extended": True}, {"remote": True}]))
     return frame_id, bytes(data), flags
 
@@ -186,7 +196,7 @@ def test_every_frame_decodes_or_fails_as_the_reference_does(case):
 
 
 @FUZZ
-@given(message=typed_messages(), position=st.integers(0, 7), value=st.integers(0, 255))
+@given(message=typed_messages(), position=st.integers(0, 63), value=st.integers(0, 255))
 def test_corrupted_valid_frames_fail_as_the_reference_does(message, position, value):
     frame_id, data = cantools_frame(message)
     if position < len(data):

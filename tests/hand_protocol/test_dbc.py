@@ -11,9 +11,35 @@ def _id(name):
     return database().get_message_by_name(name).frame_id
 
 
-def test_every_message_is_classic_can():
+#: CAN FD data lengths (DLC 9..15 code 12, 16, 20, 24, 32, 48, 64 bytes)
+FD_LENGTHS = (*range(9), 12, 16, 20, 24, 32, 48, 64)
+
+
+def test_every_message_is_classic_can_but_the_fd_profiles_two():
+    fd = set()
     for message in database().messages:
-        assert not message.is_extended_frame and message.frame_id <= 0x7FF and message.length <= 8
+        assert not message.is_extended_frame and message.frame_id <= 0x7FF
+        if message.is_fd:
+            fd.add(message.name)
+            assert message.length in FD_LENGTHS and message.length > 8, message.name
+        else:
+            assert message.length <= 8, message.name
+    assert fd == {"SETPOINT_ALL", "WRENCH"}
+
+
+def test_fd_messages_are_e2e_profile_5():
+    from hand_protocol.database import e2e_profile5_data_id
+
+    data_ids = {}
+    for name in ("SETPOINT_ALL", "WRENCH"):
+        message = database().get_message_by_name(name)
+        signals = {signal.name: signal for signal in message.signals}
+        assert (signals["Crc"].start, signals["Crc"].length) == (0, 16)
+        assert (signals["Counter"].start, signals["Counter"].length) == (16, 8)
+        data_ids[name] = e2e_profile5_data_id(message)
+        assert e2e_data_ids(message) is None
+    assert len(set(data_ids.values())) == 2 and all(0 <= value <= 0xFFFF for value in data_ids.values())
+    assert _id("SETPOINT_ALL") == 0x200 and _id("WRENCH") == 0x18B
 
 
 def test_canopen_id_plan():
@@ -41,7 +67,7 @@ def test_more_urgent_frames_win_arbitration():
 
 
 def test_periodic_messages_have_a_cycle_time_and_others_do_not():
-    periodic = {"SYNC", "WRENCH_FORCE", "WRENCH_TORQUE", "CONTROLLER_STATUS"}
+    periodic = {"SYNC", "WRENCH_FORCE", "WRENCH_TORQUE", "WRENCH", "SETPOINT_ALL", "CONTROLLER_STATUS"}
     for message in database().messages:
         expected = (message.name in periodic or message.name.endswith(("_STATE", "_SETPOINT", "_HEARTBEAT")))
         assert bool(message.cycle_time) == expected, message.name

@@ -42,20 +42,42 @@ DBC = database()
 BY_ID = {message.frame_id: message for message in DBC.messages}
 
 
-def data_id_list(message) -> list[int] | None:
-    """The message's 16 profile 2 data ids, read from the DBC attribute itself."""
-    attribute = message.dbc.attributes.get("E2EDataIdList") if message.dbc else None
+def data_id_list(message) -> list[int] | int | None:
+    """The message's 16 profile 2 data ids, or for a CAN FD message its one
+    16-bit profile 5 data id, read from the DBC attributes themselves."""
+    attributes = message.dbc.attributes if message.dbc else {}
+    if "E2EProfile5DataId" in attributes:
+        return int(attributes["E2EProfile5DataId"].value)
+    attribute = attributes.get("E2EDataIdList")
     return None if attribute is None else [int(item) for item in attribute.value.split(",")]
 
 
 PROTECTED = [message for message in DBC.messages if data_id_list(message) is not None]
+PROFILE2 = [message for message in PROTECTED if isinstance(data_id_list(message), list)]
 MAX_FD_LENGTH = 64
 
 
 # --- the DBC, read independently of the codec ---------------------------------------------------
 
-def sealed(data: bytes, data_ids: list[int]) -> bytes:
-    """``data`` with byte 0 set to its profile 2 CRC (data id picked by the counter nibble)."""
+def crc16_ccitt_bitwise(data: bytes) -> int:
+    """CRC-16 CCITT-FALSE (polynomial 0x1021, init 0xFFFF, no final xor), bit by bit."""
+    crc = 0xFFFF
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+def sealed(data: bytes, data_ids: list[int] | int) -> bytes:
+    """``data`` with byte 0 set to its profile 2 CRC (data id picked by the
+    counter nibble), or with a profile 5 data id bytes 0-1 set to the CRC-16
+    (little-endian) of bytes 2.. and the data id, low byte first."""
+    if isinstance(data_ids, int):
+        if len(data) < 3:
+            return data
+        crc = crc16_ccitt_bitwise(data[2:] + data_ids.to_bytes(2, "little"))
+        return crc.to_bytes(2, "little") + data[2:]
     data_id = data_ids[data[1] & 0x0F if len(data) > 1 else 0]
     return bytes([crc8_autosar_bitwise(data[1:] + bytes([data_id]))]) + data[1:]
 
@@ -155,6 +177,9 @@ def templates() -> list:
 
 TEMPLATES = templates()
 PROTECTED_TEMPLATES = [message for message in TEMPLATES if hasattr(message, "counter")]
+#: the profile 2 frames (4-bit counter); the CAN FD ones' counters are tested in test_fd_codec.py
+PROFILE2_TEMPLATES = [message for message in PROTECTED_TEMPLATES
+                      if not DBC.get_message_by_name(message.message_name()).is_fd]
 
 
 def dbc_signal(message, signal_name: str):
@@ -186,7 +211,7 @@ def grid_messages(draw, pool=TEMPLATES):
                 else:
                     values[field.name] = raws[field.name] * signal.scale + signal.offset
         elif field.name == "counter":
-            values[field.name] = draw(st.integers(0, 15))
+            values[field.name] = draw(st.integers(*raw_limits(dbc_signal(template, "Counter"))))
         elif field.name == "version":
             values[field.name] = draw(st.integers(0, m.GEOMETRY_VERSIONS - 1))
     return dataclasses.replace(template, **values), raws
@@ -306,14 +331,15 @@ def test_every_single_byte_change_of_a_protected_frame_is_a_crc_error(message):
 
 
 def test_protected_messages_are_the_dbc_messages_with_crc_and_counter():
-    assert len(PROTECTED) == 50 and {message.name for message in PROTECTED} == {
+    assert len(PROTECTED) == 52 and len(PROFILE2) == 50 and {message.name for message in PROTECTED} == {
         message.message_name() for message in PROTECTED_TEMPLATES}
     for message in DBC.messages:
         crc = next((signal for signal in message.signals if signal.name == "Crc"), None)
         counter = next((signal for signal in message.signals if signal.name == "Counter"), None)
         protected = data_id_list(message) is not None
-        assert (crc is not None and (crc.start, crc.length) == (0, 8)) == protected, message.name
-        assert (counter is not None and (counter.start, counter.length) == (8, 4)) == protected, message.name
+        crc_layout, counter_layout = ((0, 16), (16, 8)) if message.is_fd else ((0, 8), (8, 4))  # profile 5, 2
+        assert (crc is not None and (crc.start, crc.length) == crc_layout) == protected, message.name
+        assert (counter is not None and (counter.start, counter.length) == counter_layout) == protected, message.name
 
 
 @st.composite
@@ -516,7 +542,7 @@ def check_counter_step(message, step: int) -> None:
 
 
 @FUZZ
-@given(message=grid_messages(PROTECTED_TEMPLATES).map(lambda case: case[0]), step=st.integers(0, 15))
+@given(message=grid_messages(PROFILE2_TEMPLATES).map(lambda case: case[0]), step=st.integers(0, 15))
 def test_repeated_skipped_and_in_order_counters(message, step):
     check_counter_step(message, step)
 

@@ -27,21 +27,27 @@ from controller.config import ControllerConfig
 from controller.grasp_model import contact_of
 from controller.optim.grasp import build_grasp_matrix
 from controller.safety import Fault, setpoint_problems
-from hand_protocol import (CONTROLLER_NODE, ContactState, ControllerStatus, CounterError, DecodeError, Decoder,
-                           Emergency, ForceSetpoint, GeometryAssembler, GeometryPage, Heartbeat, NodeState,
-                           Sync, WrenchForce, WrenchTorque, dbc_path)
+from hand_protocol import (CONTROLLER_NODE, AllSetpoints, ContactState, ControllerStatus, CounterError, DecodeError,
+                           Decoder, Emergency, ForceSetpoint, GeometryAssembler, GeometryPage, Heartbeat, NodeState,
+                           Sync, Wrench, WrenchForce, WrenchTorque, dbc_path)
 from tests.conftest import REPOSITORY
 from tests.system.conftest import TIMING
 
 pytestmark = pytest.mark.vcan
 BUS = ["-i", "socketcan", "-c", "vcan0"]
-CONTROLLER_IDS = {0x000, 0x080, 0x290, 0x490, 0x710} | set(range(0x201, 0x209))
+CONTROLLER_IDS = {0x000, 0x080, 0x200, 0x290, 0x490, 0x710} | set(range(0x201, 0x209))
+#: The CAN FD bus profile's options, python-can's own, for every process on the bus.
+FD = ["--fd", "--data-bitrate", "5000000"]
+#: CAN FD frames need an FD-capable vcan0 (``ip link set vcan0 mtu 72``); classic CAN's MTU is 16.
+FD_MTU, CLASSIC_MTU = 72, 16
+MTU = Path("/sys/class/net/vcan0/mtu")
 FINGERS = 4
 LIMITS = ControllerConfig()  # the cone margin and force limits the run uses (the defaults)
 #: Rounds of three bad frames the fault run's third process sends, one round per controller tick.
 ROUNDS = 20
 #: The simulator's kinds of frame (its summary's "frames_sent" keys) by decoded message class.
-SIMULATOR_KINDS = {ContactState: "state", WrenchForce: "wrench", WrenchTorque: "wrench", Heartbeat: "heartbeat",
+SIMULATOR_KINDS = {ContactState: "state", WrenchForce: "wrench", WrenchTorque: "wrench", Wrench: "wrench",
+                   Heartbeat: "heartbeat",
                    GeometryPage: "geometry", Emergency: "emergency"}
 #: After the controller's run, the last answers settle before the simulator stops (s); whatever is
 #: still in flight then is at most one tick's frames, which the count comparisons allow.
@@ -114,10 +120,12 @@ def scenario_file(out_dir, scenario=None):
     return path
 
 
-def run_on_vcan(out_dir, scenario=None, inject=False):
+def run_on_vcan(out_dir, scenario=None, inject=False, fd=False):
     """Observers, then the finger bus, then (with ``inject``) the third
-    process, each waited for, then the controller for ``TIMING.ticks`` ticks;
-    returns the report, candump's frames, the logger's log, the simulator's summary."""
+    process, each waited for, then the controller for ``TIMING.ticks`` ticks
+    (``fd``: all in the CAN FD bus profile); returns the report, candump's
+    frames, the logger's log, the simulator's summary."""
+    profile = FD if fd else []
     scenario = scenario_file(out_dir, scenario)
     candump_log = out_dir / "candump.log"
     logger_log = out_dir / "can_logger.log"
@@ -128,11 +136,12 @@ def run_on_vcan(out_dir, scenario=None, inject=False):
         started.append(candump)
         _listening(candump, before, "candump")
         before = _receivers()
-        logger = _start(["-m", "can.logger", *BUS, "-f", str(logger_log)], (out_dir / "can_logger.txt").open("w"))
+        logger = _start(["-m", "can.logger", *BUS, *profile, "-f", str(logger_log)],
+                        (out_dir / "can_logger.txt").open("w"))
         started.append(logger)
         _listening(logger, before, "can.logger")
-        with can.Bus(interface="socketcan", channel="vcan0") as watcher:
-            simulator = _start(["-m", "firmware_sim", "run", *BUS, "--summary", str(out_dir / "sim.json"),
+        with can.Bus(interface="socketcan", channel="vcan0", fd=fd) as watcher:
+            simulator = _start(["-m", "firmware_sim", "run", *BUS, *profile, "--summary", str(out_dir / "sim.json"),
                                 "--scenario", str(scenario)], (out_dir / "sim.txt").open("w"))
             started.append(simulator)
             _answering(watcher, simulator, "firmware_sim")
@@ -144,7 +153,7 @@ def run_on_vcan(out_dir, scenario=None, inject=False):
                                         start_new_session=True)
             started.append(injector)
             _listening(injector, before, "the injector")
-        controller = subprocess.run([sys.executable, "-m", "controller", "run", *BUS, *KERNEL,
+        controller = subprocess.run([sys.executable, "-m", "controller", "run", *BUS, *profile, *KERNEL,
                                      "--tick-hz", str(TIMING.tick_hz), "--duration", repr(TIMING.duration_s),
                                      "--report", str(out_dir / "report.json"), "--fingers", str(FINGERS),
                                      "--geometry-timeout", repr(TIMING.geometry_timeout_s),
@@ -180,13 +189,14 @@ def _check_log(report, frames, logger_log, summary):
     worst_residual, smallest_margin, checked_ticks = 0.0, np.inf, 0
     sent_by_controller, controller_kinds, simulator_kinds, flagged = 0, Counter(), Counter(), Counter()
     syncs, answered = 0, {}  # SYNCs seen; frame id -> the SYNC its state or wrench frame last answered
+    setpoints_sent = 0  # one per finger, in a frame of its own or (CAN FD) in SETPOINT_ALL
     for frame in frames:
         try:
             message = decoder.decode(frame.arbitration_id, frame.data)
         except CounterError as error:
             # a state or wrench frame carries its SYNC's counter: after a silence it skips (its data is
             # fresh), and after 16k SYNCs of silence it looks like a repeat while it answers a new SYNC
-            answer = isinstance(error.message, (ContactState, WrenchForce, WrenchTorque))
+            answer = isinstance(error.message, (ContactState, WrenchForce, WrenchTorque, Wrench))
             if error.kind == "repeat" and not (answer and answered.get(frame.arbitration_id) != syncs):
                 errors += 1
                 continue
@@ -196,7 +206,7 @@ def _check_log(report, frames, logger_log, summary):
             continue
         if isinstance(message, Heartbeat) and message.state == NodeState.BOOT:
             decoder.reset_node(message.node)  # a booted node's counters start again, as the controller's port knows
-        if isinstance(message, (ContactState, WrenchForce, WrenchTorque)):
+        if isinstance(message, (ContactState, WrenchForce, WrenchTorque, Wrench)):
             answered[frame.arbitration_id] = syncs
         elif isinstance(message, Sync):
             syncs += 1
@@ -211,15 +221,21 @@ def _check_log(report, frames, logger_log, summary):
             force = message
         elif isinstance(message, WrenchTorque) and force is not None and message.counter == force.counter:
             wrench = np.array([force.fx, force.fy, force.fz, message.tx, message.ty, message.tz])
-        elif isinstance(message, ForceSetpoint):
-            setpoint = np.array([message.normal, message.tangent1, message.tangent2])
-            setpoints[message.node] = setpoint
-            sent_this_tick.add(message.node)
-            contact = contact_of(geometries[message.node])
-            problems = setpoint_problems(setpoint[None, :], np.array([contact.mu]), LIMITS.cone_margin_n,
-                                         LIMITS.max_normal_n, LIMITS.max_tangential_n)
-            assert not problems, f"finger {message.node}: setpoint {setpoint} sent: {problems}"
-            smallest_margin = min(smallest_margin, contact.mu * setpoint[0] - np.hypot(*setpoint[1:]))
+        elif isinstance(message, Wrench):  # the CAN FD profile's: both halves in one frame
+            wrench = np.array([message.fx, message.fy, message.fz, message.tx, message.ty, message.tz])
+        elif isinstance(message, (ForceSetpoint, AllSetpoints)):
+            forces = message.forces() if isinstance(message, AllSetpoints) else {
+                message.node: (message.normal, message.tangent1, message.tangent2)}
+            for node, components in forces.items():
+                setpoint = np.array(components)
+                setpoints[node] = setpoint
+                sent_this_tick.add(node)
+                setpoints_sent += 1
+                contact = contact_of(geometries[node])
+                problems = setpoint_problems(setpoint[None, :], np.array([contact.mu]), LIMITS.cone_margin_n,
+                                             LIMITS.max_normal_n, LIMITS.max_tangential_n)
+                assert not problems, f"finger {node}: setpoint {setpoint} sent: {problems}"
+                smallest_margin = min(smallest_margin, contact.mu * setpoint[0] - np.hypot(*setpoint[1:]))
         elif isinstance(message, ControllerStatus) and wrench is not None:
             lost = {node for node in range(1, FINGERS + 1) if message.lost_fingers >> (node - 1) & 1}
             # a lost finger (its load on the others) gets no setpoint; every other finger gets one
@@ -241,13 +257,13 @@ def _check_log(report, frames, logger_log, summary):
     assert worst_residual < 0.02  # 1 mN wire rounding on 12 forces, against the wrench of the same tick
     # the controller's own counts, and its fault flags tick by tick, as candump saw them
     assert report["frames"]["sent"] == sent_by_controller
-    assert report["setpoints"]["count"] == controller_kinds["ForceSetpoint"]
+    assert report["setpoints"]["count"] == setpoints_sent
     assert controller_kinds["Sync"] == ticks + 1  # one at start-up for the first wrench
     assert {name: count for name, count in flagged.items()} == \
         {name: count for name, count in report["faults"]["ticks_with"].items() if name != "BUS_ERROR"}
     # the simulator sent what candump saw, and received it, but for the last tick's frames in flight
     assert {kind: count for kind, count in summary["frames_sent"].items() if count} == dict(simulator_kinds)
-    in_flight = {"Sync": 1, "ForceSetpoint": FINGERS, "ControllerStatus": 1}
+    in_flight = {"Sync": 1, "ForceSetpoint": FINGERS, "AllSetpoints": 1, "ControllerStatus": 1}
     received = summary["frames_received"]
     for kind, count in controller_kinds.items():
         assert 0 <= count - received.get(kind, 0) <= in_flight.get(kind, 0), \
@@ -271,6 +287,55 @@ def test_two_processes_on_vcan0_checked_by_candump_and_can_logger(out_dir):
     assert decoded.returncode == 0
     lines = decoded.stdout.splitlines()
     assert len(lines) == len(frames) and not [line for line in lines if "Unknown frame id" in line]
+
+
+@pytest.fixture
+def fd_vcan0():
+    """vcan0 able to carry CAN FD frames (``ip link set vcan0 mtu 72``, the
+    link down for the change), its MTU restored afterwards."""
+    before = int(MTU.read_text())
+    if before != FD_MTU:
+        _set_mtu(FD_MTU)
+    yield
+    if before != FD_MTU:
+        _set_mtu(before)
+
+
+def _set_mtu(mtu: int) -> None:
+    for command in (["ip", "link", "set", "vcan0", "down"], ["ip", "link", "set", "vcan0", "mtu", str(mtu)],
+                    ["ip", "link", "set", "vcan0", "up"]):
+        completed = subprocess.run(command, capture_output=True, text=True, timeout=30)
+        if completed.returncode != 0:
+            pytest.skip(f"LOUD SKIP: cannot make vcan0 CAN FD ({' '.join(command)}: {completed.stderr.strip()}); "
+                        f"run `sudo ip link set vcan0 down && sudo ip link set vcan0 mtu 72 && "
+                        f"sudo ip link set vcan0 up` first")
+    assert int(MTU.read_text()) == mtu
+
+
+def test_two_processes_on_vcan0_in_the_can_fd_profile(out_dir, fd_vcan0):
+    """The same run in the CAN FD bus profile: every frame CAN FD with
+    bit-rate switching, one SETPOINT_ALL per tick instead of four setpoint
+    frames, the wrench in one WRENCH frame; candump prints them as FD
+    (``##``) and cantools decodes the FD log."""
+    report, frames, logger_log, summary = run_on_vcan(out_dir, fd=True)
+    assert _check_log(report, frames, logger_log, summary) == 0
+    assert frames and all(frame.is_fd for frame in frames)
+    ids = Counter(frame.arbitration_id for frame in frames)
+    assert 0 < ids[0x200] <= report["ticks"] and ids[0x18B] >= report["ticks"]  # SETPOINT_ALL, WRENCH
+    assert not any(ids[frame_id] for frame_id in (*range(0x201, 0x209), 0x189, 0x18A))
+    text = (out_dir / "candump.log").read_text().splitlines()
+    # candump -L writes a CAN FD frame as ID##<flags><data>: flags bit 0 is CANFD_BRS (bit 2, FDF, on newer kernels)
+    assert all("##" in line for line in text) and all(int(line.split("##")[1][0], 16) & 1 for line in text)
+    assert any(" 200##" in line for line in text) and any(" 18B##" in line for line in text)
+    assert report["bus_load"] < 0.70
+    decoded = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", dbc_path()],
+                             stdin=(out_dir / "candump.log").open(), capture_output=True, text=True,
+                             timeout=TIMING.decode_s)
+    assert decoded.returncode == 0, decoded.stderr
+    lines = decoded.stdout.splitlines()
+    assert len(lines) == len(frames) and not [line for line in lines if "Unknown frame id" in line]
+    assert sum("SETPOINT_ALL(" in line for line in lines) == ids[0x200]
+    assert sum("WRENCH(" in line and "WrenchTz:" in line for line in lines) == ids[0x18B]
 
 
 # The third process: one round of bad frames after each of ROUNDS controller status frames, then a check
@@ -351,3 +416,22 @@ def test_limp_fingers_lost_and_rebooted_in_turn_on_vcan0(out_dir):
     assert any(event["lost"] for event in degraded["events"]) and "SAFE_STATE" not in report["faults"]["ticks_with"]
     assert summary["slip_events_per_finger"][:2] == [0, 0]
     assert _check_log(report, frames, logger_log, summary) == 0
+
+
+def test_bench_loop_on_vcan0_runs_the_finger_bus_as_a_second_process(out_dir, fd_vcan0):
+    """``bench loop`` on a python-can bus: the controller in this process and
+    ``firmware_sim run`` as a second one on vcan0, in the CAN FD profile
+    (timing inside the VM means nothing; the run and its accounting do)."""
+    out = out_dir / "bench_loop.json"
+    completed = subprocess.run([sys.executable, "-m", "controller", "bench", "loop", *BUS, "--fd", "--profile",
+                                "1 kHz FD", "--duration", "0.2", "--out", str(out), *KERNEL], cwd=REPOSITORY,
+                               capture_output=True, text=True, timeout=TIMING.scaled(60))
+    assert completed.returncode == 0, completed.stderr[-2000:]
+    report = json.loads(out.read_text())
+    assert report["bus"] == "socketcan vcan0, finger bus in a second process"
+    entry = report["profiles"]["1 kHz FD"]
+    assert list(report["profiles"]) == ["1 kHz FD"] and "refused" not in entry
+    demo = entry["demo"]
+    assert demo["ticks"] == 200 and demo["frames"]["sent"] >= demo["ticks"] and demo["frames"]["received"] > 0
+    assert 0 <= demo["missed_frames"] <= 1 and "goals" in entry and "demo_low_switch_interval" not in entry
+    assert "1 kHz FD: tick p50 by stage" in completed.stdout
