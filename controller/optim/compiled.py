@@ -241,11 +241,14 @@ def iterate(algorithm: CompiledRecursion | CompiledDikin | CompiledNewton, start
 
 
 def warm_up_solver() -> None:
-    """Compile (or load from the cache) every float kernel, on a small grasp:
-    for a caller that times its first solve."""
+    """Compile (or load from the cache) every float kernel, on a small grasp,
+    and run a short solve of each compiled method there, so that a process's
+    first timed solve pays no first-call costs (numpy's and the interpreter's
+    caches) either: for a caller that times its first solve."""
     from .costs import make_cost
     from .phase_one import strictly_feasible_forces
     from .random_grasp import random_grasp
+    from .solve import solve
 
     problem = random_grasp(np.random.default_rng(0), 3)
     affine = AffineSet(problem)
@@ -259,6 +262,9 @@ def warm_up_solver() -> None:
     if CompiledRetarget.available():
         CompiledRetarget(affine, problem.mu, start, 0.01)  # (any forces serve as the internal force here)
     warm_up_setpoint_check()
+    for method in ("rec17", "dikin", "newton"):
+        for cost_name in ("phi", "psi"):
+            solve(problem, cost_name, method, max_iterations=3, kernel="compiled")
 
 
 # --- the held grasp's tick: the float retarget and squeeze, the setpoint check --------------------

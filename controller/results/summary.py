@@ -77,7 +77,7 @@ def _loop_rows(results: dict) -> list[str]:
                     f"{empty['overrun_rate']:.2%}, wake-up p99 {_us(empty['jitter_us']['p99'])}, max "
                     f"{_us(empty['jitter_us']['max'])}; deadline {_us(1e6 / entry['tick_hz'])} | "
                     f"`python -m controller bench loop --duration {results['options']['loop_duration_s']:g} "
-                    f"--scenario {results['loop_scenario']}` |")
+                    f"--scenario {results['loop_scenario']} --profile '{profile}'` |")
     return rows
 
 
