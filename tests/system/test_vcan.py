@@ -148,7 +148,8 @@ def run_on_vcan(out_dir, scenario=None, inject=False, fd=False):
         injector = None
         if inject:
             before = _receivers()
-            injector = subprocess.Popen([sys.executable, "-c", INJECTOR, str(ROUNDS), str(TIMING.process_s)],
+            injector = subprocess.Popen([sys.executable, "-c", INJECTOR, str(ROUNDS), str(TIMING.process_s),
+                                         "fd" if fd else "classic"],
                                         cwd=REPOSITORY, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                         start_new_session=True)
             started.append(injector)
@@ -343,7 +344,7 @@ def test_two_processes_on_vcan0_in_the_can_fd_profile(out_dir, fd_vcan0):
 INJECTOR = """
 import sys, time, can
 from hand_protocol import ContactState, encode
-rounds, timeout = int(sys.argv[1]), float(sys.argv[2])
+rounds, timeout, fd = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3] == "fd"  # fd: to hear CAN FD frames
 frame_id, data = encode(ContactState(1, 0, 1.0, 0.0, 0.0))
 bad = bytearray(data); bad[0] ^= 0xFF
 
@@ -356,7 +357,7 @@ def status_after(bus, since, deadline):
     return False
 
 
-with can.Bus(interface="socketcan", channel="vcan0") as bus:
+with can.Bus(interface="socketcan", channel="vcan0", fd=fd) as bus:
     deadline, sent = time.monotonic() + timeout, 0.0
     for index in range(rounds):
         if not status_after(bus, sent, deadline):
@@ -371,7 +372,12 @@ with can.Bus(interface="socketcan", channel="vcan0") as bus:
 """
 
 
-def test_fault_run_with_a_third_process_and_a_silent_finger(out_dir):
+@pytest.mark.parametrize("fd", [False, True], ids=["classic", "can-fd"])
+def test_fault_run_with_a_third_process_and_a_silent_finger(out_dir, fd, request):
+    """Bad frames from a third process (classic frames, which a CAN FD bus
+    carries too) and a finger that falls silent, in both bus profiles."""
+    if fd:
+        request.getfixturevalue("fd_vcan0")
     scenario = out_dir / "silent.json"
     # finger 3 falls silent for at least 20 ticks so often that any run of the controller's length holds
     # a whole silence, or the end of one and the start of the next, whenever it happens to run
@@ -381,7 +387,7 @@ def test_fault_run_with_a_third_process_and_a_silent_finger(out_dir):
               for k in range(int(3 * TIMING.process_s / every_s) + 10)]
     scenario.write_text(json.dumps({"grasp": str(REPOSITORY / "firmware_sim" / "scenarios" / "paper_example.json"),
                                     "events": events}))
-    report, frames, logger_log, summary = run_on_vcan(out_dir, scenario=scenario, inject=True)
+    report, frames, logger_log, summary = run_on_vcan(out_dir, scenario=scenario, inject=True, fd=fd)
     frames_counted = report["frames"]
     # the injector saw the controller tick after its last round: every bad frame reached the controller
     assert (frames_counted["unknown"], frames_counted["bad_crc"], frames_counted["bad_dlc"]) == (ROUNDS,) * 3
