@@ -46,14 +46,7 @@ def reference_solve(problem, cost: str) -> ReferenceSolution:
             objective += cp.tr_inv(inverse_root @ block @ inverse_root.T)
     else:
         objective -= sum(cp.log_det(block) for block in blocks)
-    program = cp.Problem(cp.Minimize(objective), constraints)
-    start = time.perf_counter()
-    program.solve(solver=cp.CLARABEL, **CLARABEL_SETTINGS)
-    total = time.perf_counter() - start
-    if program.status not in ("optimal", "optimal_inaccurate"):
-        raise RuntimeError(f"Clarabel: status {program.status}")
-    return ReferenceSolution(np.asarray(forces.value, float), float(program.value), total,
-                             float(program.solver_stats.solve_time))
+    return _solved(cp.Problem(cp.Minimize(objective), constraints), forces, "Clarabel")
 
 
 def reference_solve_cones(problem) -> ReferenceSolution:
@@ -77,11 +70,18 @@ def reference_solve_cones(problem) -> ReferenceSolution:
         objective += (a * np.trace(weight) + 2 * weight[0, 2] * x + 2 * weight[1, 2] * y
                       - cp.log(a) - 2 * cp.log(slack[i]))
         constraints.append(cp.SOC(a, cp.hstack([x, y, slack[i]])))
-    program = cp.Problem(cp.Minimize(objective), constraints)
+    return _solved(cp.Problem(cp.Minimize(objective), constraints), forces, "Clarabel (cones)")
+
+
+def _solved(program, forces, name: str) -> ReferenceSolution:
+    """Solve a cvxpy ``program`` with Clarabel, timed; ``forces`` its (3N,)
+    force variable; raises RuntimeError (naming ``name``) unless optimal."""
+    import cvxpy as cp
+
     start = time.perf_counter()
     program.solve(solver=cp.CLARABEL, **CLARABEL_SETTINGS)
     total = time.perf_counter() - start
     if program.status not in ("optimal", "optimal_inaccurate"):
-        raise RuntimeError(f"Clarabel (cones): status {program.status}")
+        raise RuntimeError(f"{name}: status {program.status}")
     return ReferenceSolution(np.asarray(forces.value, float), float(program.value), total,
                              float(program.solver_stats.solve_time))
