@@ -115,8 +115,13 @@ def test_a_rebooted_finger_rejoins_through_the_full_grasp():
     assert after["max_residual_after_n"]["residual"] <= 0.05 and after["syncs_to_settle"] is not None, after
     last = {message.node: message for message in decoded(frames) if isinstance(message, ForceSetpoint)}
     assert sorted(last) == list(NODES) and last[4].normal > 0
-    emergencies = [message for message in decoded(frames) if isinstance(message, Emergency)]
-    assert emergencies == [] and np.isfinite(report["final_cost"])
+    # once the run's last tick is done the controller goes quiet, and a finger's setpoint watchdog may
+    # trip (50 ms at 100 Hz) before the simulator shuts down: only EMCYs while the controller ticked count
+    ended_at = max(frame.timestamp for frame in frames
+                   if isinstance(decode(frame.arbitration_id, frame.data), ControllerStatus))
+    while_ticking = [decode(frame.arbitration_id, frame.data) for frame in frames if frame.timestamp <= ended_at]
+    assert [message for message in while_ticking if isinstance(message, Emergency)] == []
+    assert np.isfinite(report["final_cost"])
 
 
 def test_a_regrasp_is_a_finger_lost_and_found_and_no_setpoint_is_for_its_old_contact():
