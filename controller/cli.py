@@ -29,6 +29,8 @@ from hand_protocol.cli_types import (ArgumentParser, bus_failure, check_bus_numb
                                      positive_float, positive_int, writable_file, writable_folder)
 
 from .fixedpoint import parse_q_format
+from .m68k.machine import INSTALL_HINT as M68K_INSTALL_HINT
+from .m68k.machine import available as m68k_available
 from .optim import METHODS, GraspError, GraspFormatError, load_grasp, solve
 from .optim.compiled import set_default_kernel, warm_up_solver
 from .optim.cone import cone_margin
@@ -194,8 +196,11 @@ def _cpus(text: str) -> tuple[int, ...]:
 
 
 def _arith_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--arith", choices=("float", "fixed"), default="float",
-                        help="the tick recursion in float64 or in fixed-point integers (default float)")
+    parser.add_argument("--arith", choices=("float", "fixed", "m68k"), default="float",
+                        help="the tick recursion in float64, in fixed-point integers, or in those integers as "
+                             "MC68040 machine code on an emulated CPU (m68k, needs the [m68k] extra; default float)")
+    parser.add_argument("--cpu-hz", type=positive_float, default=25e6, metavar="HZ",
+                        help="the emulated 68040's clock for --arith m68k, Hz (default 25e6)")
     parser.add_argument("--q-format", type=_q_format, default="Q16.16", metavar="Qm.n|auto",
                         help="fixed-point format: m integer bits (sign included) + n fraction bits <= 32 "
                              "(default Q16.16); auto: the finest that holds the force limits, mu and cone margin")
@@ -231,7 +236,7 @@ def _core_fields(arguments: argparse.Namespace) -> dict:
     return {"cone_margin_n": arguments.cone_margin, "safe_state": arguments.safe_state,
             "hold_ticks": arguments.hold_ticks, "projector": arguments.projector, "max_lost": arguments.max_lost,
             "max_delta_counter": arguments.max_delta_counter, "arith": arguments.arith, "q_format": arguments.q_format,
-            "kernel": arguments.kernel}
+            "cpu_hz": arguments.cpu_hz, "kernel": arguments.kernel}
 
 
 def _loop_options(parser: argparse.ArgumentParser, default_duration: float) -> None:
@@ -432,6 +437,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (130 after Ctrl-C)."""
     arguments = build_parser().parse_args(argv)
+    if getattr(arguments, "arith", None) == "m68k" and not m68k_available():
+        print(f"error: {M68K_INSTALL_HINT}", file=sys.stderr)
+        return 2
     if getattr(arguments, "kernel", None):
         set_default_kernel(arguments.kernel)  # every solve and plan the command makes
     try:

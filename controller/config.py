@@ -36,8 +36,10 @@ class ControllerConfig:
     initial_forces: (3N,) start point in N; None starts at the offline optimum.
     projector: "reduced" (3N x 3N) or "literal" (the paper's n^2 x n^2 Q-bar).
     fingers: fingers to wait for at start-up (None: whoever answers).
-    arith: "float" (float64) or "fixed" (the tick in Q-format integers, as an
-    FPU-less hand computer runs it); q_format: that format, e.g. "Q16.16",
+    arith: "float" (float64), "fixed" (the tick in Q-format integers, as an
+    FPU-less hand computer runs it) or "m68k" (the same integers as MC68040
+    machine code on an emulated CPU, :mod:`controller.m68k`; cpu_hz: its
+    clock, Hz, for the emulated time); q_format: that format, e.g. "Q16.16",
     or "auto": the finest one that holds the force limits, the fingers' mu,
     wi and the cone margin (:func:`controller.fixedpoint.qformat.q_format_for`).
     max_lost: fingers that may be lost at once (a fault, not operational,
@@ -83,6 +85,7 @@ class ControllerConfig:
     fingers: int | None = None
     arith: str = "float"
     q_format: str = "Q16.16"
+    cpu_hz: float = 25e6
     max_lost: int = 1
     geometry_retry_s: float = 0.05
     geometry_poll_s: float = 1.0
@@ -107,13 +110,15 @@ class ControllerConfig:
                   (self.fingers is None or 1 <= self.fingers <= 8, "fingers must be 1..8"),
                   (self.geometry_timeout_s > 0, "geometry_timeout_s must be > 0"),
                   (self.wrench_timeout_s > 0, "wrench_timeout_s must be > 0"),
-                  (self.arith in ("float", "fixed"), "arith must be float or fixed"),
+                  (self.arith in ("float", "fixed", "m68k"), "arith must be float, fixed or m68k"),
+                  (self.cpu_hz > 0, "cpu_hz must be > 0"),
                   (self.kernel in (None, "compiled", "numpy"), "kernel must be compiled or numpy"),
                   (0 <= self.max_lost <= 7, "max_lost must be 0..7"),
                   (1 <= self.max_delta_counter <= 7, "max_delta_counter must be 1..7"),
                   (self.max_drain_frames >= 16, "max_drain_frames must be >= 16"),
                   (self.geometry_retry_s > 0 and self.geometry_poll_s > 0, "geometry retry and poll must be > 0 s"),
-                  (self.arith == "float" or self.projector == "reduced", "arith fixed runs the reduced projector")]
+                  (self.arith == "float" or self.projector == "reduced",
+                   f"arith {self.arith} runs the reduced projector")]
         for ok, message in checks:
             if not ok:
                 raise ValueError(f"controller config: {message}")

@@ -134,6 +134,8 @@ class ControllerCore:
         self.regrasp_started = 0
         self.regrasp_ticks: list[int] = []
         self.iterations_histogram: Counter = Counter()
+        #: (emulated cycles, iterations) of every tick run on the emulated 68040 (arith m68k).
+        self.target_cycles: list[tuple[int, int]] = []
         self.slip_reports = 0
 
     @property
@@ -191,6 +193,10 @@ class ControllerCore:
     def _iterate_and_check(self, out: TickOutputs, deadline: float) -> None:
         """Up to K iterations of (17) before ``deadline`` (clock s); the
         rounded setpoints become the last valid ones if they pass their check."""
+        on_target = getattr(self.grasp.state, "iterate_tick", None)
+        if on_target is not None:  # all K on the emulated hand computer, whose clock is its cycles
+            out.iterations = on_target(self.max_iterations)
+            self.target_cycles.append((self.grasp.state.last_cycles, out.iterations))
         while out.iterations < self.max_iterations and self.clock() < deadline:
             self.grasp.iterate()
             out.iterations += 1

@@ -28,6 +28,8 @@ from hand_protocol import ContactGeometry
 from .arithmetic import ARITHMETICS, FixedIterate, FloatIterate
 from .fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, QFormat, parse_q_format
 from .fixedpoint.qformat import DEFAULT_Q_FORMAT, q_format_for
+from .m68k.iterate import M68kIterate
+from .m68k.machine import M68kTick
 from .optim import GraspProblem, InfeasibleGraspError, solve, starting_point
 from .optim.compiled import CompiledRecursion, Workspace, resolve_kernel
 from .optim.costs import Cost, make_cost
@@ -59,7 +61,9 @@ class GraspPlan:
     geometries: node -> geometry of the fingers that this plan controls.
     margin: cone margin of every setpoint, N. wp, wi: weight scalars.
     projector: "reduced" or "literal" form of (17)'s precomputed Q-bar.
-    arith: "float" or "fixed" (:mod:`controller.arithmetic`); q_format: the
+    arith: "float", "fixed" or "m68k" (:mod:`controller.arithmetic`, the
+    fixed-point tick on the grasp's emulated 68040: :mod:`controller.m68k`,
+    made here, at start-up); q_format: the
     fixed-point format, or "auto" (:func:`q_format_for` with max_force_n,
     the fingers' largest mu, wi and the margin). kernel: "compiled" (numba,
     compiled or loaded from the cache here, before any tick) or "numpy" (the
@@ -99,7 +103,9 @@ class GraspPlan:
         self.internal_force = _internal_force(self.problem)
         self.fixed: FixedPointRecursion | None = None
         self.q: QFormat | None = None
-        if arith == "fixed":
+        #: The emulated 68040 with this grasp's constants (arith m68k).
+        self.m68k: M68kTick | None = None
+        if arith in ("fixed", "m68k"):
             if projector != "reduced":
                 raise ValueError("arith fixed runs the reduced projector only")
             if q_format == "auto":
@@ -107,6 +113,8 @@ class GraspPlan:
             self.q = parse_q_format(q_format) if isinstance(q_format, str) else q_format
             self.fixed = (CompiledFixedPointRecursion if compiled else FixedPointRecursion)(
                 self.problem, self.recursion.projector, self.q)
+            if arith == "m68k":
+                self.m68k = M68kTick(self.fixed)
         self.kernel = kernel
         self.options = {"margin": margin, "wp": wp, "wi": wi, "projector": projector, "arith": arith,
                         "q_format": self.q or DEFAULT_Q_FORMAT, "max_force_n": max_force_n, "kernel": kernel}
@@ -198,7 +206,11 @@ class HeldGrasp:
         if plan.fixed is not None:
             if wrench_wire is None:  # no wire integers: the float wrench, rounded to the format
                 plan.fixed.set_wrench(plan.q.from_float(self.wrench))
-            self.state = FixedIterate(plan.fixed, forces, wrench_wire, plan.internal_force, plan.margin)
+            if plan.m68k is not None:
+                self.state = M68kIterate(plan.fixed, plan.m68k, forces, wrench_wire, plan.internal_force,
+                                         plan.margin)
+            else:
+                self.state = FixedIterate(plan.fixed, forces, wrench_wire, plan.internal_force, plan.margin)
         else:
             self.state = FloatIterate(plan.cost, plan.affine, plan.recursion, forces, plan.internal_force,
                                       plan.margin)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .m68k.summary import m68k_summary
 from .budget import PAPER_OPTIMIZATION_S, iteration_flops, literal_iteration_flops, modelled_time_s
 from .optim import solve
 
@@ -105,6 +106,8 @@ def build_report(session) -> dict:
         "q_format": grasp.state.q_format,
         "fixed_overflow_steps": grasp.overflow_steps,
         "fixed_point_flags": grasp.state.flags(),
+        "m68k": None if config.arith != "m68k" else m68k_summary(
+            core.target_cycles, config.cpu_hz, (config.compute_fraction - config.receive_window) * config.period_s),
         "bus_load": session.bus_load,
         "bus_load_warning": session.load_warning,
         "bus": {"profile": "fd" if config.fd else "classic", "bitrate": config.bitrate,
@@ -152,8 +155,20 @@ def table(report: dict) -> str:
         f"{report['budget']['modelled_target_s_per_iteration'] * 1e6:.0f} µs/iteration, "
         f"{report['budget']['modelled_target_s_per_tick'] * 1e3:.2f} ms/tick; "
         f"wall compute p50 {report['budget']['wall_compute_s_per_tick_p50'] * 1e6:.0f} µs/tick",
+        *_m68k_lines(report["m68k"]),
     ]
     return "\n".join(lines)
+
+
+def _m68k_lines(m68k: dict | None) -> list[str]:
+    """The table's line on the emulated 68040 (none unless arith m68k ran it)."""
+    if not m68k or not m68k["ticks"]:
+        return []
+    ticks = m68k["cycles_per_tick"]
+    return [f"emulated MC68040 at {m68k['cpu_hz'] / 1e6:g} MHz: {m68k['cycles_per_iteration']:.0f} cycles/iteration, "
+            f"cycles/tick p50 {ticks['p50']:.0f} p99 {ticks['p99']:.0f} max {ticks['max']:.0f} "
+            f"({m68k['tick_ms_p50']:.2f} ms), emulated overruns {m68k['emulated_overruns']} of {m68k['ticks']} "
+            f"(budget {m68k['budget_cycles']:.0f} cycles); Musashi's count, not silicon"]
 
 
 def _degraded_lines(degraded: dict) -> list[str]:

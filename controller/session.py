@@ -138,6 +138,9 @@ def prepare_core(config: ControllerConfig, geometries: dict[int, ContactGeometry
     elif config.arith == "fixed":  # the integer MC68040 (EC/LC) model, from one counted trial step
         per_iteration = MC68040.fixed_time_s(**grasp.state.operations_per_step())
         iterations = max(1, math.floor(share * config.period_s / per_iteration))
+    elif config.arith == "m68k":  # the emulated MC68040's cycles of one trial step, at its clock
+        per_iteration = grasp.state.cycles_per_step() / config.cpu_hz
+        iterations = max(1, math.floor(share * config.period_s / per_iteration))
     else:
         iterations = auto_iterations(len(geometries), config.period_s, share, config.target_mflops)
     return ControllerCore(config, grasp, geometries, iterations, clock, executor, start_point=start_point)

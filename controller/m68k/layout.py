@@ -1,0 +1,35 @@
+# The emulated 68040's memory map and the tick's I/O header (the order of tick.c's enum header).
+"""Addresses in the emulated RAM and the fields of the header at IO_BASE.
+
+The header is 32-bit big-endian words, one per field of
+:data:`HEADER_FIELDS` (``H_`` + the upper-case name in :file:`tick.c`;
+a test checks that both agree). Fields that name an array hold its offset
+(bytes) from IO_BASE; the arrays follow the header, as 32-bit words."""
+
+from __future__ import annotations
+
+RAM_KIB = 256
+#: The return address of every call: an A-line trap that ends the emulator's run.
+RETURN_ADDRESS = 0x0800
+#: The kernel's load address (tick.ld).
+CODE_BASE = 0x1000
+#: The stack grows down from here (tick.ld keeps the kernel below 0x1c000).
+STACK_TOP = 0x1FFF0
+IO_BASE = 0x20000
+
+HEADER_FIELDS = (
+    "n", "rank", "fraction_bits", "min_raw", "max_raw", "floor", "max_move",
+    "multiplier_bits", "constraint_bits", "projector_bits", "grasp_bits", "shift_bits",
+    "multiplier_largest", "constraint_largest", "projector_largest", "grasp_largest", "shift_largest",
+    "mu", "wp", "wi", "adjugate_forms", "weight_gradient", "metric",
+    "multiplier_map", "constraint_t", "projector", "grasp_matrix", "shift",
+    "setpoint_numerators", "setpoint_denominators",
+    "iterations", "wrench", "forces", "carry", "wire", "counts",
+    "done", "status", "overflow_steps",
+)
+FIELD = {name: index for index, name in enumerate(HEADER_FIELDS)}
+HEADER_BYTES = 4 * len(HEADER_FIELDS)
+#: tick.c's MAX_CONTACTS: the largest grasp its scratch holds.
+MAX_CONTACTS = 16
+#: The counters tick.c writes: FixedALU's flags in order, then NEEDS_REFERENCE.
+COUNTERS = 8

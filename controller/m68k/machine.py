@@ -1,0 +1,239 @@
+# One grasp's fixed-point tick on an emulated MC68040: the kernel loaded, its constants written once, a call per tick.
+""":class:`HandComputer` is the process's one Musashi 68040 (machine68k: its
+CPU and memory are process-wide) with the tick kernel (:file:`tick.bin`, its
+entry points from :file:`tick.map`). :class:`M68kTick` is one grasp on it:
+its constants are laid out once, when the plan is made, and written with a
+call of the kernel's ``start`` when the grasp is first ticked (again only
+after another grasp was). Each
+:meth:`M68kTick.tick` writes the wrench, the iterate, its carry and K, calls
+``tick`` until it returns (an A-line trap at its return address ends the
+run, not a cycle budget), and reads the outputs back with the emulated
+cycles. Any CPU exception (a bus or address error, an illegal
+instruction) or an access outside the RAM ends the run too and raises
+:class:`M68kFault`.
+
+Musashi's 68040 cycle counts approximate the real chip's (its own caveat):
+the cycles are an emulator's count, not a measurement on silicon.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+
+from hand_protocol import ForceSetpoint, wire_scales
+
+from ..fixedpoint.recursion import FixedPointRecursion
+from .layout import (CODE_BASE, COUNTERS, FIELD, HEADER_BYTES, HEADER_FIELDS, IO_BASE, MAX_CONTACTS, RAM_KIB,
+                     RETURN_ADDRESS, STACK_TOP)
+
+INSTALL_HINT = "--arith m68k needs the emulator: pip install 'grasp-force-control[m68k]' (machine68k)"
+#: Cycles per slice of emulation; a call longer than MAX_CALL_CYCLES is a runaway kernel.
+CYCLE_SLICE = 1 << 20
+MAX_CALL_CYCLES = 1 << 28
+#: Exception vectors sent to the fault address (all but reset's two and the A-line trap's 10).
+FAULT_VECTORS = [vector for vector in range(2, 64) if vector != 10]
+FAULT_ADDRESS = RETURN_ADDRESS + 0x10
+STATUS = ("step", "converged", "overflow", "reference")
+INT32 = np.dtype(">i4")
+#: The grasp's constant matrices (FixedPointRecursion's names) and their header prefixes.
+CONSTANT_MATRICES = {"multiplier_map": "multiplier", "constraint_t": "constraint", "projector": "projector",
+                     "grasp_matrix": "grasp", "shift": "shift"}
+
+
+class M68kFault(RuntimeError):
+    """The emulated CPU took an exception or ran away inside the kernel."""
+
+
+def available() -> bool:
+    """Whether machine68k (the ``[m68k]`` extra) is installed."""
+    try:
+        import machine68k  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def kernel_image() -> tuple[bytes, dict[str, int]]:
+    """The committed kernel: the flat binary (loaded at CODE_BASE) and its symbols' addresses."""
+    files = resources.files(__package__)
+    symbols = {}
+    for line in (files / "tick.map").read_text().splitlines():
+        address, _, name = line.split()
+        symbols[name] = int(address, 16)
+    return (files / "tick.bin").read_bytes(), symbols
+
+
+@dataclass(frozen=True)
+class TickResult:
+    """What one call of the kernel wrote: forces and carry (N, 3) raw words,
+    wire (N, 3) the setpoints' wire integers, counts (8,) the ALU counter
+    deltas (FixedALU's flags in order, then NEEDS_REFERENCE), done: steps
+    run (fewer than asked when one needs the reference), status of the last,
+    overflow_steps among them, cycles: emulated CPU cycles of the call."""
+
+    forces: np.ndarray
+    carry: np.ndarray
+    wire: np.ndarray
+    counts: np.ndarray
+    done: int
+    status: str
+    overflow_steps: int
+    cycles: int
+
+
+def _int32(values, what: str) -> np.ndarray:
+    """Values as 32-bit words; raises ValueError naming ``what`` when one does not fit."""
+    array = np.asarray(values, np.int64).ravel()
+    if array.size and (array.max() > np.iinfo(np.int32).max or array.min() < np.iinfo(np.int32).min):
+        raise ValueError(f"m68k tick: {what} does not fit 32-bit words")
+    return array.astype(INT32)
+
+
+class HandComputer:
+    """The process's one emulated 68040 with the kernel loaded (Musashi's
+    CPU and memory are process-wide, so there is one). It holds one grasp's
+    constants at a time: a tick of another grasp writes that grasp's first
+    and runs ``start`` (counted in ``loads``)."""
+
+    def __init__(self):
+        import machine68k
+
+        self.machine = machine68k.Machine(machine68k.CPUType.M68040, RAM_KIB)
+        self.cpu, self.memory = self.machine.cpu, self.machine.mem
+        image, self.symbols = kernel_image()
+        self.memory.w_block(CODE_BASE, image)
+        self.memory.w32(0, STACK_TOP)
+        self.memory.w32(4, RETURN_ADDRESS)
+        for vector in FAULT_VECTORS:
+            self.memory.w32(4 * vector, FAULT_ADDRESS)
+        self.cpu.execute(self.cpu.pulse_reset())
+        self._returned = self.machine.create_execute_end("the kernel returned")
+        self._faulted = self.machine.create_execute_end("the CPU took an exception")
+        self.memory.w16(RETURN_ADDRESS, 0xA000 | self.machine.traps.alloc(lambda opcode, pc: self._returned))
+        self.memory.w16(FAULT_ADDRESS, 0xA000 | self.machine.traps.alloc(lambda opcode, pc: self._faulted))
+        self.memory.set_invalid_func(self._invalid_access)
+        self.lock = threading.Lock()
+        self.loaded: M68kTick | None = None
+        self.loads = 0
+
+    @staticmethod
+    def _invalid_access(mode: str, width: int, address: int) -> None:
+        raise M68kFault(f"m68k tick: invalid {width}-bit {'read' if mode == 'R' else 'write'} at 0x{address:x}")
+
+    def call(self, symbol: str) -> int:
+        """Call the kernel's ``symbol`` (void, no arguments) until it returns; its emulated cycles."""
+        self.cpu.w_sp(STACK_TOP - 4)
+        self.memory.w32(STACK_TOP - 4, RETURN_ADDRESS)
+        self.cpu.w_pc(self.symbols[symbol])
+        cycles = 0
+        while True:
+            result = self.machine.execute(CYCLE_SLICE)
+            cycles += result.cycles
+            if result.result is self._returned:
+                return cycles
+            if result.result is self._faulted:
+                raise M68kFault(f"m68k tick: the CPU took an exception in {symbol} (pc 0x{self.cpu.r_pc():x})")
+            if cycles > MAX_CALL_CYCLES:
+                raise M68kFault(f"m68k tick: {symbol} ran over {MAX_CALL_CYCLES} cycles")
+
+    def load(self, grasp: "M68kTick") -> None:
+        """``grasp``'s header and constants into memory, read by ``start``."""
+        if self.loaded is not grasp:
+            self.memory.w_block(IO_BASE, grasp.image)
+            grasp.start_cycles = self.call("start")
+            self.loaded = grasp
+            self.loads += 1
+
+
+_computer: HandComputer | None = None
+_computer_lock = threading.Lock()
+
+
+def hand_computer() -> HandComputer:
+    """The process's emulated 68040, made on first use (raises ImportError with the install hint)."""
+    global _computer
+    with _computer_lock:
+        if _computer is None:
+            try:
+                _computer = HandComputer()
+            except ImportError as error:
+                raise ImportError(INSTALL_HINT) from error
+        return _computer
+
+
+class M68kTick:
+    """One grasp's tick on the emulated 68040: its memory image (header and
+    constants, ``recursion``'s) made here, loaded by the first tick."""
+
+    def __init__(self, recursion: FixedPointRecursion):
+        n = recursion.mu.shape[0]
+        if n > MAX_CONTACTS:
+            raise ValueError(f"m68k tick: {n} contacts, the kernel holds at most {MAX_CONTACTS}")
+        self.n = n
+        self.computer = hand_computer()
+        self.start_cycles = 0
+        self.image = self._image(recursion)
+
+    def _image(self, recursion: FixedPointRecursion) -> bytes:
+        """The header and the grasp's constants laid out after it (bytes from IO_BASE)."""
+        n, q = self.n, recursion.q
+        header = np.zeros(len(HEADER_FIELDS), np.int64)
+        scales = wire_scales(ForceSetpoint)
+        constants = {"mu": recursion.mu, "wp": recursion.wp, "wi": recursion.wi,
+                     "adjugate_forms": recursion.adjugate_forms, "weight_gradient": recursion.weight_gradient,
+                     "metric": recursion.metric}
+        for name, prefix in CONSTANT_MATRICES.items():
+            words, bits = getattr(recursion, name)
+            constants[name] = words
+            header[FIELD[prefix + "_bits"]] = bits
+            header[FIELD[prefix + "_largest"]] = int(np.max(np.abs(words), initial=0))
+        constants["setpoint_numerators"] = [scale.numerator for scale in scales]
+        constants["setpoint_denominators"] = [scale.denominator for scale in scales]
+        sizes = {"wrench": 6, "forces": 3 * n, "carry": 3 * n, "wire": 3 * n, "counts": COUNTERS}
+        header[FIELD["n"]], header[FIELD["rank"]] = n, recursion.multiplier_map[0].shape[0]
+        header[FIELD["fraction_bits"]], header[FIELD["min_raw"]] = q.fraction_bits, q.min_raw
+        header[FIELD["max_raw"]], header[FIELD["floor"]] = q.max_raw, recursion.floor
+        header[FIELD["max_move"]] = recursion.max_move
+        self.offsets, offset = {}, HEADER_BYTES
+        for name, size in [(name, np.size(value)) for name, value in constants.items()] + list(sizes.items()):
+            header[FIELD[name]] = self.offsets[name] = offset
+            offset += 4 * int(size)
+        if IO_BASE + offset > RAM_KIB * 1024:
+            raise ValueError(f"m68k tick: {offset} bytes of I/O do not fit the emulated RAM")
+        image = bytearray(offset)
+        image[:HEADER_BYTES] = _int32(header, "the header").tobytes()
+        for name, value in constants.items():
+            words = _int32(value, name).tobytes()
+            image[self.offsets[name]:self.offsets[name] + len(words)] = words
+        return bytes(image)
+
+    def _write(self, name: str, values) -> None:
+        self.computer.memory.w_block(IO_BASE + self.offsets[name], _int32(values, name).tobytes())
+
+    def _read(self, name: str, size: int) -> np.ndarray:
+        data = self.computer.memory.r_block(IO_BASE + self.offsets[name], 4 * size)
+        return np.frombuffer(bytes(data), INT32).astype(np.int64)
+
+    def _header(self, name: str) -> int:
+        return self.computer.memory.r32s(IO_BASE + 4 * FIELD[name])
+
+    def tick(self, forces: np.ndarray, carry: np.ndarray, wrench: np.ndarray, iterations: int) -> TickResult:
+        """Up to ``iterations`` steps of (17) from ``forces`` and ``carry``
+        (N, 3) raw words under ``wrench`` (6,) raw words, on the 68040."""
+        with self.computer.lock:
+            self.computer.load(self)
+            self._write("wrench", wrench)
+            self._write("forces", forces)
+            self._write("carry", carry)
+            self.computer.memory.w32(IO_BASE + 4 * FIELD["iterations"], int(iterations))
+            cycles = self.computer.call("tick")
+            size = 3 * self.n
+            return TickResult(forces=self._read("forces", size).reshape(-1, 3),
+                              carry=self._read("carry", size).reshape(-1, 3),
+                              wire=self._read("wire", size).reshape(-1, 3), counts=self._read("counts", COUNTERS),
+                              done=self._header("done"), status=STATUS[self._header("status")],
+                              overflow_steps=self._header("overflow_steps"), cycles=cycles)

@@ -1,0 +1,275 @@
+# The tick as MC68040 machine code on the emulated CPU against the Python fixed-point path: every word, carry and flag.
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, parse_q_format
+from controller.fixedpoint.alu import ArithmeticFlags
+from controller.fixedpoint.wire import WireWords
+from controller.m68k import M68kTick
+from controller.m68k import layout
+from controller.m68k.machine import M68kFault
+from controller.optim import starting_point
+from controller.optim.costs import make_cost
+from controller.optim.projection import AffineSet
+from controller.optim.random_grasp import random_grasp
+from controller.optim.recursion import ProjectedGradientRecursion
+from hand_protocol import ForceSetpoint, wire_scales
+
+Q16 = parse_q_format("Q16.16")
+RANDOM = [random_grasp(np.random.default_rng(9100 + index), 2 + index % 7) for index in range(20)]
+KERNEL_SOURCE = Path(layout.__file__).with_name("tick.c")
+SETPOINT_WORDS = WireWords(Q16, wire_scales(ForceSetpoint))
+
+
+def _grasp(problem, q):
+    """The numpy reference recursion of one grasp, its 68040 tick and the balanced start words."""
+    affine = AffineSet(problem)
+    projector = ProjectedGradientRecursion(make_cost("phi", problem), affine, "reduced").projector
+    reference = FixedPointRecursion(problem, projector, q)
+    words = reference.rebalance(q.from_float(starting_point(problem, affine)))
+    reference.alu.flags = ArithmeticFlags()
+    return reference, M68kTick(reference), words
+
+
+def _reference_tick(reference, words, carry, iterations):
+    """``iterations`` steps as FixedIterate.iterate takes them; (words, carry, overflow steps)."""
+    overflow_steps = 0
+    for _ in range(iterations):
+        step = reference.step(words, carry)
+        overflow_steps += step.status == "overflow"
+        words, carry = step.forces, step.carry
+    return words, carry, overflow_steps
+
+
+def _assert_same_ticks(problem, q, ticks, words=None, wrench_steps=False):
+    """``ticks`` ticks of K = 1, 2, 4, ... on both, with the wrench stepped
+    between ticks when asked: the same words, carry, counters, overflow steps
+    and wire integers after the steps the 68040 ran in every tick. Returns
+    the 68040 cycles per tick and the steps run on each."""
+    reference, machine, start = _grasp(problem, q)
+    words = start if words is None else words
+    carry = np.zeros_like(words)
+    wrench = reference.wrench.copy()
+    cycles, steps = [], {"machine": 0, "reference": 0}
+    for tick in range(ticks):
+        iterations = (1, 2, 4)[tick % 3]
+        if wrench_steps and tick % 4 == 3:  # a wrench step of -20 .. +20 %, by the retarget's shift
+            reference.set_wrench(wrench * (8 + tick % 5) // 10)
+            moved = reference.rebalance(words)
+            if reference.inside(moved):  # else the retarget would squeeze first (the held-grasp test's case)
+                words, carry = moved, np.zeros_like(words)
+        before = reference.alu.flags.snapshot()
+        result = machine.tick(words, carry, reference.wrench, iterations)
+        # the steps the 68040 ran (all but one it handed back: a sum beyond 64 bits), then the rest as M68kIterate
+        words, carry, overflow_steps = _reference_tick(reference, words, carry, result.done)
+        counts = reference.alu.flags.since(before)
+        assert np.array_equal(result.forces, words) and np.array_equal(result.carry, carry), f"tick {tick}"
+        assert result.counts[:-1].tolist() == list(vars(counts).values()), f"tick {tick}"
+        assert result.overflow_steps == overflow_steps and result.counts[-1] == 0
+        assert result.status == ("reference" if result.done < iterations else result.status)
+        if q == Q16:
+            assert np.array_equal(result.wire, SETPOINT_WORDS.to_wire(words)), f"tick {tick}"
+        words, carry, _ = _reference_tick(reference, words, carry, iterations - result.done)
+        steps["machine"] += result.done
+        steps["reference"] += iterations - result.done
+        cycles.append(result.cycles)
+    return cycles, steps
+
+
+def test_the_header_is_the_kernel_s_enum_in_order():
+    source = KERNEL_SOURCE.read_text()
+    enum = re.search(r"enum header \{(.*?)\};", source, re.S).group(1)
+    names = [name.strip()[2:].lower() for name in enum.replace("\n", " ").split(",") if name.strip()]
+    assert names == [*layout.HEADER_FIELDS, "fields"]
+    assert int(re.search(r"#define IO_BASE (0x[0-9a-fA-F]+)", source).group(1), 16) == layout.IO_BASE
+    assert int(re.search(r"#define MAX_CONTACTS (\d+)", source).group(1)) == layout.MAX_CONTACTS
+    counters = re.search(r"enum counter \{(.*?)\};", source, re.S).group(1)
+    assert counters.count(",") == layout.COUNTERS  # eight counters, then COUNTERS
+    assert layout.CODE_BASE == int(re.search(r"\. = (0x[0-9a-f]+);", KERNEL_SOURCE.with_name("tick.ld").read_text())
+                                   .group(1), 16)
+
+
+def test_the_paper_example_bit_identical_tick_by_tick(paper):
+    """120 ticks of K = 1, 2, 4 on the paper example in Q16.16: every word,
+    carry, counter (multiplies, divides, adds, overflows, underflows, zero
+    divides, probe overflows) and wire integer as the Python fixed point's."""
+    cycles, steps = _assert_same_ticks(paper, Q16, 120)
+    assert min(cycles) > 0 and steps["reference"] == 0
+
+
+def test_twenty_random_grasps_with_wrench_steps_bit_identical():
+    steps = {"machine": 0, "reference": 0}
+    for problem in RANDOM:
+        for kind, count in _assert_same_ticks(problem, Q16, 12, wrench_steps=True)[1].items():
+            steps[kind] += count
+    assert steps["reference"] <= 0.05 * steps["machine"], steps  # near a cone's edge a sum can pass 2**63
+
+
+@pytest.mark.parametrize("q_format", ["Q20.12", "Q18.6", "Q16.2", "Q6.26"])
+def test_other_formats_and_saturating_left_shifts_take_the_same_path(paper, q_format):
+    """Few fraction bits: directions beyond 2**n, left shifts that saturate;
+    Q6.26: a range of +-32 whose products saturate near the optimum."""
+    _, steps = _assert_same_ticks(paper, parse_q_format(q_format), 15, wrench_steps=True)
+    assert steps["machine"] > 0
+
+
+def test_an_overflowing_iterate_is_refused_and_a_zero_dividing_one_handed_back_as_by_numba(paper):
+    reference, machine, words = _grasp(paper, Q16)
+    huge = words.copy()
+    huge[:, 0], huge[:, 1:] = 1000 * Q16.one, 0  # a^2 does not fit Q16.16
+    edge = words.copy()
+    edge[0] = [Q16.one, 0, 0]
+    edge[0, 1] = (reference.mu[0] * edge[0, 0]) >> Q16.fraction_bits  # on the cone's edge: s = 0
+    before = reference.alu.flags.snapshot()
+    result = machine.tick(huge, np.zeros_like(huge), reference.wrench, 2)
+    expected, _, overflow_steps = _reference_tick(reference, huge, np.zeros_like(huge), 2)
+    counts = reference.alu.flags.since(before)
+    assert result.done == 2 and result.status == "overflow" and counts.overflows > 0
+    assert result.counts[:-1].tolist() == list(vars(counts).values())
+    assert result.overflow_steps == overflow_steps == 2 and np.array_equal(result.forces, huge)
+    assert np.array_equal(expected, huge)
+    # on the edge the saturated inverse times Wi passes 2**63 in a sum: handed back, as by the numba kernel
+    compiled = CompiledFixedPointRecursion.of(reference)
+    assert compiled.step(edge).status == reference.step(edge).status == "overflow"
+    assert compiled.reference_steps == 1 and compiled.alu.flags.zero_divides >= 9
+    assert machine.tick(edge, np.zeros_like(edge), reference.wrench, 2).status == "reference"
+
+
+def test_a_sum_beyond_64_bits_goes_to_the_reference_and_the_path_is_still_the_same():
+    """Q12.20's sums of products can pass 2**63 (the ALU then sums in Python
+    integers): the kernel hands such a step back, as the numba kernel does,
+    and the tick goes on on the reference with the same words."""
+    steps = {"machine": 0, "reference": 0}
+    for problem in RANDOM[:8]:
+        for kind, count in _assert_same_ticks(problem, parse_q_format("Q12.20"), 30)[1].items():
+            steps[kind] += count
+    assert steps["reference"] > 0 and steps["machine"] > steps["reference"]
+
+
+def test_a_held_grasp_takes_the_same_ticks_through_wrench_changes_and_refusals(paper, paper_geometries):
+    """The held grasp on the 68040 and in Python fixed point through wrench
+    changes (shift, squeeze search, saturation refusals) and K-step ticks:
+    the same words, flags, setpoints and refusals at every tick."""
+    from controller.grasp_model import GraspPlan, start_grasp
+    from controller.optim import InfeasibleGraspError
+    from hand_protocol import WrenchForce, WrenchTorque, decode, encode
+
+    def wire(wrench):
+        return decode(*encode(WrenchForce(1, *wrench[:3]))).wire + decode(*encode(WrenchTorque(1, *wrench[3:]))).wire
+
+    wrench = paper.external_wrench
+    grasps = [start_grasp(GraspPlan(paper_geometries, margin=0.01, arith=arith, q_format="Q6.26", kernel="numpy"),
+                          wrench, wrench_wire=wire(wrench)) for arith in ("m68k", "fixed")]
+    beyond = {30: (30.0, 6.0), 40: (20.0, 1.0)}  # Q6.26 holds +-32 N: refused as saturated and as no squeeze
+    seen = set()
+    for tick in range(50):
+        force_scale, torque_scale = beyond.get(tick, (1.0 + 0.5 * np.sin(tick / 5.0), 1 + 0.2 * np.cos(tick / 7.0)))
+        target = np.concatenate([force_scale * wrench[:3], torque_scale * wrench[3:]])
+        outcomes = []
+        for grasp in grasps:
+            try:
+                grasp.retarget(target, wire(target))
+                outcomes.append("taken")
+            except InfeasibleGraspError as error:
+                outcomes.append(str(error))
+        grasps[0].state.iterate_tick(3)
+        for _ in range(3):
+            grasps[1].iterate()
+        assert outcomes[0] == outcomes[1]
+        seen.add(outcomes[0].split(" is out")[0])
+        assert np.array_equal(grasps[0].state.words, grasps[1].state.words), tick
+        assert grasps[0].state.flags() == grasps[1].state.flags(), tick
+        assert np.array_equal(grasps[0].setpoints(), grasps[1].setpoints()), tick
+    assert grasps[0].overflow_steps == grasps[1].overflow_steps == 2
+    assert seen == {"taken", "the wrench (a result saturated)", "the squeeze the new wrench needs"}
+    # Q6.26's sums pass 2**63 in a few steps near its range's end: those ran on the reference
+    assert grasps[0].state.reference_steps <= 15 and grasps[0].state.last_cycles > 0
+
+
+def test_two_grasps_share_the_one_cpu_each_with_its_own_constants():
+    first, second = (_grasp(problem, Q16) for problem in RANDOM[2:4])
+    alone = first[1].tick(first[2], np.zeros_like(first[2]), first[0].wrench, 2)
+    second[1].tick(second[2], np.zeros_like(second[2]), second[0].wrench, 2)  # loads the second grasp
+    again = first[1].tick(first[2], np.zeros_like(first[2]), first[0].wrench, 2)  # and the first one back
+    assert np.array_equal(alone.forces, again.forces) and alone.cycles == again.cycles
+    assert first[1].computer.loads >= 3
+
+
+def test_an_access_outside_the_ram_ends_the_run_as_a_fault(paper):
+    reference, machine, words = _grasp(paper, Q16)
+    broken = M68kTick(reference)
+    image = bytearray(broken.image)
+    image[4 * layout.FIELD["mu"]:4 * layout.FIELD["mu"] + 4] = (0x7FFF0000).to_bytes(4, "big")
+    broken.image = bytes(image)
+    with pytest.raises(M68kFault, match="invalid"):
+        broken.tick(words, np.zeros_like(words), reference.wrench, 1)
+    # the CPU is still usable: the next grasp loads and ticks
+    result = machine.tick(words, np.zeros_like(words), reference.wrench, 1)
+    assert np.array_equal(result.forces, _reference_tick(reference, words, np.zeros_like(words), 1)[0])
+
+
+def test_arith_m68k_without_the_emulator_exits_2_with_the_install_hint(monkeypatch, capsys):
+    from controller import cli
+
+    monkeypatch.setattr(cli, "m68k_available", lambda: False)
+    assert cli.main(["demo", "--arith", "m68k", "--duration", "0.1"]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "pip install" in error and "[m68k]" in error
+
+
+def test_the_committed_binary_is_what_the_build_script_makes(tmp_path):
+    """The reproducible build: skipped only where the cross compiler is absent (CI installs it)."""
+    import shutil
+
+    if shutil.which("m68k-linux-gnu-gcc") is None:
+        pytest.skip("no m68k-linux-gnu-gcc here: .ci/run installs it and runs this check")
+    script = Path(__file__).parents[2] / "scripts" / "build-m68k"
+    subprocess.run([str(script), str(tmp_path)], check=True, capture_output=True)
+    for name in ("tick.bin", "tick.map"):
+        assert (tmp_path / name).read_bytes() == KERNEL_SOURCE.with_name(name).read_bytes(), name
+
+
+def test_demo_runs_on_the_emulated_68040_with_its_cycles_in_the_report(tmp_path):
+    report_path = tmp_path / "report.json"
+    done = subprocess.run([sys.executable, "-m", "controller", "demo", "--arith", "m68k", "--duration", "0.6",
+                           "--report", str(report_path)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    import json
+
+    report = json.loads(report_path.read_text())
+    m68k = report["m68k"]
+    assert report["arith"] == "m68k" and m68k["cpu_hz"] == 25e6 and m68k["ticks"] == report["ticks"]
+    assert 0 < m68k["cycles_per_tick"]["p50"] <= m68k["cycles_per_tick"]["max"]
+    assert m68k["emulated_overruns"] == report["ticks"]  # one iteration is over the 250 Hz budget at 25 MHz
+    assert "emulated MC68040 at 25 MHz" in done.stdout
+    assert report["setpoints"]["min_cone_margin"] >= report["setpoints"]["cone_margin_required"]
+
+
+def test_a_logged_m68k_run_replays_exactly_on_the_68040_and_in_python_fixed_point(tmp_path):
+    """The paper's scenario at 100 Hz on the 68040 with K from its measured
+    cycles (--max-iter auto at 400 MHz: two steps fit the budget), logged,
+    then replayed through the emulated CPU and through the Python fixed-point
+    path: no setpoint differs. The object's side: every setpoint an outside
+    observer saw is in its cone by the margin, and the object did not slip."""
+    from controller.replay import read_log, replay, split_ticks
+    from controller.config import ControllerConfig
+    from tests.controller.test_controller_bus import assert_all_setpoints_valid
+    from tests.controller.test_replay import logged_run
+
+    config = ControllerConfig(arith="m68k", tick_hz=100.0, cpu_hz=400e6)
+    paths, report, frames = logged_run(tmp_path, "m68k", 120, config, (".log",))
+    assert_all_setpoints_valid(frames)
+    m68k = report["m68k"]
+    assert report["iterations_per_tick"] == int(m68k["budget_cycles"] // m68k["cycles_per_iteration"]) >= 2
+    assert m68k["emulated_overruns"] == 0 and m68k["ticks"] == report["ticks"] == 120
+    assert m68k["cycles_per_tick"]["max"] <= m68k["budget_cycles"]
+    logged = split_ticks(read_log(paths[0]))
+    for arith in ("m68k", "fixed"):
+        result = replay(logged, ControllerConfig(arith=arith, tick_hz=100.0, cpu_hz=400e6))
+        assert result.setpoints_compared == report["setpoints"]["count"] > 0, arith
+        assert (result.mismatches, result.fault_flag_mismatches, result.max_difference_n) == (0, 0, 0.0), arith
