@@ -5,7 +5,7 @@ run [python-can bus options] [--tick-hz HZ] [--duration S] [--max-iter K|auto] [
 demo [--duration S] [--tick-hz HZ] [--report PATH] [--plots DIR]
 solve GRASP.json|NAME [--cost phi|psi] [--method flow14|flow15|flow16|rec17|dikin|newton]
       [--tol T] [--max-iter K] [--time-limit S] [--json]
-bench solver|loop|arith|codec [--runs R] [--out PATH] [--arith float|fixed] [--q-format Q16.16] [-i IFACE -c CHANNEL [--fd]]
+bench solver|loop|arith|codec|m68k [--runs R] [--out PATH] [--json] [--arith float|fixed|m68k] [--q-format Q16.16] [-i IFACE -c CHANNEL [--fd]]
 report [--out DIR] [--runs R] [--duration S] [--points P] [--max-fingers N] [--repeats K]
 replay LOG [--json] [--from-tick N] [--ticks N] [--cone-margin N] [--hold-ticks T] [--max-lost N] ...
 run and demo take --log FILE (repeatable): every frame through python-can's writers, and --fd
@@ -136,7 +136,16 @@ def _bench_command(arguments: argparse.Namespace) -> int:
 
         return run_loop_bench(duration_s=arguments.duration, out=arguments.out or "bench_loop.json",
                               arith=arguments.arith, q_format=arguments.q_format, scenario=arguments.scenario,
-                              bus_options=_bench_bus_options(arguments), profiles=arguments.profile)
+                              bus_options=_bench_bus_options(arguments), profiles=arguments.profile,
+                              cpu_hz=arguments.cpu_hz)
+    if arguments.suite == "m68k":
+        if not m68k_available():
+            print(f"error: {M68K_INSTALL_HINT}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        from .bench.m68k import run_m68k_bench
+
+        return run_m68k_bench(q_format="Q16.16" if arguments.q_format == "auto" else arguments.q_format,
+                              out=arguments.out or "bench_m68k.json", as_json=arguments.json)
     if arguments.suite == "codec":
         from .bench.codec import run_codec_bench
 
@@ -150,9 +159,9 @@ def _bench_command(arguments: argparse.Namespace) -> int:
         except (ArithmeticError, ValueError) as error:
             print(f"error: {q_format_refusal(arguments.q_format, error)}", file=sys.stderr)
             return EXIT_BAD_INPUT
-    if arguments.arith == "fixed":
+    if arguments.arith != "float":
         print("error: bench solver compares the float methods with Clarabel; the fixed-point path is measured "
-              "by bench arith (and bench loop --arith fixed)", file=sys.stderr)
+              "by bench arith and bench m68k (and bench loop --arith fixed|m68k)", file=sys.stderr)
         return EXIT_BAD_INPUT
     from .bench.solver import run_solver_bench
 
@@ -388,9 +397,11 @@ def build_parser() -> argparse.ArgumentParser:
     _kernel_option(solve_parser)
     solve_parser.set_defaults(handler=_solve_command)
     bench_parser = commands.add_parser("bench", help="benchmarks that print figures")
-    bench_parser.add_argument("suite", choices=("solver", "loop", "arith", "codec"),
+    bench_parser.add_argument("suite", choices=("solver", "loop", "arith", "codec", "m68k"),
                               help="which benchmark (arith: float64 against fixed point; codec: µs per frame of "
-                                   "the compiled codec against cantools)")
+                                   "the compiled codec against cantools; m68k: the tick kernel's cycles on the "
+                                   "emulated MC68040, needs the [m68k] extra)")
+    bench_parser.add_argument("--json", action="store_true", help="m68k: one JSON object on stdout")
     bench_parser.add_argument("--runs", type=positive_int, default=None,
                               help="solver: solves per case (default 100); codec: timed calls per frame and path "
                                    "(default 2000)")

@@ -126,7 +126,7 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
         print(f"error: {error}", file=sys.stderr)
         return 2
     except (ArithmeticError, ValueError) as error:
-        if config.arith != "fixed":
+        if config.arith == "float":
             raise
         print(f"error: {q_format_refusal(config.q_format, error)}", file=sys.stderr)
         return 2

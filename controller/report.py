@@ -135,8 +135,10 @@ def table(report: dict) -> str:
         f"ticks {report['ticks']} at {report['tick_hz']:g} Hz, fingers {report['fingers']}, "
         f"K = {report['iterations_per_tick']} iterations/tick, bus load {report['bus_load']:.1%}, "
         f"arithmetic {report['arith']}" + (f" {report['q_format']} ({report['fixed_overflow_steps']} steps or "
-                                           "retargets refused on overflow)" if report["arith"] == "fixed" else ""),
-        f"overruns {report['overruns']} ({report['overrun_rate']:.2%}), missed cycles {report['missed_cycles']}",
+                                           "retargets refused on overflow)" if report["arith"] != "float" else ""),
+        f"overruns {report['overruns']} ({report['overrun_rate']:.2%}), missed cycles {report['missed_cycles']}"
+        + (f"; emulated 68040 overruns {report['m68k']['emulated_overruns']} of {report['m68k']['ticks']}"
+           if report["m68k"] and report["m68k"]["ticks"] else ""),
         f"{'latency µs':<12} {'p50':>9} {'p99':>9} {'p99.9':>9} {'max':>9}",
     ]
     for name in LATENCY_GROUPS:

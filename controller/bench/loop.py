@@ -66,6 +66,8 @@ COMPUTE_SHARE_GOAL = 0.10
 #: s the finger bus process gets to start before the controller gives up on its geometry (a bound: the
 #: controller goes on once the geometry has come).
 EXTERNAL_STARTUP_S = 60.0
+#: The emulated 68040's clock of ``--arith m68k`` (Hz), the controller's default.
+DEFAULT_CPU_HZ = ControllerConfig.cpu_hz
 
 
 def empty_loop(tick_hz: float, ticks: int) -> dict:
@@ -86,23 +88,25 @@ def empty_loop(tick_hz: float, ticks: int) -> dict:
                           "p999": float(np.percentile(values, 99.9) * 1e6), "max": float(values.max() * 1e6)}}
 
 
-def _config(profile: Profile, arith: str, q_format: str, **extra) -> ControllerConfig:
+def _config(profile: Profile, arith: str, q_format: str, cpu_hz: float, **extra) -> ControllerConfig:
     return ControllerConfig(tick_hz=profile.tick_hz, bitrate=profile.bitrate, fd=profile.fd,
-                            data_bitrate=profile.data_bitrate, arith=arith, q_format=q_format, **extra)
+                            data_bitrate=profile.data_bitrate, arith=arith, q_format=q_format, cpu_hz=cpu_hz,
+                            **extra)
 
 
 def _timing(report: dict, profile: Profile) -> dict:
     """The report's timing part, with the fraction of state and wrench frames that missed their window."""
     timing = {key: report[key] for key in ("ticks", "overruns", "overrun_rate", "missed_cycles", "latency_us",
                                             "iterations_per_tick", "frames", "bus_load", "final_cost_gap",
-                                            "fixed_overflow_steps")}
+                                            "fixed_overflow_steps", "m68k")}
     expected = report["ticks"] * (len(report["fingers"]) + 1)  # every finger's state and the wrench, per tick
     return timing | {"missed_frames": report["frames"]["missing"] / max(1, expected),
                      "bitrate": profile.bitrate, "data_bitrate": profile.data_bitrate if profile.fd else None}
 
 
 def demo_loop(profile: Profile, ticks: int, scenario: str | None = None, arith: str = "float",
-              q_format: str = "Q16.16", switch_interval: float | None = None) -> tuple[dict, dict]:
+              q_format: str = "Q16.16", switch_interval: float | None = None,
+              cpu_hz: float = DEFAULT_CPU_HZ) -> tuple[dict, dict]:
     """The demo in-process on a virtual bus for ``ticks`` ticks in ``profile``
     on the finger bus ``scenario`` (default the peer's), at the GIL switch
     interval ``switch_interval`` s (None: as it is): the timing part of the
@@ -114,7 +118,7 @@ def demo_loop(profile: Profile, ticks: int, scenario: str | None = None, arith: 
             can.Bus(interface="virtual", channel=channel, protocol=protocol) as bus:
         peer = load_peer()(peer_bus, scenario, **({"fd": True} if profile.fd else {}))
         try:
-            session = start(bus, _config(profile, arith, q_format))
+            session = start(bus, _config(profile, arith, q_format, cpu_hz))
             sys.setswitchinterval(switch_interval or previous)
             report = run(session, ticks)
         finally:
@@ -124,7 +128,7 @@ def demo_loop(profile: Profile, ticks: int, scenario: str | None = None, arith: 
 
 
 def external_demo(profile: Profile, ticks: int, bus_options: dict, scenario: str | None = None,
-                  arith: str = "float", q_format: str = "Q16.16") -> dict:
+                  arith: str = "float", q_format: str = "Q16.16", cpu_hz: float = DEFAULT_CPU_HZ) -> dict:
     """The demo on a python-can bus (``bus_options``: interface, channel and
     the rest of ``can.Bus``'s arguments) with the finger bus as a second
     process, ``python -m firmware_sim run``, on the same bus."""
@@ -136,7 +140,7 @@ def external_demo(profile: Profile, ticks: int, bus_options: dict, scenario: str
     simulator = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         with can.Bus(**options) as bus:
-            session = start(bus, _config(profile, arith, q_format, geometry_timeout_s=EXTERNAL_STARTUP_S))
+            session = start(bus, _config(profile, arith, q_format, cpu_hz, geometry_timeout_s=EXTERNAL_STARTUP_S))
             report = run(session, ticks)
     finally:
         simulator.terminate()
@@ -157,7 +161,8 @@ def goals(empty: dict, demo: dict, profile: Profile) -> dict:
 
 
 def measure_loops(duration_s: float, profiles=PROFILES, scenario: str | None = None, arith: str = "float",
-                  q_format: str = "Q16.16", bus_options: dict | None = None) -> tuple[dict, dict]:
+                  q_format: str = "Q16.16", bus_options: dict | None = None,
+                  cpu_hz: float = DEFAULT_CPU_HZ) -> tuple[dict, dict]:
     """Empty loop and demo in each profile for ``duration_s`` s; returns the
     results and the demos' per-tick series (in process only), by profile name. A profile the bus-load budget or the bus refuses is
     reported as refused, with the reason."""
@@ -172,13 +177,14 @@ def measure_loops(duration_s: float, profiles=PROFILES, scenario: str | None = N
             continue
         try:
             if bus_options is None:
-                entry["demo"], series[profile.name] = demo_loop(profile, ticks, scenario, arith, q_format)
+                entry["demo"], series[profile.name] = demo_loop(profile, ticks, scenario, arith, q_format,
+                                                                cpu_hz=cpu_hz)
                 print(f"bench loop: {profile.name}, demo at switch interval {LOW_SWITCH_INTERVAL_S * 1e3:g} ms",
                       file=sys.stderr)
                 entry["demo_low_switch_interval"] = demo_loop(profile, ticks, scenario, arith, q_format,
-                                                              LOW_SWITCH_INTERVAL_S)[0]
+                                                              LOW_SWITCH_INTERVAL_S, cpu_hz)[0]
             else:
-                entry["demo"] = external_demo(profile, ticks, bus_options, scenario, arith, q_format)
+                entry["demo"] = external_demo(profile, ticks, bus_options, scenario, arith, q_format, cpu_hz)
         except (BusLoadError, StartupError, can.CanError, OSError) as error:
             entry["refused"] = f"{type(error).__name__}: {error}"
             results[profile.name] = entry
@@ -228,7 +234,7 @@ def print_table(results: dict) -> None:
 
 def run_loop_bench(duration_s: float = 10.0, out: str = "bench_loop.json", arith: str = "float",
                    q_format: str = "Q16.16", scenario: str | None = None, bus_options: dict | None = None,
-                   profiles: list[str] | None = None) -> int:
+                   profiles: list[str] | None = None, cpu_hz: float = DEFAULT_CPU_HZ) -> int:
     """Run the profiles named (default all of PROFILES) on the finger bus
     ``scenario`` (in process, or with ``bus_options`` on that bus with the
     finger bus as a second process), print the table, write JSON."""
@@ -242,13 +248,13 @@ def run_loop_bench(duration_s: float = 10.0, out: str = "bench_loop.json", arith
             return 2
     try:
         results = measure_loops(duration_s, chosen, scenario=scenario, arith=arith, q_format=q_format,
-                                bus_options=bus_options)[0]
+                                bus_options=bus_options, cpu_hz=cpu_hz)[0]
     except (ArithmeticError, ValueError) as error:
-        if arith != "fixed":
+        if arith == "float":
             raise
         print(f"error: {q_format_refusal(q_format, error)}", file=sys.stderr)
         return 2
-    report = {"profiles": results, "arith": {"arith": arith, "q_format": q_format if arith == "fixed" else None},
+    report = {"profiles": results, "arith": {"arith": arith, "q_format": None if arith == "float" else q_format},
               "bus": "virtual, in process" if bus_options is None else
               f"{bus_options['interface']} {bus_options['channel']}, finger bus in a second process"}
     Path(out).write_text(json.dumps(report, indent=2))

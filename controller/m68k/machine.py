@@ -30,7 +30,7 @@ from ..fixedpoint.recursion import FixedPointRecursion
 from .layout import (CODE_BASE, COUNTERS, FIELD, HEADER_BYTES, HEADER_FIELDS, IO_BASE, MAX_CONTACTS, RAM_KIB,
                      RETURN_ADDRESS, STACK_TOP)
 
-INSTALL_HINT = "--arith m68k needs the emulator: pip install 'grasp-force-control[m68k]' (machine68k)"
+INSTALL_HINT = "the emulated 68040 (--arith m68k, bench m68k) needs machine68k: pip install -e '.[m68k]'"
 #: Cycles per slice of emulation; a call longer than MAX_CALL_CYCLES is a runaway kernel.
 CYCLE_SLICE = 1 << 20
 MAX_CALL_CYCLES = 1 << 28

@@ -52,6 +52,9 @@ enum status { STEP, CONVERGED, OVERFLOW, REFERENCE };
 
 static u32 counts[COUNTERS];
 static i64 fraction_bits, min_raw, max_raw;
+/* set by start(): max_raw - min_raw, and the exact values whose rounding by the format's own shift fits the word */
+static u64 word_span, round_half;
+static i64 round_low, round_high;
 
 /* --- alu.py, elementwise ------------------------------------------------------------------------- */
 
@@ -94,6 +97,8 @@ static i64 floor_div(i64 a, i64 b)
 
 static INLINE i64 saturate(i64 value)
 {
+    if ((u64)value - (u64)min_raw <= word_span) /* min_raw <= value <= max_raw, one unsigned compare */
+        return value;
     if (value > max_raw) {
         counts[OVERFLOWS]++;
         return max_raw;
@@ -121,13 +126,27 @@ static INLINE i64 round_shift(i64 exact, i64 shift)
     return rounded;
 }
 
+/* saturate(round_shift(exact, shift)), fused for the format's own shift (most products): by the bounds
+   start() set, the rounded value fits the word, so the low 32 bits of the shifted sum are all of it */
+static INLINE i64 rounded_word(i64 exact, i64 shift)
+{
+    if (shift == fraction_bits && exact >= round_low && exact < round_high) {
+        u64 sum = (u64)exact + round_half;
+        i32 rounded = (i32)(((u32)(sum >> 32) << (32 - fraction_bits)) | ((u32)sum >> fraction_bits));
+        if (rounded == 0 && exact != 0)
+            counts[UNDERFLOWS]++;
+        return rounded;
+    }
+    return saturate(round_shift(exact, shift));
+}
+
 static INLINE i64 add(i64 a, i64 b) { counts[ADDS]++; return saturate(a + b); }
 static INLINE i64 sub(i64 a, i64 b) { counts[ADDS]++; return saturate(a - b); }
 
 static INLINE i64 mul(i64 a, i64 b, i64 extra_shift)
 {
     counts[MULTIPLIES]++;
-    return saturate(round_shift(wrapping_mul(a, b), fraction_bits + extra_shift));
+    return rounded_word(wrapping_mul(a, b), fraction_bits + extra_shift);
 }
 
 static INLINE i64 mul_floor(i64 a, i64 b)
@@ -189,18 +208,19 @@ static int sums_fit(i64 terms, i64 first, i64 second)
     return 0;
 }
 
-/* rounded a @ b per 3x3 block into out, one rounding per entry */
-static void block_matmul(const i64 (*a)[3][3], const i64 (*b)[3][3], int n, i64 (*out)[3][3])
+/* rounded a @ b per 3x3 block into out, one rounding per entry; a_largest, b_largest: max |entry| of each */
+static void block_matmul(const i64 (*a)[3][3], i64 a_largest, const i64 (*b)[3][3], i64 b_largest, int n,
+                         i64 (*out)[3][3])
 {
     int i, r, c;
-    if (!sums_fit(3, largest_magnitude(&a[0][0][0], 9 * n), largest_magnitude(&b[0][0][0], 9 * n)))
+    if (!sums_fit(3, a_largest, b_largest))
         return;
     for (i = 0; i < n; i++)
         for (r = 0; r < 3; r++)
             for (c = 0; c < 3; c++) {
                 i64 exact = word_product(a[i][r][0], b[i][0][c]) + word_product(a[i][r][1], b[i][1][c])
                             + word_product(a[i][r][2], b[i][2][c]);
-                out[i][r][c] = saturate(round_shift(exact, fraction_bits));
+                out[i][r][c] = rounded_word(exact, fraction_bits);
             }
     counts[MULTIPLIES] += 27 * n;
     counts[ADDS] += 18 * n;
@@ -218,7 +238,7 @@ static void times(const i32 *matrix, int rows, int terms, i64 bits, i64 largest,
         const i32 *entries = matrix + row * terms;
         for (column = 0; column < terms; column++)
             exact += word_product(entries[column], vector[column]);
-        out[row] = saturate(round_shift(exact, bits));
+        out[row] = rounded_word(exact, bits);
     }
     counts[MULTIPLIES] += rows * terms;
     counts[ADDS] += rows * (terms - 1);
@@ -265,6 +285,7 @@ struct grasp {
     const i32 *multiplier_map, *constraint_t, *projector, *grasp_matrix, *shift;
     i64 multiplier_bits, constraint_bits, projector_bits, grasp_bits, shift_bits;
     i64 multiplier_largest, constraint_largest, projector_largest, grasp_largest, shift_largest;
+    i64 wi_largest, adjugate_largest; /* of the constant blocks, found once by start() */
 };
 
 static struct grasp g;
@@ -294,6 +315,7 @@ static void coordinates(const i64 (*forces)[3])
 static void gradient(const i64 (*forces)[3], i64 (*out)[3])
 {
     int i, r, c;
+    i64 inverse_largest;
     coordinates(forces);
     for (i = 0; i < g.n; i++) {
         i64 a = v[i][0], x = v[i][1], y = v[i][2];
@@ -310,10 +332,13 @@ static void gradient(const i64 (*forces)[3], i64 (*out)[3])
             for (c = 0; c < 3; c++) /* adj / s / a */
                 inverse[i][r][c] = divide(divide(adjugate[i][r][c], determinant_factor), a);
     }
-    block_matmul((const i64 (*)[3][3])inverse, (const i64 (*)[3][3])g.wi, g.n, block_product);
+    inverse_largest = largest_magnitude(&inverse[0][0][0], 9 * g.n);
+    block_matmul((const i64 (*)[3][3])inverse, inverse_largest, (const i64 (*)[3][3])g.wi, g.wi_largest, g.n,
+                 block_product);
     if (counts[NEEDS_REFERENCE])
         return;
-    block_matmul((const i64 (*)[3][3])block_product, (const i64 (*)[3][3])inverse, g.n, blocks);
+    block_matmul((const i64 (*)[3][3])block_product, largest_magnitude(&block_product[0][0][0], 9 * g.n),
+                 (const i64 (*)[3][3])inverse, inverse_largest, g.n, blocks);
     if (counts[NEEDS_REFERENCE])
         return;
     for (i = 0; i < g.n; i++) {
@@ -421,15 +446,14 @@ static void form(const i64 (*left)[3], const i64 (*right)[3], int use_matrix, i6
 {
     int i, r;
     if (use_matrix) {
-        if (!sums_fit(3, largest_magnitude(&g.adjugate_forms[0][0][0], 9 * g.n),
-                      largest_magnitude(&right[0][0], 3 * g.n)))
+        if (!sums_fit(3, g.adjugate_largest, largest_magnitude(&right[0][0], 3 * g.n)))
             return;
         for (i = 0; i < g.n; i++)
             for (r = 0; r < 3; r++) {
                 i64 exact = word_product(g.adjugate_forms[i][r][0], right[i][0])
                             + word_product(g.adjugate_forms[i][r][1], right[i][1])
                             + word_product(g.adjugate_forms[i][r][2], right[i][2]);
-                product[i][r] = saturate(round_shift(exact, fraction_bits));
+                product[i][r] = rounded_word(exact, fraction_bits);
             }
         counts[MULTIPLIES] += 9 * g.n;
         counts[ADDS] += 6 * g.n;
@@ -687,6 +711,12 @@ void start(void)
     g.projector_largest = header[H_PROJECTOR_LARGEST];
     g.grasp_largest = header[H_GRASP_LARGEST];
     g.shift_largest = header[H_SHIFT_LARGEST];
+    g.wi_largest = largest_magnitude(&g.wi[0][0][0], 9 * g.n);
+    g.adjugate_largest = largest_magnitude(&g.adjugate_forms[0][0][0], 9 * g.n);
+    word_span = (u64)max_raw - (u64)min_raw;
+    round_half = 1ULL << (fraction_bits - 1);
+    round_low = wrapping_mul(min_raw, 1LL << fraction_bits) - (i64)round_half;
+    round_high = wrapping_mul(max_raw + 1, 1LL << fraction_bits) - (i64)round_half;
 }
 
 static i64 forces_words[MAX_CONTACTS][3], carry_words[MAX_CONTACTS][3];

@@ -88,9 +88,21 @@ def collect(options: ReportOptions) -> dict:
     comparison = compare_along_trajectory(problem, options.points, options.axis, _progress)
     counts = tuple(count for count in CONTACT_COUNTS if count <= options.max_fingers)
     scaled = scaling(counts, options.repeats, _progress)
+    m68k = _m68k_figures()
     print(file=sys.stderr)
     machine = {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()}
     return {"options": asdict(options), "machine": machine, "loop_scenario": LOOP_SCENARIO, "paper": paper, "solver": solver, "loops": loops, "loop_series": series,
             "modelled": modelled_optimizations(paper, loops, options.target_mflops),
-            "lp_comparison": comparison, "scaling": scaled, "bus_load": bus_load_sweep()}
+            "lp_comparison": comparison, "scaling": scaled, "bus_load": bus_load_sweep(), "m68k": m68k}
+
+
+def _m68k_figures() -> dict:
+    """``bench m68k``'s summary, or why it is missing (the [m68k] extra not installed)."""
+    from ..m68k import INSTALL_HINT, available
+
+    if not available():
+        return {"skipped": INSTALL_HINT}
+    from ..bench.m68k import measure_m68k
+
+    return measure_m68k(progress=lambda label: _progress(f"emulated MC68040: {label}"))[0]
 

@@ -92,10 +92,30 @@ def _modelled_rows(results: dict) -> list[str]:
     return rows
 
 
+def _m68k_rows(results: dict) -> list[str]:
+    """The emulated 68040's measured cycles (a row saying why when the [m68k] extra is missing)."""
+    m68k = results.get("m68k")
+    if m68k is None:
+        return []
+    if "skipped" in m68k:
+        return [f"| emulated MC68040 | not measured: {m68k['skipped']} | | `python -m controller bench m68k` |"]
+    paper = m68k["paper"]
+    ticks = ", ".join(f"K = {k}: {ms:.1f} ms" for k, ms in m68k["tick_ms_at_25mhz"].items())
+    return [f"| emulated MC68040 at 25 MHz (Musashi's count), one (17) iteration, paper example | "
+            f"{paper['cycles_per_iteration']:.0f} cycles = {paper['ms_per_iteration_at_25mhz']:.1f} ms "
+            f"({'bit-identical' if m68k['identical_to_fixed'] else 'NOT identical'} to the Python fixed point); "
+            f"ticks {ticks}; {paper['iterations_in_5_ms']} iteration(s) fit 5 ms | paper: 5 ms per optimization "
+            f"| `python -m controller bench m68k` |",
+            f"| the models against it | MFLOPS-equivalent {m68k['calibration']['mflops_equivalent']:.3f} (assumed "
+            f"{m68k['calibration']['assumed_mflops']:g}); the integer op-count model is "
+            f"{m68k['calibration']['integer_model_ratio']:.1f}x low | | `python -m controller bench m68k --json` |"]
+
+
 def results_table(results: dict) -> str:
     """The results table (Markdown)."""
     lines = ["| measure | this machine | reference | command |", "| --- | --- | --- | --- |"]
-    lines += _solve_rows(results) + _iteration_rows(results) + _loop_rows(results) + _modelled_rows(results)
+    lines += (_solve_rows(results) + _iteration_rows(results) + _loop_rows(results) + _modelled_rows(results)
+              + _m68k_rows(results))
     return "\n".join(lines)
 
 

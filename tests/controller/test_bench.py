@@ -280,3 +280,22 @@ def test_bench_loop_reports_every_profile_against_its_empty_loop(tmp_path, capsy
         assert goals["compute_met"] == (goals["compute_p99_share"] < 0.10)
     printed = capsys.readouterr().out
     assert "250 Hz classic: overruns" in printed and "tick p50 by stage" in printed
+
+
+def test_bench_m68k_json_gives_cycles_by_n_and_k_bit_identical_to_fixed_point(tmp_path, capsys):
+    from controller.cli import main
+
+    out = tmp_path / "bench_m68k.json"
+    assert main(["bench", "m68k", "--json", "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["identical_to_fixed"] is True and summary["cases"] == 13
+    cycles = summary["cycles_per_iteration"]
+    assert list(cycles) == ["2", "4", "6", "8"] and cycles["2"] < cycles["4"] < cycles["6"] < cycles["8"]
+    ticks = summary["tick_ms_at_25mhz"]
+    assert 0 < ticks["1"] < ticks["2"] < ticks["4"]
+    paper = summary["paper"]
+    assert paper["iterations_in_5_ms"] == int(5e-3 * 25e6 // paper["cycles_per_iteration"])
+    assert summary["calibration"]["mflops_equivalent"] == pytest.approx(
+        summary["calibration"]["float_flops_per_iteration"] / (paper["cycles_per_iteration"] / 25e6) / 1e6)
+    written = json.loads(out.read_text())
+    assert written["cycles_per_iteration"] == cycles and all(case["identical"] for case in written["cases"].values())

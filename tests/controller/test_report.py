@@ -250,3 +250,10 @@ def test_report_refuses_bad_options(tmp_path, capsys):
         main(["report", "--out", str(tmp_path), "--points", "1"])
     assert refused.value.code == 2
     assert "--points" in capsys.readouterr().err
+
+
+def test_the_emulated_68040_s_cycles_are_in_the_summary(report_dir, results):
+    m68k = results["m68k"]
+    assert m68k["identical_to_fixed"] is True and m68k["paper"]["cycles_per_iteration"] > 0
+    summary = (report_dir / "summary.md").read_text()
+    assert f"{m68k['paper']['cycles_per_iteration']:.0f} cycles" in summary and "Musashi" in summary
