@@ -182,6 +182,8 @@ def _summary(q, cases: dict, measured: dict, ticks: dict) -> dict:
                   "operations": paper["operations"]},
         "tick_cycles": {str(k): cycles for k, cycles in ticks.items()},
         "tick_ms_at_25mhz": {str(k): cycles / CPU_HZ * 1e3 for k, cycles in ticks.items()},
+        "ticks": [{"iterations": k, "cycles": cycles, "ms_at_25mhz": cycles / CPU_HZ * 1e3} for k, cycles in ticks.items()],
+        "paper_optimization_s": PAPER_OPTIMIZATION_S,
         "calibration": {
             "mflops_equivalent": iteration_flops(4) / seconds / 1e6, "assumed_mflops": ASSUMED_MFLOPS,
             "float_flops_per_iteration": iteration_flops(4),

@@ -100,11 +100,12 @@ def _m68k_rows(results: dict) -> list[str]:
     if "skipped" in m68k:
         return [f"| emulated MC68040 | not measured: {m68k['skipped']} | | `python -m controller bench m68k` |"]
     paper = m68k["paper"]
-    ticks = ", ".join(f"K = {k}: {ms:.1f} ms" for k, ms in m68k["tick_ms_at_25mhz"].items())
+    ticks = ", ".join(f"K = {tick['iterations']}: {tick['ms_at_25mhz']:.1f} ms" for tick in m68k["ticks"])
     return [f"| emulated MC68040 at 25 MHz (Musashi's count), one (17) iteration, paper example | "
             f"{paper['cycles_per_iteration']:.0f} cycles = {paper['ms_per_iteration_at_25mhz']:.1f} ms "
             f"({'bit-identical' if m68k['identical_to_fixed'] else 'NOT identical'} to the Python fixed point); "
-            f"ticks {ticks}; {paper['iterations_in_5_ms']} iteration(s) fit 5 ms | paper: 5 ms per optimization "
+            f"ticks {ticks}; {paper['iterations_in_5_ms']} iteration(s) fit {_ms(m68k['paper_optimization_s'])} | "
+            f"paper: {_ms(m68k['paper_optimization_s'])} per optimization "
             f"| `python -m controller bench m68k` |",
             f"| the models against it | MFLOPS-equivalent {m68k['calibration']['mflops_equivalent']:.3f} (assumed "
             f"{m68k['calibration']['assumed_mflops']:g}); the integer op-count model is "
