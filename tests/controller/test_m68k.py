@@ -273,3 +273,25 @@ def test_a_logged_m68k_run_replays_exactly_on_the_68040_and_in_python_fixed_poin
         result = replay(logged, ControllerConfig(arith=arith, tick_hz=100.0, cpu_hz=400e6))
         assert result.setpoints_compared == report["setpoints"]["count"] > 0, arith
         assert (result.mismatches, result.fault_flag_mismatches, result.max_difference_n) == (0, 0, 0.0), arith
+
+
+def test_a_lost_finger_and_a_regrasp_switch_grasps_on_the_one_cpu():
+    """Finger 3 faults (its sub-grasp takes over) and finger 2 moves to a
+    new contact (a regrasp): each new grasp's constants are loaded into the
+    emulated 68040 when it is first ticked, and every setpoint an outside
+    observer saw is valid; the healthy fingers did not slip."""
+    from controller.config import ControllerConfig
+    from controller.m68k.machine import hand_computer
+    from tests.controller.test_controller_bus import assert_all_setpoints_valid, run_hand
+    from tests.controller.test_replay import REGRASP_CONTACT
+
+    loads = hand_computer().loads
+    config = ControllerConfig(tick_hz=100.0, arith="m68k", max_iterations=1, hold_ticks=10)
+    events = [{"at": 0.6, "kind": "emergency", "finger": 3},
+              {"at": 1.2, "kind": "contact_change", "finger": 2, "contact": REGRASP_CONTACT}]
+    report, session, summary, frames = run_hand(200, config, actuator={"fault_behaviour": "hold"}, events=events)
+    assert_all_setpoints_valid(frames)
+    assert report["degraded"]["lost_fingers"] == [3] and report["regrasp_ticks"]
+    # the sub-grasp and the regrasped grasp at least (the full grasp too when a tick came before the fault)
+    assert report["m68k"]["ticks"] > 100 and hand_computer().loads - loads >= 2
+    assert [count for node, count in enumerate(summary["slip_events_per_finger"], 1) if node not in (2, 3)] == [0, 0]
