@@ -196,7 +196,10 @@ class ControllerCore:
         on_target = getattr(self.grasp.state, "iterate_tick", None)
         if on_target is not None:  # all K on the emulated hand computer, whose clock is its cycles
             out.iterations = on_target(self.max_iterations)
-            self.target_cycles.append((self.grasp.state.last_cycles, out.iterations))
+            if self.grasp.state.last_cycles is None:  # the CPU faulted: the reference ran the tick
+                self.events["m68k_cpu_faults"] += 1
+            else:
+                self.target_cycles.append((self.grasp.state.last_cycles, out.iterations))
         while out.iterations < self.max_iterations and self.clock() < deadline:
             self.grasp.iterate()
             out.iterations += 1

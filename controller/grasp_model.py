@@ -107,7 +107,7 @@ class GraspPlan:
         self.m68k: M68kTick | None = None
         if arith in ("fixed", "m68k"):
             if projector != "reduced":
-                raise ValueError("arith fixed runs the reduced projector only")
+                raise ValueError(f"arith {arith} runs the reduced projector only")
             if q_format == "auto":
                 q_format = q_format_for(max_force_n, float(np.max(self.mu)), wi, margin)
             self.q = parse_q_format(q_format) if isinstance(q_format, str) else q_format

@@ -5,7 +5,9 @@ counters, retarget and squeeze in integers) whose tick, the K iterations of
 (17) and the setpoints' wire integers, runs as machine code on the grasp's
 :class:`~controller.m68k.machine.M68kTick`. A step the kernel hands back
 (an exact sum that would leave 64 bits) and the rest of that tick run on the
-reference, counted in ``reference_steps``."""
+reference, counted in ``reference_steps``. A tick in which the emulated CPU
+faults (:class:`M68kFault`, a defect, never an input) runs on the reference
+too, counted in ``cpu_faults`` with the last message: the loop goes on."""
 
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ import numpy as np
 
 from ..arithmetic import FixedIterate
 from ..fixedpoint.recursion import FixedPointRecursion
-from .machine import M68kTick
+from .machine import M68kFault, M68kTick
 
 FLAG_NAMES = ("multiplies", "divides", "adds", "overflows", "underflows", "zero_divides", "probe_overflows")
 
@@ -26,13 +28,24 @@ class M68kIterate(FixedIterate):
         super().__init__(recursion, forces, wrench_wire, internal_force, margin)
         self.machine = machine
         self.reference_steps = 0
+        self.cpu_faults = 0
+        self.last_fault: str | None = None
         self.last_cycles = 0
         self._wire: np.ndarray | None = None  # the kernel's wire integers of the current words
 
     def iterate_tick(self, iterations: int) -> int:
         """``iterations`` steps of (17) on the 68040 (its cycles in
-        ``last_cycles``); returns the steps done (all of them)."""
-        result = self.machine.tick(self.words, self.carry, self.recursion.wrench, iterations)
+        ``last_cycles``, None after a CPU fault); returns the steps done (all of them)."""
+        try:
+            result = self.machine.tick(self.words, self.carry, self.recursion.wrench, iterations)
+        except M68kFault as error:
+            self.cpu_faults += 1
+            self.last_fault = str(error)
+            self.machine.computer.loaded = None  # load the grasp's constants again next tick
+            self.last_cycles, self._wire = None, None
+            for _ in range(iterations):
+                self.iterate()
+            return iterations
         flags = self.recursion.alu.flags
         for name, count in zip(FLAG_NAMES, result.counts.tolist()):
             setattr(flags, name, getattr(flags, name) + count)

@@ -31,9 +31,10 @@ from .layout import (CODE_BASE, COUNTERS, FIELD, HEADER_BYTES, HEADER_FIELDS, IO
                      RETURN_ADDRESS, STACK_TOP)
 
 INSTALL_HINT = "the emulated 68040 (--arith m68k, bench m68k) needs machine68k: pip install -e '.[m68k]'"
-#: Cycles per slice of emulation; a call longer than MAX_CALL_CYCLES is a runaway kernel.
+#: Cycles per slice of emulation. A call over RUNAWAY_CYCLES per step it was asked for (a step at
+#: N = 16 is about 1.5e6) is a runaway kernel.
 CYCLE_SLICE = 1 << 20
-MAX_CALL_CYCLES = 1 << 28
+RUNAWAY_CYCLES = 1 << 25
 #: Exception vectors sent to the fault address (all but reset's two and the A-line trap's 10).
 FAULT_VECTORS = [vector for vector in range(2, 64) if vector != 10]
 FAULT_ADDRESS = RETURN_ADDRESS + 0x10
@@ -124,8 +125,10 @@ class HandComputer:
     def _invalid_access(mode: str, width: int, address: int) -> None:
         raise M68kFault(f"m68k tick: invalid {width}-bit {'read' if mode == 'R' else 'write'} at 0x{address:x}")
 
-    def call(self, symbol: str) -> int:
-        """Call the kernel's ``symbol`` (void, no arguments) until it returns; its emulated cycles."""
+    def call(self, symbol: str, steps: int = 1) -> int:
+        """Call the kernel's ``symbol`` (void, no arguments) until it returns;
+        its emulated cycles. ``steps``: the steps it runs (for the runaway limit)."""
+        limit = RUNAWAY_CYCLES * max(1, steps)
         self.cpu.w_sp(STACK_TOP - 4)
         self.memory.w32(STACK_TOP - 4, RETURN_ADDRESS)
         self.cpu.w_pc(self.symbols[symbol])
@@ -137,8 +140,8 @@ class HandComputer:
                 return cycles
             if result.result is self._faulted:
                 raise M68kFault(f"m68k tick: the CPU took an exception in {symbol} (pc 0x{self.cpu.r_pc():x})")
-            if cycles > MAX_CALL_CYCLES:
-                raise M68kFault(f"m68k tick: {symbol} ran over {MAX_CALL_CYCLES} cycles")
+            if cycles > limit:
+                raise M68kFault(f"m68k tick: {symbol} ran over {limit} cycles")
 
     def load(self, grasp: "M68kTick") -> None:
         """``grasp``'s header and constants into memory, read by ``start``."""
@@ -230,7 +233,7 @@ class M68kTick:
             self._write("forces", forces)
             self._write("carry", carry)
             self.computer.memory.w32(IO_BASE + 4 * FIELD["iterations"], int(iterations))
-            cycles = self.computer.call("tick")
+            cycles = self.computer.call("tick", iterations)
             size = 3 * self.n
             return TickResult(forces=self._read("forces", size).reshape(-1, 3),
                               carry=self._read("carry", size).reshape(-1, 3),

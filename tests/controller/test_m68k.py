@@ -295,3 +295,24 @@ def test_a_lost_finger_and_a_regrasp_switch_grasps_on_the_one_cpu():
     # the sub-grasp and the regrasped grasp at least (the full grasp too when a tick came before the fault)
     assert report["m68k"]["ticks"] > 100 and hand_computer().loads - loads >= 2
     assert [count for node, count in enumerate(summary["slip_events_per_finger"], 1) if node not in (2, 3)] == [0, 0]
+
+
+def test_a_cpu_fault_runs_that_tick_on_the_reference_and_the_next_on_the_cpu_again(paper, paper_geometries):
+    from controller.grasp_model import GraspPlan, start_grasp
+
+    grasps = [start_grasp(GraspPlan(paper_geometries, margin=0.01, arith=arith, kernel="numpy"),
+                          paper.external_wrench) for arith in ("m68k", "fixed")]
+    state = grasps[0].state
+    good = state.machine.image
+    broken = bytearray(good)
+    broken[4 * layout.FIELD["mu"]:4 * layout.FIELD["mu"] + 4] = (0x7FFF0000).to_bytes(4, "big")
+    state.machine.image, state.machine.computer.loaded = bytes(broken), None
+    for tick, image in enumerate((bytes(broken), good, good)):
+        state.machine.image = image
+        state.iterate_tick(2)
+        grasps[1].iterate()
+        grasps[1].iterate()
+        assert np.array_equal(state.words, grasps[1].state.words) and state.flags() == grasps[1].state.flags()
+        assert np.array_equal(grasps[0].setpoints(), grasps[1].setpoints())
+        assert (state.last_cycles is None) == (tick == 0)
+    assert state.cpu_faults == 1 and "invalid" in state.last_fault
