@@ -6,6 +6,7 @@ import can
 import numpy as np
 import pytest
 
+from controller.buslog import BusLog
 from controller.config import ControllerConfig
 from controller.safety import Fault
 from controller.session import run, start
@@ -23,27 +24,33 @@ def _scenario(**changes):
     return scenario_from_dict(data, base=DEFAULT_SCENARIO.parent, name="test")
 
 
-def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, **scenario_changes):
-    """Simulator, observer and controller on one virtual channel; returns
-    (report, session, simulator summary, observed frames). ``third_peer``:
-    called with the channel name once the controller has started, it returns
-    the function that stops it after the run; ``controller_bus_as``: wraps
-    the controller's bus (a failing adapter, say)."""
+def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log_paths=(), **scenario_changes):
+    """Simulator, observer and controller on one virtual channel (CAN FD
+    when the config's profile is); returns (report, session, simulator
+    summary, observed frames). ``third_peer``: called with the channel name
+    once the controller has started, it returns the function that stops it
+    after the run; ``controller_bus_as``: wraps the controller's bus (a
+    failing adapter, say); ``log_paths``: the controller logs every frame there."""
+    config = config or ControllerConfig()
     channel = f"controller-test-{next(_channels)}"
-    buses = [can.Bus(interface="virtual", channel=channel) for _ in range(3)]
+    protocol = can.CanProtocol.CAN_FD if config.fd else can.CanProtocol.CAN_20
+    buses = [can.Bus(interface="virtual", channel=channel, protocol=protocol) for _ in range(3)]
     if controller_bus_as is not None:
         buses[2] = controller_bus_as(buses[2])
     sim_bus, observer_bus, controller_bus = buses
     observed = can.BufferedReader()
     notifier = can.Notifier(observer_bus, [observed])
-    simulator = FingerBusSimulator(sim_bus, _scenario(**scenario_changes)).start()
+    simulator = FingerBusSimulator(sim_bus, _scenario(**scenario_changes), fd=config.fd).start()
     stop_peer = lambda: None  # noqa: E731
+    log = BusLog(log_paths, "vcan0") if log_paths else None
     try:
-        session = start(controller_bus, config or ControllerConfig())
+        session = start(controller_bus, config, log=log)
         if third_peer is not None:
             stop_peer = third_peer(channel)
         report = run(session, ticks)
     finally:
+        if log is not None:
+            log.close()
         stop_peer()
         simulator.shutdown()
         notifier.stop()

@@ -7,13 +7,12 @@ import can
 import numpy as np
 import pytest
 
-from controller.buslog import BusLog
 from controller.config import ControllerConfig
 from controller.replay import read_log, replay, split_ticks
-from controller.session import run, start
+from controller.session import start
 from firmware_sim import FingerBusSimulator
 from hand_protocol import BusLoadError, database, dbc_path, decode
-from tests.controller.test_controller_bus import MARGIN, _scenario
+from tests.controller.test_controller_bus import MARGIN, _scenario, run_hand
 
 _channels = itertools.count()
 DBC = database()
@@ -23,39 +22,12 @@ CLASSIC_SETPOINTS = range(0x201, 0x209)
 CLASSIC_WRENCH = (0x189, 0x18A)
 
 
-def fd_run(ticks, config, *, log_paths=(), **scenario_changes):
-    """Simulator (FD profile), observer and controller on one virtual CAN FD
-    channel; returns (report, simulator summary, observed frames)."""
-    channel = f"fd-test-{next(_channels)}"
-    buses = [can.Bus(interface="virtual", channel=channel, protocol=can.CanProtocol.CAN_FD) for _ in range(3)]
-    sim_bus, observer_bus, controller_bus = buses
-    observed = can.BufferedReader()
-    notifier = can.Notifier(observer_bus, [observed])
-    simulator = FingerBusSimulator(sim_bus, _scenario(**scenario_changes), fd=True).start()
-    try:
-        log = BusLog(log_paths, "vcan0") if log_paths else None
-        try:
-            report = run(start(controller_bus, config, log=log), ticks)
-        finally:
-            if log is not None:
-                log.close()
-    finally:
-        simulator.shutdown()
-        notifier.stop()
-        for bus in buses:
-            bus.shutdown()
-    frames = []
-    while (frame := observed.get_message(0.0)) is not None:
-        frames.append(frame)
-    return report, simulator.summary(), frames
-
-
 @pytest.fixture(scope="module")
 def fd_demo(tmp_path_factory):
     """The paper's scenario, 400 ticks at 250 Hz in the FD profile, logged as candump and BLF."""
     folder = tmp_path_factory.mktemp("fd")
     paths = [folder / "fd.log", folder / "fd.blf"]
-    report, summary, frames = fd_run(400, ControllerConfig(fd=True), log_paths=paths)
+    report, _, summary, frames = run_hand(400, ControllerConfig(fd=True), log_paths=paths)
     return paths, report, summary, frames
 
 
@@ -127,7 +99,7 @@ def test_an_fd_log_replays_and_cantools_decodes_it(fd_demo):
 
 
 def test_the_budget_accepts_4_fingers_at_1_khz_on_fd_and_refuses_it_on_classic():
-    report, summary, _ = fd_run(200, ControllerConfig(fd=True, tick_hz=1000.0, max_iterations=1))
+    report, _, summary, _ = run_hand(200, ControllerConfig(fd=True, tick_hz=1000.0, max_iterations=1))
     assert report["bus_load"] == pytest.approx(0.571, abs=1e-3) and report["bus_load_warning"] is None
     assert summary["slip_events"] == 0
     channel = f"fd-test-{next(_channels)}"

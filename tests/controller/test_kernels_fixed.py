@@ -136,41 +136,63 @@ def test_rebalance_and_the_cone_test_match_the_reference():
         assert vars(compiled.alu.flags) == vars(reference.alu.flags)
 
 
+#: Q6.26 holds +-32 N: at tick 30 the wrench saturates, at tick 40 it needs a squeeze beyond the range.
+BEYOND_Q6_26 = {30: (30.0, 6.0), 40: (20.0, 1.0)}
+#: What each refusal of :func:`retarget_alike` says, and "taken".
+RETARGET_OUTCOMES = {"taken", "the wrench (a result saturated)", "the squeeze the new wrench needs"}
+
+
+def wrench_wire(wrench):
+    """The wire integers of a wrench (6,) N, N m, as the wrench source's frames carry them."""
+    from hand_protocol import WrenchForce, WrenchTorque, decode, encode
+
+    return decode(*encode(WrenchForce(1, *wrench[:3]))).wire + decode(*encode(WrenchTorque(1, *wrench[3:]))).wire
+
+
+def start_alike(paper, paper_geometries, variants):
+    """The held Q6.26 grasp of the paper example once per ``variants`` entry (GraspPlan's keyword arguments)."""
+    from controller.grasp_model import GraspPlan, start_grasp
+
+    wrench = paper.external_wrench
+    return [start_grasp(GraspPlan(paper_geometries, margin=0.01, q_format="Q6.26", **variant), wrench,
+                        wrench_wire=wrench_wire(wrench)) for variant in variants]
+
+
+def retarget_alike(grasps, wrench, tick) -> str:
+    """Every grasp retargeted to the schedule's wrench of ``tick`` (a slow
+    swing of ``wrench``, and BEYOND_Q6_26): the same outcome for each, returned
+    as "taken" or the refusal's cause."""
+    from controller.optim import InfeasibleGraspError
+
+    force_scale, torque_scale = BEYOND_Q6_26.get(tick, (1.0 + 0.5 * np.sin(tick / 5.0), 1 + 0.2 * np.cos(tick / 7.0)))
+    target = np.concatenate([force_scale * wrench[:3], torque_scale * wrench[3:]])
+    outcomes = []
+    for grasp in grasps:
+        try:
+            grasp.retarget(target, wrench_wire(target))
+            outcomes.append("taken")
+        except InfeasibleGraspError as error:
+            outcomes.append(str(error))
+    assert outcomes.count(outcomes[0]) == len(outcomes), (tick, outcomes)
+    return outcomes[0].split(" is out")[0]
+
+
 def test_a_held_fixed_point_grasp_takes_the_same_ticks(paper, paper_geometries):
     """The held grasp of each kernel through wrench changes (shift, squeeze
     search, refusals) and iterations: the same words and counters at every tick."""
-    from controller.grasp_model import GraspPlan, start_grasp
-    from controller.optim import InfeasibleGraspError
-    from hand_protocol import WrenchForce, WrenchTorque, decode, encode
-
-    def wire(wrench):
-        return decode(*encode(WrenchForce(1, *wrench[:3]))).wire + decode(*encode(WrenchTorque(1, *wrench[3:]))).wire
-
-    wrench = paper.external_wrench
-    grasps = [start_grasp(GraspPlan(paper_geometries, margin=0.01, arith="fixed", q_format="Q6.26", kernel=kernel),
-                          wrench, wrench_wire=wire(wrench)) for kernel in ("compiled", "numpy")]
+    grasps = start_alike(paper, paper_geometries, [{"arith": "fixed", "kernel": kernel}
+                                                   for kernel in ("compiled", "numpy")])
     assert isinstance(grasps[0].state.recursion, CompiledFixedPointRecursion)
     assert type(grasps[1].state.recursion) is FixedPointRecursion
-    # Q6.26 holds +-32 N: tick 30 saturates, tick 40 needs a squeeze beyond the range (both refused)
-    beyond = {30: (30.0, 6.0), 40: (20.0, 1.0)}
     seen = set()
     for tick in range(60):
-        force_scale, torque_scale = beyond.get(tick, (1.0 + 0.5 * np.sin(tick / 5.0), 1 + 0.2 * np.cos(tick / 7.0)))
-        target = np.concatenate([force_scale * wrench[:3], torque_scale * wrench[3:]])
-        outcomes = []
+        seen.add(retarget_alike(grasps, paper.external_wrench, tick))
         for grasp in grasps:
-            try:
-                grasp.retarget(target, wire(target))
-                outcomes.append("taken")
-            except InfeasibleGraspError as error:
-                outcomes.append(str(error))
             grasp.iterate()
-        assert outcomes[0] == outcomes[1]
-        seen.add(outcomes[0].split(" is out")[0])
         assert np.array_equal(grasps[0].state.words, grasps[1].state.words), tick
         assert grasps[0].state.flags() == grasps[1].state.flags(), tick
     assert grasps[0].overflow_steps == grasps[1].overflow_steps == 2
-    assert seen == {"taken", "the wrench (a result saturated)", "the squeeze the new wrench needs"}
+    assert seen == RETARGET_OUTCOMES
 
 
 def test_a_one_contact_grasp_takes_the_same_path():

@@ -19,6 +19,7 @@ from controller.optim.projection import AffineSet
 from controller.optim.random_grasp import random_grasp
 from controller.optim.recursion import ProjectedGradientRecursion
 from hand_protocol import ForceSetpoint, wire_scales
+from tests.controller.test_kernels_fixed import RETARGET_OUTCOMES, retarget_alike, start_alike
 
 Q16 = parse_q_format("Q16.16")
 RANDOM = [random_grasp(np.random.default_rng(9100 + index), 2 + index % 7) for index in range(20)]
@@ -155,38 +156,18 @@ def test_a_held_grasp_takes_the_same_ticks_through_wrench_changes_and_refusals(p
     """The held grasp on the 68040 and in Python fixed point through wrench
     changes (shift, squeeze search, saturation refusals) and K-step ticks:
     the same words, flags, setpoints and refusals at every tick."""
-    from controller.grasp_model import GraspPlan, start_grasp
-    from controller.optim import InfeasibleGraspError
-    from hand_protocol import WrenchForce, WrenchTorque, decode, encode
-
-    def wire(wrench):
-        return decode(*encode(WrenchForce(1, *wrench[:3]))).wire + decode(*encode(WrenchTorque(1, *wrench[3:]))).wire
-
-    wrench = paper.external_wrench
-    grasps = [start_grasp(GraspPlan(paper_geometries, margin=0.01, arith=arith, q_format="Q6.26", kernel="numpy"),
-                          wrench, wrench_wire=wire(wrench)) for arith in ("m68k", "fixed")]
-    beyond = {30: (30.0, 6.0), 40: (20.0, 1.0)}  # Q6.26 holds +-32 N: refused as saturated and as no squeeze
+    grasps = start_alike(paper, paper_geometries, [{"arith": arith, "kernel": "numpy"} for arith in ("m68k", "fixed")])
     seen = set()
     for tick in range(50):
-        force_scale, torque_scale = beyond.get(tick, (1.0 + 0.5 * np.sin(tick / 5.0), 1 + 0.2 * np.cos(tick / 7.0)))
-        target = np.concatenate([force_scale * wrench[:3], torque_scale * wrench[3:]])
-        outcomes = []
-        for grasp in grasps:
-            try:
-                grasp.retarget(target, wire(target))
-                outcomes.append("taken")
-            except InfeasibleGraspError as error:
-                outcomes.append(str(error))
+        seen.add(retarget_alike(grasps, paper.external_wrench, tick))
         grasps[0].state.iterate_tick(3)
         for _ in range(3):
             grasps[1].iterate()
-        assert outcomes[0] == outcomes[1]
-        seen.add(outcomes[0].split(" is out")[0])
         assert np.array_equal(grasps[0].state.words, grasps[1].state.words), tick
         assert grasps[0].state.flags() == grasps[1].state.flags(), tick
         assert np.array_equal(grasps[0].setpoints(), grasps[1].setpoints()), tick
     assert grasps[0].overflow_steps == grasps[1].overflow_steps == 2
-    assert seen == {"taken", "the wrench (a result saturated)", "the squeeze the new wrench needs"}
+    assert seen == RETARGET_OUTCOMES
     # Q6.26's sums pass 2**63 in a few steps near its range's end: those ran on the reference
     assert grasps[0].state.reference_steps <= 15 and grasps[0].state.last_cycles > 0
 

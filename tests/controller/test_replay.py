@@ -14,10 +14,8 @@ from controller.buslog import BusLog, BusLogError
 from controller.config import ControllerConfig
 from controller.replay import ReplayError, controller_ids, read_log, replay, split_ticks
 from controller.safety import Fault
-from controller.session import run, start
-from firmware_sim import FingerBusSimulator
 from hand_protocol import ControllerStatus, ForceSetpoint, dbc_path, decode, encode
-from tests.controller.test_controller_bus import ALL_FAULTS, _scenario
+from tests.controller.test_controller_bus import ALL_FAULTS, run_hand
 
 FORMATS = (".log", ".asc", ".blf", ".csv", ".trc")
 _channels = itertools.count()
@@ -28,23 +26,8 @@ REGRASP_CONTACT = {"position": [0.12, -0.02, 0.0], "normal": [0.0, 1.0, 0.0], "t
 def logged_run(folder, name, ticks, config, suffixes, **scenario_changes):
     """The simulator and a logging controller on one virtual channel, with an
     outside observer; returns (log paths, controller report, observed frames)."""
-    channel = f"replay-test-{next(_channels)}"
-    sim_bus, observer_bus, controller_bus = (can.Bus(interface="virtual", channel=channel) for _ in range(3))
-    observed = can.BufferedReader()
-    notifier = can.Notifier(observer_bus, [observed])
     paths = [folder / f"{name}{suffix}" for suffix in suffixes]
-    simulator = FingerBusSimulator(sim_bus, _scenario(**scenario_changes)).start()
-    try:
-        with BusLog(paths, "vcan0") as log:
-            report = run(start(controller_bus, config, log=log), ticks)
-    finally:
-        simulator.shutdown()
-        notifier.stop()
-        for bus in (sim_bus, observer_bus, controller_bus):
-            bus.shutdown()
-    frames = []
-    while (frame := observed.get_message(0.0)) is not None:
-        frames.append(frame)
+    report, _, _, frames = run_hand(ticks, config, log_paths=paths, **scenario_changes)
     return paths, report, frames
 
 
