@@ -36,6 +36,9 @@ DEFAULT_TICK_MESSAGES = ("SYNC", "FINGER_{node}_STATE", "WRENCH_FORCE", "WRENCH_
                          "FINGER_{node}_SETPOINT", "CONTROLLER_STATUS")
 #: The same on a CAN FD bus: one wrench frame, one setpoint frame for every finger.
 FD_TICK_MESSAGES = ("SYNC", "FINGER_{node}_STATE", "WRENCH", "SETPOINT_ALL", "CONTROLLER_STATUS")
+#: The same with authentication (:mod:`hand_protocol.secoc`): the secured frames, setpoints per finger.
+AUTH_TICK_MESSAGES = ("SYNC_SECURED", "FINGER_{node}_STATE_SECURED", "WRENCH_SECURED",
+                      "FINGER_{node}_SETPOINT_SECURED", "CONTROLLER_STATUS")
 DEFAULT_WARN_LOAD = 0.70
 #: The default CAN FD bus: 1 Mbit/s nominal, 5 Mbit/s in the data phase.
 DEFAULT_BITRATE = 1_000_000
@@ -82,10 +85,11 @@ class BusLoadConfig:
     """n_fingers: 1..8; tick_hz: Hz; bitrate: bit/s (the nominal rate on CAN
     FD); tick_messages: DBC message names sent once per tick ("{node}"
     expands to every finger; None: DEFAULT_TICK_MESSAGES, or
-    FD_TICK_MESSAGES with ``fd``); heartbeats: add every node's heartbeat at
-    its DBC cycle time. fd: every frame is a CAN FD frame, with bit-rate
-    switching to ``data_bitrate`` (bit/s, None: DEFAULT_DATA_BITRATE) when
-    ``bitrate_switch``."""
+    FD_TICK_MESSAGES with ``fd``, AUTH_TICK_MESSAGES with ``auth``);
+    heartbeats: add every node's heartbeat at its DBC cycle time. fd: every
+    frame is a CAN FD frame, with bit-rate switching to ``data_bitrate``
+    (bit/s, None: DEFAULT_DATA_BITRATE) when ``bitrate_switch``; auth (with
+    fd): the frames that carry forces are secured."""
 
     n_fingers: int
     tick_hz: float
@@ -95,6 +99,7 @@ class BusLoadConfig:
     fd: bool = False
     data_bitrate: int | None = None
     bitrate_switch: bool = True
+    auth: bool = False
 
 
 @dataclass(frozen=True)
@@ -114,6 +119,8 @@ def bus_load(config: BusLoadConfig) -> BusLoad:
     data_bitrate = config.data_bitrate or DEFAULT_DATA_BITRATE
     if not 1 <= config.n_fingers <= 8 or not config.tick_hz > 0 or not config.bitrate > 0 or not data_bitrate > 0:
         raise ValueError(f"bus load: bad configuration {config}")
+    if config.auth and not config.fd:
+        raise ValueError("bus load: secured frames are CAN FD frames, give fd too")
     if config.fd:
         if config.bitrate_switch and data_bitrate < config.bitrate:
             raise ValueError(f"bus load: the data bitrate {data_bitrate} is below the nominal {config.bitrate}")
@@ -126,7 +133,8 @@ def bus_load(config: BusLoadConfig) -> BusLoad:
         bits = frame_bits
     db = database()
     frames = []
-    tick_messages = config.tick_messages or (FD_TICK_MESSAGES if config.fd else DEFAULT_TICK_MESSAGES)
+    tick_messages = config.tick_messages or (AUTH_TICK_MESSAGES if config.auth else
+                                             FD_TICK_MESSAGES if config.fd else DEFAULT_TICK_MESSAGES)
     for name in tick_messages:
         names = [name.format(node=node) for node in range(1, config.n_fingers + 1)] if "{node}" in name else [name]
         for each in names:
@@ -157,17 +165,18 @@ def budget_rows(fingers: tuple[int, ...] = (4, 8), rates_hz: tuple[float, ...] =
                 bitrate: int = DEFAULT_BITRATE, data_bitrate: int = DEFAULT_DATA_BITRATE,
                 warn_above: float = DEFAULT_WARN_LOAD) -> list[dict]:
     """The default schedule's load for each finger count and rate, classic
-    CAN at ``bitrate`` and CAN FD at ``bitrate``/``data_bitrate``: dicts
-    with fingers, tick_hz, bus ("classic" or "fd"), load and verdict
-    ("ok", "warn": above ``warn_above``, "refused": above the whole bus)."""
+    CAN at ``bitrate``, CAN FD at ``bitrate``/``data_bitrate``, and CAN FD
+    with secured frames: dicts with fingers, tick_hz, bus ("classic", "fd"
+    or "fd_auth"), load and verdict ("ok", "warn": above ``warn_above``,
+    "refused": above the whole bus)."""
     rows = []
     for count in fingers:
         for rate in rates_hz:
-            for fd in (False, True):
-                load = bus_load(BusLoadConfig(count, rate, bitrate, fd=fd, data_bitrate=data_bitrate)).load
+            for bus, fd, auth in (("classic", False, False), ("fd", True, False), ("fd_auth", True, True)):
+                load = bus_load(BusLoadConfig(count, rate, bitrate, fd=fd, data_bitrate=data_bitrate,
+                                              auth=auth)).load
                 verdict = "refused" if load > 1.0 else ("warn" if load > warn_above else "ok")
-                rows.append({"fingers": count, "tick_hz": rate, "bus": "fd" if fd else "classic", "load": load,
-                             "verdict": verdict})
+                rows.append({"fingers": count, "tick_hz": rate, "bus": bus, "load": load, "verdict": verdict})
     return rows
 
 
@@ -177,10 +186,11 @@ def budget_table(bitrate: int = DEFAULT_BITRATE, data_bitrate: int = DEFAULT_DAT
     pairs = {}
     for row in rows:
         pairs.setdefault((row["fingers"], row["tick_hz"]), {})[row["bus"]] = row
-    lines = [f"| fingers | tick rate | classic CAN {bitrate / 1e6:g} Mbit/s | "
-             f"CAN FD {bitrate / 1e6:g} / {data_bitrate / 1e6:g} Mbit/s |", "| ---: | ---: | ---: | ---: |"]
-    for (count, rate), both in pairs.items():
-        cells = [f"{both[bus]['load']:.1%}" + {"ok": "", "warn": " (above 70 %)", "refused": " refused"}[
-            both[bus]["verdict"]] for bus in ("classic", "fd")]
-        lines.append(f"| {count} | {rate:g} Hz | {cells[0]} | {cells[1]} |")
+    fd = f"CAN FD {bitrate / 1e6:g} / {data_bitrate / 1e6:g} Mbit/s"
+    lines = [f"| fingers | tick rate | classic CAN {bitrate / 1e6:g} Mbit/s | {fd} | {fd}, secured (--auth) |",
+             "| ---: | ---: | ---: | ---: | ---: |"]
+    for (count, rate), each in pairs.items():
+        cells = [f"{each[bus]['load']:.1%}" + {"ok": "", "warn": " (above 70 %)", "refused": " refused"}[
+            each[bus]["verdict"]] for bus in ("classic", "fd", "fd_auth")]
+        lines.append(f"| {count} | {rate:g} Hz | {' | '.join(cells)} |")
     return "\n".join(lines) + "\n"

@@ -71,6 +71,19 @@ def e2e_profile5_data_id(message: cantools.database.can.Message) -> int | None:
     return int(attribute.value)
 
 
+def secoc_authentic_id(message: cantools.database.can.Message) -> int | None:
+    """The frame id of the authentic message that a SecOC secured message
+    carries (DBC attribute ``SecOCAuthenticId``), or None for a message that
+    is not a secured one."""
+    attribute = message.dbc.attributes.get("SecOCAuthenticId") if message.dbc else None
+    return None if attribute is None else int(attribute.value)
+
+
+def secoc_data_id(message: cantools.database.can.Message) -> int:
+    """The 16-bit data id of a secured message in its MAC's input (DBC attribute ``SecOCDataId``)."""
+    return int(message.dbc.attributes["SecOCDataId"].value)
+
+
 def counter_modulus(message: cantools.database.can.Message) -> tuple[int, int] | None:
     """(lowest value, number of values) of a protected message's ``Counter``
     from its DBC range: (0, 16) for profile 2's 4-bit counter, (0, 256) for

@@ -20,7 +20,7 @@ from typing import Any
 import cantools
 
 from . import messages as m
-from .database import CONTROLLER_NODE, WRENCH_NODE, database
+from .database import CONTROLLER_NODE, WRENCH_NODE, database, secoc_authentic_id
 from .errors import EncodeError
 
 _FINGER_KINDS = {"STATE": m.ContactState, "SETPOINT": m.ForceSetpoint, "HEARTBEAT": m.Heartbeat,
@@ -39,9 +39,13 @@ EXTRA_SIGNALS = {"counter": "Counter", "version": "GeometryVersion"}
 
 @lru_cache(maxsize=1)
 def frame_kinds() -> dict[int, tuple[type, int | None]]:
-    """frame id -> (message class, node id or None), from the DBC's names."""
+    """frame id -> (message class, node id or None), from the DBC's names;
+    the SecOC secured messages, which carry an authentic message's frame
+    (:mod:`hand_protocol.secoc`), have no class of their own."""
     plan = {}
     for message in database().messages:
+        if secoc_authentic_id(message) is not None:
+            continue
         finger = re.fullmatch(r"FINGER_(\d)_([A-Z_]+)", message.name)
         if finger:
             plan[message.frame_id] = (_FINGER_KINDS[finger.group(2)], int(finger.group(1)))

@@ -104,9 +104,10 @@ def test_budget_table_reports_both_buses():
     from hand_protocol.bus_load import budget_rows, budget_table
 
     rows = {(row["fingers"], row["tick_hz"], row["bus"]): row for row in budget_rows()}
-    assert len(rows) == 12
+    assert len(rows) == 18
     assert rows[(4, 1000.0, "fd")]["verdict"] == "ok" and rows[(4, 1000.0, "classic")]["verdict"] == "refused"
+    assert rows[(4, 1000.0, "fd_auth")]["verdict"] == "warn" and rows[(8, 1000.0, "fd_auth")]["verdict"] == "refused"
     assert rows[(4, 250.0, "classic")]["load"] == pytest.approx(0.393, abs=5e-4)
     assert rows[(8, 1000.0, "fd")]["verdict"] == "warn"
     table = budget_table()
-    assert "| 4 | 1000 Hz | 155.5% refused | 57.1% |" in table
+    assert "| 4 | 1000 Hz | 155.5% refused | 57.1% | 86.7% (above 70 %) |" in table

@@ -30,8 +30,9 @@ def _limit_cases():
 
 
 def test_every_dbc_message_is_covered():
+    """Every message but the secured ones, which carry another message's frame (tests/hand_protocol/test_secoc.py)."""
     names = {message.message_name() for message in one_of_each()}
-    assert names == {message.name for message in database().messages}
+    assert names == {message.name for message in database().messages if not message.name.endswith("_SECURED")}
 
 
 @pytest.mark.parametrize("message", one_of_each(), ids=lambda message: message.message_name())

@@ -24,7 +24,8 @@ def test_every_message_is_classic_can_but_the_fd_profiles_two():
             assert message.length in FD_LENGTHS and message.length > 8, message.name
         else:
             assert message.length <= 8, message.name
-    assert fd == {"SETPOINT_ALL", "WRENCH"}
+    assert fd == {"SETPOINT_ALL", "WRENCH"} | {message.name for message in database().messages
+                                               if message.name.endswith("_SECURED")}
 
 
 def test_fd_messages_are_e2e_profile_5():
@@ -69,7 +70,8 @@ def test_more_urgent_frames_win_arbitration():
 def test_periodic_messages_have_a_cycle_time_and_others_do_not():
     periodic = {"SYNC", "WRENCH_FORCE", "WRENCH_TORQUE", "WRENCH", "SETPOINT_ALL", "CONTROLLER_STATUS"}
     for message in database().messages:
-        expected = (message.name in periodic or message.name.endswith(("_STATE", "_SETPOINT", "_HEARTBEAT")))
+        name = message.name.removesuffix("_SECURED")  # a secured message has its authentic message's cycle
+        expected = (name in periodic or name.endswith(("_STATE", "_SETPOINT", "_HEARTBEAT")))
         assert bool(message.cycle_time) == expected, message.name
 
 

@@ -24,7 +24,7 @@ from .test_compiled_codec import assert_same_message, cantools_frame, outcome
 
 FUZZ = settings(max_examples=500, deadline=None, derandomize=True)
 DBC = database()
-FD_MESSAGES = [message for message in DBC.messages if message.is_fd]
+FD_MESSAGES = [message for message in DBC.messages if message.is_fd and not message.name.endswith("_SECURED")]
 FD_IDS = sorted(message.frame_id for message in FD_MESSAGES)
 SETPOINT_ALL, WRENCH = DBC.get_message_by_name("SETPOINT_ALL"), DBC.get_message_by_name("WRENCH")
 

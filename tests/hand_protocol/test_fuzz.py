@@ -32,6 +32,7 @@ from hand_protocol import (CounterError, CrcError, Decoder, DecodeError, EncodeE
                            MAX_FINGERS, MultiplexerError, RangeError, UnknownFrameError, database, decode, encode)
 from hand_protocol import messages as m
 from hand_protocol.codec import EVENT_MAX_DELTA
+from hand_protocol.database import secoc_authentic_id
 
 from .conftest import one_of_each
 from .test_integrity import crc8_autosar_bitwise
@@ -39,7 +40,9 @@ from .test_integrity import crc8_autosar_bitwise
 FUZZ = settings(max_examples=500, deadline=None, derandomize=True)
 WIDE = settings(FUZZ, max_examples=2000)  # the round trips and the random frames: the widest input spaces
 DBC = database()
-BY_ID = {message.frame_id: message for message in DBC.messages}
+#: The messages the codec decodes: all but the SecOC secured ones, which carry another's frame (test_secoc.py).
+MESSAGES = [message for message in DBC.messages if secoc_authentic_id(message) is None]
+BY_ID = {message.frame_id: message for message in MESSAGES}
 
 
 def data_id_list(message) -> list[int] | int | None:
@@ -52,7 +55,7 @@ def data_id_list(message) -> list[int] | int | None:
     return None if attribute is None else [int(item) for item in attribute.value.split(",")]
 
 
-PROTECTED = [message for message in DBC.messages if data_id_list(message) is not None]
+PROTECTED = [message for message in MESSAGES if data_id_list(message) is not None]
 PROFILE2 = [message for message in PROTECTED if isinstance(data_id_list(message), list)]
 MAX_FD_LENGTH = 64
 
@@ -248,8 +251,8 @@ def test_every_message_decodes_to_what_was_encoded(case):
 
 def test_the_grid_strategy_reaches_every_dbc_message_and_page():
     names = {(message.message_name(), getattr(message, "PAGE", None)) for message in TEMPLATES}
-    assert {name for name, _ in names} == {message.name for message in DBC.messages}
-    assert len(names) == len(TEMPLATES) == len(DBC.messages)  # each geometry page a message of its own
+    assert {name for name, _ in names} == {message.name for message in MESSAGES}
+    assert len(names) == len(TEMPLATES) == len(MESSAGES)  # each geometry page a message of its own
 
 
 @st.composite
@@ -333,7 +336,7 @@ def test_every_single_byte_change_of_a_protected_frame_is_a_crc_error(message):
 def test_protected_messages_are_the_dbc_messages_with_crc_and_counter():
     assert len(PROTECTED) == 52 and len(PROFILE2) == 50 and {message.name for message in PROTECTED} == {
         message.message_name() for message in PROTECTED_TEMPLATES}
-    for message in DBC.messages:
+    for message in MESSAGES:
         crc = next((signal for signal in message.signals if signal.name == "Crc"), None)
         counter = next((signal for signal in message.signals if signal.name == "Counter"), None)
         protected = data_id_list(message) is not None
