@@ -2,7 +2,8 @@
 """Command line of the simulator.
 
     python -m firmware_sim run [-i INTERFACE -c CHANNEL -b BITRATE ...] [--scenario FILE]
-                               [--duration S] [--summary PATH] [--log FILE ...]
+                               [--duration S] [--summary PATH] [--log FILE ...] [--fd --auth --key-file KEYS]
+    python -m firmware_sim attack [-i INTERFACE -c CHANNEL ...] --scenario FILE [--duration S] [--summary PATH]
     python -m firmware_sim slcan [--scenario FILE] [--duration S] [--summary PATH]
 
 Bus options are python-can's own (``can.cli.add_bus_arguments``), so
@@ -10,7 +11,9 @@ Bus options are python-can's own (``can.cli.add_bus_arguments``), so
 ``CAN_INTERFACE`` / ``CAN_CHANNEL`` all work; ``--fd`` (python-can's, with
 ``--data-bitrate``) runs the CAN FD bus profile. ``slcan`` serves the finger
 bus behind a pseudo-terminal speaking slcan, for python-can's ``slcan``
-interface (see :mod:`firmware_sim.slcan`).
+interface (see :mod:`firmware_sim.slcan`). ``attack`` plays only the
+scenario's ``attacks``, as a bus peer of its own (a third process beside
+the controller and the finger bus), holding no key.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import os
 import sys
 import time
 import tty
+from pathlib import Path
 from typing import Sequence
 
 import can
@@ -30,7 +34,9 @@ import can.cli
 from hand_protocol.bus_load import DEFAULT_DATA_BITRATE
 from hand_protocol.cli_types import ArgumentParser, bus_failure, check_bus_numbers, positive_float, writable_file
 from hand_protocol.progress import Progress
+from hand_protocol.secoc import load_key_file
 
+from .attacker import BusAttacker
 from .errors import ScenarioError
 from .scenario import DEFAULT_SCENARIO, load_scenario
 from .simulator import FingerBusSimulator
@@ -50,6 +56,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--log", type=writable_file, action="append", metavar="FILE",
                      help="record every frame on the bus, as an observer on a second handle of the channel, through "
                           "python-can's writers (.log candump, .asc, .blf, .csv, .trc); repeat for several formats")
+    run.add_argument("--auth", action="store_true",
+                     help="with --fd: the force frames travel SecOC-secured under the keys of --key-file")
+    run.add_argument("--key-file", metavar="KEYS.json",
+                     help="with --auth: JSON of node name to 128-bit hex key, readable by its owner only; the "
+                          "simulator keeps the keys of its fingers and of the wrench source")
+    attack = commands.add_parser("attack", help="an attacker without keys on a CAN bus: the scenario's attacks")
+    can.cli.add_bus_arguments(attack)
+    attack.add_argument("--scenario", required=True, help="scenario JSON with attacks")
+    attack.add_argument("--duration", type=positive_float, default=None, help="stop after S seconds (default: Ctrl-C)")
+    attack.add_argument("--summary", type=writable_file, default=None, help="write the JSON summary here at the end")
     slcan = commands.add_parser("slcan", help="serve the finger bus as an slcan (Lawicel) adapter on a pty")
     slcan.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario JSON (default: the paper's)")
     slcan.add_argument("--duration", type=positive_float, default=None, help="stop after S seconds (default: Ctrl-C)")
@@ -78,6 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_bus_numbers(arguments)
         if getattr(arguments, "data_bitrate", None) is not None and not fd:
             raise ValueError(f"--data-bitrate {arguments.data_bitrate}: the data phase is CAN FD's, give --fd too")
+        keys = _keys(arguments, fd) if arguments.command == "run" else None
         bus = can.cli.create_bus_from_namespace(arguments)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
@@ -85,6 +102,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except argparse.ArgumentError as error:
         print(f"error: {bus_failure(arguments, error)}", file=sys.stderr)
         return 2
+    if arguments.command == "attack":
+        with bus:
+            return _attack(bus, scenario, arguments)
     with bus, contextlib.ExitStack() as cleanup:
         try:
             for path in arguments.log or []:
@@ -94,7 +114,50 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         profile = {"fd": True, "data_bitrate": getattr(arguments, "data_bitrate", None) or DEFAULT_DATA_BITRATE} \
             if fd else {}
-        return _run(FingerBusSimulator(bus, scenario, summary_path=arguments.summary, **profile), arguments.duration)
+        try:
+            simulator = FingerBusSimulator(bus, scenario, summary_path=arguments.summary, keys=keys, **profile)
+        except ValueError as error:  # keys that do not cover the scenario's nodes
+            print(f"error: --key-file: {error}", file=sys.stderr)
+            return 2
+        return _run(simulator, arguments.duration)
+
+
+def _keys(arguments: argparse.Namespace, fd: bool):
+    """The keys of ``--key-file`` for ``--auth`` (None without); ValueError
+    for a refused file or flags that do not go together."""
+    if arguments.auth and not fd:
+        raise ValueError("--auth needs --fd: a secured frame is longer than the 8 bytes of classic CAN")
+    if arguments.key_file is not None and not arguments.auth:
+        raise ValueError("--key-file: the keys serve --auth, which was not given")
+    if arguments.auth and arguments.key_file is None:
+        raise ValueError("--auth: give the keys with --key-file KEYS.json")
+    return None if arguments.key_file is None else load_key_file(arguments.key_file)
+
+
+def _attack(bus: can.BusABC, scenario, arguments: argparse.Namespace) -> int:
+    """The scenario's attacks on ``bus`` until ``--duration`` (or Ctrl-C); prints and writes the summary."""
+    if not scenario.attacks:
+        print(f"error: --scenario: {arguments.scenario} has no attacks", file=sys.stderr)
+        return 2
+    attacker = BusAttacker(scenario.attacks)
+    started = time.monotonic()
+    deadline = None if arguments.duration is None else started + arguments.duration
+    try:
+        while deadline is None or time.monotonic() < deadline:
+            frame = bus.recv(timeout=0.05)
+            if frame is None or frame.is_error_frame:
+                continue
+            for frame_id, data, _ in attacker.hear(frame.arbitration_id, frame.data, frame.is_fd,
+                                                   time.monotonic() - started):
+                bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=attacker.fd,
+                                     bitrate_switch=attacker.fd))
+    except KeyboardInterrupt:
+        pass
+    summary = {"attacks_sent": dict(attacker.sent), "secured_bus": attacker.secured, "fd": attacker.fd}
+    print(json.dumps(summary, indent=2))
+    if arguments.summary:
+        Path(arguments.summary).write_text(json.dumps(summary, indent=2))
+    return 0
 
 
 def _observe(arguments: argparse.Namespace, path: str, cleanup: contextlib.ExitStack) -> None:

@@ -19,15 +19,18 @@ SETTLED = 0.01
 AFTER_SYNCS = 5
 
 
-def after_events(events: list[tuple[float, str, int]], residuals: list[tuple[float, float]]) -> list[dict]:
-    """events: (s from start, kind, finger) in time order; residuals: (s, residual) per SYNC.
+def after_events(events: list[tuple[float, str, int]], residuals: list[tuple[float, float]],
+                 margins: list[float] | None = None) -> list[dict]:
+    """events: (s from start, kind, finger) in time order; residuals: (s, residual) per SYNC;
+    margins: the smallest applied cone margin (N) at the same SYNCs.
     Per event: syncs_to_settle (None when the residual had not settled by
     the next event or the end), max_residual, max_residual_after_n (n =
-    AFTER_SYNCS) and syncs in its window."""
+    AFTER_SYNCS), syncs in its window and, with ``margins``, min_cone_margin."""
     summaries = []
     for index, (at, kind, finger) in enumerate(events):
         until = events[index + 1][0] if index + 1 < len(events) else float("inf")
-        window = [residual for time, residual in residuals if at <= time < until]
+        inside = [position for position, (time, _) in enumerate(residuals) if at <= time < until]
+        window = [residuals[position][1] for position in inside]
         unsettled = [position for position, residual in enumerate(window) if residual > SETTLED]
         settled_at = unsettled[-1] + 1 if unsettled else 0
         summaries.append({"at_s": at, "kind": kind, "finger": finger, "syncs": len(window),
@@ -35,6 +38,8 @@ def after_events(events: list[tuple[float, str, int]], residuals: list[tuple[flo
                           "max_residual": max(window, default=None),
                           "max_residual_after_n": {"n": AFTER_SYNCS,
                                                    "residual": max(window[AFTER_SYNCS:], default=None)}})
+        if margins is not None:
+            summaries[-1]["min_cone_margin"] = min((margins[position] for position in inside), default=None)
     return summaries
 
 

@@ -9,13 +9,17 @@ from __future__ import annotations
 
 import can
 
+from hand_protocol.secoc import Keys
+
 from .scenario import DEFAULT_SCENARIO, load_scenario
 from .simulator import FingerBusSimulator
 
 
-def start_peer(bus: can.BusABC, scenario: str | None = None, *, fd: bool = False) -> FingerBusSimulator:
+def start_peer(bus: can.BusABC, scenario: str | None = None, *, fd: bool = False,
+               keys: Keys | None = None) -> FingerBusSimulator:
     """Start the finger bus on ``bus`` (scenario file or bundled name, default
-    the paper's; ``fd``: in the CAN FD bus profile); the caller calls
+    the paper's; ``fd``: in the CAN FD bus profile; ``keys``: its frames
+    secured, of which it keeps its own nodes'); the caller calls
     ``shutdown()`` and may read ``summary()``. A bad scenario raises
     ScenarioError, a ValueError, before anything starts."""
-    return FingerBusSimulator(bus, load_scenario(scenario or DEFAULT_SCENARIO), fd=fd).start()
+    return FingerBusSimulator(bus, load_scenario(scenario or DEFAULT_SCENARIO), fd=fd, keys=keys).start()

@@ -38,6 +38,11 @@ Keys, all optional but the grasp:
   only when a controller shows itself (its heartbeat; its status frames and
   a setpoint taken), so a scenario driven without one never trips;
   ``null`` switches it off.
+* ``attacks``: an attacker on the bus (:mod:`firmware_sim.attacker`), a
+  list of ``{"at": s, "kind": "forged_setpoint"|"replayed_setpoint"|
+  "forged_wrench", "count": frames, "finger": 1-based index (setpoint
+  kinds), "value": [normal, tangent1, tangent2] N (forged_setpoint) or
+  [fx, fy, fz, tx, ty, tz] N, N m (forged_wrench)}``.
 * ``seed``: seeds noise and faults.
 * ``name``, ``notes``: documentation.
 
@@ -55,6 +60,7 @@ from typing import Any
 
 from hand_protocol.json_keys import CONTACT_KEYS, refuse_unknown_grasp_keys, refuse_unknown_keys
 
+from .attacker import ATTACK_KINDS, Attack
 from .errors import ScenarioError
 from .watchdog import THEN_BEHAVIOURS, WatchdogConfig
 from .wrench import WrenchSchedule
@@ -64,7 +70,9 @@ FRAME_KINDS = ("state", "wrench", "heartbeat", "geometry")
 FAULT_KINDS = ("drop", "delay", "duplicate", "corrupt", "bad_crc", "wrong_dlc", "unknown_id", "noise_burst")
 FAULT_BEHAVIOURS = ("hold", "limp")
 SCENARIO_KEYS = ("grasp", "actuator", "heartbeat_period_s", "wrench", "events", "faults", "bus_timing", "watchdog",
-                 "seed", "name", "notes")
+                 "attacks", "seed", "name", "notes")
+#: Each attack kind's own keys, besides at, kind and count.
+ATTACK_KEYS = {"forged_setpoint": ("finger", "value"), "replayed_setpoint": ("finger",), "forged_wrench": ("value",)}
 #: Each event kind's own keys, besides at, kind and finger.
 EVENT_KEYS = {"contact_change": ("contact", "pages_lost"), "dropout": ("duration",), "reboot": (), "emergency": ("code",),
               "wrench_source_reboot": ()}
@@ -142,6 +150,7 @@ class Scenario:
     seed: int = 0
     name: str = "scenario"
     watchdog: WatchdogConfig | None = WatchdogConfig()  # None: off
+    attacks: tuple[Attack, ...] = ()
 
 
 def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
@@ -196,8 +205,10 @@ def scenario_from_dict(data: Any, base: Path = Path("."), name: str = "scenario"
     seed = data.get("seed", 0)
     if not isinstance(seed, int):
         raise ScenarioError(f"seed: must be an integer, got {seed!r}")
+    attacks = tuple(_attack(item, index, len(contacts))
+                    for index, item in enumerate(_list(data.get("attacks", []), "attacks")))
     return Scenario(contacts, wrench, actuator, heartbeat, segments, events, faults, bitrate, seed,
-                    str(data.get("name", name)), watchdog)
+                    str(data.get("name", name)), watchdog, attacks)
 
 
 def parse_contact(raw: Any, field_name: str) -> Contact:
@@ -254,6 +265,25 @@ def _event(raw: Any, index: int, n_fingers: int) -> Event:
     if kind == "emergency" and not (isinstance(code, int) and not isinstance(code, bool) and 0 <= code <= 0xFFFF):
         raise ScenarioError(f"{field_name}.code: must be an EMCY error code 0..65535, got {code!r}")
     return Event(at, kind, finger, item)
+
+
+def _attack(raw: Any, index: int, n_fingers: int) -> Attack:
+    field_name = f"attacks[{index}]"
+    item = _dict(raw, field_name)
+    kind = item.get("kind")
+    if kind not in ATTACK_KINDS:
+        raise ScenarioError(f"{field_name}.kind: must be one of {ATTACK_KINDS}, got {kind!r}")
+    refuse_unknown_keys(item, ("at", "kind", "count", *ATTACK_KEYS[kind]), field_name, ScenarioError)
+    count = item.get("count", 1)
+    if not isinstance(count, int) or isinstance(count, bool) or count < 1:
+        raise ScenarioError(f"{field_name}.count: must be an integer >= 1, got {count!r}")
+    finger = item.get("finger")
+    if "finger" in ATTACK_KEYS[kind] and (not isinstance(finger, int) or not 1 <= finger <= n_fingers):
+        raise ScenarioError(f"{field_name}.finger: must be 1..{n_fingers}, got {finger!r}")
+    value = ()
+    if "value" in ATTACK_KEYS[kind]:
+        value = _vector(item.get("value"), f"{field_name}.value", 3 if kind == "forged_setpoint" else 6)
+    return Attack(_non_negative(item.get("at"), f"{field_name}.at"), kind, count, finger, value)
 
 
 def _faults(raw: Any) -> Faults:

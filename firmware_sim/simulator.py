@@ -25,6 +25,20 @@ with bit-rate switching, and the wrench in one WRENCH frame whose counter is
 the SYNC counter answered (1..240) instead of the two classic halves. It
 takes the controller's SETPOINT_ALL frame (each finger its forces, where its
 mask bit is set) on either profile, as well as per-finger setpoints.
+
+With ``keys`` (the CAN FD profile only) the frames that carry forces travel
+secured (:mod:`hand_protocol.secoc`): each finger and the wrench source
+secure what they send under their own key and verify what they receive,
+a broadcast (SYNC, NMT) by their own MAC slot, so only the nodes whose
+slot verifies act on it. A refused frame is counted (``auth_rejected``, by
+kind) and never decoded, and each refusing node sends one EMCY
+(AUTH_EMCY_CODE) per burst of refusals. The freshness counters outlive a
+simulated reboot, as firmware keeps them in non-volatile memory.
+
+A scenario's ``attacks`` are played by a :class:`~firmware_sim.attacker.BusAttacker`
+beside the nodes: it hears every frame, and its frames go on the bus and
+to the nodes here, as every node on a bus receives them. A setpoint of
+its that a finger applies is counted in ``forged_applied``.
 """
 
 from __future__ import annotations
@@ -43,10 +57,14 @@ import numpy as np
 
 from hand_protocol import (CONTROLLER_NODE, SYNC_OVERFLOW, WRENCH_NODE, AllSetpoints, ControllerStatus, DecodeError,
                            Decoder, EncodeError, ForceSetpoint, GeometryRequest, Heartbeat, Nmt, NmtCommand, NodeState,
-                           Sync, Wrench, WrenchForce, WrenchTorque, encode, fd_frame_bits, fd_length, frame_bits)
+                           Sync, Wrench, WrenchForce, WrenchTorque, decode, encode, fd_frame_bits, fd_length,
+                           frame_bits)
 from hand_protocol.bus_load import DEFAULT_DATA_BITRATE
 from hand_protocol.messages import Emergency, GeometryPage
+from hand_protocol.secoc import (AUTH_BURST_S, AUTH_EMCY_CODE, AuthError, Keys, SecOC, controller_secured_ids, layouts,
+                                 node_name, refused_plain_ids)
 
+from .attacker import BusAttacker
 from .faults import FaultInjector
 from .node import COUNTER_AT_BOOT, FingerNode, cone_margin
 from .object_view import STARTUP_TIME_CONSTANTS, after_events, after_startup
@@ -58,6 +76,8 @@ from .wrench import WrenchSchedule
 POLL_S = 0.002
 #: Longest wait for the bus to fall idle before a watchdog check is judged anyway, s.
 WATCH_DRAIN_S = 0.01
+#: The EMCY error register of an authentication refusal: generic and communication error (CiA 301 bits 0, 4).
+AUTH_ERROR_REGISTER = 0x11
 _NMT_STATES = {NmtCommand.START: NodeState.OPERATIONAL, NmtCommand.STOP: NodeState.STOPPED,
                NmtCommand.ENTER_PREOPERATIONAL: NodeState.PRE_OPERATIONAL}
 
@@ -76,12 +96,25 @@ class FingerBusSimulator:
     (safe twice). ``summary_path``: where shutdown writes the JSON summary.
     ``fd``: the CAN FD bus profile; ``data_bitrate``: its data-phase bit/s
     for the scenario's bus timing model (``bus_timing.bitrate`` is the
-    nominal rate then).
+    nominal rate then). ``keys``: secure the force frames (needs ``fd``):
+    the key of every finger of the scenario and of the wrench source, of
+    which it keeps only those.
     """
 
     def __init__(self, bus: can.BusABC, scenario: Scenario, *, clock: Callable[[], float] = time.monotonic,
                  summary_path: str | Path | None = None, fd: bool = False,
-                 data_bitrate: int = DEFAULT_DATA_BITRATE):
+                 data_bitrate: int = DEFAULT_DATA_BITRATE, keys: Keys | None = None):
+        nodes = [*range(1, len(scenario.contacts) + 1), WRENCH_NODE]
+        if keys is not None and not fd:
+            raise ValueError("auth needs the CAN FD profile (--fd): a secured frame is longer than 8 bytes")
+        if keys is not None and (missing := keys.missing(nodes)):
+            raise ValueError(f"auth: no key for {', '.join(map(node_name, missing))}")
+        self.secoc = None if keys is None else SecOC(keys.only(nodes))
+        self.attacker = BusAttacker(scenario.attacks) if scenario.attacks else None
+        self.auth_rejected: Counter = Counter()
+        self.auth_emergencies = 0
+        self.forged_applied = 0
+        self._auth_burst: dict[int, float] = {}  # node -> its last refusal (clock s)
         self.bus = bus
         self.fd = fd
         self.data_bitrate = data_bitrate
@@ -174,7 +207,7 @@ class FingerBusSimulator:
                 "slip_events_per_finger": [finger.slip_events for finger in self.fingers],
                 "max_residual": self.max_residual,
                 "last_residual": self.last_residual,
-                "after_events": after_events(self.events_log, self.residuals),
+                "after_events": after_events(self.events_log, self.residuals, self.margins),
                 "after_startup": after_startup(self.residuals, self.margins, self.controlled_at,
                                                STARTUP_TIME_CONSTANTS * self.scenario.actuator.time_constant_s),
                 "min_cone_margin": None if not np.isfinite(self.min_margin) else self.min_margin,
@@ -193,6 +226,12 @@ class FingerBusSimulator:
                 "watchdog_trips": sum(finger.watchdog.trips for finger in self.fingers),
                 "watchdog_trips_per_finger": [finger.watchdog.trips for finger in self.fingers],
                 "watchdog_log": list(self.watchdog_log),
+                "auth": self.secoc is not None,
+                "auth_rejected": sum(self.auth_rejected.values()),
+                "auth_rejected_by_kind": dict(self.auth_rejected),
+                "auth_emergencies": self.auth_emergencies,
+                "attacks_sent": {} if self.attacker is None else dict(self.attacker.sent),
+                "forged_applied": self.forged_applied,
             }
 
     # the loop --------------------------------------------------------------
@@ -225,23 +264,32 @@ class FingerBusSimulator:
     def _at(self, when: float, action: Callable[[], None]) -> None:
         heapq.heappush(self._queue, (when, next(self._sequence), action))
 
-    def _handle(self, frame: can.Message) -> None:
+    def _handle(self, frame: can.Message, from_attacker: bool = False) -> None:
+        """A frame from the bus (``from_attacker``: the attacker's, which it hears as every node does)."""
         now = self.clock()
         self._bus_free_at = max(self._bus_free_at, now)
+        if self.attacker is not None and not from_attacker:
+            self._attack(self.attacker.hear(frame.arbitration_id, frame.data, frame.is_fd, now - self.started_at))
+        frame_id, data, accepting = frame.arbitration_id, bytes(frame.data), None
         try:
-            message = self.decoder.decode(frame.arbitration_id, frame.data, extended=frame.is_extended_id,
+            if self.secoc is not None and not frame.is_extended_id:
+                verified = self._verified(frame_id, data, now)
+                if verified is None:
+                    return
+                frame_id, data, accepting = verified
+            message = self.decoder.decode(frame_id, data, extended=frame.is_extended_id,
                                           remote=frame.is_remote_frame)
         except DecodeError as error:  # counter errors too: E2E refused the frame
             self.rx_errors[type(error).__name__] += 1
             return
         self.received[type(message).__name__] += 1
         if isinstance(message, Sync):
-            self._on_sync(message, now)
+            self._on_sync(message, now, accepting)
         elif isinstance(message, ForceSetpoint):
-            self._command(message.node, (message.normal, message.tangent1, message.tangent2), now)
+            self._command(message.node, (message.normal, message.tangent1, message.tangent2), now, from_attacker)
         elif isinstance(message, AllSetpoints):  # the CAN FD profile: every finger's setpoint in one frame
             for node, force in message.forces().items():
-                self._command(node, force, now)
+                self._command(node, force, now, from_attacker)
         elif isinstance(message, ControllerStatus):
             for finger in self._listening(now):
                 finger.watchdog.heard_status(now, lost=bool(message.lost_fingers >> (finger.node - 1) & 1))
@@ -251,30 +299,103 @@ class FingerBusSimulator:
                 finger.watchdog.heard_heartbeat(now)
             self._schedule_watch()
         elif isinstance(message, Nmt):
-            self._on_nmt(message, now)
+            self._on_nmt(message, now, accepting)
         elif isinstance(message, GeometryRequest):
             for finger in self.fingers:
                 if message.node in (0, finger.node) and not self._dropped(finger, now):
                     self._send_all(finger.geometry())
 
-    def _command(self, node: int, force: tuple[float, float, float], now: float) -> None:
-        """Finger ``node``'s setpoint (N, contact frame), if it hears it."""
+    def _verified(self, frame_id: int, data: bytes, now: float) -> tuple[int, bytes, set[int] | None] | None:
+        """The authentic frame of a received one, and the nodes a broadcast
+        verified for (None: every node); None when refused or not for these
+        nodes (their own secured frames, heard back). A plain frame that
+        travels secured is refused by the nodes it addresses."""
+        layout = layouts().get(frame_id)
+        if layout is None:
+            if frame_id in refused_plain_ids():
+                self._refuse("unauthenticated", self._addressed(frame_id, data), frame_id, now)
+                return None
+            return frame_id, data, None
+        if frame_id not in controller_secured_ids():
+            return None  # a state or wrench frame: these nodes send them, they do not take them
+        receivers = [node for node in layout.slots if node in self.secoc.nodes()]
+        accepted, refused = set(), {}
+        for node in receivers:
+            try:
+                authentic_id, authentic = self.secoc.verify(frame_id, data, node)
+                accepted.add(node)
+            except AuthError as error:
+                refused[node] = error.kind
+        if refused:
+            self._refuse(next(iter(refused.values())), list(refused), frame_id, now)
+        if not accepted:
+            return None
+        return authentic_id, authentic, None if len(layout.slots) == 1 else accepted
+
+    @staticmethod
+    def _addressed(frame_id: int, data: bytes) -> list[int]:
+        """The nodes a plain frame addresses (every node if it does not decode)."""
+        try:
+            message = decode(frame_id, data)
+        except DecodeError:
+            message = None
+        if isinstance(message, ForceSetpoint):
+            return [message.node]
+        if isinstance(message, AllSetpoints):
+            return list(message.forces())
+        if isinstance(message, Nmt) and message.node:
+            return [message.node]
+        return list(range(1, 9)) + [WRENCH_NODE]
+
+    def _refuse(self, kind: str, nodes: list[int], frame_id: int, now: float) -> None:
+        """A frame refused by authentication: counted once; each refusing node
+        here sends its EMCY at the start of a burst of refusals."""
+        self.auth_rejected[kind] += 1
+        for node in nodes:
+            if node != WRENCH_NODE and self._finger(node) is None:
+                continue
+            if now - self._auth_burst.get(node, -float("inf")) > AUTH_BURST_S:
+                self.auth_emergencies += 1
+                self._send(Emergency(node, AUTH_EMCY_CODE, AUTH_ERROR_REGISTER, frame_id), "emergency")
+            self._auth_burst[node] = now
+
+    def _attack(self, frames: list[tuple[int, bytes, str]]) -> None:
+        """The attacker's frames: on the bus, and to the nodes here. An
+        attack's first frame is an event the object may feel (``after_events``)."""
+        logged = sum(1 for _, kind, _ in self.events_log if kind.startswith("attack_"))
+        for at, kind, finger in self.attacker.started[logged:]:
+            self.events_log.append((at, f"attack_{kind}", finger))
+        for frame_id, data, _ in frames:
+            frame = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=self.fd,
+                                bitrate_switch=self.fd)
+            try:
+                self.bus.send(frame)
+                self.sent["attack"] += 1
+            except can.CanError:
+                self.rx_errors["send"] += 1
+            self._handle(frame, from_attacker=True)
+
+    def _command(self, node: int, force: tuple[float, float, float], now: float, forged: bool = False) -> None:
+        """Finger ``node``'s setpoint (N, contact frame), if it hears it
+        (``forged``: the attacker's, counted when applied)."""
         finger = self._finger(node)
         if finger is not None and not self._dropped(finger, now):
-            finger.command(*force, now)
+            if finger.command(*force, now) and forged:
+                self.forged_applied += 1
             if self.controlled_at is None and all(each.setpoints_accepted for each in self.fingers):
                 self.controlled_at = now - self.started_at  # every finger has taken a setpoint
             self._schedule_watch()
 
-    def _on_sync(self, sync: Sync, now: float) -> None:
+    def _on_sync(self, sync: Sync, now: float, accepting: set[int] | None = None) -> None:
+        """A SYNC, answered by the nodes in ``accepting`` (None: all)."""
         self.ticks_served += 1
         delay = self.scenario.actuator.response_delay_s
         if delay > 0:
-            self._at(now + delay, lambda: self._answer_sync(sync))
+            self._at(now + delay, lambda: self._answer_sync(sync, accepting))
         else:
-            self._answer_sync(sync)
+            self._answer_sync(sync, accepting)
 
-    def _answer_sync(self, sync: Sync) -> None:
+    def _answer_sync(self, sync: Sync, accepting: set[int] | None = None) -> None:
         """The object's view at the SYNC, then the state of every finger
         operational or in FAULT (not dropped out) and the wrench, each with
         the counter of the SYNC answered. The view comes first (the states
@@ -284,13 +405,16 @@ class FingerBusSimulator:
         now = self.clock()
         self._observe_object(now)
         for finger in self.fingers:
-            if finger.answers_sync and not self._dropped(finger, now):
+            heard = accepting is None or finger.node in accepting
+            if finger.answers_sync and heard and not self._dropped(finger, now):
                 self._send(finger.contact_state(now, sync), "state")
-        if self.wrench_state == NodeState.OPERATIONAL:
+        if self.wrench_state == NodeState.OPERATIONAL and (accepting is None or WRENCH_NODE in accepting):
             self._send_wrench(sync)
 
-    def _on_nmt(self, message: Nmt, now: float) -> None:
-        targets = [finger for finger in self.fingers if message.node in (0, finger.node)]
+    def _on_nmt(self, message: Nmt, now: float, accepting: set[int] | None = None) -> None:
+        """An NMT command for the nodes it addresses, of those in ``accepting`` (None: all)."""
+        targets = [finger for finger in self.fingers if message.node in (0, finger.node)
+                   and (accepting is None or finger.node in accepting)]
         for finger in targets:
             if self._dropped(finger, now):
                 continue
@@ -298,7 +422,7 @@ class FingerBusSimulator:
                 self._reboot(finger, now)
             else:
                 finger.set_state(_NMT_STATES[message.command], now)
-        if message.node in (0, WRENCH_NODE):
+        if message.node in (0, WRENCH_NODE) and (accepting is None or WRENCH_NODE in accepting):
             if message.command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
                 self._boot_wrench_source()
             else:
@@ -441,6 +565,8 @@ class FingerBusSimulator:
         """Encode, inject faults, respect the bus timing model, send."""
         try:
             frame_id, data = encode(message)
+            if self.secoc is not None:
+                frame_id, data = self.secoc.protect(frame_id, data)
         except EncodeError:
             self.rx_errors["encode"] += 1  # e.g. a measured force beyond the wire range
             return
@@ -477,3 +603,6 @@ class FingerBusSimulator:
             self.sent[kind] += 1
         except can.CanError:
             self.rx_errors["send"] += 1
+            return
+        if self.attacker is not None:  # it hears these nodes' frames too (and answers only a SYNC)
+            self.attacker.hear(frame_id, data, self.fd, self.clock() - self.started_at)

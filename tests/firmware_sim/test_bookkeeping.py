@@ -351,8 +351,11 @@ def test_the_summary_before_any_sync_and_its_file(tmp_path):
                             "rx_errors", "faults_injected", "faults_expected_detections", "events_applied",
                             "setpoints_accepted", "setpoints_ignored", "node_states", "late_frames",
                             "max_lateness_s", "internal_errors", "after_events", "after_startup", "watchdog_trips",
-                            "watchdog_trips_per_finger", "watchdog_log"}
+                            "watchdog_trips_per_finger", "watchdog_log", "auth", "auth_rejected",
+                            "auth_rejected_by_kind", "auth_emergencies", "attacks_sent", "forged_applied"}
     assert summary["watchdog_trips"] == 0 and summary["watchdog_trips_per_finger"] == [0] * 4
+    assert summary["auth"] is False and summary["auth_rejected"] == summary["forged_applied"] == 0
+    assert summary["attacks_sent"] == summary["auth_rejected_by_kind"] == {}
     assert summary["scenario"] == "paper" and summary["duration_s"] == 2.5 and summary["after_events"] == []
     assert summary["ticks_served"] == 0 and summary["last_residual"] is None and summary["min_cone_margin"] is None
     assert summary["late_frames"] == 0 and summary["max_lateness_s"] == 0.0 and summary["internal_errors"] == 0
