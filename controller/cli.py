@@ -2,14 +2,16 @@
 """``python -m controller run|demo|solve|bench``.
 
 run [python-can bus options] [--tick-hz HZ] [--duration S] [--max-iter K|auto] [--report PATH]
-demo [--duration S] [--tick-hz HZ] [--report PATH] [--plots DIR]
+    [--fd --auth --key-file KEYS.json]
+demo [--duration S] [--tick-hz HZ] [--report PATH] [--plots DIR] [--fd [--auth]]
 solve GRASP.json|NAME [--cost phi|psi] [--method flow14|flow15|flow16|rec17|dikin|newton]
       [--tol T] [--max-iter K] [--time-limit S] [--json]
 bench solver|loop|arith|codec|m68k [--runs R] [--out PATH] [--json] [--arith float|fixed|m68k] [--q-format Q16.16] [-i IFACE -c CHANNEL [--fd]]
 report [--out DIR] [--runs R] [--duration S] [--points P] [--max-fingers N] [--repeats K]
 replay LOG [--json] [--from-tick N] [--ticks N] [--cone-margin N] [--hold-ticks T] [--max-lost N] ...
 run and demo take --log FILE (repeatable): every frame through python-can's writers, and --fd
-[--data-bitrate BITRATE] (python-can's own options): the CAN FD bus profile.
+[--data-bitrate BITRATE] (python-can's own options): the CAN FD bus profile; --auth (with --fd) secures
+the frames that carry forces, under the keys of run's --key-file or demo's ephemeral ones.
 """
 
 from __future__ import annotations
@@ -272,6 +274,10 @@ def _loop_options(parser: argparse.ArgumentParser, default_duration: float) -> N
     parser.add_argument("--cpus", type=_cpus, help="pin the loop to these CPUs, e.g. 1 or 0,1")
     parser.add_argument("--mlock", action="store_true", help="lock the process memory")
     parser.add_argument("--gc-freeze", action="store_true", help="freeze the garbage collector during the loop")
+    parser.add_argument("--auth", action="store_true",
+                        help="with --fd: SYNC, NMT, setpoints, contact states and the wrench travel SecOC-secured "
+                             "(AES-128 CMAC truncated to 32 bits, 8-bit freshness), under one key per finger and "
+                             "one for the wrench source")
 
 
 def _bus_profile(arguments: argparse.Namespace) -> dict:
@@ -298,7 +304,8 @@ def _config_and_realtime(arguments: argparse.Namespace, bitrate: int | None = No
     from .config import ControllerConfig
     from .realtime import RealtimeOptions
 
-    config = ControllerConfig(**_bus_profile(arguments), tick_hz=arguments.tick_hz, max_iterations=arguments.max_iter,
+    config = ControllerConfig(**_bus_profile(arguments), auth=arguments.auth, tick_hz=arguments.tick_hz,
+                              max_iterations=arguments.max_iter,
                               overrun_policy=arguments.overrun_policy,
                               fingers=arguments.fingers, geometry_timeout_s=arguments.geometry_timeout,
                               wrench_timeout_s=arguments.wrench_timeout, target_mflops=arguments.target_mflops,
@@ -332,6 +339,7 @@ def _run_command(arguments: argparse.Namespace) -> int:
     try:
         check_bus_numbers(arguments)
         config, realtime = _config_and_realtime(arguments, getattr(arguments, "bitrate", None))
+        keys = _keys(arguments)
         bus = can.cli.create_bus_from_namespace(arguments)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
@@ -341,17 +349,33 @@ def _run_command(arguments: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     with bus:
         return execute(bus, config, arguments.duration, arguments.report, None, realtime,
-                       log_paths=arguments.log or [], log_channel=arguments.channel)
+                       log_paths=arguments.log or [], log_channel=arguments.channel, keys=keys)
+
+
+def _keys(arguments: argparse.Namespace):
+    """The links' keys from ``--key-file`` for ``--auth`` (None without it);
+    ValueError (KeyFileError) for a refused file or a missing flag."""
+    from hand_protocol.secoc import load_key_file
+
+    if arguments.key_file is not None and not arguments.auth:
+        raise ValueError("--key-file: the keys serve --auth, which was not given")
+    if arguments.auth and arguments.key_file is None:
+        raise ValueError("--auth: give the links' keys with --key-file KEYS.json")
+    return None if arguments.key_file is None else load_key_file(arguments.key_file)
 
 
 def _replay_command(arguments: argparse.Namespace) -> int:
+    from hand_protocol.secoc import load_key_file
+
     from .config import ControllerConfig
     from .replay import ReplayError, read_log, replay, replay_table, split_ticks
 
     try:
         config = ControllerConfig(**_core_fields(arguments))
+        keys = None if arguments.key_file is None else load_key_file(arguments.key_file)
         result = replay(split_ticks(read_log(arguments.log)), config, from_tick=arguments.from_tick,
-                        ticks=arguments.ticks, keep_rows=arguments.ticks is not None and not arguments.json)
+                        ticks=arguments.ticks, keep_rows=arguments.ticks is not None and not arguments.json,
+                        keys=keys)
     except (ReplayError, GraspError, ValueError, ArithmeticError) as error:
         print(f"error: {arguments.log}: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -368,6 +392,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     can.cli.add_bus_arguments(run_parser)
     _loop_options(run_parser, default_duration=10.0)
+    run_parser.add_argument("--key-file", metavar="KEYS.json",
+                            help="with --auth: JSON of node name (FINGER_1..FINGER_8, WRENCH_SOURCE) to its 128-bit "
+                                 "key in hex, readable by its owner only (chmod 600)")
     run_parser.set_defaults(handler=_run_command)
     demo_parser = commands.add_parser("demo", help="the finger bus in-process and the controller on a virtual bus")
     _loop_options(demo_parser, default_duration=5.0)
@@ -440,6 +467,8 @@ def build_parser() -> argparse.ArgumentParser:
                                help="compare from this tick on (counted from 0; earlier ones are replayed too)")
     replay_parser.add_argument("--ticks", type=positive_int, default=None,
                                help="compare this many ticks, and list their setpoints (default: all, summary only)")
+    replay_parser.add_argument("--key-file", metavar="KEYS.json",
+                               help="an --auth run's key file: the received frames are verified as they were live")
     _core_options(replay_parser)
     replay_parser.set_defaults(handler=_replay_command)
     return parser

@@ -29,7 +29,10 @@ class ControllerConfig:
     load fraction. fd: the CAN FD bus profile (every frame CAN FD with
     bit-rate switching, one SETPOINT_ALL frame for every finger, the wrench
     in one WRENCH frame; the finger bus must be in it too); data_bitrate:
-    its data-phase bit/s, for the bus load check.
+    its data-phase bit/s, for the bus load check. auth: (needs fd) the
+    frames that carry forces travel SecOC-secured (:mod:`hand_protocol.secoc`):
+    SYNC, NMT, per-finger setpoints, contact states and the wrench; the
+    keys are not part of the config (:func:`controller.session.start`).
     target_mflops: sustained rate of the modelled hand computer, MFLOPS.
     wp, wi: weights of Phi. geometry_timeout_s: start-up wait for geometry.
     wrench_timeout_s: start-up wait for the first wrench after one SYNC (s).
@@ -74,6 +77,7 @@ class ControllerConfig:
     bitrate: int = 1_000_000
     warn_load: float = 0.70
     fd: bool = False
+    auth: bool = False
     data_bitrate: int = 5_000_000
     target_mflops: float = 3.5
     wp: float = 1.0
@@ -104,6 +108,8 @@ class ControllerConfig:
                   (self.safe_state in SAFE_STATES, f"safe_state must be one of {SAFE_STATES}"),
                   (self.overrun_policy in OVERRUN_POLICIES, f"overrun_policy must be one of {OVERRUN_POLICIES}"),
                   (self.target_mflops > 0 and self.bitrate > 0, "target_mflops and bitrate must be > 0"),
+                  (self.fd or not self.auth, "auth needs the CAN FD profile (--fd): a secured frame is longer "
+                                             "than the 8 bytes of classic CAN"),
                   (not self.fd or self.data_bitrate >= self.bitrate,
                    f"data_bitrate must be at least the bitrate {self.bitrate}, got {self.data_bitrate}"),
                   (self.projector in ("reduced", "literal"), "projector must be reduced or literal"),

@@ -41,6 +41,7 @@ from typing import Callable
 import numpy as np
 
 from hand_protocol import WRENCH_NODE, ContactGeometry, NodeState, WrenchForce, WrenchTorque, wire_scales
+from hand_protocol.secoc import AUTH_EMCY_CODE, AUTH_ERRORS
 
 from .config import ControllerConfig
 from .degraded import DegradedLog
@@ -153,6 +154,8 @@ class ControllerCore:
         out = TickOutputs()
         if inputs.errors:
             out.faults |= Fault.FRAME_ERROR
+            if any(name in inputs.errors for name in AUTH_ERRORS):
+                out.faults |= Fault.AUTH
         self._note_nodes(inputs, out)
         self._note_geometry(inputs, out)
         self._note_versions(inputs, out)
@@ -383,6 +386,10 @@ class ControllerCore:
                     if previous == NodeState.OPERATIONAL:
                         self.events["node_restarts"] += 1
         for emergency in inputs.emergencies:
+            if emergency.code == AUTH_EMCY_CODE:  # the node refused forged or replayed frames: it is healthy
+                self.events["auth_emergencies"] += 1
+                out.faults |= Fault.AUTH
+                continue
             self.events["emergencies"] += 1
             if emergency.node in self.node_states:
                 self.node_states[emergency.node] = NodeState.FAULT

@@ -22,6 +22,7 @@ import can
 
 from hand_protocol import BusLoadError
 from hand_protocol.progress import LOG_EVERY_S, Progress
+from hand_protocol.secoc import Keys
 
 from .buslog import BusLog, BusLogError
 from .config import ControllerConfig
@@ -101,16 +102,17 @@ def q_format_refusal(q_format: str, error: Exception) -> str:
 
 def execute(bus: can.BusABC, config: ControllerConfig, duration_s: float, report_path: str | None,
             plots_dir: str | None, realtime: RealtimeOptions, peer=None, *, log_paths: Sequence[str] = (),
-            log_channel: str | None = None) -> int:
+            log_channel: str | None = None, keys: Keys | None = None) -> int:
     """Start-up, tick, report, with every frame logged to ``log_paths``
-    (named ``log_channel`` in the log); returns the exit code."""
+    (named ``log_channel`` in the log) and, with ``config.auth``, secured
+    under ``keys``; returns the exit code."""
     try:
         log = BusLog(log_paths, log_channel) if log_paths else None
     except BusLogError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     try:
-        return _start_and_tick(bus, config, duration_s, report_path, plots_dir, realtime, peer, log)
+        return _start_and_tick(bus, config, duration_s, report_path, plots_dir, realtime, peer, log, keys)
     finally:
         if log is not None:
             log.close()
@@ -119,9 +121,10 @@ def execute(bus: can.BusABC, config: ControllerConfig, duration_s: float, report
 
 
 def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float, report_path: str | None,
-                    plots_dir: str | None, realtime: RealtimeOptions, peer, log: BusLog | None) -> int:
+                    plots_dir: str | None, realtime: RealtimeOptions, peer, log: BusLog | None,
+                    keys: Keys | None) -> int:
     try:
-        session = start(bus, config, log=log)
+        session = start(bus, config, log=log, keys=keys)
     except (GraspError, BusLoadError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
@@ -131,7 +134,8 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
         print(f"error: {q_format_refusal(config.q_format, error)}", file=sys.stderr)
         return 2
     ticks = max(1, round(duration_s * config.tick_hz))
-    bus_rate = (f"CAN FD {config.bitrate} / {config.data_bitrate} bit/s" if config.fd else f"{config.bitrate} bit/s")
+    bus_rate = (f"CAN FD {config.bitrate} / {config.data_bitrate} bit/s" if config.fd else f"{config.bitrate} bit/s") \
+        + (", frames secured" if config.auth else "")
     print(f"controller: fingers {session.core.grasp.nodes}, {config.tick_hz:g} Hz, "
           f"K = {session.core.max_iterations}, bus load {session.bus_load:.1%} at {bus_rate}"
           + (f" (warning: {session.load_warning})" if session.load_warning else ""), file=sys.stderr)
@@ -166,13 +170,18 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
 def demo(config: ControllerConfig, duration_s: float, report_path: str | None, plots_dir: str | None,
          scenario: str | None, realtime: RealtimeOptions, log_paths: Sequence[str] = ()) -> int:
     """The finger bus in-process and the controller on a virtual bus (a
-    CAN FD one, with the peer in the FD profile too, for ``config.fd``)."""
+    CAN FD one, with the peer in the FD profile too, for ``config.fd``;
+    with ``config.auth`` both sides share ephemeral keys, made in memory)."""
     channel = f"grasp-demo-{os.getpid()}"
+    keys = Keys.ephemeral() if config.auth else None
+    profile = {"fd": True} if config.fd else {}
+    if keys is not None:
+        profile["keys"] = keys
     protocol = can.CanProtocol.CAN_FD if config.fd else can.CanProtocol.CAN_20
     with can.Bus(interface="virtual", channel=channel, protocol=protocol) as peer_bus, \
             can.Bus(interface="virtual", channel=channel, protocol=protocol) as bus:
         try:
-            peer = load_peer()(peer_bus, scenario, **({"fd": True} if config.fd else {}))
+            peer = load_peer()(peer_bus, scenario, **profile)
         except StartupError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2
@@ -180,6 +189,7 @@ def demo(config: ControllerConfig, duration_s: float, report_path: str | None, p
             print(f"error: --scenario: {error}", file=sys.stderr)
             return 2
         try:
-            return execute(bus, config, duration_s, report_path, plots_dir, realtime, peer, log_paths=log_paths)
+            return execute(bus, config, duration_s, report_path, plots_dir, realtime, peer, log_paths=log_paths,
+                           keys=keys)
         finally:
             peer.shutdown()

@@ -14,7 +14,8 @@ real clock. At the start of a tick the controller's heartbeat goes out when
 its period (the DBC's, 100 ms) has passed: the fingers' watchdogs consume it.
 In the CAN FD profile (``config.fd``) the tick's setpoints leave in one
 SETPOINT_ALL frame with profile 5's rolling 8-bit counter instead of one
-frame per finger.
+frame per finger; with authentication (``config.auth``) they go per finger
+again, each secured under that finger's key.
 """
 
 from __future__ import annotations
@@ -165,10 +166,11 @@ class TickLoop:
             port.send(Nmt(NmtCommand.STOP, node))
         for node in outputs.start_nodes:
             port.send(Nmt(NmtCommand.START, node))
-        if self.config.fd and outputs.setpoints:
+        one_frame = self.config.fd and not self.config.auth  # secured setpoints go per finger, each under its key
+        if one_frame and outputs.setpoints:
             self._all_counter = (self._all_counter + 1) % 256
             port.send(AllSetpoints.of(self._all_counter, outputs.setpoints))
-        for node, force in outputs.setpoints.items() if not self.config.fd else ():
+        for node, force in outputs.setpoints.items() if not one_frame else ():
             self._counters[node] = (self._counters[node] + 1) % 16
             port.send(ForceSetpoint(node, self._counters[node], *(float(value) for value in force)))
         if outputs.setpoints:
@@ -184,7 +186,7 @@ class TickLoop:
         # down for many ticks shows in the first status after it), counted with the core's fault ticks
         bus_error = port.bus_errors > self._bus_errors
         faults = outputs.faults | (Fault.BUS_ERROR if bus_error else Fault(0))
-        if port.send(ControllerStatus(index % 65536, min(outputs.iterations, 255), min(self.counts.overruns, 255),
+        if port.send(ControllerStatus(index % 65536, min(outputs.iterations, 255), min(self.counts.overruns, 127),
                                       int(faults), min(max(outputs.cost, 0.0), 655.35),
                                       sum(1 << (node - 1) for node in outputs.lost))):
             self._bus_errors = port.bus_errors

@@ -12,7 +12,12 @@ sent or received is recorded in the order the controller handled it, which
 is what :mod:`controller.replay` needs. With ``fd`` every frame goes out as
 CAN FD with bit-rate switching; the CAN FD wrench (one :class:`~hand_protocol.Wrench`
 frame, whose counter is the whole SYNC counter 1..240) is taken as the two
-classic halves are, and is late when it answers an earlier SYNC.
+classic halves are, and is late when it answers an earlier SYNC. With a
+:class:`~hand_protocol.secoc.SecOC`, the frames that carry forces go out
+secured and come in verified before they are decoded: a refused one is
+counted by kind (bad_mac, stale_freshness, unauthenticated, impersonated:
+one of the controller's own secured messages sent by another node) and
+never decoded.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ import numpy as np
 from hand_protocol import (ContactGeometry, ContactState, CounterError, DecodeError, Decoder, Emergency, decode,
                            GeometryAssembler, GeometryPage, Heartbeat, NodeState, Sync, WRENCH_NODE, Wrench,
                            WrenchForce, WrenchTorque, encode)
+from hand_protocol.secoc import AuthError, SecOC, controller_secured_ids
 
 from .buslog import BusLog
 
@@ -71,15 +77,17 @@ class TickInputs:
 class BusPort:
     """bus: any can.BusABC; clock: s; max_delta_counter: E2E
     MaxDeltaCounter; max_drain_frames: frames handled between windows per
-    tick; fd: send CAN FD frames with bit-rate switching. ``frames`` counts sent, received, late, missing, duplicates,
+    tick; fd: send CAN FD frames with bit-rate switching; secoc: secure
+    and verify the frames that carry forces. ``frames`` counts sent, received, late, missing, duplicates,
     unpaired wrench halves (dropped at the end of their window), frames
     dropped in a flood and each decode error kind."""
 
     def __init__(self, bus: can.BusABC, clock: Callable[[], float] = time.perf_counter,
                  log: BusLog | None = None, max_delta_counter: int = 1, max_drain_frames: int = 128,
-                 fd: bool = False):
+                 fd: bool = False, secoc: SecOC | None = None):
         self.bus = bus
         self.fd = fd
+        self.secoc = secoc
         self.max_drain_frames = max_drain_frames
         self.log = log
         self.clock = clock
@@ -103,6 +111,8 @@ class BusPort:
         if isinstance(message, Sync):
             self.expect_answers_to(message)
         frame_id, data = encode(message)
+        if self.secoc is not None:
+            frame_id, data = self.secoc.protect(frame_id, data)
         try:
             frame = can.Message(timestamp=time.time(), arbitration_id=frame_id, data=data, is_extended_id=False,
                                 is_rx=False, is_fd=self.fd, bitrate_switch=self.fd)
@@ -256,25 +266,37 @@ class BusPort:
         sequence; a second copy of that one is a duplicate too."""
         self.frames["received"] += 1
         try:
-            message = decode(frame.arbitration_id, frame.data, extended=frame.is_extended_id,
-                             remote=frame.is_remote_frame)
+            frame_id, data = frame.arbitration_id, frame.data
+            if self.secoc is not None and not frame.is_extended_id:
+                frame_id, data = self._verified(frame_id, data)
+            message = decode(frame_id, data, extended=frame.is_extended_id, remote=frame.is_remote_frame)
             if not self._answers_earlier_sync(message):
-                return self.decoder.check(frame.arbitration_id, message)
+                return self.decoder.check(frame_id, message)
             try:
-                return self.decoder.check(frame.arbitration_id, message, resync_behind=False)
+                return self.decoder.check(frame_id, message, resync_behind=False)
             except CounterError as error:
                 copy = (bytes(frame.data), self.syncs_sent)  # a copy comes with its original, in one window
-                if error.kind == "repeat" or self._behind.get(frame.arbitration_id) == copy:
+                if error.kind == "repeat" or self._behind.get(frame_id) == copy:
                     return self._refused("duplicate", inputs)
-                self._behind[frame.arbitration_id] = copy
+                self._behind[frame_id] = copy
                 return message  # late anyway: dropped as late by the caller
         except CounterError as error:  # refused by the E2E counter check: its data is not used
             return self._refused("duplicate" if error.kind == "repeat" else "bad_counter", inputs)
+        except AuthError as error:
+            return self._refused(error.kind, inputs)
         except DecodeError as error:
             name = ERROR_NAMES.get(type(error).__name__, "undecodable")
             self.frames[name] += 1
             inputs.errors[name] += 1
             return None
+
+    def _verified(self, frame_id: int, data: bytes) -> tuple[int, bytes]:
+        """The authentic frame of a received one (raises AuthError): a
+        secured frame that only the controller sends is another node's
+        impersonation."""
+        if frame_id in controller_secured_ids():
+            self.secoc.impersonated(frame_id)
+        return self.secoc.verify(frame_id, data)
 
     def _refused(self, name: str, inputs: TickInputs) -> None:
         self.frames[name] += 1

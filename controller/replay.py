@@ -26,6 +26,7 @@ import can
 import numpy as np
 
 from hand_protocol import AllSetpoints, ControllerStatus, DecodeError, ForceSetpoint, Sync, database, decode
+from hand_protocol.secoc import Keys, SecOC
 
 from .config import ControllerConfig
 from .port import BusPort, TickInputs
@@ -54,12 +55,14 @@ class LoggedTick:
 
 @dataclass
 class LoggedRun:
-    """Start-up frames before and after its SYNC, then the ticks."""
+    """Start-up frames before and after its SYNC, then the ticks; secured:
+    the run's frames were SecOC-secured (``--auth``)."""
 
     first_sync: Sync = field(default_factory=Sync)
     startup: list[can.Message] = field(default_factory=list)
     after_sync: list[can.Message] = field(default_factory=list)
     ticks: list[LoggedTick] = field(default_factory=list)
+    secured: bool = False
 
 
 class LoggedRegrasps(concurrent.futures.Executor):
@@ -118,12 +121,13 @@ def split_ticks(frames: Iterable[can.Message]) -> LoggedRun:
     syncs = 0
     for frame in frames:
         sent = (not frame.is_rx) if has_direction else frame.arbitration_id in sent_ids
+        run.secured |= SecOC.is_secured(frame.arbitration_id)
         if not sent:
             received.append(frame)
             continue
         try:
-            message = decode(frame.arbitration_id, frame.data, extended=frame.is_extended_id,
-                             remote=frame.is_remote_frame)
+            message = decode(*SecOC.strip(frame.arbitration_id, bytes(frame.data)), extended=frame.is_extended_id,
+                             remote=frame.is_remote_frame)  # a sent secured frame: the authentic one inside
         except DecodeError:
             continue  # a foreign frame on the controller's ids
         if isinstance(message, Sync):
@@ -193,12 +197,17 @@ def _listed(force: np.ndarray | None) -> list[float] | None:
 
 
 def replay(run: LoggedRun, config: ControllerConfig, *, from_tick: int = 0, ticks: int | None = None,
-           keep_rows: bool = False) -> ReplayResult:
+           keep_rows: bool = False, keys: Keys | None = None) -> ReplayResult:
     """Replay ``run`` under ``config`` (the options the run had) and compare
     the setpoints of ticks ``from_tick`` to ``from_tick + ticks`` (all
-    later ticks when None); every earlier tick is replayed for its state."""
+    later ticks when None); every earlier tick is replayed for its state.
+    ``keys``: an ``--auth`` run's, so that the received frames are verified
+    as they were live (the same frames refused, in the same order)."""
     end = len(run.ticks) if ticks is None else min(len(run.ticks), from_tick + ticks)
-    port = BusPort(None, max_delta_counter=config.max_delta_counter)  # frames handed in, none sent
+    if run.secured and keys is None:
+        raise ReplayError("the run's frames were secured (--auth): give its keys with --key-file")
+    port = BusPort(None, max_delta_counter=config.max_delta_counter,  # frames handed in, none sent
+                   secoc=SecOC(keys) if run.secured else None)
     startup = port.drained(run.startup)
     geometries = {geometry.node: geometry for geometry in startup.geometries}
     if not geometries:

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hand_protocol.secoc import AUTH_ERRORS
+
 from .m68k.summary import m68k_summary
 from .budget import PAPER_OPTIMIZATION_S, iteration_flops, literal_iteration_flops, modelled_time_s
 from .optim import solve
@@ -70,7 +72,7 @@ def build_report(session) -> dict:
     frames = {key: int(port.frames.get(key, 0)) for key in
               ("sent", "received", "late", "missing", "bad_crc", "bad_counter", "bad_dlc", "unknown",
                "duplicate", "bad_range", "bad_mux", "undecodable", "unpaired_wrench", "bad_geometry",
-               "geometry_requests", "flood_dropped")}
+               "geometry_requests", "flood_dropped", *AUTH_ERRORS)}
     stats = loop.stats
     latency = latencies(records)
     return {
@@ -110,7 +112,7 @@ def build_report(session) -> dict:
             core.target_cycles, config.cpu_hz, (config.compute_fraction - config.receive_window) * config.period_s),
         "bus_load": session.bus_load,
         "bus_load_warning": session.load_warning,
-        "bus": {"profile": "fd" if config.fd else "classic", "bitrate": config.bitrate,
+        "bus": {"profile": "fd" if config.fd else "classic", "auth": config.auth, "bitrate": config.bitrate,
                 "data_bitrate": config.data_bitrate if config.fd else None},
         "budget": {
             "target_mflops": config.target_mflops,

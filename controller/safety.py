@@ -29,6 +29,7 @@ class Fault(enum.IntFlag):
     BUS_ERROR = 32          # a send failed (bus error, bus-off)
     REGRASP = 64            # a new grasp is being prepared
     SAFE_STATE = 128        # a fault outlasted hold_ticks: safe grip or release
+    AUTH = 256              # a frame refused by authentication this tick, or a node's EMCY saying it refused one
 
 
 def wire_resolution_n() -> float:

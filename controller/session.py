@@ -11,6 +11,9 @@ every cone by the margin and within the limits (bumpless), else from the
 configured initial forces, else from phase I and the offline optimum. The
 bus load of the configuration is stated and a tick rate the bitrate cannot
 carry is refused, on classic CAN or in the CAN FD profile (``config.fd``).
+With ``config.auth`` the frames that carry forces travel secured under the
+links' keys (:mod:`hand_protocol.secoc`), handed to :func:`start` apart
+from the config so that no report or log ever holds them.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ import numpy as np
 
 from hand_protocol import (WRENCH_NODE, BusLoadConfig, ContactGeometry, GeometryRequest, Nmt, NmtCommand, NodeState,
                            bus_load, check_bus_load)
+from hand_protocol.secoc import Keys, SecOC, node_name
 
 from .budget import auto_iterations
 from .buslog import BusLog
@@ -71,10 +75,15 @@ class Session:
 
 
 def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], float] = time.perf_counter,
-          sleep: Callable[[float], None] = time.sleep, log: BusLog | None = None) -> Session:
+          sleep: Callable[[float], None] = time.sleep, log: BusLog | None = None,
+          keys: Keys | None = None) -> Session:
     """Discover the fingers and prepare the loop; raises StartupError or BusLoadError.
-    ``log``: record every frame of the session (start-up included)."""
-    port = BusPort(bus, clock, log, config.max_delta_counter, config.max_drain_frames, fd=config.fd)
+    ``log``: record every frame of the session (start-up included); ``keys``:
+    with ``config.auth``, the key of every finger found and of the wrench source."""
+    if config.auth and keys is None:
+        raise StartupError("auth: the frames travel secured, and no keys were given")
+    port = BusPort(bus, clock, log, config.max_delta_counter, config.max_drain_frames, fd=config.fd,
+                   secoc=SecOC(keys) if config.auth else None)
     geometries: dict[int, ContactGeometry] = {}
     heartbeats: dict[int, NodeState] = {}
     deadline = clock() + config.geometry_timeout_s
@@ -97,8 +106,10 @@ def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], floa
     if not geometries or (config.fingers is not None and len(geometries) < config.fingers):
         raise StartupError(f"{len(geometries)} fingers sent their geometry within {config.geometry_timeout_s} s"
                            + (f", expected {config.fingers}" if config.fingers else ""))
+    if config.auth and (missing := keys.missing([*sorted(geometries), WRENCH_NODE])):
+        raise StartupError(f"auth: no key for {', '.join(map(node_name, missing))}")
     load = bus_load(BusLoadConfig(len(geometries), config.tick_hz, config.bitrate, fd=config.fd,
-                                  data_bitrate=config.data_bitrate))
+                                  data_bitrate=config.data_bitrate, auth=config.auth))
     warning = check_bus_load(load, config.warn_load)
     operational = sorted(node for node, state in heartbeats.items() if state == NodeState.OPERATIONAL)
     started = [node for node in [*sorted(geometries), WRENCH_NODE] if node not in operational]

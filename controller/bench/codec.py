@@ -19,7 +19,15 @@ WRENCH, one SETPOINT_ALL, the status): median and p99 µs per call of each path 
 on its own with ``perf_counter_ns``; the timer's own cost is reported), and
 the ratios of the medians. Targets of issue 14: at most 3 µs median per frame
 for encode and decode, and one tick's frames at most 0.25x cantools' strict
-path (stretch 0.1x). Prints a table, writes JSON.
+path (stretch 0.1x).
+
+Secured frames (``--auth``, :mod:`hand_protocol.secoc`): one truncated
+AES-128 CMAC, protect and verify of a secured setpoint, state, wrench and
+SYNC (the controller makes its nine MACs, a finger checks one), and the
+controller's side of one secured CAN FD tick (encode and secure SYNC, 4
+setpoints and the status; verify and decode 4 states and the wrench)
+against its side of the unsecured FD tick, in the same run. Prints a
+table, writes JSON.
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ from hand_protocol import messages as m
 from hand_protocol import reference
 from hand_protocol.database import e2e_data_ids, e2e_profile5_data_id
 from hand_protocol.message_map import dbc_message
+from hand_protocol.secoc import Keys, SecOC, layouts, secured_ids
 
 FRAME_TARGET_US = 3.0
 TICK_RATIO_TARGET = 0.25
@@ -167,6 +176,69 @@ def measure(runs: int) -> dict:
     report["tick_fd"]["encode_and_decode_median_us"] = {
         path: report["tick_fd"]["encode"][path]["median_us"] + report["tick_fd"]["decode"][path]["median_us"]
         for path in PATHS}
+    report["secured"] = measure_secured(runs)
+    return report
+
+
+#: Secured frames timed on their own: (name, message, the receiving node whose MAC is checked).
+SECURED_KINDS = (("setpoint", m.ForceSetpoint(1, 2, 4.0, 0.5, -0.5), 1),
+                 ("state", m.ContactState(1, 3, 3.0, 0.1, -0.2), 1),
+                 ("wrench", m.Wrench(7, 1.0, 1.0, -1.0, 0.0, 0.5, 0.5), 9), ("sync", m.Sync(7), 1))
+
+
+def _secured_frames(sender: SecOC, frame: tuple[int, bytes], runs: int) -> list[tuple[int, bytes]]:
+    """``runs`` secured copies of ``frame``, at freshness 1, 2, ... (each verifies once, in order)."""
+    return [sender.protect(*frame) for _ in range(runs)]
+
+
+def measure_secured(runs: int, fingers: int = 4) -> dict:
+    """µs of one CMAC, of protect and verify per secured kind, and of the
+    controller's side of one FD tick with and without securing."""
+    keys = Keys.ephemeral()
+    controller, finger = SecOC(keys), SecOC(keys)
+    layout_of = {name: layouts()[secured_ids()[hand_protocol.encode(message)[0]]]
+                 for name, message, _ in SECURED_KINDS}
+    report: dict = {"cmac_us": _summary(time_calls([[lambda: controller.mac(1, layout_of["setpoint"], bytes(8), 1)]],
+                                                   runs)[0])["median_us"], "kinds": {}}
+    for name, message, node in SECURED_KINDS:
+        frame = hand_protocol.encode(message)
+        received = iter(_secured_frames(SecOC(keys), frame, runs))
+        protect, verify = time_calls([[lambda: controller.protect(*frame)],
+                                      [lambda: finger.verify(*next(received), node)]], runs)
+        report["kinds"][name] = {"bytes": layout_of[name].length, "macs": len(layout_of[name].slots),
+                                 "protect": _summary(protect), "verify": _summary(verify)}
+    sent = [m.Sync(7), *(m.ForceSetpoint(node, 2, 4.0 + node, 0.5, -0.5) for node in range(1, fingers + 1)),
+            m.ControllerStatus(9, 3, 0, 0, 27.94)]
+    answers = [*(m.ContactState(node, 7, 3.0 + node, 0.1, -0.2) for node in range(1, fingers + 1)),
+               m.Wrench(7, 1.0, 1.0, -1.0, 0.0, 0.5, 0.5)]
+    plain_sent = [m.Sync(7), m.AllSetpoints.of(2, {node: (4.0 + node, 0.5, -0.5) for node in range(1, fingers + 1)}),
+                  m.ControllerStatus(9, 3, 0, 0, 27.94)]
+    plain_answers = [hand_protocol.encode(message) for message in answers]
+    sources = [SecOC(keys) for _ in answers]
+    secured_answers = iter([[source.protect(*hand_protocol.encode(message))
+                             for source, message in zip(sources, answers)] for _ in range(runs)])
+    receiver = SecOC(keys)
+
+    def secured_tick() -> None:
+        for message in sent:
+            controller.protect(*hand_protocol.encode(message))
+        for frame in next(secured_answers):
+            hand_protocol.decode(*receiver.verify(*frame))
+
+    def plain_tick() -> None:
+        for message in plain_sent:
+            hand_protocol.encode(message)
+        for frame in plain_answers:
+            hand_protocol.decode(*frame)
+
+    plain, secured = time_calls([[plain_tick], [secured_tick]], runs)
+    report["controller_tick"] = {"fd": _summary(plain), "fd_auth": _summary(secured),
+                                 "frames_fd": len(plain_sent) + len(answers),
+                                 "frames_fd_auth": len(sent) + len(answers)}
+    report["controller_tick"]["extra_us"] = (report["controller_tick"]["fd_auth"]["median_us"]
+                                             - report["controller_tick"]["fd"]["median_us"])
+    report["controller_tick"]["auth_over_fd"] = (report["controller_tick"]["fd_auth"]["median_us"]
+                                                 / report["controller_tick"]["fd"]["median_us"])
     return report
 
 
@@ -209,6 +281,17 @@ def _print_table(report: dict) -> None:
     print(f"target: one tick's frames (encode + decode) <= {TICK_RATIO_TARGET}x cantools' strict path: "
           f"{targets['tick_over_cantools']:.3f}x ({'met' if targets['tick_met'] else 'NOT met'}; stretch "
           f"{TICK_RATIO_STRETCH}x {'met' if targets['tick_stretch_met'] else 'not met'})")
+    secured = report["secured"]
+    print(f"\nsecured frames (--auth): one truncated AES-128 CMAC {secured['cmac_us']:.2f} µs")
+    print(f"{'frame':<10} {'bytes':>5} {'MACs':>4} {'protect med':>11} {'p99':>7} {'verify med':>10} {'p99':>7}")
+    for name, entry in secured["kinds"].items():
+        print(f"{name:<10} {entry['bytes']:>5} {entry['macs']:>4} {entry['protect']['median_us']:>11.2f} "
+              f"{entry['protect']['p99_us']:>7.2f} {entry['verify']['median_us']:>10.2f} "
+              f"{entry['verify']['p99_us']:>7.2f}")
+    tick = secured["controller_tick"]
+    print(f"controller's side of one FD tick: {tick['fd']['median_us']:.1f} µs ({tick['frames_fd']} frames), secured "
+          f"{tick['fd_auth']['median_us']:.1f} µs ({tick['frames_fd_auth']} frames): +{tick['extra_us']:.1f} µs, "
+          f"{tick['auth_over_fd']:.2f}x")
 
 
 def run_codec_bench(runs: int = 2000, out: str = "bench_codec.json") -> int:

@@ -49,6 +49,14 @@ def test_bench_codec_prints_the_three_paths_and_writes_a_report(tmp_path, capsys
                                                                                          "cantools"))
             assert cells["compiled_over_cantools"] == cells["compiled"]["median_us"] / cells["cantools"]["median_us"]
     assert "tick (12 frames)" in printed and "x cantools' strict path" in printed and "JSON report" in printed
+    secured = report["secured"]
+    assert secured["cmac_us"] > 0 and {name: (entry["bytes"], entry["macs"]) for name, entry in
+                                       secured["kinds"].items()} == {"setpoint": (16, 1), "state": (16, 1),
+                                                                     "wrench": (24, 1), "sync": (48, 9)}
+    tick = secured["controller_tick"]
+    assert (tick["frames_fd"], tick["frames_fd_auth"]) == (8, 11)
+    assert tick["auth_over_fd"] == tick["fd_auth"]["median_us"] / tick["fd"]["median_us"]
+    assert "secured frames (--auth)" in printed and "controller's side of one FD tick" in printed
 
 
 def test_bench_codec_baselines_do_the_codecs_work():

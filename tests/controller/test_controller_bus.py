@@ -24,13 +24,15 @@ def _scenario(**changes):
     return scenario_from_dict(data, base=DEFAULT_SCENARIO.parent, name="test")
 
 
-def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log_paths=(), **scenario_changes):
+def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log_paths=(), keys=None,
+             **scenario_changes):
     """Simulator, observer and controller on one virtual channel (CAN FD
     when the config's profile is); returns (report, session, simulator
     summary, observed frames). ``third_peer``: called with the channel name
     once the controller has started, it returns the function that stops it
     after the run; ``controller_bus_as``: wraps the controller's bus (a
-    failing adapter, say); ``log_paths``: the controller logs every frame there."""
+    failing adapter, say); ``log_paths``: the controller logs every frame
+    there; ``keys``: both sides' keys, for a config with auth."""
     config = config or ControllerConfig()
     channel = f"controller-test-{next(_channels)}"
     protocol = can.CanProtocol.CAN_FD if config.fd else can.CanProtocol.CAN_20
@@ -40,11 +42,11 @@ def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log
     sim_bus, observer_bus, controller_bus = buses
     observed = can.BufferedReader()
     notifier = can.Notifier(observer_bus, [observed])
-    simulator = FingerBusSimulator(sim_bus, _scenario(**scenario_changes), fd=config.fd).start()
+    simulator = FingerBusSimulator(sim_bus, _scenario(**scenario_changes), fd=config.fd, keys=keys).start()
     stop_peer = lambda: None  # noqa: E731
     log = BusLog(log_paths, "vcan0") if log_paths else None
     try:
-        session = start(controller_bus, config, log=log)
+        session = start(controller_bus, config, log=log, keys=keys)
         if third_peer is not None:
             stop_peer = third_peer(channel)
         report = run(session, ticks)

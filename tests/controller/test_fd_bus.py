@@ -34,7 +34,7 @@ def fd_demo(tmp_path_factory):
 def test_the_fd_profile_holds_the_object(fd_demo):
     _, report, summary, _ = fd_demo
     assert report["ticks"] == 400 and report["bus_load"] == pytest.approx(0.145, abs=1e-3)
-    assert report["bus"] == {"profile": "fd", "bitrate": 1_000_000, "data_bitrate": 5_000_000}
+    assert report["bus"] == {"profile": "fd", "auth": False, "bitrate": 1_000_000, "data_bitrate": 5_000_000}
     assert summary["slip_events"] == 0 and summary["internal_errors"] == 0 and not summary["rx_errors"]
     assert summary["after_startup"]["max_residual"] < 0.02 and summary["last_residual"] < 0.01
     assert summary["setpoints_accepted"] >= 4 * 390

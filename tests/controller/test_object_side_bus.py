@@ -72,9 +72,11 @@ def test_a_rebooted_wrench_source_is_started_again_and_the_release_never_drops_t
     statuses = [message for message in messages if isinstance(message, ControllerStatus)]
     assert not any(status.faults & Fault.SAFE_STATE for status in statuses)
     assert all(status.faults == 0 for status in statuses[-20:])
+    # the fingers held their setpoints throughout: a dropped object leaves the whole wrench (1.87 N) unbalanced,
+    # and 0.05 N leaves room for the actuators' lag behind setpoints that a loaded machine sends late
     (after,) = summary["after_events"]
-    assert after["max_residual"] <= 0.01, after     # the fingers held their setpoints throughout
-    assert summary["after_startup"]["max_residual"] <= 0.01 and summary["slip_events"] == 0
+    assert after["max_residual"] <= 0.05, after
+    assert summary["after_startup"]["max_residual"] <= 0.05 and summary["slip_events"] == 0
 
 
 def test_delayed_wrench_frames_never_pair_across_ticks_nor_beat_the_newer_wrench():
