@@ -1,12 +1,16 @@
 # System tests on a real SocketCAN vcan0: run natively where vcan0 exists, else inside scripts/vcan-vm.
 import math
 import os
+import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
 VCAN0 = Path("/sys/class/net/vcan0")
+#: CAN FD frames need an FD-capable vcan0 (``ip link set vcan0 mtu 72``); classic CAN's MTU is 16.
+FD_MTU = 72
+MTU = VCAN0 / "mtu"
 
 
 @dataclass(frozen=True)
@@ -127,3 +131,26 @@ def out_dir(tmp_path):
         path.mkdir(parents=True, exist_ok=True)
         return path
     return tmp_path
+
+
+@pytest.fixture
+def fd_vcan0():
+    """vcan0 able to carry CAN FD frames (``ip link set vcan0 mtu 72``, the
+    link down for the change), its MTU restored afterwards."""
+    before = int(MTU.read_text())
+    if before != FD_MTU:
+        _set_mtu(FD_MTU)
+    yield
+    if before != FD_MTU:
+        _set_mtu(before)
+
+
+def _set_mtu(mtu: int) -> None:
+    for command in (["ip", "link", "set", "vcan0", "down"], ["ip", "link", "set", "vcan0", "mtu", str(mtu)],
+                    ["ip", "link", "set", "vcan0", "up"]):
+        completed = subprocess.run(command, capture_output=True, text=True, timeout=30)
+        if completed.returncode != 0:
+            pytest.skip(f"LOUD SKIP: cannot make vcan0 CAN FD ({' '.join(command)}: {completed.stderr.strip()}); "
+                        f"run `sudo ip link set vcan0 down && sudo ip link set vcan0 mtu 72 && "
+                        f"sudo ip link set vcan0 up` first")
+    assert int(MTU.read_text()) == mtu

@@ -38,9 +38,6 @@ BUS = ["-i", "socketcan", "-c", "vcan0"]
 CONTROLLER_IDS = {0x000, 0x080, 0x200, 0x290, 0x490, 0x710} | set(range(0x201, 0x209))
 #: The CAN FD bus profile's options, python-can's own, for every process on the bus.
 FD = ["--fd", "--data-bitrate", "5000000"]
-#: CAN FD frames need an FD-capable vcan0 (``ip link set vcan0 mtu 72``); classic CAN's MTU is 16.
-FD_MTU, CLASSIC_MTU = 72, 16
-MTU = Path("/sys/class/net/vcan0/mtu")
 FINGERS = 4
 LIMITS = ControllerConfig()  # the cone margin and force limits the run uses (the defaults)
 #: Rounds of three bad frames the fault run's third process sends, one round per controller tick.
@@ -120,12 +117,15 @@ def scenario_file(out_dir, scenario=None):
     return path
 
 
-def run_on_vcan(out_dir, scenario=None, inject=False, fd=False):
+def run_on_vcan(out_dir, scenario=None, inject=False, fd=False, key_file=None, attacks=None):
     """Observers, then the finger bus, then (with ``inject``) the third
     process, each waited for, then the controller for ``TIMING.ticks`` ticks
-    (``fd``: all in the CAN FD bus profile); returns the report, candump's
-    frames, the logger's log, the simulator's summary."""
+    (``fd``: all in the CAN FD bus profile; ``key_file``: with --auth under
+    its keys; ``attacks``: a scenario file whose attacks ``firmware_sim
+    attack`` plays as the third process, its summary in attack.json);
+    returns the report, candump's frames, the logger's log, the simulator's summary."""
     profile = FD if fd else []
+    secured = ["--auth", "--key-file", str(key_file)] if key_file else []
     scenario = scenario_file(out_dir, scenario)
     candump_log = out_dir / "candump.log"
     logger_log = out_dir / "can_logger.log"
@@ -141,8 +141,9 @@ def run_on_vcan(out_dir, scenario=None, inject=False, fd=False):
         started.append(logger)
         _listening(logger, before, "can.logger")
         with can.Bus(interface="socketcan", channel="vcan0", fd=fd) as watcher:
-            simulator = _start(["-m", "firmware_sim", "run", *BUS, *profile, "--summary", str(out_dir / "sim.json"),
-                                "--scenario", str(scenario)], (out_dir / "sim.txt").open("w"))
+            simulator = _start(["-m", "firmware_sim", "run", *BUS, *profile, *secured,
+                                "--summary", str(out_dir / "sim.json"), "--scenario", str(scenario)],
+                               (out_dir / "sim.txt").open("w"))
             started.append(simulator)
             _answering(watcher, simulator, "firmware_sim")
         injector = None
@@ -154,7 +155,14 @@ def run_on_vcan(out_dir, scenario=None, inject=False, fd=False):
                                         start_new_session=True)
             started.append(injector)
             _listening(injector, before, "the injector")
-        controller = subprocess.run([sys.executable, "-m", "controller", "run", *BUS, *profile, *KERNEL,
+        attacker = None
+        if attacks is not None:
+            before = _receivers()
+            attacker = _start(["-m", "firmware_sim", "attack", *BUS, *profile, "--scenario", str(attacks),
+                               "--summary", str(out_dir / "attack.json")], (out_dir / "attack.txt").open("w"))
+            started.append(attacker)
+            _listening(attacker, before, "the attacker")
+        controller = subprocess.run([sys.executable, "-m", "controller", "run", *BUS, *profile, *secured, *KERNEL,
                                      "--tick-hz", str(TIMING.tick_hz), "--duration", repr(TIMING.duration_s),
                                      "--report", str(out_dir / "report.json"), "--fingers", str(FINGERS),
                                      "--geometry-timeout", repr(TIMING.geometry_timeout_s),
@@ -165,6 +173,9 @@ def run_on_vcan(out_dir, scenario=None, inject=False, fd=False):
         if injector is not None:
             injected = injector.communicate(timeout=TIMING.process_s)[0]
             assert injector.returncode == 0, injected
+        if attacker is not None:
+            _stop(attacker)
+            assert attacker.returncode == 0, (out_dir / "attack.txt").read_text()
         time.sleep(SETTLE_S)
         _stop(simulator)
         time.sleep(TIMING.quiet_s)
@@ -288,29 +299,6 @@ def test_two_processes_on_vcan0_checked_by_candump_and_can_logger(out_dir):
     assert decoded.returncode == 0
     lines = decoded.stdout.splitlines()
     assert len(lines) == len(frames) and not [line for line in lines if "Unknown frame id" in line]
-
-
-@pytest.fixture
-def fd_vcan0():
-    """vcan0 able to carry CAN FD frames (``ip link set vcan0 mtu 72``, the
-    link down for the change), its MTU restored afterwards."""
-    before = int(MTU.read_text())
-    if before != FD_MTU:
-        _set_mtu(FD_MTU)
-    yield
-    if before != FD_MTU:
-        _set_mtu(before)
-
-
-def _set_mtu(mtu: int) -> None:
-    for command in (["ip", "link", "set", "vcan0", "down"], ["ip", "link", "set", "vcan0", "mtu", str(mtu)],
-                    ["ip", "link", "set", "vcan0", "up"]):
-        completed = subprocess.run(command, capture_output=True, text=True, timeout=30)
-        if completed.returncode != 0:
-            pytest.skip(f"LOUD SKIP: cannot make vcan0 CAN FD ({' '.join(command)}: {completed.stderr.strip()}); "
-                        f"run `sudo ip link set vcan0 down && sudo ip link set vcan0 mtu 72 && "
-                        f"sudo ip link set vcan0 up` first")
-    assert int(MTU.read_text()) == mtu
 
 
 def test_two_processes_on_vcan0_in_the_can_fd_profile(out_dir, fd_vcan0):
