@@ -11,7 +11,9 @@ from controller.replay import ReplayError, read_log, replay, split_ticks
 from controller.safety import Fault
 from hand_protocol import ControllerStatus, Emergency, ForceSetpoint, database, decode
 from hand_protocol.secoc import AUTH_EMCY_CODE, AuthError, Keys, SecOC, layouts, write_key_file
-from tests.controller.test_controller_bus import MARGIN, run_hand
+from controller.session import StartupError
+from firmware_sim import FingerBusSimulator
+from tests.controller.test_controller_bus import MARGIN, _scenario, run_hand
 
 DBC = database()
 TICK_HZ = 100.0
@@ -187,3 +189,13 @@ def test_a_rebooted_finger_and_wrench_source_keep_their_freshness_and_are_taken_
                                                          "impersonated"))
     assert summary["auth_rejected"] == 0 and summary["slip_events"] == 0
     assert "AUTH" not in report["faults"]["ticks_with"]
+
+
+def test_start_up_refuses_keys_that_miss_a_node_found_and_the_simulator_keys_without_fd():
+    keys = Keys.ephemeral()
+    with pytest.raises(StartupError, match="no key for WRENCH_SOURCE"):
+        run_hand(10, AUTH, keys=keys, controller_keys=keys.only([1, 2, 3, 4]))
+    with pytest.raises(ValueError, match="no key for FINGER_4"):
+        FingerBusSimulator(None, _scenario(), fd=True, keys=keys.only([1, 2, 3, 9]))
+    with pytest.raises(ValueError, match="--fd"):
+        FingerBusSimulator(None, _scenario(), keys=keys)

@@ -25,14 +25,15 @@ def _scenario(**changes):
 
 
 def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log_paths=(), keys=None,
-             **scenario_changes):
+             controller_keys=None, **scenario_changes):
     """Simulator, observer and controller on one virtual channel (CAN FD
     when the config's profile is); returns (report, session, simulator
     summary, observed frames). ``third_peer``: called with the channel name
     once the controller has started, it returns the function that stops it
     after the run; ``controller_bus_as``: wraps the controller's bus (a
     failing adapter, say); ``log_paths``: the controller logs every frame
-    there; ``keys``: both sides' keys, for a config with auth."""
+    there; ``keys``: both sides' keys, for a config with auth
+    (``controller_keys``: the controller's, when they differ)."""
     config = config or ControllerConfig()
     channel = f"controller-test-{next(_channels)}"
     protocol = can.CanProtocol.CAN_FD if config.fd else can.CanProtocol.CAN_20
@@ -46,7 +47,7 @@ def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log
     stop_peer = lambda: None  # noqa: E731
     log = BusLog(log_paths, "vcan0") if log_paths else None
     try:
-        session = start(controller_bus, config, log=log, keys=keys)
+        session = start(controller_bus, config, log=log, keys=keys if controller_keys is None else controller_keys)
         if third_peer is not None:
             stop_peer = third_peer(channel)
         report = run(session, ticks)

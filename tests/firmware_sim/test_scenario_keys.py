@@ -62,6 +62,10 @@ TYPOS = {
                                       "wrench[0].duration: unknown key (known keys: at, kind, value)"),
     "faults": ({"faults": {"dorp": 0.1}}, "faults.dorp: unknown key (did you mean 'drop'?)"),
     "bus_timing": ({"bus_timing": {"bit_rate": 500000}}, "bus_timing.bit_rate: unknown key (did you mean 'bitrate'?)"),
+    "attacks": ({"attacks": [{"at": 1.0, "kind": "forged_wrench", "count": 2, "valu": SIX}]},
+                "attacks[0].valu: unknown key (did you mean 'value'?)"),
+    "a key of another attack kind": ({"attacks": [{"at": 1.0, "kind": "replayed_setpoint", "finger": 1, "value": SIX}]},
+                                     "attacks[0].value: unknown key (known keys: at, count, finger, kind)"),
 }
 
 
@@ -104,3 +108,23 @@ def test_an_emergency_code_must_be_an_emcy_error_code(code):
     data = {"grasp": PAPER_GRASP, "events": [{"at": 0.1, "kind": "emergency", "finger": 3, "code": code}]}
     with pytest.raises(ScenarioError, match=r"^events\[0\]\.code: must be an EMCY error code 0\.\.65535"):
         scenario_from_dict(data)
+
+
+@pytest.mark.parametrize("attack, message", [
+    ({"at": 1.0, "kind": "flood"}, r"^attacks\[0\]\.kind: must be one of \('forged_setpoint'"),
+    ({"at": 1.0, "kind": "forged_setpoint", "finger": 5, "value": [1, 0, 0]}, r"^attacks\[0\]\.finger: must be 1\.\.4"),
+    ({"at": 1.0, "kind": "forged_setpoint", "finger": 1, "value": SIX}, r"^attacks\[0\]\.value: must be a list of 3"),
+    ({"at": 1.0, "kind": "forged_wrench", "value": [1, 0, 0]}, r"^attacks\[0\]\.value: must be a list of 6"),
+    ({"at": 1.0, "kind": "forged_wrench", "count": 0, "value": SIX}, r"^attacks\[0\]\.count: must be an integer >= 1"),
+    ({"at": -1.0, "kind": "replayed_setpoint", "finger": 1}, r"^attacks\[0\]\.at: must be >= 0"),
+])
+def test_an_attack_is_refused_naming_its_field(attack, message):
+    with pytest.raises(ScenarioError, match=message):
+        scenario_from_dict({"grasp": PAPER_GRASP, "attacks": [attack]})
+
+
+def test_the_shipped_attacks_scenario_reads_as_written():
+    attacks = load_scenario("attacks").attacks
+    assert [(attack.at, attack.kind, attack.count, attack.finger) for attack in attacks] == [
+        (1.0, "forged_setpoint", 25, 1), (1.5, "replayed_setpoint", 25, 2), (2.0, "forged_wrench", 25, None)]
+    assert attacks[0].value == (1.0, 6.0, 0.0) and attacks[2].value == (0.0, 0.0, 30.0, 0.0, 0.0, 0.0)
