@@ -6,7 +6,9 @@ E2E counter of each finger's setpoints (or SETPOINT_ALL's), the freshness
 value's low bits of each secured message, the SYNC counter, and whether the
 bus runs classic CAN, CAN FD or secured frames. It records the genuine
 setpoint frames it hears. Attack frames go out right after a SYNC, one
-per SYNC per attack from its ``at`` until ``count`` are sent:
+per SYNC per attack, from ``at`` s after the first setpoint it heard (a
+controller holding the object, however long its start-up took) until
+``count`` are sent:
 
 * ``forged_setpoint``: finger ``finger``'s setpoint ``value`` (N, contact
   frame) with the next E2E counter and a good CRC; on a secured bus with
@@ -39,7 +41,7 @@ RECORDED_FRAMES = 64
 
 @dataclass(frozen=True)
 class Attack:
-    """One entry of ``attacks``: from ``at`` s after start, ``count``
+    """One entry of ``attacks``: from ``at`` s after the first setpoint heard, ``count``
     frames of ``kind`` against ``finger`` (setpoint kinds), forging
     ``value`` (3 N for a setpoint; fx, fy, fz N and tx, ty, tz N m for a wrench)."""
 
@@ -67,6 +69,7 @@ class BusAttacker:
         self._recorded: dict[int, deque] = {}  # finger -> genuine setpoint frames (id, data)
         self.secured = False
         self.fd = False
+        self._origin: float | None = None  # t of the first setpoint heard
 
     def hear(self, frame_id: int, data: bytes, is_fd: bool, t: float) -> list[tuple[int, bytes, str]]:
         """Learn from a frame on the bus; after a SYNC, the attack frames due."""
@@ -86,17 +89,19 @@ class BusAttacker:
         if counter is not None:
             self._counters[authentic_id] = counter
         if isinstance(message, (ForceSetpoint, AllSetpoints)):
+            if self._origin is None:
+                self._origin = t
             nodes = [message.node] if isinstance(message, ForceSetpoint) else list(message.forces())
             for node in nodes:
                 self._recorded.setdefault(node, deque(maxlen=RECORDED_FRAMES)).append((frame_id, bytes(data)))
-        if not isinstance(message, Sync) or message.count is None:
+        if not isinstance(message, Sync) or message.count is None or self._origin is None:
             return []
         return self._due(message, t)
 
     def _due(self, sync: Sync, t: float) -> list[tuple[int, bytes, str]]:
         frames = []
         for index, attack in enumerate(self.attacks):
-            if t < attack.at or not self._left[index]:
+            if t - self._origin < attack.at or not self._left[index]:
                 continue
             made = self._frames(attack, sync)
             if made:

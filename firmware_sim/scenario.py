@@ -39,7 +39,7 @@ Keys, all optional but the grasp:
   a setpoint taken), so a scenario driven without one never trips;
   ``null`` switches it off.
 * ``attacks``: an attacker on the bus (:mod:`firmware_sim.attacker`), a
-  list of ``{"at": s, "kind": "forged_setpoint"|"replayed_setpoint"|
+  list of ``{"at": s after the first setpoint it hears, "kind": "forged_setpoint"|"replayed_setpoint"|
   "forged_wrench", "count": frames, "finger": 1-based index (setpoint
   kinds), "value": [normal, tangent1, tangent2] N (forged_setpoint) or
   [fx, fy, fz, tx, ty, tz] N, N m (forged_wrench)}``.
