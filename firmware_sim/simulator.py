@@ -57,8 +57,8 @@ import numpy as np
 
 from hand_protocol import (CONTROLLER_NODE, SYNC_OVERFLOW, WRENCH_NODE, AllSetpoints, ControllerStatus, DecodeError,
                            Decoder, EncodeError, ForceSetpoint, GeometryRequest, Heartbeat, Nmt, NmtCommand, NodeState,
-                           Sync, Wrench, WrenchForce, WrenchTorque, decode, encode, fd_frame_bits, fd_length,
-                           frame_bits)
+                           Sync, Wrench, WrenchForce, WrenchTorque, database, decode, encode, fd_frame_bits,
+                           fd_length, frame_bits)
 from hand_protocol.bus_load import DEFAULT_DATA_BITRATE
 from hand_protocol.messages import Emergency, GeometryPage
 from hand_protocol.secoc import (AUTH_BURST_S, AUTH_EMCY_CODE, AuthError, Keys, SecOC, controller_secured_ids, layouts,
@@ -308,14 +308,15 @@ class FingerBusSimulator:
     def _verified(self, frame_id: int, data: bytes, now: float) -> tuple[int, bytes, set[int] | None] | None:
         """The authentic frame of a received one, and the nodes a broadcast
         verified for (None: every node); None when refused or not for these
-        nodes (their own secured frames, heard back). A plain frame that
-        travels secured is refused by the nodes it addresses."""
+        nodes (their own kinds of frame, heard back). A plain frame of the
+        controller's that travels secured is refused by the nodes it addresses."""
         layout = layouts().get(frame_id)
         if layout is None:
-            if frame_id in refused_plain_ids():
+            if frame_id not in refused_plain_ids():
+                return frame_id, data, None
+            if "CONTROLLER" in database().get_message_by_frame_id(frame_id).senders:
                 self._refuse("unauthenticated", self._addressed(frame_id, data), frame_id, now)
-                return None
-            return frame_id, data, None
+            return None  # a plain frame of a kind these nodes send: not theirs to take, nor to refuse
         if frame_id not in controller_secured_ids():
             return None  # a state or wrench frame: these nodes send them, they do not take them
         receivers = [node for node in layout.slots if node in self.secoc.nodes()]

@@ -1,8 +1,9 @@
 # AUTOSAR SecOC-style authentication of CAN FD frames: truncated AES-128 CMAC and freshness per link; no bus I/O.
 """Secured frames: an authentic frame, a truncated freshness value and MACs.
 
-With ``--auth`` the frames that command or measure forces travel as the
-DBC's ``*_SECURED`` CAN FD messages (attribute ``SecOCAuthenticId``: the
+With ``--auth`` the frames that command or measure forces, and the
+geometry pages and EMCYs that decide how the controller plans them, travel
+as the DBC's ``*_SECURED`` CAN FD messages (attribute ``SecOCAuthenticId``: the
 frame id of the authentic message they carry). A secured payload is
 
     authentic payload | freshness value, low 8 bits | MAC slot(s) | zero padding

@@ -2,6 +2,9 @@
 import json
 import subprocess
 import sys
+import time
+
+import can
 
 import numpy as np
 import pytest
@@ -9,7 +12,8 @@ import pytest
 from controller.config import ControllerConfig
 from controller.replay import ReplayError, read_log, replay, split_ticks
 from controller.safety import Fault
-from hand_protocol import ControllerStatus, Emergency, ForceSetpoint, database, decode
+from hand_protocol import (ContactGeometry, ControllerStatus, Emergency, ForceSetpoint, database, decode, encode,
+                           geometry_pages)
 from hand_protocol.secoc import AUTH_EMCY_CODE, AuthError, Keys, SecOC, layouts, write_key_file
 from controller.session import StartupError
 from firmware_sim import FingerBusSimulator
@@ -95,9 +99,7 @@ def test_each_refusing_finger_says_so_once_per_burst_and_the_status_frames_carry
     _, _, summary, frames = runs["auth"]
     emergencies, faults = [], 0
     for frame in frames:
-        if frame.arbitration_id in layouts():
-            continue  # EMCY and status frames travel plain
-        message = decode(frame.arbitration_id, bytes(frame.data))
+        message = decode(*SecOC.strip(frame.arbitration_id, bytes(frame.data)))  # EMCY secured, status plain
         if isinstance(message, Emergency) and message.code == AUTH_EMCY_CODE:
             emergencies.append(message.node)
         elif isinstance(message, ControllerStatus):
@@ -199,3 +201,25 @@ def test_start_up_refuses_keys_that_miss_a_node_found_and_the_simulator_keys_wit
         FingerBusSimulator(None, _scenario(), fd=True, keys=keys.only([1, 2, 3, 9]))
     with pytest.raises(ValueError, match="--fd"):
         FingerBusSimulator(None, _scenario(), keys=keys)
+
+
+def test_a_forged_friction_page_plain_or_under_a_wrong_key_never_changes_the_mu_the_controller_plans_with():
+    """A third node sends finger 1's four geometry pages of a new version with mu 2.0, once as plain
+    frames and once secured under a key of its own: the controller refuses all eight, and the grasp
+    it holds keeps the mu of 0.4 that finger 1 reported."""
+    impostor = SecOC(Keys.ephemeral())
+    pages = geometry_pages(ContactGeometry(1, 5, (-0.1, -0.02, 0.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0), 2.0, False))
+    plain = [encode(page) for page in pages]
+    forged = [impostor.protect(*frame) for frame in plain]
+
+    def third_peer(channel):
+        bus = can.Bus(interface="virtual", channel=channel, protocol=can.CanProtocol.CAN_FD)
+        time.sleep(0.3)
+        for frame_id, data in plain + forged:
+            bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=True))
+        return bus.shutdown
+
+    report, session, summary, _ = run_hand(100, AUTH, keys=Keys.ephemeral(), third_peer=third_peer)
+    assert report["frames"]["unauthenticated"] == 4 and report["frames"]["bad_mac"] == 4
+    assert session.core.reported_mu(1) == pytest.approx(PAPER_MU) and session.core.events.get("regrasps", 0) == 0
+    assert summary["slip_events"] == 0 and summary["auth_rejected"] == 0  # the fingers take no geometry

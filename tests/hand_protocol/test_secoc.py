@@ -5,7 +5,8 @@ import stat
 import pytest
 from cryptography.hazmat.primitives.ciphers import Cipher, algorithms, modes
 
-from hand_protocol import AllSetpoints, ContactState, ForceSetpoint, Nmt, NmtCommand, Sync, Wrench, database, encode
+from hand_protocol import (AllSetpoints, ContactState, Emergency, ForceSetpoint, FrictionPage, Nmt, NmtCommand, Sync,
+                           Wrench, database, encode)
 from hand_protocol.bus_load import fd_length
 from hand_protocol.errors import EncodeError, LengthError
 from hand_protocol.secoc import (FRESHNESS_BITS, MAC_BYTES, RESYNC_EPOCHS, AuthError, KeyFileError, Keys, SecOC,
@@ -57,10 +58,12 @@ def test_the_reference_cmac_gives_rfc_4493s_examples():
 
 # --- the DBC's secured messages -----------------------------------------------------------------------
 
-def test_every_force_frame_has_a_secured_message_that_mirrors_it():
+def test_every_force_geometry_and_emergency_frame_has_a_secured_message_that_mirrors_it():
     names = {message.name for message in SECURED}
-    assert names == {"NMT_SECURED", "SYNC_SECURED", "WRENCH_SECURED",
-                     *(f"FINGER_{n}_{kind}_SECURED" for n in range(1, 9) for kind in ("STATE", "SETPOINT"))}
+    kinds = ("STATE", "SETPOINT", "EMERGENCY", "GEOMETRY_POSITION", "GEOMETRY_NORMAL", "GEOMETRY_TANGENT",
+             "GEOMETRY_FRICTION")
+    assert names == {"NMT_SECURED", "SYNC_SECURED", "WRENCH_SECURED", "WRENCH_EMERGENCY_SECURED",
+                     *(f"FINGER_{n}_{kind}_SECURED" for n in range(1, 9) for kind in kinds)}
     data_ids = set()
     for message in SECURED:
         layout = layouts()[message.frame_id]
@@ -83,6 +86,7 @@ def test_every_force_frame_has_a_secured_message_that_mirrors_it():
 
 
 MESSAGES = [ForceSetpoint(2, 5, 3.25, -0.5, 0.125), ContactState(3, 7, 2.0, 0.1, -0.2, geometry_version=2),
+            FrictionPage(4, 3, 0.4, True, counter=6), Emergency(9, 0x8130, 0x11, 7),
             Wrench(17, 0.5, -1.0, 9.81, 0.01, -0.02, 0.003), Sync(200), Nmt(NmtCommand.START, 4)]
 
 
