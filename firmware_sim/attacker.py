@@ -131,14 +131,8 @@ class BusAttacker:
 
     def _forged(self, frame_id: int, data: bytes) -> tuple[int, bytes]:
         """The frame as the bus carries it: on a secured bus the secured
-        message, at the next freshness value heard, with its own MAC."""
+        message, at the next freshness value heard, with its own MACs."""
         secured_id = secured_ids().get(frame_id)
         if not self.secured or secured_id is None:
             return frame_id, data
-        layout = layouts()[secured_id]
-        low = (self._freshness.get(secured_id, 0) + 1) % 256
-        authentic = data.ljust(layout.authentic_length, b"\0")
-        mac = self._own.mac(layout.slots[0], layout, authentic, low)
-        payload = authentic + bytes([low]) + mac * len(layout.slots)
-        return secured_id, payload.ljust(layout.length, b"\0")
-
+        return self._own.seal(frame_id, data, (self._freshness.get(secured_id, 0) + 1) % 256)

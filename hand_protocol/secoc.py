@@ -272,11 +272,6 @@ class SecOC:
         return sorted(self._macs)
 
     @staticmethod
-    def secures(frame_id: int) -> bool:
-        """Whether the message of authentic ``frame_id`` travels secured."""
-        return frame_id in secured_ids()
-
-    @staticmethod
     def is_secured(frame_id: int) -> bool:
         """Whether ``frame_id`` is a secured message's."""
         return frame_id in layouts()
@@ -295,17 +290,24 @@ class SecOC:
         secured_id = secured_ids().get(frame_id)
         if secured_id is None:
             return frame_id, data
-        layout = layouts()[secured_id]
+        freshness = self._sent.get(secured_id, 0) + 1
+        frame = self.seal(frame_id, data, freshness)
+        self._sent[secured_id] = freshness
+        self.counts["protected"] += 1
+        return frame
+
+    def seal(self, frame_id: int, data: bytes, freshness: int) -> tuple[int, bytes]:
+        """The secured frame of authentic ``(frame_id, data)`` (a message
+        that travels secured) at ``freshness``, without counting it as sent:
+        :meth:`protect`'s payload, for a holder that picks the freshness."""
+        layout = layouts()[secured_ids()[frame_id]]
         if not any(node in self._macs for node in layout.slots):
             raise EncodeError(frame_id, f"{layout.name}: no key for {', '.join(map(node_name, layout.slots))}")
-        freshness = self._sent.get(secured_id, 0) + 1
-        self._sent[secured_id] = freshness
         authentic = bytes(data).ljust(layout.authentic_length, b"\0")
         macs = b"".join(self.mac(node, layout, authentic, freshness) if node in self._macs else bytes(MAC_BYTES)
                         for node in layout.slots)
         payload = authentic + bytes([freshness & 0xFF]) + macs
-        self.counts["protected"] += 1
-        return secured_id, payload.ljust(layout.length, b"\0")
+        return layout.secured_id, payload.ljust(layout.length, b"\0")
 
     def verify(self, frame_id: int, data: bytes, node: int | None = None) -> tuple[int, bytes]:
         """The authentic ``(frame_id, data)`` of a received secured frame,
