@@ -19,13 +19,13 @@ from . import kernels
 from .costs import Cost
 from .dikin import DikinRecursion
 from .flows import GradientFlow
-from .iteration import stop_reason
+from .iteration import failed_step_reason, stop_reason
 from .jit import warm_up
 from .metric import ConstrainedGradient
 from .newton import NewtonRecursion
 from .projection import AffineSet
 from .recursion import ProjectedGradientRecursion
-from .result import IterationRecord, OptimizerResult
+from .result import CONVERGED_REASONS, IterationRecord, OptimizerResult
 
 KERNELS = ("compiled", "numpy")
 #: The kernel of a solve or plan that names none (``--kernel`` of the command line sets it).
@@ -213,11 +213,13 @@ def iterate(algorithm: CompiledRecursion | CompiledDikin | CompiledNewton, start
             max_iterations: int, method: str, deadline: float | None = None,
             clock: Callable[[], float] = time.perf_counter) -> OptimizerResult:
     """:func:`iteration.iterate` on compiled steps: the same stop tests and
-    history, from a strictly feasible ``start`` (N, 3)."""
+    history, from a strictly feasible ``start`` (N, 3); after a failed step
+    of (17) the same floor test (the reference's, on the same iterate)."""
     workspace, cost = algorithm.workspace, algorithm.cost
     forces = np.array(start, float, order="C").reshape(-1, 3)
     candidate = np.empty_like(forces)
     dikin = isinstance(algorithm, CompiledDikin)
+    floor_test = algorithm.at_rounding_floor if isinstance(algorithm, CompiledRecursion) else None
     value = workspace.value(forces)
     measure = workspace.measure(forces)
     history = [IterationRecord(value, 0.0, forces.copy(), measure.stationarity)]
@@ -229,14 +231,14 @@ def iterate(algorithm: CompiledRecursion | CompiledDikin | CompiledNewton, start
         alpha, change = (algorithm.advance(forces, candidate, measure) if dikin
                          else algorithm.advance(forces, candidate))
         if not change < 0:
-            reason = "stalled"
+            reason = failed_step_reason(forces, floor_test)
             break
         forces, candidate = candidate, forces
         value = value + change
         iterations += 1
         measure = workspace.measure(forces)
         history.append(IterationRecord(value, alpha, forces.copy(), measure.stationarity))
-    return OptimizerResult(forces.ravel().copy(), workspace.value(forces), iterations, reason == "converged",
+    return OptimizerResult(forces.ravel().copy(), workspace.value(forces), iterations, reason in CONVERGED_REASONS,
                            reason, method, cost.name, history)
 
 

@@ -2,7 +2,8 @@
 """Random grasps of an ellipsoidal object.
 
 Contacts lie on an ellipsoid (semi-axes 3 to 10 cm) with inward normals,
-randomly turned (and sometimes left-handed) tangent frames, mu in [0.3, 1],
+randomly turned (and sometimes left-handed) tangent frames, mu in [0.3, 1]
+(or a given range),
 random symmetric positive definite weight blocks, and an external wrench
 ``-W c`` for forces c drawn strictly inside the cones, so the grasp can
 always balance it.
@@ -22,8 +23,8 @@ def random_spd_blocks(rng: np.random.Generator, count: int, low: float, high: fl
     return rotations @ (eigenvalues[:, :, None] * np.swapaxes(rotations, 1, 2))
 
 
-def random_contact(rng: np.random.Generator, axes: np.ndarray) -> Contact:
-    """A contact on the ellipsoid with semi-axes ``axes`` (3,), m."""
+def random_contact(rng: np.random.Generator, axes: np.ndarray, mu_range: tuple[float, float] = (0.3, 1.0)) -> Contact:
+    """A contact on the ellipsoid with semi-axes ``axes`` (3,), m, friction drawn from ``mu_range``."""
     direction = rng.normal(size=3)
     position = axes * direction / np.linalg.norm(direction)
     normal = -position / axes ** 2
@@ -35,13 +36,15 @@ def random_contact(rng: np.random.Generator, axes: np.ndarray) -> Contact:
     angle = rng.uniform(0, 2 * np.pi)
     tangent1 = np.cos(angle) * first + np.sin(angle) * second
     tangent2 = np.cross(normal, tangent1) * (1 if rng.random() < 0.5 else -1)
-    return Contact(position, normal, tangent1, tangent2, float(rng.uniform(0.3, 1.0)))
+    return Contact(position, normal, tangent1, tangent2, float(rng.uniform(*mu_range)))
 
 
-def random_grasp(rng: np.random.Generator, n_contacts: int, *, scalar_weights: bool = False) -> GraspProblem:
-    """A feasible random grasp with ``n_contacts`` contacts and no start point."""
+def random_grasp(rng: np.random.Generator, n_contacts: int, *, scalar_weights: bool = False,
+                 mu_range: tuple[float, float] = (0.3, 1.0)) -> GraspProblem:
+    """A feasible random grasp with ``n_contacts`` contacts, friction
+    coefficients drawn from ``mu_range`` and no start point."""
     axes = rng.uniform(0.03, 0.10, size=3)
-    contacts = tuple(random_contact(rng, axes) for _ in range(n_contacts))
+    contacts = tuple(random_contact(rng, axes, mu_range) for _ in range(n_contacts))
     mu = np.array([contact.mu for contact in contacts])
     normal = rng.uniform(1.0, 10.0, size=n_contacts)
     radius = 0.8 * mu * normal * np.sqrt(rng.random(n_contacts))

@@ -7,8 +7,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: Why a solve stopped; only "converged" means the tolerance was reached.
-STOP_REASONS = ("converged", "stalled", "max_iterations", "time_limit")
+#: Why a solve stopped: "converged" (the tolerance reached), "rounding_floor"
+#: (no step lowers the cost, at a point whose stationarity the method cannot
+#: resolve in floating point: converged too), "stalled" (no step lowers the
+#: cost, above that floor), "max_iterations", "time_limit".
+STOP_REASONS = ("converged", "rounding_floor", "stalled", "max_iterations", "time_limit")
+#: The stop reasons of a converged result.
+CONVERGED_REASONS = ("converged", "rounding_floor")
 
 
 @dataclass(frozen=True)
@@ -41,7 +46,9 @@ class OptimizerResult:
     forces: (3N,) contact forces in N, contact by contact, normal first.
     iterations: recursion steps, or accepted integration steps for a flow.
     stopping_reason: one of STOP_REASONS: "converged" (stationarity at most
-    the tolerance), "stalled" (no step lowers the cost any more),
+    the tolerance), "rounding_floor" (no step lowers the cost, and the
+    method's own stationarity is at its rounding floor: converged),
+    "stalled" (no step lowers the cost, above that floor),
     "max_iterations" or "time_limit".
     """
 

@@ -117,8 +117,9 @@ class PreparedSolve:
             result = compiled_iterate(self.algorithm, self.initial, tolerance=tolerance, max_iterations=limit,
                                       method=method, deadline=deadline)
         else:
+            floor_test = self.algorithm.at_rounding_floor if method == "rec17" else None
             result = iterate(self.algorithm.step, self.objective, self.affine, self.initial, tolerance=tolerance,
-                             max_iterations=limit, method=method, deadline=deadline)
+                             max_iterations=limit, method=method, deadline=deadline, at_rounding_floor=floor_test)
         return self.scaling.result(result)
 
 
