@@ -1,8 +1,10 @@
 # Seeded random force-closure grasps of 4 and 5 contacts (mu 0.3-0.9), on which rec17 used to stop "stalled".
 """The suite of issue 33: independent random grasps (one generator seed
-each) of 4 or 5 contacts with friction coefficients in [0.3, 0.9], kept only
-when they have force closure (an internal force ``W e = 0`` strictly inside
-every cone, found by phase I on the zero wrench)."""
+each, :func:`controller.optim.random_grasp.random_grasp`) of 4 or 5 contacts
+with friction coefficients in [0.3, 0.9] and the controller's scalar
+weights (Wp = I, Wi = 0.5 I), kept only when they have force closure (an
+internal force ``W e = 0`` strictly inside every cone, found by phase I on
+the zero wrench)."""
 
 from __future__ import annotations
 

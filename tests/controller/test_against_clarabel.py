@@ -4,9 +4,13 @@ import pytest
 
 from controller.bench.reference import reference_solve
 from controller.optim import solve
+from controller.optim.flows import FLOWS
 from controller.optim.random_grasp import random_grasp
+from controller.optim.solve import METHODS
+from tests.controller.closure_grasps import closure_suite
 
 SEEDS = range(50)
+CLOSURE_SUITE = closure_suite()
 
 
 def _grasp(seed):
@@ -30,6 +34,21 @@ def test_random_grasp_optima_match_clarabel(seed):
     for cost in ("phi", "psi"):
         reference = reference_solve(problem, cost)
         for method in ("dikin", "newton", "rec17") if seed % 10 == 0 else ("dikin", "newton"):
+            result = solve(problem, cost, method)
+            assert result.converged, (cost, method, result.stopping_reason)
+            assert abs(result.cost - reference.cost) <= 1e-5 * abs(reference.cost), (cost, method)
+
+
+@pytest.mark.filterwarnings("ignore:Solution may be inaccurate:UserWarning")
+@pytest.mark.parametrize("seed, problem", CLOSURE_SUITE, ids=[str(seed) for seed, _ in CLOSURE_SUITE])
+def test_force_closure_suite_every_method_converges_to_clarabel(seed, problem):
+    """Issue 33's suite (4 or 5 contacts, mu 0.3-0.9, force closure): every
+    method and cost converges (exit 0) at Clarabel's cost to 1e-5 relative."""
+    for cost in ("phi", "psi"):
+        reference = reference_solve(problem, cost)
+        for method in METHODS:
+            if method in FLOWS and FLOWS[method][0] != cost:
+                continue
             result = solve(problem, cost, method)
             assert result.converged, (cost, method, result.stopping_reason)
             assert abs(result.cost - reference.cost) <= 1e-5 * abs(reference.cost), (cost, method)

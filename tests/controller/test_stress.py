@@ -26,7 +26,7 @@ from controller.cli import main
 from controller.optim import InfeasibleGraspError, cone, load_grasp, solve
 from controller.optim.costs import make_cost
 from controller.optim.projection import AffineSet
-from controller.optim.result import STOP_REASONS
+from controller.optim.result import CONVERGED_REASONS, STOP_REASONS
 from controller.optim.solve import DEFAULT_TOLERANCE, starting_point
 from tests.conftest import SHARED
 from tests.controller.stress_grasps import edge_cases, stress_cases
@@ -62,7 +62,7 @@ def check_iterates(problem, result) -> None:
         assert cone.is_strictly_feasible(record.forces, problem.mu)
         assert relative_balance(problem, record.forces) <= BALANCE_TOLERANCE
     assert result.stopping_reason in STOP_REASONS
-    assert result.converged == (result.stopping_reason == "converged")
+    assert result.converged == (result.stopping_reason in CONVERGED_REASONS)
 
 
 def clarabel_cost(problem, cost: str) -> float | None:
