@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -26,13 +27,16 @@ from typing import Sequence
 import numpy as np
 
 from hand_protocol import MAX_FINGERS
+from hand_protocol.extras import missing_extra
 from hand_protocol.json_keys import refuse_unknown_grasp_keys
-from hand_protocol.cli_types import (ArgumentParser, bus_failure, check_bus_numbers, integer, non_negative_int,
-                                     positive_float, positive_int, writable_file, writable_folder)
+from hand_protocol.cli_types import (ArgumentParser, add_version, bus_failure, check_bus_numbers, integer,
+                                     non_negative_int, positive_float, positive_int, program_name, writable_file,
+                                     writable_folder)
+from hand_protocol.interrupt import report_interrupt, sigterm_interrupts
 
 from .fixedpoint import parse_q_format
-from .m68k.machine import INSTALL_HINT as M68K_INSTALL_HINT
 from .m68k.machine import available as m68k_available
+from .m68k.machine import install_hint as m68k_install_hint
 from .optim import METHODS, GraspError, GraspFormatError, load_grasp, solve
 from .optim.compiled import set_default_kernel, warm_up_solver
 from .optim.cone import cone_margin
@@ -41,6 +45,13 @@ from .optim.solve import DEFAULT_TIME_LIMIT, DEFAULT_TOLERANCE
 EXIT_BAD_INPUT = 2
 #: solve's exit code when the method stopped before its tolerance (the JSON or table is still printed).
 EXIT_NOT_CONVERGED = 1
+EXIT_STATUS = """exit status:
+  0    done; also run and demo stopped by SIGINT (Ctrl-C) or SIGTERM: the run ends at the next tick
+       boundary in its safe state, prints and writes its report and logs (run without --duration runs until then)
+  1    solve stopped before its tolerance; replay found setpoints that differ; bench m68k not bit-identical
+  2    bad command-line input, a refused file or bus, an optional extra not installed
+  130  interrupted by SIGINT (Ctrl-C) outside a run's tick loop (loading, start-up, bench, report)
+  143  the same for SIGTERM"""
 
 #: The grasps shipped inside the package; ``solve NAME`` reads ``NAME.json`` from here.
 SHIPPED_GRASPS = Path(__file__).resolve().parent / "grasps"
@@ -136,28 +147,25 @@ def _bench_command(arguments: argparse.Namespace) -> int:
     if arguments.suite == "loop":
         from .bench.loop import run_loop_bench
 
-        return run_loop_bench(duration_s=arguments.duration, out=arguments.out or "bench_loop.json",
+        return run_loop_bench(duration_s=arguments.duration, out=arguments.out,
                               arith=arguments.arith, q_format=arguments.q_format, scenario=arguments.scenario,
                               bus_options=_bench_bus_options(arguments), profiles=arguments.profile,
                               cpu_hz=arguments.cpu_hz)
     if arguments.suite == "m68k":
-        if not m68k_available():
-            print(f"error: {M68K_INSTALL_HINT}", file=sys.stderr)
-            return EXIT_BAD_INPUT
         from .bench.m68k import run_m68k_bench
 
         return run_m68k_bench(q_format="Q16.16" if arguments.q_format == "auto" else arguments.q_format,
-                              out=arguments.out or "bench_m68k.json", as_json=arguments.json)
+                              out=arguments.out, as_json=arguments.json)
     if arguments.suite == "codec":
         from .bench.codec import run_codec_bench
 
-        return run_codec_bench(runs=arguments.runs or 2000, out=arguments.out or "bench_codec.json")
+        return run_codec_bench(runs=arguments.runs or 2000, out=arguments.out)
     if arguments.suite == "arith":
         from .bench.arith import run_arith_bench
         from .demo import q_format_refusal
 
         try:
-            return run_arith_bench(q_format=arguments.q_format, out=arguments.out or "bench_arith.json")
+            return run_arith_bench(q_format=arguments.q_format, out=arguments.out)
         except (ArithmeticError, ValueError) as error:
             print(f"error: {q_format_refusal(arguments.q_format, error)}", file=sys.stderr)
             return EXIT_BAD_INPUT
@@ -167,19 +175,13 @@ def _bench_command(arguments: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     from .bench.solver import run_solver_bench
 
-    return run_solver_bench(runs=arguments.runs or 100, out=arguments.out or "bench_solver.json")
+    return run_solver_bench(runs=arguments.runs or 100, out=arguments.out)
 
 
 def _report_command(arguments: argparse.Namespace) -> int:
-    from importlib.util import find_spec
-
     from .results.collect import ReportOptions
-    from .results.write import REQUIREMENTS_HINT, write_report
+    from .results.write import write_report
 
-    missing = [name for name in ("matplotlib", "scipy", "cvxpy", "clarabel") if find_spec(name) is None]
-    if missing:
-        print(f"error: {', '.join(missing)} not installed; {REQUIREMENTS_HINT}", file=sys.stderr)
-        return EXIT_BAD_INPUT
     write_report(ReportOptions(runs=arguments.runs, loop_duration_s=arguments.duration, points=arguments.points,
                                max_fingers=arguments.max_fingers, repeats=arguments.repeats,
                                target_mflops=arguments.target_mflops), arguments.out)
@@ -202,8 +204,14 @@ def _q_format(text: str) -> str:
 
 
 def _cpus(text: str) -> tuple[int, ...]:
-    """``--cpus``: CPU ids separated by commas."""
-    return tuple(non_negative_int(value) for value in text.split(","))
+    """``--cpus``: CPU ids separated by commas, each one this process may run on."""
+    cpus = tuple(non_negative_int(value) for value in text.split(","))
+    allowed = os.sched_getaffinity(0)
+    absent = [cpu for cpu in cpus if cpu not in allowed]
+    if absent:
+        raise argparse.ArgumentTypeError(f"CPU {', '.join(map(str, absent))} not available here "
+                                         f"(this process may run on {', '.join(map(str, sorted(allowed)))})")
+    return cpus
 
 
 def _arith_options(parser: argparse.ArgumentParser) -> None:
@@ -250,9 +258,13 @@ def _core_fields(arguments: argparse.Namespace) -> dict:
             "cpu_hz": arguments.cpu_hz, "kernel": arguments.kernel}
 
 
-def _loop_options(parser: argparse.ArgumentParser, default_duration: float) -> None:
+def _loop_options(parser: argparse.ArgumentParser, default_duration: float | None) -> None:
+    """The tick loop's options; ``default_duration``: s, None for a run until SIGINT (Ctrl-C) or SIGTERM."""
     parser.add_argument("--tick-hz", type=positive_float, default=250.0, help="tick rate, Hz (default 250)")
-    parser.add_argument("--duration", type=positive_float, default=default_duration, help="run time, s")
+    parser.add_argument("--duration", type=positive_float, default=default_duration, metavar="S",
+                        help="run time, s (default: " + ("until Ctrl-C or SIGTERM, which end the run at a tick "
+                                                         "boundary with its report and exit 0)"
+                                                         if default_duration is None else f"{default_duration:g})"))
     parser.add_argument("--max-iter", type=_iterations, default=None, metavar="K|auto",
                         help="iterations of (17) per tick; auto (default) from the MC68040 model")
     parser.add_argument("--report", type=writable_file, help="write the JSON report here")
@@ -385,13 +397,15 @@ def _replay_command(arguments: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m controller``."""
-    parser = ArgumentParser(prog="python -m controller", description="Grasp-force optimization for a dexterous hand.")
+    parser = ArgumentParser(prog=program_name("controller"), description="Grasp-force optimization for a dexterous hand.",
+                            epilog=EXIT_STATUS, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(parser)
     commands = parser.add_subparsers(dest="command", required=True)
     run_parser = commands.add_parser("run", help="the tick loop on a CAN bus (default SocketCAN vcan0)")
     import can.cli
 
     can.cli.add_bus_arguments(run_parser)
-    _loop_options(run_parser, default_duration=10.0)
+    _loop_options(run_parser, default_duration=None)
     run_parser.add_argument("--key-file", metavar="KEYS.json",
                             help="with --auth: JSON of node name (FINGER_1..FINGER_8, WRENCH_SOURCE) to its 128-bit "
                                  "key in hex, readable by its owner only (chmod 600)")
@@ -434,7 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "(default 2000)")
     bench_parser.add_argument("--duration", type=positive_float, default=10.0,
                               help="loop: seconds per rate (default 10)")
-    bench_parser.add_argument("--out", type=writable_file, help="JSON report path (default bench_<suite>.json)")
+    bench_parser.add_argument("--out", type=writable_file, help="write the JSON report here (default: none, the table only)")
     bench_parser.add_argument("--scenario", help="loop: finger bus scenario (default: the paper's)")
     from .bench.loop import PROFILES as LOOP_PROFILES
 
@@ -447,7 +461,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench_parser.set_defaults(handler=_bench_command)
     report_parser = commands.add_parser("report", help="the paper's figures, LP comparison, scaling, bus load: "
                                                        "PNGs and a Markdown summary")
-    report_parser.add_argument("--out", type=writable_folder, default="report", help="output folder (default ./report)")
+    report_parser.add_argument("--out", type=writable_folder, default="report",
+                               help="the folder it writes summary.md, summary.json and the PNGs into (default: "
+                                    "./report, made if absent)")
     report_parser.add_argument("--runs", type=positive_int, default=20, help="solves per method for the timing table")
     report_parser.add_argument("--duration", type=positive_float, default=5.0,
                                help="tick loop seconds per rate (default 5)")
@@ -474,16 +490,35 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def missing_extras(arguments: argparse.Namespace) -> str | None:
+    """The line for an optional extra the command needs and lacks (None:
+    nothing missing), so it is refused before any work starts."""
+    command, suite = arguments.command, getattr(arguments, "suite", None)
+    if (getattr(arguments, "arith", None) == "m68k" or suite == "m68k") and not m68k_available():
+        return m68k_install_hint()
+    if command == "demo" and arguments.plots:
+        return missing_extra("demo --plots", "plots", ("matplotlib",))
+    if suite == "solver":
+        return missing_extra("bench solver", "bench", ("cvxpy", "clarabel"))
+    if command == "report":
+        return missing_extra("report", "report", ("matplotlib", "scipy", "cvxpy", "clarabel"))
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code (130 after Ctrl-C)."""
-    arguments = build_parser().parse_args(argv)
-    if getattr(arguments, "arith", None) == "m68k" and not m68k_available():
-        print(f"error: {M68K_INSTALL_HINT}", file=sys.stderr)
-        return 2
+    """Run the command line; returns the exit code (EXIT_STATUS)."""
+    try:
+        with sigterm_interrupts():
+            return _command(build_parser().parse_args(argv))
+    except KeyboardInterrupt as interrupt:
+        return report_interrupt(interrupt)
+
+
+def _command(arguments: argparse.Namespace) -> int:
+    missing = missing_extras(arguments)
+    if missing:
+        print(f"error: {missing}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if getattr(arguments, "kernel", None):
         set_default_kernel(arguments.kernel)  # every solve and plan the command makes
-    try:
-        return arguments.handler(arguments)
-    except KeyboardInterrupt:
-        print("\ninterrupted", file=sys.stderr)
-        return 130
+    return arguments.handler(arguments)

@@ -11,6 +11,7 @@ points, never imported by name) and the controller on python-can's
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import time
@@ -42,11 +43,12 @@ VCAN_HELP = ("SocketCAN vcan0 does not exist. Create it with\n"
 
 class ProgressLine(Progress):
     """The tick loop's progress on ``stream`` (default stderr), counting ticks
-    run (a skipped cycle is not a tick), the last one always: a live line at
-    most every ``every_s`` s on a terminal, else a line every
-    ``log_every_s`` s (:class:`hand_protocol.progress.Progress`)."""
+    run (a skipped cycle is not a tick) of ``ticks`` (None: a run until
+    stopped), the last one always: a live line at most every ``every_s`` s
+    on a terminal, else a line every ``log_every_s`` s
+    (:class:`hand_protocol.progress.Progress`)."""
 
-    def __init__(self, ticks: int, every_s: float = 0.5, log_every_s: float = LOG_EVERY_S,
+    def __init__(self, ticks: int | None, every_s: float = 0.5, log_every_s: float = LOG_EVERY_S,
                  stream: TextIO | None = None, clock: Callable[[], float] = time.monotonic):
         super().__init__(every_s, log_every_s, stream, clock)
         self.ticks = ticks
@@ -55,7 +57,8 @@ class ProgressLine(Progress):
     def __call__(self, record: TickRecord) -> None:
         self.done += 1
         if self.due() or self.done == self.ticks:
-            self.show(f"tick {self.done:>7}/{self.ticks}  iterations {record.iterations:>2}  "
+            of = "" if self.ticks is None else f"/{self.ticks}"
+            self.show(f"tick {self.done:>7}{of}  iterations {record.iterations:>2}  "
                       f"faults 0x{record.faults:02X}  cost {record.cost:10.5f}  "
                       f"tick {1e6 * (record.sent - record.started):7.0f} µs")
 
@@ -100,12 +103,13 @@ def q_format_refusal(q_format: str, error: Exception) -> str:
     return f"--q-format {q_format}: the fixed-point tick cannot run in this format ({error})"
 
 
-def execute(bus: can.BusABC, config: ControllerConfig, duration_s: float, report_path: str | None,
+def execute(bus: can.BusABC, config: ControllerConfig, duration_s: float | None, report_path: str | None,
             plots_dir: str | None, realtime: RealtimeOptions, peer=None, *, log_paths: Sequence[str] = (),
             log_channel: str | None = None, keys: Keys | None = None) -> int:
-    """Start-up, tick, report, with every frame logged to ``log_paths``
-    (named ``log_channel`` in the log) and, with ``config.auth``, secured
-    under ``keys``; returns the exit code."""
+    """Start-up, tick for ``duration_s`` s (None: until SIGINT or SIGTERM),
+    report, with every frame logged to ``log_paths`` (named ``log_channel``
+    in the log) and, with ``config.auth``, secured under ``keys``; returns
+    the exit code."""
     try:
         log = BusLog(log_paths, log_channel) if log_paths else None
     except BusLogError as error:
@@ -120,7 +124,7 @@ def execute(bus: can.BusABC, config: ControllerConfig, duration_s: float, report
                 print(f"log: {path} ({log.frames} frames)")
 
 
-def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float, report_path: str | None,
+def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float | None, report_path: str | None,
                     plots_dir: str | None, realtime: RealtimeOptions, peer, log: BusLog | None,
                     keys: Keys | None) -> int:
     try:
@@ -133,7 +137,7 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
             raise
         print(f"error: {q_format_refusal(config.q_format, error)}", file=sys.stderr)
         return 2
-    ticks = max(1, round(duration_s * config.tick_hz))
+    ticks = None if duration_s is None else max(1, round(duration_s * config.tick_hz))
     bus_rate = (f"CAN FD {config.bitrate} / {config.data_bitrate} bit/s" if config.fd else f"{config.bitrate} bit/s") \
         + (", frames secured" if config.auth else "")
     print(f"controller: fingers {session.core.grasp.nodes}, {config.tick_hz:g} Hz, "
@@ -141,7 +145,8 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
           + (f" (warning: {session.load_warning})" if session.load_warning else ""), file=sys.stderr)
     progress = ProgressLine(ticks)
     with StopOnSignals() as stop:  # SIGINT/SIGTERM: stop at a tick boundary, safe state, report, exit 0
-        report = run(session, ticks, realtime=realtime, progress=progress, stop=stop)
+        # a run until stopped keeps one record per tick: its memory grows with the run's length
+        report = run(session, math.inf if ticks is None else ticks, realtime=realtime, progress=progress, stop=stop)
     progress.end()
     if stop():
         print(f"controller: {stop.received} after {report['ticks']} ticks: safe state {config.safe_state}",

@@ -1,8 +1,15 @@
 # Entry point of `python -m firmware_sim`.
-"""Run the simulator's command line."""
+"""Run the simulator's command line. ``main()`` handles a signal itself; a Ctrl-C
+while its modules load (numba, numpy, python-can: about a second) ends here
+with one line and exit 130, not a traceback."""
 
 import sys
 
-from .cli import main
+try:
+    from .cli import main
 
-sys.exit(main())
+    code = main()
+except KeyboardInterrupt:
+    print("interrupted by SIGINT", file=sys.stderr)
+    code = 130
+sys.exit(code)

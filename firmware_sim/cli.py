@@ -32,7 +32,9 @@ import can
 import can.cli
 
 from hand_protocol.bus_load import DEFAULT_DATA_BITRATE
-from hand_protocol.cli_types import ArgumentParser, bus_failure, check_bus_numbers, positive_float, writable_file
+from hand_protocol.cli_types import (ArgumentParser, add_version, bus_failure, check_bus_numbers, positive_float,
+                                     program_name, writable_file)
+from hand_protocol.interrupt import report_interrupt, sigterm_interrupts
 from hand_protocol.progress import Progress
 from hand_protocol.secoc import load_key_file
 
@@ -46,7 +48,11 @@ PROGRESS_PERIOD_S = 1.0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = ArgumentParser(prog="python -m firmware_sim", description="Simulated finger bus of a multi-fingered hand.")
+    parser = ArgumentParser(prog=program_name("firmware_sim"), description="Simulated finger bus of a multi-fingered hand.",
+                            epilog="exit status: 0 done, also run, slcan and attack stopped by SIGINT (Ctrl-C) or "
+                                   "SIGTERM (the summary printed and written first); 2 bad input; 130 (SIGINT) or 143 "
+                                   "(SIGTERM) when stopped before the bus is served")
+    add_version(parser)
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("run", help="answer a controller on a CAN bus")
     can.cli.add_bus_arguments(run)
@@ -81,7 +87,15 @@ def _progress(summary: dict) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    arguments = build_parser().parse_args(argv)
+    """Run the command line; returns the exit code (see the parser's epilog)."""
+    try:
+        with sigterm_interrupts():  # SIGTERM ends a run as Ctrl-C does: summary, then exit 0
+            return _command(build_parser().parse_args(argv))
+    except KeyboardInterrupt as interrupt:
+        return report_interrupt(interrupt)
+
+
+def _command(arguments: argparse.Namespace) -> int:
     try:
         scenario = load_scenario(arguments.scenario)
     except ScenarioError as error:

@@ -153,12 +153,25 @@ class Scenario:
     attacks: tuple[Attack, ...] = ()
 
 
+def shipped_scenarios() -> list[str]:
+    """Names of the scenarios shipped in ``firmware_sim/scenarios`` (the
+    files with a ``grasp``; the grasp files beside them are not), sorted."""
+    return sorted(path.stem for path in DEFAULT_SCENARIO.parent.glob("*.json")
+                  if "grasp" in json.loads(path.read_text()))
+
+
 def load_scenario(path: str | Path = DEFAULT_SCENARIO) -> Scenario:
-    """Read and validate a scenario file, or a bundled scenario by name
-    (e.g. "lift_hold_shake"); raises ScenarioError, naming the file."""
+    """Read and validate a scenario file, or a shipped scenario by name
+    (``lift_hold_shake`` or ``lift_hold_shake.json``; an existing file wins);
+    raises ScenarioError, naming the file, or for a name that is neither,
+    listing the shipped ones."""
+    text = str(path)
     path = Path(path)
-    bundled = DEFAULT_SCENARIO.parent / f"{path}.json"
-    if not path.exists() and path.suffix == "" and bundled.exists():
+    bundled = DEFAULT_SCENARIO.parent / (text if text.endswith(".json") else f"{text}.json")
+    if not path.exists() and path.name == text:
+        if bundled.stem not in shipped_scenarios():
+            raise ScenarioError(f"{text!r}: neither a scenario file nor a shipped scenario name "
+                                f"(shipped: {', '.join(shipped_scenarios())})")
         path = bundled
     try:
         data = json.loads(path.read_text())

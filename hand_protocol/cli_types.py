@@ -13,8 +13,11 @@ import argparse
 import errno
 import math
 import os
+import sys
 from pathlib import Path
 from typing import Callable, NoReturn
+
+from .extras import installed_distribution
 
 NO_SOCKETCAN_HINT = ("this kernel has no SocketCAN (CONFIG_CAN); use scripts/vcan-vm, another interface, "
                      "or `python -m controller demo`")
@@ -30,6 +33,23 @@ class ArgumentParser(argparse.ArgumentParser):
         if usage.count("\n") > 1:
             usage = f"usage: {self.prog} [options]  ({self.prog} -h lists them)\n"
         self.exit(2, f"{usage}{self.prog}: error: {message}\n")
+
+
+def program_name(package: str) -> str:
+    """The command line's name as the user invoked it: the console script's
+    (``grasp-controller``) when it is one of this project's, else
+    ``python -m <package>``."""
+    invoked = Path(sys.argv[0]).name
+    installed = installed_distribution()
+    scripts = {entry.name for entry in installed.entry_points if entry.group == "console_scripts"} if installed else ()
+    return invoked if invoked in scripts else f"python -m {package}"
+
+
+def add_version(parser: argparse.ArgumentParser) -> None:
+    """``--version``: the installed distribution's version, then exit 0."""
+    installed = installed_distribution()
+    version = installed.version if installed is not None else "(not installed)"
+    parser.add_argument("--version", action="version", version=f"%(prog)s (grasp-force-can) {version}")
 
 
 def positive_float(text: str) -> float:

@@ -8,6 +8,8 @@ import time
 from typing import Callable, TextIO
 
 LOG_EVERY_S = 5.0
+#: The live redraw period (s) of a long command's steps (benchmarks, the report).
+STEP_EVERY_S = 0.2
 
 
 class Progress:
@@ -24,6 +26,7 @@ class Progress:
         self.clock = clock
         self.shown = clock()
         self.open = False
+        self._width = 0  # of the live line shown last, blanked by a shorter one
 
     def due(self) -> bool:
         """True when the period since the last line (or the start) has passed."""
@@ -32,9 +35,16 @@ class Progress:
     def show(self, text: str) -> None:
         """Show ``text`` now, due or not (the caller shows the last line always)."""
         self.shown = self.clock()
-        self.stream.write(f"\r{text}" if self.live else f"{text}\n")
+        self.stream.write(f"\r{text:<{self._width}}" if self.live else f"{text}\n")
         self.stream.flush()
         self.open = self.live
+        self._width = len(text) if self.live else 0
+
+    def step(self, text: str) -> None:
+        """Show ``text`` if due: the steps of a long command (a benchmark's
+        cases, the report's runs), most of which go unshown."""
+        if self.due():
+            self.show(text)
 
     def end(self) -> None:
         """End the live line with its newline (a log's lines have theirs)."""

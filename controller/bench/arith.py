@@ -19,12 +19,11 @@ seeds), both paths of the reduced (17) on Phi from the same start point:
 
 from __future__ import annotations
 
-import json
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
+
+from hand_protocol.progress import STEP_EVERY_S, Progress
 
 from ..budget import float_operations, iteration_flops
 from ..fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, parse_q_format
@@ -36,6 +35,7 @@ from ..optim.projection import AffineSet
 from ..optim.random_grasp import random_grasp
 from ..optim.recursion import ProjectedGradientRecursion
 from ..optim.solve import DEFAULT_TOLERANCE
+from .output import save_report
 from .solver import PAPER_GRASP
 
 QUALITY_N = 1e-3
@@ -135,25 +135,25 @@ def _case(label: str, problem, q, max_iterations: int) -> dict:
     }
 
 
-def run_arith_bench(q_format: str = "Q16.16", out: str = "bench_arith.json",
+def run_arith_bench(q_format: str = "Q16.16", out: str | None = None,
                     max_iterations: int = MAX_FIXED_ITERATIONS) -> int:
     """Run the cases (the fixed path for at most ``max_iterations``), print
-    the table and write the JSON report to ``out``."""
+    the table and write the JSON report to ``out`` (None: no file)."""
     from ..optim import load_grasp
 
     q = parse_q_format(q_format)
     cases = [("paper", load_grasp(PAPER_GRASP))] + [
         (f"random-N{n}", random_grasp(np.random.default_rng(3000 + n), n)) for n in CONTACT_COUNTS]
     report = {"q_format": str(q), "quality_n": QUALITY_N, "max_fixed_iterations": max_iterations, "targets": [vars(cpu) for cpu in TARGETS], "cases": {}}
+    progress = Progress(STEP_EVERY_S)
     try:
         for label, problem in cases:
-            print(f"\rbench arith: {label:<16}", end="", file=sys.stderr, flush=True)
+            progress.show(f"bench arith: {label}")  # each case takes seconds: every one is shown
             report["cases"][label] = _case(label, problem, q, max_iterations)
     finally:  # end the line, also before the caller's error line
-        print(file=sys.stderr)
-    Path(out).write_text(json.dumps(report, indent=2))
+        progress.end()
     _print_table(report)
-    print(f"\nJSON report: {out}")
+    save_report(report, out)
     return 0
 
 

@@ -32,10 +32,7 @@ table, writes JSON.
 
 from __future__ import annotations
 
-import json
-import sys
 import time
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -46,7 +43,10 @@ from hand_protocol import messages as m
 from hand_protocol import reference
 from hand_protocol.database import e2e_data_ids, e2e_profile5_data_id
 from hand_protocol.message_map import dbc_message
+from hand_protocol.progress import STEP_EVERY_S, Progress
 from hand_protocol.secoc import Keys, SecOC, layouts, secured_ids
+
+from .output import save_report
 
 FRAME_TARGET_US = 3.0
 TICK_RATIO_TARGET = 0.25
@@ -151,14 +151,16 @@ def measure(runs: int) -> dict:
     """The report: per kind and per tick, each operation, each path."""
     report: dict = {"runs": runs, "kinds": {}, "tick": {}}
     report["timer_overhead_us"] = _summary(time_calls([[]], runs)[0])["median_us"]
+    progress = Progress(STEP_EVERY_S)
     for name, message in kinds().items():
-        print(f"\rbench codec: {name:<24}", end="", file=sys.stderr, flush=True)
+        progress.step(f"bench codec: {name}")
         per_operation = calls(message)
         report["kinds"][name] = {}
         for operation, paths in per_operation.items():
             samples = time_calls([[paths[path]] for path in PATHS], runs)
             report["kinds"][name][operation] = _entry(dict(zip(PATHS, samples)))
-    print(f"\rbench codec: one tick{'':<20}", file=sys.stderr)
+    progress.show("bench codec: one tick")
+    progress.end()
     tick = [calls(message) for message in tick_messages()]
     report["tick"]["frames"] = len(tick)
     for operation in ("encode", "decode"):
@@ -294,10 +296,9 @@ def _print_table(report: dict) -> None:
           f"{tick['auth_over_fd']:.2f}x")
 
 
-def run_codec_bench(runs: int = 2000, out: str = "bench_codec.json") -> int:
-    """Run the benchmark, print its table and write the JSON report to ``out``."""
+def run_codec_bench(runs: int = 2000, out: str | None = None) -> int:
+    """Run the benchmark, print its table and write the JSON report to ``out`` (None: no file)."""
     report = measure(runs)
-    Path(out).write_text(json.dumps(report, indent=2))
     _print_table(report)
-    print(f"\nJSON report: {out}")
+    save_report(report, out)
     return 0

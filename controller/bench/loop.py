@@ -20,13 +20,11 @@ under 10 % of the period.
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import can
 import numpy as np
@@ -38,6 +36,7 @@ from ..demo import load_peer, q_format_refusal
 from ..loop import ScheduleCounts, run_schedule
 from ..report import tick_series
 from ..session import StartupError, run, start
+from .output import save_report
 
 
 @dataclass(frozen=True)
@@ -232,12 +231,12 @@ def print_table(results: dict) -> None:
                 f"{name} {stages[name]['p50']:.0f}" for name in ("jitter", "sync", "wait", "compute", "send")))
 
 
-def run_loop_bench(duration_s: float = 10.0, out: str = "bench_loop.json", arith: str = "float",
+def run_loop_bench(duration_s: float = 10.0, out: str | None = None, arith: str = "float",
                    q_format: str = "Q16.16", scenario: str | None = None, bus_options: dict | None = None,
                    profiles: list[str] | None = None, cpu_hz: float = DEFAULT_CPU_HZ) -> int:
     """Run the profiles named (default all of PROFILES) on the finger bus
     ``scenario`` (in process, or with ``bus_options`` on that bus with the
-    finger bus as a second process), print the table, write JSON."""
+    finger bus as a second process), print the table, write the JSON report to ``out`` (None: no file)."""
     chosen = [profile for profile in PROFILES if not profiles or profile.name in profiles]
     if bus_options is None:
         try:  # a bad scenario fails now, not after the first empty loop
@@ -257,7 +256,6 @@ def run_loop_bench(duration_s: float = 10.0, out: str = "bench_loop.json", arith
     report = {"profiles": results, "arith": {"arith": arith, "q_format": None if arith == "float" else q_format},
               "bus": "virtual, in process" if bus_options is None else
               f"{bus_options['interface']} {bus_options['channel']}, finger bus in a second process"}
-    Path(out).write_text(json.dumps(report, indent=2))
     print_table(results)
-    print(f"JSON report: {out}")
+    save_report(report, out)
     return 0

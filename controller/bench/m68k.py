@@ -25,14 +25,14 @@ it uses for the 68020, an emulator's count, not a measurement on silicon.
 
 from __future__ import annotations
 
-import bisect
 import json
 import math
-import sys
 import time
-from pathlib import Path
+from typing import Callable
 
 import numpy as np
+
+from hand_protocol.progress import STEP_EVERY_S, Progress
 
 from ..budget import PAPER_OPTIMIZATION_S, iteration_flops
 from ..fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, parse_q_format
@@ -44,6 +44,7 @@ from ..optim.costs import make_cost
 from ..optim.projection import AffineSet
 from ..optim.random_grasp import random_grasp
 from ..optim.recursion import ProjectedGradientRecursion
+from .output import save_report
 from .solver import PAPER_GRASP
 
 CONTACT_COUNTS = (2, 4, 6, 8)
@@ -124,9 +125,9 @@ def tick_cycles(problem, q, iterations: int, ticks: int = 5) -> float:
     return float(np.median(cycles))
 
 
-def measure_m68k(q_format: str = "Q16.16", progress=None) -> tuple[dict, dict]:
+def measure_m68k(q_format: str, progress: Callable[[str], None]) -> tuple[dict, dict]:
     """Every case measured: (the summary, the cases by label). ``progress``:
-    called with each case's label (default: a line on stderr)."""
+    told each case's label (a :meth:`Progress.step`)."""
     q = parse_q_format(q_format)
     paper = load_grasp(PAPER_GRASP)
     cases = {"paper": (paper, 4)}
@@ -135,28 +136,24 @@ def measure_m68k(q_format: str = "Q16.16", progress=None) -> tuple[dict, dict]:
             cases[f"random-N{n}-{index}"] = (random_grasp(np.random.default_rng(5000 + 10 * n + index), n), n)
     measured = {}
     for label, (problem, _) in cases.items():
-        (progress or _progress)(label)
+        progress(label)
         measured[label] = measure_case(problem, q)
     ticks = {iterations: tick_cycles(paper, q, iterations) for iterations in TICK_ITERATIONS}
     return _summary(q, cases, measured, ticks), measured
 
 
-def _progress(label: str) -> None:
-    print(f"\rbench m68k: {label:<16}", end="", file=sys.stderr, flush=True)
-
-
-def run_m68k_bench(q_format: str = "Q16.16", out: str = "bench_m68k.json", as_json: bool = False) -> int:
-    """Measure, write the JSON report to ``out`` and print the table (or, with ``as_json``, the summary object)."""
+def run_m68k_bench(q_format: str = "Q16.16", out: str | None = None, as_json: bool = False) -> int:
+    """Measure, write the JSON report to ``out`` (None: no file) and print the table (or, with ``as_json``, the summary object)."""
+    progress = Progress(STEP_EVERY_S)
     try:
-        report, measured = measure_m68k(q_format)
+        report, measured = measure_m68k(q_format, lambda label: progress.step(f"bench m68k: {label}"))
     finally:
-        print(file=sys.stderr)
-    Path(out).write_text(json.dumps(report | {"cases": measured}, indent=2))
+        progress.end()
     if as_json:
         print(json.dumps(report))
     else:
         _print_table(report)
-        print(f"\nJSON report: {out}")
+    save_report(report | {"cases": measured}, out, announce=not as_json)
     return 0 if report["identical_to_fixed"] else 1
 
 

@@ -23,8 +23,11 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
+
+from hand_protocol.progress import STEP_EVERY_S, Progress
 
 from ..optim import load_grasp
 from ..optim.solve import prepare
@@ -37,6 +40,7 @@ from ..optim.random_grasp import random_grasp
 from ..optim.recursion import ProjectedGradientRecursion
 from ..optim.solve import starting_point
 from ..results.scaling import WARM_ITERATIONS, time_iteration
+from .output import save_report
 from .reference import reference_solve, reference_solve_cones
 
 PAPER_GRASP = Path(__file__).resolve().parent.parent / "grasps" / "paper_example.json"
@@ -70,10 +74,6 @@ def _summary(values: list[float]) -> dict[str, float]:
     return {"median": float(np.median(values)), "p90": float(np.percentile(values, 90))}
 
 
-def _progress(text: str) -> None:
-    print(f"\r{text:<72}", end="", file=sys.stderr, flush=True)
-
-
 def _cases(runs: int) -> list[tuple[str, list]]:
     paper = load_grasp(PAPER_GRASP)
     cases = [("paper", [paper] * runs)]
@@ -83,11 +83,13 @@ def _cases(runs: int) -> list[tuple[str, list]]:
     return cases
 
 
-def measure_case(label: str, problems: list, baseline: str | None = None) -> dict:
+def measure_case(label: str, problems: list, baseline: str | None = None, *,
+                 progress: Callable[[str], None]) -> dict:
     """Iterations and wall time (median, p90) of every method and cost on
     ``problems`` with the default kernel, and cvxpy + Clarabel's total and
     solver-only times. ``baseline``: a second kernel ("numpy") whose times
-    (of the methods it changes) are added as ``<kernel>_time_s``."""
+    (of the methods it changes) are added as ``<kernel>_time_s``;
+    ``progress``: told each solve (a :meth:`Progress.step`)."""
     kernel = resolve_kernel(None)
     warm_up_solver()
     case: dict = {"n_contacts": problems[0].n_contacts, "kernel": kernel, "methods": {}, "clarabel": {}}
@@ -96,7 +98,7 @@ def measure_case(label: str, problems: list, baseline: str | None = None) -> dic
         for run_kernel in [kernel] + ([baseline] if baseline and method in COMPILED_METHODS else []):
             iterations, times, iterating = [], [], []
             for index, problem in enumerate(problems):
-                _progress(f"bench {label}: {method}/{cost} {run_kernel} {index + 1}/{len(problems)}")
+                progress(f"bench {label}: {method}/{cost} {run_kernel} {index + 1}/{len(problems)}")
                 start = time.perf_counter()
                 prepared = prepare(problem, cost, method, kernel=run_kernel)  # what solve() does, in two parts
                 middle = time.perf_counter()
@@ -114,14 +116,14 @@ def measure_case(label: str, problems: list, baseline: str | None = None) -> dic
     for cost in ("phi", "psi"):
         totals, solver = [], []
         for index, problem in enumerate(problems):
-            _progress(f"bench {label}: clarabel/{cost} {index + 1}/{len(problems)}")
+            progress(f"bench {label}: clarabel/{cost} {index + 1}/{len(problems)}")
             reference = reference_solve(problem, cost)
             totals.append(reference.total_s)
             solver.append(reference.solver_s)
         case["clarabel"][cost] = {"total_s": _summary(totals), "solver_s": _summary(solver)}
     totals, solver = [], []
     for index, problem in enumerate(problems):
-        _progress(f"bench {label}: clarabel/psi on cones {index + 1}/{len(problems)}")
+        progress(f"bench {label}: clarabel/psi on cones {index + 1}/{len(problems)}")
         reference = reference_solve_cones(problem)
         totals.append(reference.total_s)
         solver.append(reference.solver_s)
@@ -129,27 +131,27 @@ def measure_case(label: str, problems: list, baseline: str | None = None) -> dic
     return case
 
 
-def run_solver_bench(runs: int = 100, out: str = "bench_solver.json") -> int:
-    """Run the benchmark, print its table and write the JSON report to ``out``."""
+def run_solver_bench(runs: int = 100, out: str | None = None) -> int:
+    """Run the benchmark, print its table and write the JSON report to ``out`` (None: no file)."""
     report: dict = {"runs": runs, "cases": {}, "iteration": {}}
+    progress = Progress(STEP_EVERY_S)
     for label, problems in _cases(runs):
-        report["cases"][label] = measure_case(label, problems, baseline="numpy")
+        report["cases"][label] = measure_case(label, problems, baseline="numpy", progress=progress.step)
     for count in CONTACT_COUNTS:
         problem = random_grasp(np.random.default_rng(2000 + count), count)
         for form in ("reduced", "literal"):
-            _progress(f"bench iteration N={count} {form}")
+            progress.step(f"bench iteration N={count} {form}")
             repeats = 2000 if count < 16 else 200
             entry = time_iteration(problem, ProjectedGradientRecursion, form, repeats)
             entry["compiled_iteration_s"] = time_compiled_iteration(problem, form, 10 * repeats)
             report["iteration"][f"N{count}/{form}"] = entry
-    _progress("bench start-up: compile, cached load, first solve (fresh processes)")
+    progress.show("bench start-up: compile, cached load, first solve (fresh processes)")
     report["startup"] = measure_startup(FRESH_RUNS if runs >= SMOKE_RUNS else 1)
-    print(file=sys.stderr)
+    progress.end()
     report["targets"] = _targets(report)
     report["paper_step_counts"] = _paper_counts()
-    Path(out).write_text(json.dumps(report, indent=2))
     _print_table(report)
-    print(f"\nJSON report: {out}")
+    save_report(report, out)
     return 0
 
 

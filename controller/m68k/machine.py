@@ -24,13 +24,12 @@ from importlib import resources
 
 import numpy as np
 
-from hand_protocol import ForceSetpoint, wire_scales
+from hand_protocol import ForceSetpoint, extras, wire_scales
 
 from ..fixedpoint.recursion import FixedPointRecursion
 from .layout import (CODE_BASE, COUNTERS, FIELD, HEADER_BYTES, HEADER_FIELDS, IO_BASE, MAX_CONTACTS, RAM_KIB,
                      RETURN_ADDRESS, STACK_TOP)
 
-INSTALL_HINT = "the emulated 68040 (--arith m68k, bench m68k) needs machine68k: pip install -e '.[m68k]'"
 #: Cycles per slice of emulation. A call over RUNAWAY_CYCLES per step it was asked for (a step at
 #: N = 16 is about 1.5e6) is a runaway kernel.
 CYCLE_SLICE = 1 << 20
@@ -47,6 +46,11 @@ CONSTANT_MATRICES = {"multiplier_map": "multiplier", "constraint_t": "constraint
 
 class M68kFault(RuntimeError):
     """The emulated CPU took an exception or ran away inside the kernel."""
+
+
+def install_hint() -> str:
+    """The line for a run that needs the emulator without machine68k installed."""
+    return f"the emulated 68040 (--arith m68k, bench m68k) needs machine68k: {extras.install_hint('m68k')}"
 
 
 def available() -> bool:
@@ -164,7 +168,7 @@ def hand_computer() -> HandComputer:
             try:
                 _computer = HandComputer()
             except ImportError as error:
-                raise ImportError(INSTALL_HINT) from error
+                raise ImportError(install_hint()) from error
         return _computer
 
 

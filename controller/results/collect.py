@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import os
 import platform
-import sys
 from dataclasses import asdict, dataclass
+from typing import Callable
+
+from hand_protocol.progress import STEP_EVERY_S, Progress
 
 from ..bench.loop import PROFILES, measure_loops
 from ..bench.solver import measure_case
@@ -53,10 +55,6 @@ class ReportOptions:
                 f"--target-mflops {self.target_mflops:g}")
 
 
-def _progress(text: str) -> None:
-    print(f"\rreport: {text:<64}", end="", file=sys.stderr, flush=True)
-
-
 def modelled_optimizations(paper: dict, loops: dict, mflops: float) -> dict:
     """Modelled target time (s) of each paper-example solve and of one tick's
     iterations, against the paper's 5 ms."""
@@ -79,30 +77,36 @@ def modelled_optimizations(paper: dict, loops: dict, mflops: float) -> dict:
 
 def collect(options: ReportOptions) -> dict:
     """Run everything; the result is what summary.json holds."""
-    _progress("paper example: Figures 2-4 and flows")
+    progress = Progress(STEP_EVERY_S)
+    progress.show("report: paper example: Figures 2-4 and flows")
     paper = paper_runs()
     problem = grasp_from_dict(paper_example(), "paper_example")
-    solver = measure_case("paper", [problem] * options.runs)
-    print(file=sys.stderr)
+    solver = measure_case("paper", [problem] * options.runs, progress=progress.step)
+    progress.end()  # measure_loops writes a line per stage
     loops, series = measure_loops(options.loop_duration_s, LOOP_PROFILES, LOOP_SCENARIO)
-    comparison = compare_along_trajectory(problem, options.points, options.axis, _progress)
+
+    def step(text: str) -> None:
+        progress.step(f"report: {text}")
+
+    comparison = compare_along_trajectory(problem, options.points, options.axis, step)
     counts = tuple(count for count in CONTACT_COUNTS if count <= options.max_fingers)
-    scaled = scaling(counts, options.repeats, _progress)
-    m68k = _m68k_figures()
-    print(file=sys.stderr)
+    scaled = scaling(counts, options.repeats, step)
+    m68k = _m68k_figures(step)
+    progress.end()
     machine = {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()}
     return {"options": asdict(options), "machine": machine, "loop_scenario": LOOP_SCENARIO, "paper": paper, "solver": solver, "loops": loops, "loop_series": series,
             "modelled": modelled_optimizations(paper, loops, options.target_mflops),
             "lp_comparison": comparison, "scaling": scaled, "bus_load": bus_load_sweep(), "m68k": m68k}
 
 
-def _m68k_figures() -> dict:
-    """``bench m68k``'s summary, or why it is missing (the [m68k] extra not installed)."""
-    from ..m68k import INSTALL_HINT, available
+def _m68k_figures(progress: Callable[[str], None]) -> dict:
+    """``bench m68k``'s summary, or why it is missing (the [m68k] extra not
+    installed); ``progress`` told each case."""
+    from ..m68k import available, install_hint
 
     if not available():
-        return {"skipped": INSTALL_HINT}
+        return {"skipped": install_hint()}
     from ..bench.m68k import measure_m68k
 
-    return measure_m68k(progress=lambda label: _progress(f"emulated MC68040: {label}"))[0]
+    return measure_m68k("Q16.16", lambda label: progress(f"emulated MC68040: {label}"))[0]
 

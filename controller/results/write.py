@@ -11,8 +11,6 @@ from .collect import ReportOptions, collect
 from .figures import bus_load_figure, flows_figure, lp_figure, paper_figure, realtime_figure, scaling_figure
 from .summary import render, results_table
 
-REQUIREMENTS_HINT = "the report needs matplotlib, scipy, cvxpy and clarabel: pip install -e '.[report]'"
-
 
 def draw(results: dict, directory: Path) -> dict[str, str]:
     """Every plot of ``results`` into ``directory``; returns section key -> file name."""
