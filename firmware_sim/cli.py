@@ -199,17 +199,20 @@ def _serve_slcan(scenario, arguments) -> int:
 
 
 def _run(simulator: FingerBusSimulator, duration: float | None) -> int:
-    """Answer until ``duration`` s (or Ctrl-C) with a progress line; print the summary."""
+    """Answer until ``duration`` s (or SIGINT, SIGTERM) with a progress line; print the summary."""
     progress = Progress(PROGRESS_PERIOD_S)
     deadline = None if duration is None else time.monotonic() + duration
     try:
-        with simulator:
+        try:
+            simulator.start()
             while deadline is None or time.monotonic() < deadline:
                 time.sleep(PROGRESS_PERIOD_S if deadline is None else
                            max(0.0, min(PROGRESS_PERIOD_S, deadline - time.monotonic())))
                 if progress.due():
                     progress.show(_progress(simulator.summary()))
-    except KeyboardInterrupt:
+        finally:  # also after a signal inside start(), whose thread may already answer
+            simulator.shutdown()
+    except KeyboardInterrupt:  # SIGINT, or SIGTERM (main()): the normal end of a run without --duration
         pass
     progress.show(_progress(simulator.summary()))
     progress.end()

@@ -37,7 +37,7 @@ UNKNOWN_KEYS = {
     "demo --scenario {tmp}/typo.json": TYPO,
     "solve {tmp}/typo_grasp.json": "typo_grasp.json: contacts[0].nromal: unknown key (did you mean 'normal'?)",
 }
-SCENARIO_CASES = [("--scenario", "{tmp}/absent.json"), ("--scenario", "{tmp}"),
+SCENARIO_CASES = [("--scenario", "{tmp}/absent.json"), ("--scenario", "{tmp}"), ("--scenario", "nosuch"),
                   *(("--scenario", f"{{tmp}}/{name}.json") for name in SCENARIOS)]
 
 #: The tick loop's options (run and demo share them): demo tries every value, run the first of each.
@@ -47,7 +47,8 @@ LOOP_CASES = {
     "--cone-margin": ["0", "-0.01"], "--safe-state": ["drop"], "--hold-ticks": ["-1", "1.5"], "--fingers": ["0", "9"],
     "--geometry-timeout": ["0", "-1"], "--overrun-policy": ["ignore"], "--projector": ["full"], "--arith": ["double"],
     "--wrench-timeout": ["0", "-0.1", "nan"], "--max-lost": ["-1", "8", "one"],
-    "--q-format": ["Q16", "Q1.5", "Q20.20"], "--sched-fifo": ["0", "100"], "--cpus": ["1,,2", "-1", "a"],
+    "--q-format": ["Q16", "Q1.5", "Q20.20"], "--sched-fifo": ["0", "100"],
+    "--cpus": ["1,,2", "-1", "a", str(max(os.sched_getaffinity(0)) + 1)],
     "--mlock=yes": [], "--gc-freeze=no": [], "--log": [MISSING, "{tmp}/bus.xyz", "{tmp}"],
 }
 BUS_CASES = [("-b", "0"), ("-b", "-5"), ("-b", "x"), ("--data-bitrate", "0"), ("-i", "nosuch"),
@@ -194,6 +195,14 @@ def test_an_unknown_key_is_one_line_naming_its_path_and_the_closest_key(case, co
     result = completed[case]
     _assert_refused(result, max_lines=1)
     assert result.stderr.rstrip("\n").endswith(UNKNOWN_KEYS[case]), result.stderr
+
+
+@pytest.mark.parametrize("command", ["demo", "bench loop", "firmware_sim run", "firmware_sim slcan"])
+def test_a_scenario_name_that_is_not_shipped_is_refused_listing_the_shipped_ones(command, completed):
+    result = completed[f"{command} --scenario nosuch"]
+    _assert_refused(result, max_lines=1)
+    shipped = sorted(path.stem for path in PAPER_GRASP.parent.glob("*.json") if path != PAPER_GRASP)
+    assert f"(shipped: {', '.join(shipped)})" in result.stderr, result.stderr
 
 
 @pytest.mark.skipif(os.path.exists("/sys/class/net/vcan0"), reason="vcan0 exists here")

@@ -1,5 +1,7 @@
 # `python -m controller report` on a short configuration: valid PNGs with data, and every number from a run.
+import contextlib
 import copy
+import io
 import json
 import re
 import struct
@@ -20,10 +22,22 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.fixture(scope="module")
-def report_dir(tmp_path_factory):
+def report_run(tmp_path_factory):
+    """The report's folder and what it wrote to stderr, a log here (not a terminal)."""
     out = tmp_path_factory.mktemp("report")
-    assert main(["report", "--out", str(out), *SHORT]) == 0
-    return out
+    with contextlib.redirect_stderr(io.StringIO()) as log:
+        assert main(["report", "--out", str(out), *SHORT]) == 0
+    return out, log.getvalue()
+
+
+@pytest.fixture(scope="module")
+def report_dir(report_run):
+    return report_run[0]
+
+
+def test_in_a_log_the_report_writes_plain_lines(report_run):
+    log = report_run[1]
+    assert "\r" not in log and "" not in log.splitlines() and log.endswith("\n"), log
 
 
 @pytest.fixture(scope="module")

@@ -1,14 +1,17 @@
 # The bus timing model, the command line with python-can's bus options, and scenario validation.
 import json
+import os
+import signal
 import threading
+import time
 
 import can
 import pytest
 
 from firmware_sim import ScenarioError, load_scenario, scenario_from_dict
 from firmware_sim.cli import main
-from firmware_sim.scenario import DEFAULT_SCENARIO
-from hand_protocol import ContactState, Heartbeat, Nmt, NmtCommand, Sync, encode, frame_bits
+from firmware_sim.scenario import DEFAULT_SCENARIO, shipped_scenarios
+from hand_protocol import ContactState, Heartbeat, Nmt, NmtCommand, NodeState, Sync, encode, frame_bits
 
 from .client import ScriptedClient, messages_of
 from .conftest import paper_scenario
@@ -95,6 +98,47 @@ def test_command_line_refuses_a_bad_scenario(tmp_path, capsys):
     bad.write_text(json.dumps({"grasp": "missing.json"}))
     assert main(["run", "-i", "virtual", "-c", "x", "--scenario", str(bad)]) == 2
     assert "grasp" in capsys.readouterr().err
+
+
+def _terminate_when_up(channel: str) -> None:
+    """SIGTERM to this process once the simulator's thread sends heartbeats (a boot-up is sent before it runs)."""
+    with can.Bus(interface="virtual", channel=channel) as bus:
+        client = ScriptedClient(bus)
+        deadline = time.monotonic() + 60  # a bound, never reached by a working simulator
+        while time.monotonic() < deadline and not any(beat.state != NodeState.BOOT
+                                                      for beat in messages_of(client.collect(0.05), Heartbeat)):
+            pass
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+@pytest.mark.parametrize("command", ["run", "slcan"])
+def test_sigterm_ends_a_run_like_ctrl_c_with_its_summary_and_exit_0(command, tmp_path, monkeypatch, capsys):
+    summary_path = tmp_path / "summary.json"
+    channel = "cli-sigterm" if command == "run" else f"slcan-{os.getpid()}"  # slcan's in-process bus
+    stopper = threading.Thread(target=_terminate_when_up, args=(channel,))
+    stopper.start()
+    try:
+        code = main([command, *(["-i", "virtual", "-c", channel] if command == "run" else []),
+                     "--summary", str(summary_path)])
+    finally:
+        stopper.join()
+    assert code == 0
+    out = capsys.readouterr().out
+    printed, written = json.loads(out.split("\n", 1)[1] if command == "slcan" else out), json.loads(summary_path.read_text())
+    assert printed["frames_sent"] == written["frames_sent"] and written["frames_sent"]["heartbeat"] > 0
+
+
+def test_a_bad_scenario_name_lists_the_shipped_ones(capsys):
+    assert main(["run", "-i", "virtual", "-c", "x", "--scenario", "nosuch"]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "'nosuch'" in error
+    assert all(name in error for name in ("attacks", "controller_loss", "lift_hold_shake", "paper"))
+    assert "paper_example" not in error  # the grasp file beside them is no scenario
+
+
+@pytest.mark.parametrize("name", shipped_scenarios())
+def test_a_shipped_scenario_loads_by_its_bare_name_with_or_without_json(name):
+    assert load_scenario(name) == load_scenario(f"{name}.json") == load_scenario(DEFAULT_SCENARIO.parent / f"{name}.json")
 
 
 BAD = {
