@@ -41,7 +41,8 @@ def test_bench_writes_no_file_unless_asked(argv, tmp_path, monkeypatch, capsys):
     assert json.loads((tmp_path / "asked.json").read_text()) and "JSON report: asked.json" in capsys.readouterr().out
 
 
-def test_in_a_log_a_bench_writes_plain_lines(capsys):
+def test_in_a_log_a_bench_writes_plain_lines(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
     assert main(["bench", "codec", "--runs", "3"]) == 0
     log = capsys.readouterr().err  # not a terminal
     assert "\r" not in log and log.endswith("\n") and "" not in log.splitlines(), log
