@@ -1,7 +1,7 @@
 # The report's Markdown summary, rendered only from the collected results (every number from a run).
-"""Markdown of a report: the results table (copied into the README), then
-one section per plot with the numbers behind it and the command that
-reproduces it."""
+"""Markdown of a report: the results table, then one section per plot with
+the numbers behind it and the command that reproduces it; and the short
+table of the README, drawn from the same results."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from .figures import LP_LABELS
 
 SOLVE_COMMAND = "python -m controller solve controller/grasps/paper_example.json --cost {cost} --method {method}"
 PAPER_COUNTS = {"rec17/phi": "none given", "dikin/phi": "3-7", "dikin/psi": "3-7"}
+SHORT_SOLVE_METHODS = ("dikin", "newton", "rec17")
 
 
 def _ms(seconds: float) -> str:
@@ -117,6 +118,82 @@ def results_table(results: dict) -> str:
     lines = ["| measure | this machine | reference | command |", "| --- | --- | --- | --- |"]
     lines += (_solve_rows(results) + _iteration_rows(results) + _loop_rows(results) + _modelled_rows(results)
               + _m68k_rows(results))
+    return "\n".join(lines)
+
+
+def _joined(values, spec: str) -> str:
+    return " / ".join(format(value, spec) for value in values)
+
+
+def _short_solve_rows(results: dict) -> list[str]:
+    """One row per method that solves both costs: median solve time (ms) and its ratio to Clarabel's solver."""
+    case = results["solver"]
+    rows = []
+    for method in SHORT_SOLVE_METHODS:
+        names = [name for name in case["methods"] if name.split("/")[0] == method]
+        if not names:
+            continue
+        costs = [name.split("/")[1] for name in names]
+        times = [case["methods"][name]["time_s"]["median"] for name in names]
+        ratios = [time / case["clarabel"][cost]["solver_s"]["median"] for time, cost in zip(times, costs)]
+        rows.append(f"| solve, paper example, {method} {' / '.join(costs)} (median of {results['options']['runs']}) | "
+                    f"{_joined([time * 1e3 for time in times], '.3f')} ms | "
+                    f"{' / '.join(f'{ratio:.2f}x' for ratio in ratios)} Clarabel solver-only |")
+    return rows
+
+
+def _short_count_rows(results: dict) -> list[str]:
+    """Iterations of the paper's Figures, integration steps of its flows, Newton's iterations to its target."""
+    paper = results["paper"]
+    figures, flows = paper["figures"], paper["flows"]
+    rows = [f"| iterations to stationarity {paper['stop_tolerance']:g}, Figures {' / '.join(figures)} "
+            f"({', '.join(run['method'] + '/' + run['cost'] for run in figures.values())}) | "
+            f"{_joined([run['iterations'] for run in figures.values()], 'd')} | "
+            f"paper: {' / '.join(PAPER_COUNTS[run['method'] + '/' + run['cost']] for run in figures.values())} |",
+            f"| integration steps, flows ({') / ('.join(flows)}) | "
+            f"{_joined([run['iterations'] for run in flows.values()], 'd')} | "
+            f"paper: {_joined([run['paper_steps'] for run in flows.values()], 'd')} |"]
+    newton, target = paper.get("newton", {}), paper.get("newton_target", {})
+    if newton:
+        rows.append(f"| iterations, newton {' / '.join(newton)} to {target['stationarity']:g} | "
+                    f"{_joined([run['iterations_to_target_stationarity'] for run in newton.values()], 'd')} | "
+                    f"target: at most {target['iterations']} |")
+    return rows
+
+
+def _short_loop_rows(results: dict) -> list[str]:
+    rows = []
+    for profile, entry in results["loops"].items():
+        if "demo" not in entry:
+            rows.append(f"| tick loop {profile} | refused | {entry['refused']} |")
+            continue
+        demo = entry["demo"]
+        rows.append(f"| tick loop {profile}, K = {demo['iterations_per_tick']} | overruns {demo['overrun_rate']:.2%}, "
+                    f"frames past their window {demo['missed_frames']:.2%} | "
+                    f"empty loop: overruns {entry['empty']['overrun_rate']:.2%} |")
+    return rows
+
+
+def _short_target_rows(results: dict) -> list[str]:
+    """The modelled MC68040's cold solve and ticks, and the emulated one's iteration when it was measured."""
+    modelled = results["modelled"]
+    names = [name for name in modelled["rows"] if name == "rec17/phi" or name.startswith("tick")]
+    paper = f"paper: {_ms(modelled['paper_optimization_s'])} per optimization"
+    labels = [name if name.startswith("tick") else f"{name} solve" for name in names]
+    rows = [f"| modelled MC68040 ({modelled['target_mflops']:g} MFLOPS): {', '.join(labels)} | "
+            f"{_joined([modelled['rows'][name]['modelled_s'] * 1e3 for name in names], '.3f')} ms | {paper} |"]
+    m68k = results.get("m68k")
+    if m68k is not None and "skipped" not in m68k:
+        rows.append(f"| emulated MC68040 at 25 MHz (Musashi's count), one (17) iteration | "
+                    f"{m68k['paper']['ms_per_iteration_at_25mhz']:.1f} ms | {paper} |")
+    return rows
+
+
+def short_table(results: dict) -> str:
+    """The README's results table (Markdown, at most 10 rows of short cells); the full one is ``results_table``."""
+    lines = ["| measure | this machine | paper or reference |", "| --- | --- | --- |"]
+    lines += (_short_solve_rows(results) + _short_count_rows(results) + _short_loop_rows(results)
+              + _short_target_rows(results))
     return "\n".join(lines)
 
 
