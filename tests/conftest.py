@@ -1,4 +1,4 @@
-# Shared fixtures: the paper's example from shared/, seeded random generators.
+# Fixtures of the whole suite: the paper's example and the grasp files in the repository, seeded random generators.
 """Test fixtures for the whole suite."""
 
 from __future__ import annotations
@@ -20,14 +20,28 @@ if "CI" in os.environ:
     settings.load_profile("ci")
 
 REPOSITORY = Path(__file__).resolve().parent.parent
-#: The team's shared/ beside the clone; GRASP_SHARED_DIR names it for a copy of the tests elsewhere (mutmut's mutants/).
-SHARED = Path(os.environ.get("GRASP_SHARED_DIR", REPOSITORY.parent / "shared"))
-SHARED_PAPER_EXAMPLE = SHARED / "grasps" / "paper_example.json"
 PACKAGED_PAPER_EXAMPLE = REPOSITORY / "controller" / "grasps" / "paper_example.json"
-#: Every grasp file of the repository and of shared/ (its stress cases too), as parameters.
+#: The test-only grasp files: stress/ holds the failures issue 20 reported (copied from the team's shared/grasps).
+TEST_GRASPS = REPOSITORY / "tests" / "data" / "grasps"
+#: The team's shared/ beside the clone, if there (GRASP_SHARED_DIR names another): it may add grasp files, no test needs it.
+SHARED_GRASPS = Path(os.environ.get("GRASP_SHARED_DIR", REPOSITORY.parent / "shared")) / "grasps"
+
+
+def own_copy(shared_file: Path) -> Path | None:
+    """The repository's copy of a file of shared/grasps (the package's or the tests'), or None."""
+    relative = shared_file.relative_to(SHARED_GRASPS)
+    return next((root / relative for root in (PACKAGED_PAPER_EXAMPLE.parent, TEST_GRASPS) if (root / relative).exists()),
+                None)
+
+
+#: The files of shared/grasps the repository has no copy of: extra cases, none if shared/ is not there.
+SHARED_ONLY = [path for path in sorted(SHARED_GRASPS.rglob("*.json")) if own_copy(path) is None]
+#: The stress grasps: the repository's and any shared/ adds.
+STRESS_FILES = sorted([*(TEST_GRASPS / "stress").glob("*.json"), *(p for p in SHARED_ONLY if p.parent.name == "stress")])
+#: Every grasp file of the repository (its stress cases too) and any shared/ adds, as parameters.
 GRASP_FILES = [pytest.param(path, id="/".join(path.parts[-3:])) for path in sorted(
     [*PACKAGED_PAPER_EXAMPLE.parent.glob("*.json"), REPOSITORY / "firmware_sim" / "scenarios" / "paper_example.json",
-     *(SHARED / "grasps").rglob("*.json")])]
+     *TEST_GRASPS.rglob("*.json"), *SHARED_ONLY])]
 
 
 @pytest.fixture(autouse=True)
@@ -39,10 +53,8 @@ def _seed_generators():
 
 @pytest.fixture(scope="session")
 def paper_path() -> Path:
-    """The paper's example in ../shared (the team's reference copy)."""
-    if not SHARED_PAPER_EXAMPLE.exists():
-        pytest.fail(f"{SHARED_PAPER_EXAMPLE} is missing: the tests check against shared/")
-    return SHARED_PAPER_EXAMPLE
+    """The paper's example as the package ships it."""
+    return PACKAGED_PAPER_EXAMPLE
 
 
 @pytest.fixture(scope="session")

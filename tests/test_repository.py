@@ -1,7 +1,13 @@
-# The repository's promises: README's two commands, and .ci/run running the README's test command.
+# The repository's promises: README's two commands, .ci/run running the README's test command, tests that need nothing beside the clone.
+import os
 import re
+import shutil
+import subprocess
+import sys
 
-from tests.conftest import REPOSITORY
+import pytest
+
+from tests.conftest import REPOSITORY, STRESS_FILES
 
 
 def _quick_start_commands():
@@ -32,3 +38,43 @@ def test_readme_shows_the_reports_table_and_plots():
     assert len(images) >= 6
     for image in images:
         assert (REPOSITORY / image).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", image
+
+
+#: Tests that read the paper example (hand_protocol's geometry pages, the grasp loader) and every stress grasp file.
+STANDALONE_SUBSET = ["tests/hand_protocol/test_codec.py", "tests/controller/test_grasp.py",
+                     "tests/firmware_sim/test_scenario_keys.py"]
+
+
+def _tracked_files() -> list[str]:
+    """The files a fresh clone has (git's index), or a skip outside a git checkout (an unpacked sdist)."""
+    try:
+        top = subprocess.run(["git", "-C", str(REPOSITORY), "rev-parse", "--show-toplevel"],
+                             capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip(f"{REPOSITORY} is not a git checkout")
+    if os.path.realpath(top) != os.path.realpath(REPOSITORY):
+        pytest.skip(f"{REPOSITORY} is a copy inside another checkout ({top})")
+    listing = subprocess.run(["git", "-C", str(REPOSITORY), "ls-files", "-z"], capture_output=True, check=True).stdout
+    return [name for name in listing.decode().split("\0") if name and (REPOSITORY / name).is_file()]
+
+
+def test_the_tests_need_nothing_beside_the_clone(tmp_path):
+    """A copy of the tracked files with no shared/ beside it runs the tests that use
+    the paper example and the stress grasps, and they pass (none skipped but the
+    comparison with shared/, which is not there)."""
+    copy = tmp_path / "repo"
+    for name in _tracked_files():
+        (copy / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(REPOSITORY / name, copy / name)
+    environment = {key: value for key, value in os.environ.items() if key != "GRASP_SHARED_DIR"}
+    environment["PYTHONPATH"] = str(copy)
+    run = subprocess.run([sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", *STANDALONE_SUBSET],
+                         cwd=copy, env=environment, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    assert f"rootdir: {copy}" in run.stdout
+    assert "test_geometry_travels_in_four_pages_and_reassembles PASSED" in run.stdout
+    for path in STRESS_FILES:
+        if path.is_relative_to(REPOSITORY):
+            assert f"test_every_grasp_file_has_only_known_keys[grasps/stress/{path.name}] PASSED" in run.stdout
+    skipped = re.findall(r"^SKIPPED \[1\] tests/controller/test_grasp.py:\d+: (.*)$", run.stdout, flags=re.M)
+    assert skipped == [f"no {tmp_path / 'shared' / 'grasps'}: nothing to agree with"] and run.stdout.count("SKIPPED [") == 1

@@ -7,7 +7,7 @@ import pytest
 
 from controller.cli import refuse_unknown_keys
 from controller.optim import GraspFormatError, build_grasp_matrix, grasp_from_dict, load_grasp
-from tests.conftest import GRASP_FILES, PACKAGED_PAPER_EXAMPLE
+from tests.conftest import GRASP_FILES, SHARED_GRASPS, own_copy
 
 
 def test_grasp_matrix_from_contacts_reproduces_the_paper_exactly(paper, paper_data):
@@ -26,8 +26,14 @@ def test_scalar_weights_become_blocks(paper):
     assert np.allclose(paper.wi, 0.512 * np.eye(3))
 
 
-def test_packaged_copy_matches_shared(paper_path):
-    assert json.loads(PACKAGED_PAPER_EXAMPLE.read_text()) == json.loads(paper_path.read_text())
+@pytest.mark.skipif(not SHARED_GRASPS.is_dir(), reason=f"no {SHARED_GRASPS}: nothing to agree with")
+def test_the_repository_s_grasp_files_agree_with_shared_s():
+    """Where the team's shared/grasps is beside the clone, each of its files the
+    repository has a copy of (the paper example, the stress cases) says the same."""
+    copies = {path: own_copy(path) for path in SHARED_GRASPS.rglob("*.json")}
+    assert any(copies.values())
+    for path, copy in copies.items():
+        assert copy is None or json.loads(copy.read_text()) == json.loads(path.read_text()), (copy, path)
 
 
 def test_explicit_grasp_matrix_without_contacts(paper_data):
@@ -115,5 +121,5 @@ def test_solve_s_loader_refuses_a_typo_naming_the_file_its_path_and_the_closest_
 
 
 @pytest.mark.parametrize("path", GRASP_FILES)
-def test_every_shipped_and_shared_grasp_file_has_only_known_keys(path):
+def test_every_grasp_file_has_only_known_keys(path):
     assert load_grasp(path, check=refuse_unknown_keys).n_contacts >= 1

@@ -11,12 +11,11 @@ from controller.optim.phase_one import strictly_feasible_forces
 from controller.optim.projection import AffineSet
 from controller.optim.random_grasp import random_grasp
 from controller.optim.solve import starting_point
-from tests.conftest import SHARED
+from tests.conftest import STRESS_FILES
 from tests.controller.stress_grasps import edge_cases, stress_cases
 from tests.controller.test_kernels import RANDOM, _signatures
 
 RELATIVE = 1e-12
-STRESS_FILES = sorted((SHARED / "grasps" / "stress").glob("*.json"))
 #: The stress families and the edge cases down to margins of 1e-10 (next to the edge the
 #: kernel's Cholesky fails now and then: those steps take the reference's SVD fallback).
 CASES = ([(f"{case.family}-{case.name}", case.problem) for case in stress_cases()]
@@ -61,7 +60,7 @@ def test_50_random_grasps_of_2_to_16_contacts():
 
 
 @pytest.mark.parametrize("path", STRESS_FILES, ids=lambda path: path.stem)
-def test_the_shared_stress_grasps(path):
+def test_the_stress_grasp_files(path):
     _assert_same(load_grasp(path))
 
 

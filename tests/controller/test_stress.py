@@ -1,4 +1,4 @@
-# The optimizer at the edges: seeded hard grasps against Clarabel, units that do not matter, the shared stress fixtures.
+# The optimizer at the edges: seeded hard grasps against Clarabel, units that do not matter, the stress grasp files of issue 20.
 """Stress tests of :mod:`controller.optim` (issue 20).
 
 The cases come from :mod:`tests.controller.stress_grasps` (one seed). For
@@ -9,7 +9,7 @@ than at Clarabel's optimum once that is balanced (next to the edge
 Clarabel's point can leave the cones when balanced, or Clarabel fails:
 there the check is skipped). rec17 and the flows, on every other
 case with capped steps, either converge to Dikin's cost or say why not.
-The files in ``shared/grasps/stress`` are the failures the issue reported.
+The files in ``tests/data/grasps/stress`` are the failures the issue reported.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from controller.optim.costs import make_cost
 from controller.optim.projection import AffineSet
 from controller.optim.result import STOP_REASONS
 from controller.optim.solve import DEFAULT_TOLERANCE, starting_point
-from tests.conftest import SHARED
+from tests.conftest import STRESS_FILES, TEST_GRASPS
 from tests.controller.stress_grasps import edge_cases, stress_cases
 
 #: A NaN direction (the root of a rounded negative |V|_P^2) or an overflow is a failure here;
@@ -45,7 +45,6 @@ CLARABEL_TOLERANCE = 1e-9
 #: Capped steps for the slow methods: enough to converge on the easy cases.
 CAPPED_STEPS = {"rec17": 500, "flow14": 150, "flow15": 150, "flow16": 150}
 PAIRS = [("rec17", "phi"), ("rec17", "psi"), ("flow14", "phi"), ("flow15", "phi"), ("flow16", "psi")]
-STRESS_FILES = sorted((SHARED / "grasps" / "stress").glob("*.json"))
 
 
 def relative_balance(problem, forces: np.ndarray) -> float:
@@ -144,7 +143,7 @@ def test_a_wrench_in_other_units_is_the_same_problem(paper, cost, scale):
 
 @pytest.mark.parametrize("path", STRESS_FILES, ids=lambda path: path.stem)
 @pytest.mark.parametrize("cost", ["phi", "psi"])
-def test_shared_stress_grasp_dikin_converges_and_balances(path, cost, capsys):
+def test_stress_grasp_file_dikin_converges_and_balances(path, cost, capsys):
     """Each file's note names a failure; Dikin now converges on every one
     (exit 0) with an exact balance and a cost no higher than the others'."""
     assert main(["solve", str(path), "--cost", cost, "--json"]) == 0
@@ -159,7 +158,7 @@ def test_shared_stress_grasp_dikin_converges_and_balances(path, cost, capsys):
 
 
 @pytest.mark.parametrize("path", STRESS_FILES, ids=lambda path: path.stem)
-def test_shared_stress_grasp_every_method_returns_honestly(path, capsys):
+def test_stress_grasp_file_every_method_returns_honestly(path, capsys):
     """No crash, exit 0 exactly when converged (1 otherwise, with the JSON),
     every iterate balanced, in bounded time."""
     problem = load_grasp(path)
@@ -177,7 +176,7 @@ def test_shared_stress_grasp_every_method_returns_honestly(path, capsys):
 def test_rec17_stops_at_its_cap_and_exits_1(capsys):
     """rec17 on ill-conditioned weights (the file's note: 20 000 iterations,
     cost 38% off, exit 0): it still cannot converge, and now says so."""
-    path = SHARED / "grasps" / "stress" / "rec17_maxiter_spd.json"
+    path = TEST_GRASPS / "stress" / "rec17_maxiter_spd.json"
     assert main(["solve", str(path), "--cost", "psi", "--method", "rec17", "--max-iter", "1000", "--json"]) == 1
     report = json.loads(capsys.readouterr().out)
     assert not report["converged"] and report["stop_reason"] == "max_iterations" and report["iterations"] == 1000
@@ -186,7 +185,7 @@ def test_rec17_stops_at_its_cap_and_exits_1(capsys):
 def test_flows_on_ill_conditioned_weights_end_in_seconds():
     """flow_slow.json (the note: flow15 and flow16 over 45 s): every flow at
     its defaults, well inside the 30 s of the issue."""
-    problem = load_grasp(SHARED / "grasps" / "stress" / "flow_slow.json")
+    problem = load_grasp(TEST_GRASPS / "stress" / "flow_slow.json")
     for method, cost in PAIRS[2:]:
         begin = time.perf_counter()
         result = solve(problem, cost, method)

@@ -92,7 +92,7 @@ def test_every_shipped_scenario_loads(path):
 
 
 @pytest.mark.parametrize("path", GRASP_FILES)
-def test_every_shipped_and_shared_grasp_file_loads_as_a_scenario_s_grasp(path):
+def test_every_grasp_file_loads_as_a_scenario_s_grasp(path):
     assert scenario_from_dict({"grasp": str(path)}).contacts
 
 
