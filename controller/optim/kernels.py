@@ -378,8 +378,14 @@ def least_squares(matrix, rhs, coefficients):
         largest = max(largest, abs(triangular[j, j]))
         smallest = min(smallest, abs(triangular[j, j]))
     if k and smallest > EPS * m * largest:
-        # Q as numpy holds it (C order), so that Q' rhs is the same BLAS call, summed in the same order
-        coefficients[:] = np.linalg.solve(triangular, np.dot(np.ascontiguousarray(orthogonal).T, rhs))
+        # Q as numpy holds it (C order), so that Q' rhs is numpy's BLAS call, summed in the same order:
+        # a dot product for one column (matmul's scalar case), gemv for more
+        orthogonal = np.ascontiguousarray(orthogonal)
+        if k == 1:
+            projected = np.array([np.dot(orthogonal.reshape(m), rhs)])
+        else:
+            projected = np.dot(orthogonal.T, rhs)
+        coefficients[:] = np.linalg.solve(triangular, projected)
     else:
         coefficients[:] = np.linalg.lstsq(matrix, rhs, EPS * max(m, k))[0]
 
@@ -406,8 +412,9 @@ def constrained_gradient(forces, mu, wp, wi, inverse_barrier, null_basis,
     if null_basis.shape[1] == 0:  # one contact: the affine set is a point, V = 0
         out[:] = 0.0
     else:
-        # the reference's products, from BLAS as numpy's: per contact F (9, 3) times Z_i (3, k), then Z y and
-        # F Z y (for k = 1, a two-finger grasp, numpy's matmul sums differently: they agree to 1e-15 there)
+        # the reference's products, from BLAS as numpy's: per contact F (9, 3) times Z_i (3, k) (for k = 1, a
+        # two-finger grasp, numba's gemm and numpy's gemv agree because Z is C-contiguous on both sides: its
+        # increment of 1 takes the same OpenBLAS path), then Z y and F Z y
         for i in range(count):
             np.dot(basis[i].reshape(3, 9).T, null_basis[3 * i:3 * i + 3], matrix[9 * i:9 * i + 9])
             for e in range(9):

@@ -55,7 +55,9 @@ class AffineSet:
         self._singular = singular[:rank]
         self.target = self.target_for(wrench)
         self.metric = cone.frobenius_metric(problem.mu)
-        self.null_basis = np.linalg.qr(self.constraint.T, mode="complete")[0][:, rank:]
+        # C-contiguous, as the compiled kernels hold it: for k = 1 numpy's matmul with Z is a gemv, and
+        # OpenBLAS rounds a strided x (increment 3N) differently from a contiguous one
+        self.null_basis = np.ascontiguousarray(np.linalg.qr(self.constraint.T, mode="complete")[0][:, rank:])
 
     @functools.cached_property
     def euclidean_projector(self) -> np.ndarray:

@@ -29,12 +29,6 @@ def _assert_same_run(compiled, reference):
         assert abs(ours.alpha - theirs.alpha) <= RELATIVE * max(abs(theirs.alpha), 1.0)
 
 
-def _assert_same_path(compiled, reference, relative):
-    assert (compiled.iterations, compiled.stopping_reason) == (reference.iterations, reference.stopping_reason)
-    for ours, theirs in zip(compiled.history, reference.history):
-        assert _relative(ours.forces, theirs.forces) <= relative
-
-
 @pytest.mark.parametrize("cost", ["phi", "psi"])
 def test_dikin_every_iterate_equals_the_reference_on_the_paper_example(paper, cost):
     _assert_same_run(solve(paper, cost, "dikin", kernel="compiled"), solve(paper, cost, "dikin", kernel="numpy"))
@@ -83,19 +77,20 @@ def test_rec17_every_iterate_equals_the_reference(paper, cost, form):
 @pytest.mark.parametrize("method, cost", [("flow14", "phi"), ("flow15", "phi"), ("flow16", "psi")])
 def test_flows_every_iterate_equals_the_reference(paper, method, cost):
     """The flows with compiled right-hand sides and measures: every accepted
-    point to 1e-12 on the paper example and random grasps of 3 to 16
-    contacts (first 40 steps). On two-finger grasps (a one-dimensional null
-    space) numpy's matmul takes another summation order in (13)'s least
-    squares, and the step-size control carries that 1e-15 to 2e-12 (measured):
-    1e-10 there."""
+    point, step size and cost to 1e-12 (measured: to the bit) on the paper
+    example and random grasps of 2 to 16 contacts (first 40 steps). A
+    difference in the last bit of (13)'s least squares does not stay there:
+    the step-size control reads it through the error estimate, a difference of
+    nearly equal stages, and moved the points of a two-finger grasp by up to
+    2e-10 in 40 steps. So the kernel makes numpy's BLAS calls: on a
+    one-dimensional null space (two fingers) Q' rhs is a dot product, as
+    numpy's matmul takes it, and Z is C-contiguous on both sides."""
     _assert_same_run(solve(paper, cost, method, kernel="compiled"), solve(paper, cost, method, kernel="numpy"))
-    for problem in RANDOM[::5]:
-        ours = solve(problem, cost, method, kernel="compiled", max_iterations=40)
-        theirs = solve(problem, cost, method, kernel="numpy", max_iterations=40)
-        if problem.n_contacts > 2:
-            _assert_same_run(ours, theirs)
-        else:
-            _assert_same_path(ours, theirs, 1e-10)
+    problems = RANDOM[::5]
+    assert {problem.n_contacts for problem in problems} >= {2, 7, 12}
+    for problem in problems:
+        _assert_same_run(solve(problem, cost, method, kernel="compiled", max_iterations=40),
+                         solve(problem, cost, method, kernel="numpy", max_iterations=40))
 
 
 def _random_point(problem, rng):
