@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 import can
@@ -24,7 +25,7 @@ from controller.config import ControllerConfig
 from controller.safety import Fault
 from controller.session import run, start
 from firmware_sim import FingerBusSimulator
-from hand_protocol import Emergency, decode, encode
+from hand_protocol import ControllerStatus, Emergency, decode, encode
 from tests.controller.test_controller_bus import _scenario, assert_all_setpoints_valid, run_hand
 
 REPOSITORY = Path(__file__).resolve().parents[2]
@@ -189,21 +190,38 @@ def test_a_simulator_that_dies_brings_the_controller_to_its_safe_state_within_th
     assert_all_setpoints_valid(frames)
 
 
-class FailingBus(can.BusABC):
-    """A python-can bus that raises CanOperationError on every send and receive while ``down`` (the
-    link gone, an adapter unplugged), and otherwise passes through to ``bus``."""
+#: The frame id of the controller's status frame, one per tick.
+STATUS_ID = encode(ControllerStatus(0, 0, 0, 0, 0.0))[0]
 
-    def __init__(self, bus: can.BusABC):
-        self.bus, self.down = bus, False
+
+class FailingBus(can.BusABC):
+    """A python-can bus that raises CanOperationError on every send and receive while the link is
+    down (gone, an adapter unplugged), and otherwise passes through to ``bus``. The link goes down as
+    the controller sends the status frame of its tick number ``down_ticks.start`` (counting from 0 the
+    ticks it ran, one status frame each: a late loop skips deadlines, not ticks) and is back for that
+    of tick ``down_ticks.stop``: the window is counted in ticks, not seconds. ``status_ticks``: the
+    tick field of every status frame the controller tried to send; ``refused``: what it refused, by
+    operation ("send", "recv")."""
+
+    def __init__(self, bus: can.BusABC, down_ticks: range):
+        self.bus, self.down_ticks = bus, down_ticks
+        self.down = False
+        self.status_ticks: list[int] = []
+        self.refused: Counter = Counter()
         super().__init__(channel=None)
 
     def send(self, message, timeout=None):
+        if message.arbitration_id == STATUS_ID:
+            self.down = len(self.status_ticks) in self.down_ticks
+            self.status_ticks.append(decode(message.arbitration_id, message.data).tick)
         if self.down:
+            self.refused["send"] += 1
             raise can.CanOperationError("Network is down", 100)
         self.bus.send(message, timeout)
 
     def _recv_internal(self, timeout):
         if self.down:
+            self.refused["recv"] += 1
             raise can.CanOperationError("Network is down", 100)
         return self.bus.recv(timeout), False
 
@@ -213,29 +231,31 @@ class FailingBus(can.BusABC):
 
 
 def test_a_bus_that_goes_down_is_a_bus_error_and_the_run_resumes():
-    """The controller's bus raises CanOperationError for 0.3 s mid-run (the link gone, an adapter
-    unplugged): those ticks send nothing and count their bus errors, the loop goes on, the first
-    status frame after the link returns flags BUS_ERROR, and the run ends clean; the fingers keep
-    their setpoints, so the object is held throughout."""
+    """The controller's bus raises CanOperationError for 30 of its 150 ticks mid-run (the link gone,
+    an adapter unplugged): every refused send and receive is one bus error of the report, those ticks'
+    status frames never leave, the loop goes on ticking, the first status frame after the link returns
+    flags BUS_ERROR, and setpoints go out again; the fingers keep their setpoints, so the object is
+    held throughout. The window is in ticks run, so every count is exact however late they run (a
+    loaded machine delays the simulator's frames too: STALE_WRENCH then comes and goes, so the faults
+    other than BUS_ERROR are not judged here)."""
+    down_ticks = range(50, 80)
     holder = []
 
     def wrap(bus):
-        holder.append(FailingBus(bus))
+        holder.append(FailingBus(bus, down_ticks))
         return holder[0]
 
-    def take_the_link_down(channel):
-        timers = [threading.Timer(0.5, lambda: setattr(holder[0], "down", True)),
-                  threading.Timer(0.8, lambda: setattr(holder[0], "down", False))]
-        for timer in timers:
-            timer.start()
-        return lambda: [timer.cancel() for timer in timers]
-
-    report, session, summary, frames = run_hand(150, ControllerConfig(tick_hz=100.0), third_peer=take_the_link_down,
-                                                controller_bus_as=wrap)
-    assert report["ticks"] == 150 and report["bus_errors"] > 20
-    statuses = [decode(frame.arbitration_id, frame.data) for frame in frames if frame.arbitration_id == 0x490]
-    assert 150 - 40 <= len(statuses) <= 150 - 20                 # about 30 ticks' frames never left
-    assert any(status.faults & Fault.BUS_ERROR for status in statuses)
-    assert all(status.faults == 0 for status in statuses[-20:])
-    assert_all_setpoints_valid(frames)
+    report, session, summary, frames = run_hand(150, ControllerConfig(tick_hz=100.0), controller_bus_as=wrap)
+    failing = holder[0]
+    attempted = failing.status_ticks
+    assert report["ticks"] == len(attempted) == 150 and attempted == sorted(set(attempted))
+    assert failing.refused["send"] >= len(down_ticks) and failing.refused["recv"] > 0
+    assert report["bus_errors"] == failing.refused["send"] + failing.refused["recv"]
+    statuses = [decode(frame.arbitration_id, frame.data) for frame in frames if frame.arbitration_id == STATUS_ID]
+    assert [status.tick for status in statuses] == [tick for run, tick in enumerate(attempted) if run not in down_ticks]
+    flagged = [status.tick for status in statuses if status.faults & Fault.BUS_ERROR]
+    assert flagged == [attempted[down_ticks.stop]]  # the first status out after the link returns, only that one
+    back = next(index for index, frame in enumerate(frames)
+                if frame.arbitration_id == STATUS_ID and decode(STATUS_ID, frame.data).tick == flagged[0])
+    assert any(index > back for index, _, _ in assert_all_setpoints_valid(frames))  # setpoints again after it
     assert summary["slip_events"] == 0 and summary["after_startup"]["max_residual"] <= 0.05
