@@ -77,4 +77,5 @@ def test_the_tests_need_nothing_beside_the_clone(tmp_path):
         if path.is_relative_to(REPOSITORY):
             assert f"test_every_grasp_file_has_only_known_keys[grasps/stress/{path.name}] PASSED" in run.stdout
     skipped = re.findall(r"^SKIPPED \[1\] tests/controller/test_grasp.py:\d+: (.*)$", run.stdout, flags=re.M)
-    assert skipped == [f"no {tmp_path / 'shared' / 'grasps'}: nothing to agree with"] and run.stdout.count("SKIPPED [") == 1
+    assert skipped == [f"no {tmp_path / 'shared' / 'grasps'}: nothing to agree with"]
+    assert re.search(r"^=+ \d+ passed, 1 skipped in ", run.stdout, flags=re.M), run.stdout[-500:]
