@@ -22,7 +22,7 @@ from controller.optim.costs import make_cost
 from controller.optim.iteration import iterate
 from controller.optim.projection import AffineSet
 from controller.optim.solve import prepare
-from tests.conftest import SHARED
+from tests.conftest import STRESS_FILES
 from tests.controller.closure_grasps import closure_suite
 from tests.controller.stress_grasps import stress_cases
 
@@ -170,13 +170,12 @@ def test_a_step_that_fails_above_the_floor_is_stalled(cost):
     assert recursion.at_rounding_floor(optimum.reshape(-1, 3) / prepared.scaling.force)
 
 
-def test_the_shared_stress_files_exit_0_exactly_when_converged(capsys):
-    """Through the command line, rec17 on every shared stress file: exit 0
+def test_the_stress_files_exit_0_exactly_when_converged(capsys):
+    """Through the command line, rec17 on every stress grasp file: exit 0
     exactly when the JSON says converged, and converged whenever the stop
     reason is rounding_floor."""
-    paths = sorted((SHARED / "grasps" / "stress").glob("*.json"))
-    assert paths, f"no stress files in {SHARED}"
-    for path in paths:
+    assert STRESS_FILES
+    for path in STRESS_FILES:
         for cost in ("phi", "psi"):
             code = main(["solve", str(path), "--cost", cost, "--method", "rec17", "--json", "--max-iter", "2000",
                          "--tol", "1e-15"])
