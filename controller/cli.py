@@ -21,14 +21,15 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
 from hand_protocol import MAX_FINGERS
 from hand_protocol.json_keys import refuse_unknown_grasp_keys
-from hand_protocol.cli_types import (ArgumentParser, bus_failure, check_bus_numbers, integer, non_negative_int,
-                                     positive_float, positive_int, writable_file, writable_folder)
+from hand_protocol.bus_config import VCAN_HELP, BusOpenError, resolve_bus, vcan_missing
+from hand_protocol.cli_types import (ArgumentParser, check_bus_numbers, integer, non_negative_int, positive_float,
+                                     positive_int, writable_file, writable_folder)
 
 from .fixedpoint import parse_q_format
 from .m68k.machine import INSTALL_HINT as M68K_INSTALL_HINT
@@ -120,16 +121,25 @@ def _solve_command(arguments: argparse.Namespace) -> int:
 
 
 def _bench_bus_options(arguments: argparse.Namespace) -> dict | None:
-    """``bench loop``'s python-can bus (None: in process on a virtual bus):
-    the bus options given, ``fd`` saying whether the bus carries CAN FD."""
-    if getattr(arguments, "interface", None) is None:  # python-can leaves options not given out of the namespace
+    """``bench loop``'s python-can bus: ``can.Bus``'s arguments, ``fd``
+    saying whether the bus carries CAN FD; None (in process on a virtual bus)
+    when neither the options nor python-can's configuration name an
+    interface, or they name ``virtual``, which no second process reaches.
+    BusConfigError (a ValueError) for a bus that cannot be."""
+    choice = resolve_bus(arguments, default=None)
+    if choice is None or choice.interface == "virtual":
         return None
-    options = {key: getattr(arguments, key) for key in ("interface", "channel", "bitrate", "data_bitrate", "timing")
-               if getattr(arguments, key, None) is not None}
-    return options | (getattr(arguments, "bus_kwargs", None) or {}) | {"fd": bool(getattr(arguments, "fd", False))}
+    return choice.config | {"fd": choice.fd}
 
 
 def _bench_command(arguments: argparse.Namespace) -> int:
+    if arguments.suite == "loop":
+        try:
+            check_bus_numbers(arguments)
+            bus_options = _bench_bus_options(arguments)
+        except ValueError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     if arguments.suite == "arith" and arguments.q_format == "auto":
         print("error: --q-format: bench arith measures one format Qm.n, got auto", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -138,7 +148,7 @@ def _bench_command(arguments: argparse.Namespace) -> int:
 
         return run_loop_bench(duration_s=arguments.duration, out=arguments.out or "bench_loop.json",
                               arith=arguments.arith, q_format=arguments.q_format, scenario=arguments.scenario,
-                              bus_options=_bench_bus_options(arguments), profiles=arguments.profile,
+                              bus_options=bus_options, profiles=arguments.profile,
                               cpu_hz=arguments.cpu_hz)
     if arguments.suite == "m68k":
         if not m68k_available():
@@ -280,14 +290,15 @@ def _loop_options(parser: argparse.ArgumentParser, default_duration: float) -> N
                              "one for the wrench source")
 
 
-def _bus_profile(arguments: argparse.Namespace) -> dict:
-    """ControllerConfig's fd and data_bitrate from python-can's ``--fd`` and
-    ``--data-bitrate`` (absent from the namespace unless given); ValueError
-    for a data bitrate without ``--fd``."""
-    fd, data_bitrate = getattr(arguments, "fd", False), getattr(arguments, "data_bitrate", None)
+def _bus_profile(bus: Mapping) -> dict:
+    """ControllerConfig's fd, data_bitrate and bitrate from the bus's
+    options (python-can's ``--fd``, ``--data-bitrate``, ``-b``, or its
+    configuration); ValueError for a data bitrate without ``fd``."""
+    fd, data_bitrate, bitrate = bus.get("fd", False), bus.get("data_bitrate"), bus.get("bitrate")
     if data_bitrate is not None and not fd:
         raise ValueError(f"--data-bitrate {data_bitrate}: the data phase is CAN FD's, give --fd too")
-    return {"fd": bool(fd), **({"data_bitrate": data_bitrate} if data_bitrate is not None else {})}
+    return {"fd": bool(fd), **({"data_bitrate": data_bitrate} if data_bitrate is not None else {}),
+            **({"bitrate": bitrate} if bitrate is not None else {})}
 
 
 def _fd_options(parser: argparse.ArgumentParser) -> None:
@@ -300,16 +311,18 @@ def _fd_options(parser: argparse.ArgumentParser) -> None:
                                                      "(default 5000000)")
 
 
-def _config_and_realtime(arguments: argparse.Namespace, bitrate: int | None = None):
+def _config_and_realtime(arguments: argparse.Namespace, bus: Mapping):
+    """The controller's configuration and real-time options, on the bus of
+    ``bus`` (its options, see :func:`_bus_profile`)."""
     from .config import ControllerConfig
     from .realtime import RealtimeOptions
 
-    config = ControllerConfig(**_bus_profile(arguments), auth=arguments.auth, tick_hz=arguments.tick_hz,
+    config = ControllerConfig(**_bus_profile(bus), auth=arguments.auth, tick_hz=arguments.tick_hz,
                               max_iterations=arguments.max_iter,
                               overrun_policy=arguments.overrun_policy,
                               fingers=arguments.fingers, geometry_timeout_s=arguments.geometry_timeout,
                               wrench_timeout_s=arguments.wrench_timeout, target_mflops=arguments.target_mflops,
-                              **_core_fields(arguments), **({"bitrate": bitrate} if bitrate else {}))
+                              **_core_fields(arguments))
     return config, RealtimeOptions(arguments.sched_fifo, arguments.cpus, arguments.mlock, arguments.gc_freeze)
 
 
@@ -318,7 +331,7 @@ def _demo_command(arguments: argparse.Namespace) -> int:
 
     try:
         check_bus_numbers(arguments)
-        config, realtime = _config_and_realtime(arguments)
+        config, realtime = _config_and_realtime(arguments, vars(arguments))
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -327,29 +340,25 @@ def _demo_command(arguments: argparse.Namespace) -> int:
 
 
 def _run_command(arguments: argparse.Namespace) -> int:
-    import can.cli
+    from .demo import execute
 
-    from .demo import VCAN_HELP, default_bus_config, execute, vcan_missing
-
-    defaults = default_bus_config(arguments)
-    if vcan_missing(defaults):
-        print(VCAN_HELP, file=sys.stderr)
-        return EXIT_BAD_INPUT
-    vars(arguments).update(defaults)  # where python-can takes them from, and the failure line finds them
     try:
         check_bus_numbers(arguments)
-        config, realtime = _config_and_realtime(arguments, getattr(arguments, "bitrate", None))
+        choice = resolve_bus(arguments)
+        if vcan_missing(choice):
+            print(VCAN_HELP, file=sys.stderr)
+            return EXIT_BAD_INPUT
+        config, realtime = _config_and_realtime(arguments, choice.config)
         keys = _keys(arguments)
-        bus = can.cli.create_bus_from_namespace(arguments)
-    except ValueError as error:
+        bus = choice.open()
+    except (ValueError, BusOpenError) as error:  # BusConfigError is a ValueError
         print(f"error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except argparse.ArgumentError as error:
-        print(f"error: {bus_failure(arguments, error)}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    print(f"controller: bus {choice.describe()}", file=sys.stderr)
     with bus:
         return execute(bus, config, arguments.duration, arguments.report, None, realtime,
-                       log_paths=arguments.log or [], log_channel=arguments.channel, keys=keys)
+                       log_paths=arguments.log or [], log_channel=choice.channel, keys=keys,
+                       bus_summary=choice.summary())
 
 
 def _keys(arguments: argparse.Namespace):

@@ -1,8 +1,9 @@
 # `run` and `demo`: the controller on a bus from the command line, or with the finger bus in-process.
 """The controller's two ways to run.
 
-``run`` takes its bus as python-can's tools do; without options or a
-python-can configuration it uses SocketCAN ``vcan0``. ``demo`` starts a bus
+``run`` takes its bus as python-can's tools do
+(:mod:`hand_protocol.bus_config`); without options or a python-can
+configuration it uses SocketCAN ``vcan0``. ``demo`` starts a bus
 peer (firmware_sim, found through the ``grasp_force.bus_peers`` entry
 points, never imported by name) and the controller on python-can's
 ``virtual`` bus, which needs no CAN at all.
@@ -21,6 +22,7 @@ from typing import Callable, Sequence, TextIO
 import can
 
 from hand_protocol import BusLoadError
+from hand_protocol.bus_config import BusChoice, run_identity
 from hand_protocol.progress import LOG_EVERY_S, Progress
 from hand_protocol.secoc import Keys
 
@@ -34,10 +36,6 @@ from .session import StartupError, run, start
 from .stop_signals import StopOnSignals
 
 PEER_GROUP = "grasp_force.bus_peers"
-VCAN_HELP = ("SocketCAN vcan0 does not exist. Create it with\n"
-             "    sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0\n"
-             "or pass bus options (-i/-c, e.g. -i pcan -c PCAN_USBBUS1). "
-             "`python -m controller demo` needs no CAN at all.")
 
 
 class ProgressLine(Progress):
@@ -68,32 +66,6 @@ def load_peer(name: str = "firmware_sim"):
     raise StartupError(f"no bus peer {name!r} installed (entry points {PEER_GROUP!r})")
 
 
-def _configured_interface() -> bool:
-    """True when python-can's configuration (``can.rc``, ``CAN_INTERFACE``,
-    config files) names an interface, even one python-can does not know
-    (opening the bus then says so)."""
-    try:
-        return bool(can.util.load_config().get("interface"))
-    except can.CanInterfaceNotImplementedError as error:
-        return '"None"' not in str(error)  # python-can raises when no source names one, too
-
-
-def default_bus_config(namespace) -> dict:
-    """What ``run`` adds to the command line's bus options: nothing when they
-    or python-can's configuration name an interface, else SocketCAN on the
-    channel given, or vcan0."""
-    if getattr(namespace, "interface", None) is not None or _configured_interface():
-        return {}
-    if getattr(namespace, "channel", None) is not None:
-        return {"interface": "socketcan"}
-    return {"interface": "socketcan", "channel": "vcan0"}
-
-
-def vcan_missing(config: dict) -> bool:
-    """True when the default SocketCAN vcan0 is asked for and absent."""
-    return config.get("channel") == "vcan0" and not os.path.exists("/sys/class/net/vcan0")
-
-
 def q_format_refusal(q_format: str, error: Exception) -> str:
     """The line for a Q format the fixed-point set-up cannot run in: a value
     it cannot hold, or too few fraction bits for the line search's shifts."""
@@ -102,17 +74,20 @@ def q_format_refusal(q_format: str, error: Exception) -> str:
 
 def execute(bus: can.BusABC, config: ControllerConfig, duration_s: float, report_path: str | None,
             plots_dir: str | None, realtime: RealtimeOptions, peer=None, *, log_paths: Sequence[str] = (),
-            log_channel: str | None = None, keys: Keys | None = None) -> int:
+            log_channel: str | None = None, keys: Keys | None = None, bus_summary: dict) -> int:
     """Start-up, tick, report, with every frame logged to ``log_paths``
     (named ``log_channel`` in the log) and, with ``config.auth``, secured
-    under ``keys``; returns the exit code."""
+    under ``keys``; the report names the bus of ``bus_summary`` (interface,
+    channel, bitrate, fd, data_bitrate: :meth:`BusChoice.summary`), when,
+    where and by which version it ran. Returns the exit code."""
+    identity = run_identity(bus_summary)
     try:
         log = BusLog(log_paths, log_channel) if log_paths else None
     except BusLogError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     try:
-        return _start_and_tick(bus, config, duration_s, report_path, plots_dir, realtime, peer, log, keys)
+        return _start_and_tick(bus, config, duration_s, report_path, plots_dir, realtime, peer, log, keys, identity)
     finally:
         if log is not None:
             log.close()
@@ -122,7 +97,7 @@ def execute(bus: can.BusABC, config: ControllerConfig, duration_s: float, report
 
 def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float, report_path: str | None,
                     plots_dir: str | None, realtime: RealtimeOptions, peer, log: BusLog | None,
-                    keys: Keys | None) -> int:
+                    keys: Keys | None, identity: dict) -> int:
     try:
         session = start(bus, config, log=log, keys=keys)
     except (GraspError, BusLoadError) as error:
@@ -143,6 +118,8 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
     with StopOnSignals() as stop:  # SIGINT/SIGTERM: stop at a tick boundary, safe state, report, exit 0
         report = run(session, ticks, realtime=realtime, progress=progress, stop=stop)
     progress.end()
+    # the bus as opened (bitrate None: the adapter's own), beside the rate the bus-load budget assumed
+    report |= identity | {"bus": report["bus"] | identity["bus"] | {"budget_bitrate": config.bitrate}}
     if stop():
         print(f"controller: {stop.received} after {report['ticks']} ticks: safe state {config.safe_state}",
               file=sys.stderr)
@@ -190,6 +167,8 @@ def demo(config: ControllerConfig, duration_s: float, report_path: str | None, p
             return 2
         try:
             return execute(bus, config, duration_s, report_path, plots_dir, realtime, peer, log_paths=log_paths,
-                           keys=keys)
+                           keys=keys, bus_summary=BusChoice({"interface": "virtual", "channel": channel,
+                                                             "fd": config.fd, "bitrate": config.bitrate,
+                                                             "data_bitrate": config.data_bitrate}, "demo").summary())
         finally:
             peer.shutdown()

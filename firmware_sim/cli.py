@@ -8,7 +8,8 @@
 
 Bus options are python-can's own (``can.cli.add_bus_arguments``), so
 ``-i socketcan -c vcan0``, ``-i virtual``, python-can config files and
-``CAN_INTERFACE`` / ``CAN_CHANNEL`` all work; ``--fd`` (python-can's, with
+``CAN_INTERFACE`` / ``CAN_CHANNEL`` all work, resolved as the controller's
+(:mod:`hand_protocol.bus_config`; default SocketCAN ``vcan0``); ``--fd`` (python-can's, with
 ``--data-bitrate``) runs the CAN FD bus profile. ``slcan`` serves the finger
 bus behind a pseudo-terminal speaking slcan, for python-can's ``slcan``
 interface (see :mod:`firmware_sim.slcan`). ``attack`` plays only the
@@ -32,7 +33,8 @@ import can
 import can.cli
 
 from hand_protocol.bus_load import DEFAULT_DATA_BITRATE
-from hand_protocol.cli_types import ArgumentParser, bus_failure, check_bus_numbers, positive_float, writable_file
+from hand_protocol.bus_config import VCAN_HELP, BusChoice, BusOpenError, resolve_bus, run_identity, vcan_missing
+from hand_protocol.cli_types import ArgumentParser, check_bus_numbers, positive_float, writable_file
 from hand_protocol.progress import Progress
 from hand_protocol.secoc import load_key_file
 
@@ -89,37 +91,39 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if arguments.command == "slcan":
         return _serve_slcan(scenario, arguments)
-    fd = bool(getattr(arguments, "fd", False))
     try:
         check_bus_numbers(arguments)
-        if getattr(arguments, "data_bitrate", None) is not None and not fd:
-            raise ValueError(f"--data-bitrate {arguments.data_bitrate}: the data phase is CAN FD's, give --fd too")
-        keys = _keys(arguments, fd) if arguments.command == "run" else None
-        bus = can.cli.create_bus_from_namespace(arguments)
-    except ValueError as error:
+        choice = resolve_bus(arguments)
+        if vcan_missing(choice):
+            print(VCAN_HELP, file=sys.stderr)
+            return 2
+        if choice.config.get("data_bitrate") is not None and not choice.fd:
+            raise ValueError(f"--data-bitrate {choice.config['data_bitrate']}: the data phase is CAN FD's, "
+                             "give --fd too")
+        keys = _keys(arguments, choice.fd) if arguments.command == "run" else None
+        bus = choice.open()
+    except (ValueError, BusOpenError) as error:  # BusConfigError is a ValueError
         print(f"error: {error}", file=sys.stderr)
         return 2
-    except argparse.ArgumentError as error:
-        print(f"error: {bus_failure(arguments, error)}", file=sys.stderr)
-        return 2
+    print(f"firmware_sim: bus {choice.describe()}", file=sys.stderr)
     if arguments.command == "attack":
         with bus:
             return _attack(bus, scenario, arguments)
     with bus, contextlib.ExitStack() as cleanup:
         try:
             for path in arguments.log or []:
-                _observe(arguments, path, cleanup)
-        except (ValueError, OSError, can.CanError, argparse.ArgumentError) as error:
+                _observe(choice, path, cleanup)
+        except (ValueError, OSError, can.CanError, BusOpenError) as error:
             print(f"error: --log: {error}", file=sys.stderr)
             return 2
-        profile = {"fd": True, "data_bitrate": getattr(arguments, "data_bitrate", None) or DEFAULT_DATA_BITRATE} \
-            if fd else {}
+        profile = {"fd": True, "data_bitrate": choice.config.get("data_bitrate") or DEFAULT_DATA_BITRATE} \
+            if choice.fd else {}
         try:
-            simulator = FingerBusSimulator(bus, scenario, summary_path=arguments.summary, keys=keys, **profile)
+            simulator = FingerBusSimulator(bus, scenario, keys=keys, **profile)
         except ValueError as error:  # keys that do not cover the scenario's nodes
             print(f"error: --key-file: {error}", file=sys.stderr)
             return 2
-        return _run(simulator, arguments.duration)
+        return _run(simulator, arguments.duration, arguments.summary, run_identity(choice.summary()))
 
 
 def _keys(arguments: argparse.Namespace, fd: bool):
@@ -160,10 +164,10 @@ def _attack(bus: can.BusABC, scenario, arguments: argparse.Namespace) -> int:
     return 0
 
 
-def _observe(arguments: argparse.Namespace, path: str, cleanup: contextlib.ExitStack) -> None:
+def _observe(choice: BusChoice, path: str, cleanup: contextlib.ExitStack) -> None:
     """Write every frame on the bus to ``path``, from a second handle of the
     channel: both sides' frames in bus order, as candump sees them."""
-    observer = cleanup.enter_context(can.cli.create_bus_from_namespace(arguments))
+    observer = cleanup.enter_context(choice.open())
     cleanup.callback(can.Notifier(observer, [can.Logger(path)]).stop)  # stopping it closes the file
 
 
@@ -177,15 +181,19 @@ def _serve_slcan(scenario, arguments) -> int:
             can.Bus(interface="virtual", channel=channel) as adapter_bus:
         adapter = SlcanAdapter(master, adapter_bus).start()
         try:
-            return _run(FingerBusSimulator(sim_bus, scenario, summary_path=arguments.summary), arguments.duration)
+            return _run(FingerBusSimulator(sim_bus, scenario), arguments.duration, arguments.summary)
         finally:
             adapter.shutdown()
             os.close(slave)
             os.close(master)
 
 
-def _run(simulator: FingerBusSimulator, duration: float | None) -> int:
-    """Answer until ``duration`` s (or Ctrl-C) with a progress line; print the summary."""
+def _run(simulator: FingerBusSimulator, duration: float | None, summary_path: str | None,
+         identity: dict | None = None) -> int:
+    """Answer until ``duration`` s (or Ctrl-C) with a progress line; print the
+    summary, with the run's ``identity`` (bus, start, host, version:
+    :func:`hand_protocol.bus_config.run_identity`), and write it to ``summary_path``."""
+    identity = identity or {}
     progress = Progress(PROGRESS_PERIOD_S)
     deadline = None if duration is None else time.monotonic() + duration
     try:
@@ -199,5 +207,8 @@ def _run(simulator: FingerBusSimulator, duration: float | None) -> int:
         pass
     progress.show(_progress(simulator.summary()))
     progress.end()
-    print(json.dumps(simulator.summary(), indent=2))
+    summary = json.dumps(simulator.summary() | identity, indent=2)
+    print(summary)
+    if summary_path:
+        Path(summary_path).write_text(summary)
     return 0

@@ -1,4 +1,4 @@
-# Argparse value types, and the line for a bus that will not open, shared by the protocol's command lines.
+# Argparse value types shared by the protocol's command lines (their bus: hand_protocol/bus_config.py).
 """For ``python -m controller``, ``python -m firmware_sim`` and ``python -m hand_protocol``,
 which may not import each other.
 
@@ -15,10 +15,6 @@ import math
 import os
 from pathlib import Path
 from typing import Callable, NoReturn
-
-NO_SOCKETCAN_HINT = ("this kernel has no SocketCAN (CONFIG_CAN); use scripts/vcan-vm, another interface, "
-                     "or `python -m controller demo`")
-
 
 class ArgumentParser(argparse.ArgumentParser):
     """argparse's parser (its subcommands' too) whose error is at most two
@@ -99,18 +95,3 @@ def check_bus_numbers(namespace: argparse.Namespace) -> None:
         value = getattr(namespace, name, None)
         if value is not None and value <= 0:
             raise ValueError(f"{flag}: must be > 0, got {value}")
-
-
-def bus_failure(namespace: argparse.Namespace, error: BaseException) -> str:
-    """One line for a bus that would not open: interface, channel, reason, and
-    for a kernel without SocketCAN what to do instead. python-can's
-    ``create_bus_from_namespace`` wraps the reason in an ArgumentError that
-    lists the whole namespace; the reason is its ``__cause__``."""
-    reason = error.__cause__ or error
-    interface = getattr(namespace, "interface", None) or "(python-can configuration)"
-    channel = getattr(namespace, "channel", None) or "(default)"
-    line = f"cannot open CAN interface {interface} channel {channel}: {str(reason) or type(reason).__name__}"
-    causes = [reason, reason.__cause__, reason.__context__]
-    if any(isinstance(cause, OSError) and cause.errno == errno.EAFNOSUPPORT for cause in causes):
-        line += f"; {NO_SOCKETCAN_HINT}"
-    return line

@@ -134,6 +134,7 @@ CASES = _cases()
 #: Bus failures, run like the table but checked on their own.
 SPECIAL = {
     "run without bus options": ["controller", "run", "--duration", "0.1"],
+    "firmware_sim run without bus options": ["firmware_sim", "run", "--duration", "0.1"],
     "run on socketcan can9": ["controller", "run", "-i", "socketcan", "-c", "can9", "--duration", "0.1"],
     "run on channel can9": ["controller", "run", "-c", "can9", "--duration", "0.1"],
     "firmware_sim on socketcan can9": ["firmware_sim", "run", "-i", "socketcan", "-c", "can9", "--duration", "0.1"],
@@ -151,7 +152,7 @@ def _kernel_has_socketcan() -> bool:
 
 
 def _run(argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    environment = {key: value for key, value in os.environ.items() if not key.startswith("CAN_")}
+    environment = {key: value for key, value in os.environ.items() if not key.startswith("CAN_")} | {"HOME": str(cwd)}
     try:
         return subprocess.run([sys.executable, "-m", *argv], cwd=cwd, env=environment, capture_output=True,
                               text=True, timeout=60)
@@ -197,10 +198,11 @@ def test_an_unknown_key_is_one_line_naming_its_path_and_the_closest_key(case, co
 
 
 @pytest.mark.skipif(os.path.exists("/sys/class/net/vcan0"), reason="vcan0 exists here")
-def test_run_without_bus_options_or_vcan0_says_how_to_create_it(completed):
-    from controller.demo import VCAN_HELP
+@pytest.mark.parametrize("case", ["run without bus options", "firmware_sim run without bus options"])
+def test_run_without_bus_options_or_vcan0_says_how_to_create_it(case, completed):
+    from hand_protocol.bus_config import VCAN_HELP
 
-    result = completed["run without bus options"]
+    result = completed[case]
     _assert_refused(result, max_lines=VCAN_HELP.count("\n") + 1)
     assert VCAN_HELP in result.stderr
 

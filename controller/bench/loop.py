@@ -127,13 +127,26 @@ def demo_loop(profile: Profile, ticks: int, scenario: str | None = None, arith: 
     return _timing(report, profile) | {"switch_interval_s": switch_interval or previous}, tick_series(session)
 
 
+def simulator_bus_arguments(bus_options: dict) -> list[str]:
+    """``firmware_sim run``'s bus options for the bus of ``bus_options``
+    (``can.Bus``'s arguments): ``-i``, ``-c`` and ``-b`` when set, the plain
+    values among the rest as ``--bus-kwargs``; ``fd`` and the bit timing
+    follow the profile."""
+    named = {"interface": "-i", "channel": "-c", "bitrate": "-b"}
+    arguments = [part for key, flag in named.items() if bus_options.get(key) is not None
+                 for part in (flag, str(bus_options[key]))]
+    rest = [f"{key}={value}" for key, value in bus_options.items() if key not in named
+            and key not in ("fd", "data_bitrate", "timing", "single_handle") and isinstance(value, (str, int, float))]
+    return arguments + (["--bus-kwargs", *rest] if rest else [])
+
+
 def external_demo(profile: Profile, ticks: int, bus_options: dict, scenario: str | None = None,
                   arith: str = "float", q_format: str = "Q16.16", cpu_hz: float = DEFAULT_CPU_HZ) -> dict:
     """The demo on a python-can bus (``bus_options``: interface, channel and
     the rest of ``can.Bus``'s arguments) with the finger bus as a second
     process, ``python -m firmware_sim run``, on the same bus."""
-    command = [sys.executable, "-m", "firmware_sim", "run", "-i", str(bus_options["interface"]),
-               "-c", str(bus_options["channel"]), "--duration", f"{EXTERNAL_STARTUP_S + 2 * ticks / profile.tick_hz:g}"]
+    command = [sys.executable, "-m", "firmware_sim", "run", *simulator_bus_arguments(bus_options),
+               "--duration", f"{EXTERNAL_STARTUP_S + 2 * ticks / profile.tick_hz:g}"]
     command += ["--fd"] if profile.fd else []
     command += ["--scenario", scenario] if scenario else []
     options = dict(bus_options, fd=profile.fd)

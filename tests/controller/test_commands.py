@@ -41,11 +41,11 @@ def test_demo_writes_a_report_and_plots(tmp_path, capsys):
         assert width > 300 and height > 200 and (tmp_path / "plots" / name).stat().st_size > 10_000
 
 
-def test_run_without_vcan0_says_how_to_create_it(monkeypatch, capsys):
-    monkeypatch.delenv("CAN_INTERFACE", raising=False)
-    monkeypatch.delenv("CAN_CHANNEL", raising=False)
-    monkeypatch.setattr("controller.demo.vcan_missing", lambda config: True)
-    monkeypatch.setattr("can.util.load_config", lambda *args, **kwargs: {})
+def test_run_without_vcan0_says_how_to_create_it(monkeypatch, tmp_path, capsys):
+    for variable in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(variable, raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))  # no python-can config file of the user's
+    monkeypatch.setattr("controller.cli.vcan_missing", lambda choice: True)
     assert main(["run", "--duration", "0.1"]) == 2
     err = capsys.readouterr().err
     assert "ip link add dev vcan0 type vcan" in err and "demo" in err
