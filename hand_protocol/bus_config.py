@@ -43,7 +43,7 @@ REFUSED_INTERFACES = {"udp_multicast": "its frames travel as UDP multicast datag
                                        "this machine; use socketcan (vcan0) or virtual (in one process)"}
 #: python-can interfaces whose backend needs a package, and grasp-force-can's extra that installs it.
 INTERFACE_EXTRAS = {"slcan": "serial", "serial": "serial", "seeedstudio": "serial", "robotell": "serial",
-                    "gs_usb": "gs_usb"}
+                    "gs_usb": "gs-usb"}
 #: Interfaces that need a vendor's driver library, not a pip package: the library's name, where it comes from.
 VENDOR_LIBRARIES = {"pcan": ("pcanbasic", "PEAK-System's PCAN-Basic library (libpcanbasic), from PEAK's driver "
                                           "package for this system; pip cannot install it"),

@@ -1,6 +1,9 @@
 # The bus timing model, the command line with python-can's bus options, and scenario validation.
 import json
+import socket
 import threading
+from datetime import datetime, timezone
+from importlib.metadata import version
 
 import can
 import pytest
@@ -38,7 +41,7 @@ def test_default_scenario_is_the_paper(paper_data):
 
 
 def _client_thread(channel, results):
-    with can.Bus(interface="virtual", channel=channel) as bus:
+    with can.Bus(interface="virtual", **({} if channel is None else {"channel": channel})) as bus:
         client = ScriptedClient(bus)
         assert client.wait_for(Heartbeat, 10.0)  # the simulator is up (a loaded machine can be slow to start it)
         client.start_all()
@@ -48,15 +51,29 @@ def _client_thread(channel, results):
         results.extend(client.log)
 
 
-@pytest.mark.parametrize("how", ["arguments", "environment"])
+#: how the bus is named -> (command line, environment, ~/.canrc); {channel} is the test's channel
+BUS_PATHS = {
+    "arguments": (["-i", "virtual", "-c", "{channel}"], {}, None),
+    "environment": ([], {"CAN_INTERFACE": "virtual", "CAN_CHANNEL": "{channel}", "CAN_BITRATE": "500000"}, None),
+    "config file": ([], {}, "[default]\ninterface = virtual\nchannel = {channel}\n"),
+    "bus kwargs": (["--bus-kwargs", "interface=virtual", "channel={channel}"], {}, None),
+    "no channel": (["-i", "virtual"], {}, None),
+}
+
+
+@pytest.mark.parametrize("how", sorted(BUS_PATHS))
 def test_command_line_runs_on_python_can_bus_options(how, monkeypatch, tmp_path, capsys):
-    channel = f"cli-{how}"
-    if how == "arguments":
-        argv = ["run", "-i", "virtual", "-c", channel]
-    else:
-        monkeypatch.setenv("CAN_INTERFACE", "virtual")
-        monkeypatch.setenv("CAN_CHANNEL", channel)
-        argv = ["run"]
+    options, environment, canrc = BUS_PATHS[how]
+    channel = None if how == "no channel" else f"cli-{how.replace(' ', '-')}"
+    for variable in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(variable, raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))  # python-can reads ~/.canrc: this test's, not the user's
+    monkeypatch.setattr(can.util, "CONFIG_FILES", [path for path in can.util.CONFIG_FILES if path.startswith("~")])
+    for variable, value in environment.items():
+        monkeypatch.setenv(variable, value.format(channel=channel))
+    if canrc is not None:
+        (tmp_path / ".canrc").write_text(canrc.format(channel=channel))
+    argv = ["run", *(option.format(channel=channel) for option in options)]
     results = []
     thread = threading.Thread(target=_client_thread, args=(channel, results))
     thread.start()
@@ -67,7 +84,11 @@ def test_command_line_runs_on_python_can_bus_options(how, monkeypatch, tmp_path,
     assert messages_of(results, Heartbeat)
     captured = capsys.readouterr()
     printed = json.loads(captured.out)
-    assert printed["ticks_served"] == 5 == json.loads(summary_path.read_text())["ticks_served"]
+    assert printed == json.loads(summary_path.read_text()) and printed["ticks_served"] == 5
+    assert printed["bus"] == {"interface": "virtual", "channel": channel, "fd": False,
+                              "bitrate": 500000 if how == "environment" else None}
+    assert printed["host"] == socket.gethostname() and printed["version"] == version("grasp-force-can")
+    assert datetime.fromisoformat(printed["started_utc"]) <= datetime.now(timezone.utc)
     assert "\r" not in captured.err and captured.err.endswith("\n")  # not a terminal: plain lines
     assert captured.err.splitlines()[-1].split("ticks")[1].split()[0] == "5"  # the last line has the final counts
 
