@@ -4,7 +4,9 @@
 ``hand.dbc`` is the single source of truth for ids, scaling and units. This
 package turns typed messages into ``(frame_id, data)`` and back, checks
 integrity (DLC, E2E CRC-8 and, for CAN FD frames, CRC-16, rolling counters, ranges, multiplexers) with
-typed errors, and budgets bus load. It never touches a bus.
+typed errors, and budgets bus load. It never touches a bus; only
+:mod:`hand_protocol.bus_config`, the bus the command lines open, which
+this package does not import, does.
 """
 
 from .bus_load import (BusLoad, BusLoadConfig, BusLoadError, bus_load, check_bus_load, fd_frame_bits, fd_length,

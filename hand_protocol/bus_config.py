@@ -97,7 +97,8 @@ class BusChoice:
     def describe(self) -> str:
         """``virtual channel 'grasp' (from the command line)``, ``socketcan channel 'vcan0' (the default)``."""
         channel = "(its default channel)" if self.channel is None else f"channel {self.channel!r}"
-        return f"{self.interface} {channel} ({'the default' if self.source == 'default' else 'from the ' + self.source})"
+        source = "the default" if self.source == "default" else f"from the {self.source}"
+        return f"{self.interface} {channel} ({source})"
 
     def summary(self) -> dict:
         """The bus of a run's report: interface, channel, bitrate and

@@ -35,9 +35,16 @@ def test_controller_source_never_names_the_simulator_module():
         assert "import firmware_sim" not in text and "from firmware_sim" not in text, path
 
 
+#: The one module of hand_protocol that opens a bus: the command lines' choice of it, which the controller's and the
+#: simulator's share because they may not import each other.
+COMMAND_LINE_BUS = "bus_config.py"
+
+
 def test_protocol_package_does_no_bus_io():
     """cantools imports python-can itself, so look at the source: no module
-    of hand_protocol imports can or opens a bus."""
+    of hand_protocol but the command lines' bus imports can or opens a bus."""
     for path in (REPOSITORY / "hand_protocol").glob("*.py"):
         text = path.read_text()
+        if path.name == COMMAND_LINE_BUS:
+            continue
         assert "import can\n" not in text and "from can " not in text and "can.Bus" not in text, path.name

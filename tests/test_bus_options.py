@@ -178,7 +178,8 @@ def _forbid_opening(monkeypatch):
 @pytest.mark.parametrize("how", ["option", "bus kwargs", "environment", "config file"])
 @pytest.mark.parametrize("command", ["run", "bench loop", "firmware_sim run", "firmware_sim attack"])
 def test_udp_multicast_is_refused_in_one_line_whatever_names_it(command, how, home, monkeypatch, capsys):
-    options = {"option": ["-i", "udp_multicast"], "bus kwargs": ["--bus-kwargs", "interface=udp_multicast"]}.get(how, [])
+    options = {"option": ["-i", "udp_multicast"],
+               "bus kwargs": ["--bus-kwargs", "interface=udp_multicast"]}.get(how, [])
     if how == "environment":
         monkeypatch.setenv("CAN_INTERFACE", "udp_multicast")
     if how == "config file":
@@ -205,7 +206,8 @@ def test_a_missing_module_names_the_extra_that_installs_it(interface, module, ex
     assert controller_main(["run", "-i", interface, "-c", "/dev/ttyACM0", "--duration", "0.1"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1, err
-    assert err.rstrip("\n").endswith(f"the {interface} interface needs the [{extra}] extra: pip install -e '.[{extra}]'")
+    hint = f"the {interface} interface needs the [{extra}] extra: pip install -e '.[{extra}]'"
+    assert err.rstrip("\n").endswith(hint), err
     assert INTERFACE_EXTRAS[interface] == extra
 
 
