@@ -396,7 +396,8 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m controller``."""
     parser = ArgumentParser(prog="python -m controller", description="Grasp-force optimization for a dexterous hand.")
     commands = parser.add_subparsers(dest="command", required=True)
-    run_parser = commands.add_parser("run", help="the tick loop on a CAN bus (default SocketCAN vcan0)")
+    run_parser = commands.add_parser("run", help="the tick loop on a CAN bus (options, else python-can's "
+                                                 "configuration, else SocketCAN vcan0: docs/buses.md)")
     import can.cli
 
     can.cli.add_bus_arguments(run_parser)
@@ -449,9 +450,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench_parser.add_argument("--profile", action="append", choices=[profile.name for profile in LOOP_PROFILES],
                               help="loop: a bus profile to measure (repeat for several; default all)")
-    can.cli.add_bus_arguments(bench_parser, group_title="loop: a python-can bus (default: virtual, in process); the "
-                                                        "finger bus runs as a second process on it, and the CAN FD "
-                                                        "profiles run only with --fd")
+    can.cli.add_bus_arguments(bench_parser, group_title="loop: a python-can bus (default: python-can's configuration, "
+                                                        "else virtual, in process; docs/buses.md); the finger bus "
+                                                        "runs as a second process on it, and the CAN FD profiles run "
+                                                        "only with --fd")
     _arith_options(bench_parser)
     bench_parser.set_defaults(handler=_bench_command)
     report_parser = commands.add_parser("report", help="the paper's figures, LP comparison, scaling, bus load: "

@@ -50,7 +50,8 @@ PROGRESS_PERIOD_S = 1.0
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="python -m firmware_sim", description="Simulated finger bus of a multi-fingered hand.")
     commands = parser.add_subparsers(dest="command", required=True)
-    run = commands.add_parser("run", help="answer a controller on a CAN bus")
+    run = commands.add_parser("run", help="answer a controller on a CAN bus (options, else python-can's "
+                                          "configuration, else SocketCAN vcan0: docs/buses.md)")
     can.cli.add_bus_arguments(run)
     run.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario JSON (default: the paper's)")
     run.add_argument("--duration", type=positive_float, default=None, help="stop after S seconds (default: Ctrl-C)")
