@@ -41,10 +41,12 @@ def source_checkout(installed: Distribution | None, packages_folder: Path) -> bo
 
 def install_hint(extra: str) -> str:
     """The pip command that installs the optional dependencies ``extra``
-    (a name of pyproject.toml's [project.optional-dependencies])."""
-    if source_checkout(installed_distribution(), PACKAGES_FOLDER):
-        return f"pip install -e '.[{extra}]'"
-    return f"pip install '{DISTRIBUTION}[{extra}]'"
+    (a name of pyproject.toml's [project.optional-dependencies]); a source
+    checkout is named ``.`` from its own folder, else by its path."""
+    if not source_checkout(installed_distribution(), PACKAGES_FOLDER):
+        return f"pip install '{DISTRIBUTION}[{extra}]'"
+    where = "." if Path.cwd().resolve() == PACKAGES_FOLDER else str(PACKAGES_FOLDER)
+    return f"pip install -e '{where}[{extra}]'"
 
 
 def missing_extra(purpose: str, extra: str, modules: Sequence[str]) -> str | None:

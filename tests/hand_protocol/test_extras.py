@@ -43,8 +43,11 @@ def test_a_wheel_install_is_told_the_distribution_and_the_extra(tmp_path, monkey
     assert extras.install_hint("report") == "pip install 'grasp-force-can[report]'"
 
 
-def test_this_checkout_is_told_an_editable_install():
+def test_this_checkout_is_told_an_editable_install_of_itself(monkeypatch, tmp_path):
+    monkeypatch.chdir(extras.PACKAGES_FOLDER)
     assert extras.install_hint("m68k") == "pip install -e '.[m68k]'"
+    monkeypatch.chdir(tmp_path)  # elsewhere, the clone is named by its path
+    assert extras.install_hint("serial") == f"pip install -e '{extras.PACKAGES_FOLDER}[serial]'"
 
 
 def test_a_missing_module_of_an_extra_is_named_with_the_hint(monkeypatch):
