@@ -1,15 +1,16 @@
-# Entry point of `python -m controller`.
-"""Run the controller's command line. ``main()`` handles a signal itself; a Ctrl-C
-while its modules load (numba, numpy, python-can: about a second) ends here
-with one line and exit 130, not a traceback."""
+# Entry point of `python -m controller` and of its console script (pyproject.toml's [project.scripts]).
+"""Run the controller's command line through :func:`hand_protocol.launch.run_command_line`:
+a Ctrl-C while its modules load is one line and exit 130, not a traceback."""
 
 import sys
 
-try:
-    from .cli import main
+from hand_protocol.launch import run_command_line
 
-    code = main()
-except KeyboardInterrupt:
-    print("interrupted by SIGINT", file=sys.stderr)
-    code = 130
-sys.exit(code)
+
+def main() -> int:
+    """The exit code of ``controller.cli.main()``."""
+    return run_command_line("controller.cli")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -7,11 +7,17 @@ integrity (DLC, E2E CRC-8 and, for CAN FD frames, CRC-16, rolling counters, rang
 typed errors, and budgets bus load. It never touches a bus; only
 :mod:`hand_protocol.bus_config`, the bus the command lines open, which
 this package does not import, does.
+
+The codec's names load on first use (PEP 562): generating its encoders and
+parsing the DBC take most of a second, which ``python -m firmware_sim
+--help``, python-can's loader of the ``ipcbus`` interface or a Ctrl-C
+handler should not wait for.
 """
+
+from importlib import import_module
 
 from .bus_load import (BusLoad, BusLoadConfig, BusLoadError, bus_load, check_bus_load, fd_frame_bits, fd_length,
                        frame_bits)
-from .codec import Decoder, decode, encode, wire_scales
 from .database import CONTROLLER_NODE, MAX_FINGERS, WRENCH_NODE, database, dbc_path
 from .errors import (CounterError, CrcError, DecodeError, EncodeError, GeometryError, LengthError,
                      MultiplexerError, ProtocolError, RangeError, UnknownFrameError)
@@ -29,3 +35,15 @@ __all__ = [
     "WrenchForce", "WrenchTorque", "bus_load", "check_bus_load", "check_geometry", "database", "dbc_path", "decode", "encode",
     "frame_bits", "geometry_pages", "wire_scales",
 ]
+
+#: The codec's public names, imported from :mod:`hand_protocol.codec` on first use.
+_CODEC_NAMES = ("Decoder", "decode", "encode", "wire_scales")
+
+
+def __getattr__(name: str):
+    """A codec name (``encode``, ``decode``, ``Decoder``, ``wire_scales``), imported on first use."""
+    if name not in _CODEC_NAMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(import_module(".codec", __name__), name)
+    globals()[name] = value
+    return value

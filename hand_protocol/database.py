@@ -10,8 +10,6 @@ from __future__ import annotations
 from functools import lru_cache
 from importlib import resources
 
-import cantools
-
 DBC_FILE = "hand.dbc"
 MAX_FINGERS = 8
 WRENCH_NODE = 9
@@ -20,7 +18,10 @@ CONTROLLER_NODE = 16
 
 @lru_cache(maxsize=1)
 def database() -> cantools.database.can.Database:
-    """The protocol's cantools database (loaded once, strict)."""
+    """The protocol's cantools database (loaded once, strict; cantools is
+    imported here, not with this module, which the light modules import)."""
+    import cantools
+
     text = resources.files(__package__).joinpath(DBC_FILE).read_text()
     return cantools.database.load_string(text, database_format="dbc", strict=True)
 

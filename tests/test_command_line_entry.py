@@ -17,23 +17,30 @@ PACKAGES = ("controller", "firmware_sim", "hand_protocol")
 SCRIPTS = {"grasp-controller": "controller", "grasp-firmware-sim": "firmware_sim",
            "grasp-hand-protocol": "hand_protocol"}
 BIN = Path(sys.executable).parent
-#: Runs ``python -m PACKAGE`` with a Ctrl-C (a KeyboardInterrupt, as SIGINT's default handler raises) at the
-#: moment the package's command line is imported, the second or so its imports (numba, numpy, python-can) take.
+#: Runs a command line with a Ctrl-C (a KeyboardInterrupt, as SIGINT's default handler raises) at the moment
+#: module ``sys.argv[2]`` is first imported: ``python -m PACKAGE --help``, or the console script's file (argv[1]).
 CTRL_C_WHILE_LOADING = """
 import runpy, sys
-package = sys.argv[1]
+target, module = sys.argv[1], sys.argv[2]
 
 
 class CtrlC:
     def find_spec(self, name, path=None, target=None):
-        if name == package + ".cli":
+        if name == module:
             raise KeyboardInterrupt
 
 
 sys.meta_path.insert(0, CtrlC())
-sys.argv = [package]
-runpy.run_module(package, run_name="__main__", alter_sys=True)
+if target.startswith("/"):
+    sys.argv = [target, "--help"]
+    runpy.run_path(target, run_name="__main__")
+else:
+    sys.argv = [target, "--help"]
+    runpy.run_module(target, run_name="__main__", alter_sys=True)
 """
+#: A module each command line loads on its way to main(): its own cli, and the heaviest library it imports.
+LOADED_ON_THE_WAY = {"controller": ("controller.cli", "numba"), "firmware_sim": ("firmware_sim.cli", "cantools"),
+                     "hand_protocol": ("hand_protocol.cli", "argparse")}
 
 
 def _run(argv: list[str], **options) -> subprocess.CompletedProcess:
@@ -57,10 +64,18 @@ def test_a_console_script_calls_itself_by_its_name(script):
     assert f"{script}: error: argument command" in refused.stderr
 
 
-@pytest.mark.parametrize("package", PACKAGES)
-def test_ctrl_c_while_the_command_line_loads_is_one_line_and_exit_130(package):
-    completed = _run([sys.executable, "-c", CTRL_C_WHILE_LOADING, package])
+@pytest.mark.parametrize("package, module", [(package, module) for package, modules in LOADED_ON_THE_WAY.items()
+                                             for module in modules])
+def test_ctrl_c_while_the_command_line_loads_is_one_line_and_exit_130(package, module):
+    completed = _run([sys.executable, "-c", CTRL_C_WHILE_LOADING, package, module])
     assert (completed.returncode, completed.stderr) == (130, "interrupted by SIGINT\n")
+
+
+@pytest.mark.parametrize("script", sorted(SCRIPTS))
+def test_ctrl_c_while_a_console_script_loads_is_one_line_and_exit_130(script):
+    for module in LOADED_ON_THE_WAY[SCRIPTS[script]]:
+        completed = _run([sys.executable, "-c", CTRL_C_WHILE_LOADING, str(BIN / script), module])
+        assert (completed.returncode, completed.stderr) == (130, "interrupted by SIGINT\n"), module
 
 
 def test_sigterm_ends_bench_loop_with_one_line_and_exit_143():
