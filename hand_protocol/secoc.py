@@ -44,7 +44,7 @@ The counters live as long as the object: the simulator keeps its nodes'
 across a simulated reboot, as firmware keeps them in non-volatile memory.
 A controller process that restarts with the same keys starts again at 0,
 which the fingers refuse until their own processes restart too (SecOC's
-freshness synchronisation is not built; see the README's threat model).
+freshness synchronisation is not built; see docs/auth.md's threat model).
 """
 
 from __future__ import annotations
