@@ -44,6 +44,16 @@ GRASP_FILES = [pytest.param(path, id="/".join(path.parts[-3:])) for path in sort
      *TEST_GRASPS.rglob("*.json"), *SHARED_ONLY])]
 
 
+#: The longest test, first: under ``pytest -n 2 --dist worksteal`` (the README's command) it runs on one worker
+#: from the start while the other worker, and then both, take the rest.
+LONGEST_FIRST = "tests/test_vcan_vm.py"
+
+
+def pytest_collection_modifyitems(config, items):
+    """The VM's system tests (minutes) move to the front of the run."""
+    items.sort(key=lambda item: not item.nodeid.startswith(LONGEST_FIRST))
+
+
 @pytest.fixture(autouse=True)
 def _seed_generators():
     """Every test starts from the same global random state."""

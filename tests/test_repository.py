@@ -19,7 +19,7 @@ def _quick_start_commands():
 #: The main job, the demo on the embedded default bus, on a fresh machine.
 DEMO_COMMAND = "python3 -m venv .venv && .venv/bin/pip install -q -e . && .venv/bin/python -m controller demo"
 #: The tests; .ci/run runs the same line, so change both together.
-TEST_COMMAND = "python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]' && .venv/bin/python -m pytest -q"
+TEST_COMMAND = "python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]' && .venv/bin/python -m pytest -q -n 2 --dist worksteal"
 
 
 def test_readme_has_exactly_the_two_set_up_commands():
