@@ -39,6 +39,13 @@ from hand_protocol.secoc import AuthError, SecOC, controller_secured_ids
 from .buslog import BusLog
 
 
+#: How long a send may wait for the interface to take a frame (s): a stalled
+#: bus (an slcan adapter that stopped reading fills the serial line's buffer)
+#: makes it a counted bus error, not a write that blocks the tick for ever.
+#: python-can's send takes None as "block" on serial interfaces (pyserial's
+#: write_timeout), as "do not wait" on socketcan.
+SEND_TIMEOUT_S = 0.05
+
 #: The frames that answer a SYNC.
 _ANSWERS = (ContactState, WrenchForce, WrenchTorque, Wrench)
 
@@ -78,14 +85,16 @@ class BusPort:
     """bus: any can.BusABC; clock: s; max_delta_counter: E2E
     MaxDeltaCounter; max_drain_frames: frames handled between windows per
     tick; fd: send CAN FD frames with bit-rate switching; secoc: secure
-    and verify the frames that carry forces. ``frames`` counts sent, received, late, missing, duplicates,
+    and verify the frames that carry forces; send_timeout_s: the longest a
+    send waits for the bus (s). ``frames`` counts sent, received, late, missing, duplicates,
     unpaired wrench halves (dropped at the end of their window), frames
     dropped in a flood and each decode error kind."""
 
     def __init__(self, bus: can.BusABC, clock: Callable[[], float] = time.perf_counter,
                  log: BusLog | None = None, max_delta_counter: int = 1, max_drain_frames: int = 128,
-                 fd: bool = False, secoc: SecOC | None = None):
+                 fd: bool = False, secoc: SecOC | None = None, send_timeout_s: float = SEND_TIMEOUT_S):
         self.bus = bus
+        self.send_timeout_s = send_timeout_s
         self.fd = fd
         self.secoc = secoc
         self.max_drain_frames = max_drain_frames
@@ -106,7 +115,8 @@ class BusPort:
         self._torque: dict[int, WrenchTorque] = {}
 
     def send(self, message) -> bool:
-        """Encode and send; False (counted) when the bus refuses it. A SYNC
+        """Encode and send; False (counted) when the bus refuses it or does
+        not take it within ``send_timeout_s``. A SYNC
         sets the counter that the answers of its window must carry."""
         if isinstance(message, Sync):
             self.expect_answers_to(message)
@@ -116,7 +126,7 @@ class BusPort:
         try:
             frame = can.Message(timestamp=time.time(), arbitration_id=frame_id, data=data, is_extended_id=False,
                                 is_rx=False, is_fd=self.fd, bitrate_switch=self.fd)
-            self.bus.send(frame)
+            self.bus.send(frame, timeout=self.send_timeout_s)
         except can.CanError:
             self.bus_errors += 1
             return False

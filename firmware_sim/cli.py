@@ -26,7 +26,7 @@ import sys
 import time
 import tty
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import can
 import can.cli
@@ -176,16 +176,22 @@ def _serve_slcan(scenario, arguments) -> int:
     with can.Bus(interface="virtual", channel=channel) as sim_bus, \
             can.Bus(interface="virtual", channel=channel) as adapter_bus:
         adapter = SlcanAdapter(master, adapter_bus).start()
+        simulator = FingerBusSimulator(sim_bus, scenario)
         try:
-            return _run(FingerBusSimulator(sim_bus, scenario, summary_path=arguments.summary), arguments.duration)
+            return _run(simulator, arguments.duration, lambda: simulator.summary() | {"slcan": adapter.summary()},
+                        arguments.summary)
         finally:
             adapter.shutdown()
             os.close(slave)
             os.close(master)
 
 
-def _run(simulator: FingerBusSimulator, duration: float | None) -> int:
-    """Answer until ``duration`` s (or Ctrl-C) with a progress line; print the summary."""
+def _run(simulator: FingerBusSimulator, duration: float | None, summary: Callable[[], dict] | None = None,
+         summary_path: str | None = None) -> int:
+    """Answer until ``duration`` s (or Ctrl-C) with a progress line; print
+    the summary (``summary``, default the simulator's) and write it to
+    ``summary_path`` (the slcan adapter's counts join the simulator's so)."""
+    summary = summary or simulator.summary
     progress = Progress(PROGRESS_PERIOD_S)
     deadline = None if duration is None else time.monotonic() + duration
     try:
@@ -194,10 +200,13 @@ def _run(simulator: FingerBusSimulator, duration: float | None) -> int:
                 time.sleep(PROGRESS_PERIOD_S if deadline is None else
                            max(0.0, min(PROGRESS_PERIOD_S, deadline - time.monotonic())))
                 if progress.due():
-                    progress.show(_progress(simulator.summary()))
+                    progress.show(_progress(summary()))
     except KeyboardInterrupt:
         pass
-    progress.show(_progress(simulator.summary()))
+    final = summary()
+    progress.show(_progress(final))
     progress.end()
-    print(json.dumps(simulator.summary(), indent=2))
+    print(json.dumps(final, indent=2))
+    if summary_path:
+        Path(summary_path).write_text(json.dumps(final, indent=2))
     return 0

@@ -149,7 +149,7 @@ def test_hand_protocol_budget_prints_the_table():
 # --- the port's E2E handling of the CAN FD wrench: late, duplicate, skipped, as for the classic halves ---
 
 class _NoBus:
-    def send(self, frame):
+    def send(self, frame, timeout=None):
         pass
 
 
@@ -196,7 +196,7 @@ def test_port_sends_fd_frames_with_bit_rate_switching_only_in_the_fd_profile():
     sent = []
 
     class Recording:
-        def send(self, frame):
+        def send(self, frame, timeout=None):
             sent.append(frame)
 
     BusPort(Recording(), fd=True).send(Sync(1))

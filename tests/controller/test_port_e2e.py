@@ -9,7 +9,7 @@ from hand_protocol import WrenchForce, WrenchTorque, encode
 class NoBus:
     """A bus that is never read: the tests hand frames to ``gathered``/``drained``."""
 
-    def send(self, frame):
+    def send(self, frame, timeout=None):
         pass
 
 
