@@ -330,6 +330,7 @@ def _run_command(arguments: argparse.Namespace) -> int:
     import can.cli
 
     from .demo import VCAN_HELP, default_bus_config, execute, vcan_missing
+    from .port import shutdown_bus
 
     defaults = default_bus_config(arguments)
     if vcan_missing(defaults):
@@ -347,9 +348,12 @@ def _run_command(arguments: argparse.Namespace) -> int:
     except argparse.ArgumentError as error:
         print(f"error: {bus_failure(arguments, error)}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    with bus:
+    try:
         return execute(bus, config, arguments.duration, arguments.report, None, realtime,
                        log_paths=arguments.log or [], log_channel=arguments.channel, keys=keys)
+    finally:
+        if (problem := shutdown_bus(bus)) is not None:
+            print(f"warning: {problem}", file=sys.stderr)
 
 
 def _keys(arguments: argparse.Namespace):

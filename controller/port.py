@@ -23,6 +23,8 @@ never decoded.
 from __future__ import annotations
 
 import itertools
+import select
+import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -43,8 +45,14 @@ from .buslog import BusLog
 #: bus (an slcan adapter that stopped reading fills the serial line's buffer)
 #: makes it a counted bus error, not a write that blocks the tick for ever.
 #: python-can's send takes None as "block" on serial interfaces (pyserial's
-#: write_timeout), as "do not wait" on socketcan.
+#: write_timeout), as "do not wait" on socketcan. pyserial's timeout alone
+#: does not bound a write to a full pty or USB serial line: the first
+#: os.write refuses (EAGAIN) and pyserial retries at once, for ever, before
+#: its timer is looked at (pyserial issues 690 and 280); so where the bus has
+#: a file (serial lines, sockets) the port first waits for it to take bytes.
 SEND_TIMEOUT_S = 0.05
+#: How long closing the bus may take (s) before the run ends without it.
+SHUTDOWN_TIMEOUT_S = 2.0
 
 #: The frames that answer a SYNC.
 _ANSWERS = (ContactState, WrenchForce, WrenchTorque, Wrench)
@@ -95,6 +103,7 @@ class BusPort:
                  fd: bool = False, secoc: SecOC | None = None, send_timeout_s: float = SEND_TIMEOUT_S):
         self.bus = bus
         self.send_timeout_s = send_timeout_s
+        self._file = _file_of(bus)
         self.fd = fd
         self.secoc = secoc
         self.max_drain_frames = max_drain_frames
@@ -123,6 +132,9 @@ class BusPort:
         frame_id, data = encode(message)
         if self.secoc is not None:
             frame_id, data = self.secoc.protect(frame_id, data)
+        if not self._takes_bytes():
+            self.bus_errors += 1
+            return False
         try:
             frame = can.Message(timestamp=time.time(), arbitration_id=frame_id, data=data, is_extended_id=False,
                                 is_rx=False, is_fd=self.fd, bitrate_switch=self.fd)
@@ -256,6 +268,10 @@ class BusPort:
             self._force.clear()
             self._torque.clear()
 
+    def _takes_bytes(self) -> bool:
+        """Whether the bus's file (if it has one) takes bytes within ``send_timeout_s``."""
+        return self._file is None or bool(select.select([], [self._file], [], self.send_timeout_s)[1])
+
     def _recv(self, timeout: float) -> can.Message | None:
         try:
             frame = self.bus.recv(timeout=timeout)
@@ -336,3 +352,38 @@ class BusPort:
             force, torque = self._force.pop(counter), self._torque.pop(counter)
             inputs.wrench = np.array([force.fx, force.fy, force.fz, torque.tx, torque.ty, torque.tz])
             inputs.wrench_wire = force.wire + torque.wire
+
+
+def _file_of(bus) -> int | None:
+    """The bus's file descriptor (python-can's ``fileno``: serial lines, sockets), or None."""
+    try:
+        fd = bus.fileno()
+    except (AttributeError, NotImplementedError, OSError, ValueError):
+        return None
+    return fd if isinstance(fd, int) and fd >= 0 else None
+
+
+def shutdown_bus(bus: can.BusABC, timeout_s: float = SHUTDOWN_TIMEOUT_S) -> str | None:
+    """Shut ``bus`` down, waiting at most ``timeout_s`` s; None when it
+    closed, else what went wrong, in one line. python-can's slcan writes its
+    close command first: to an adapter that stopped reading, that write
+    fails (a traceback at the end of a run) or, the line full, never ends
+    (see SEND_TIMEOUT_S), so the shutdown runs on a daemon thread that the
+    process leaves behind when it exits."""
+    errors: list[can.CanError] = []
+
+    def close() -> None:
+        try:
+            bus.shutdown()
+        except can.CanError as error:
+            errors.append(error)
+
+    closing = threading.Thread(target=close, daemon=True, name="bus-shutdown")
+    closing.start()
+    closing.join(timeout_s)
+    if closing.is_alive():
+        return f"the bus did not close within {timeout_s:g} s (an interface that stopped taking frames)"
+    if errors:
+        cause = f" ({errors[0].__cause__})" if errors[0].__cause__ is not None else ""
+        return f"closing the bus: {errors[0]}{cause}"
+    return None
