@@ -14,14 +14,14 @@ reads the host's commands and answers them, ``slcan-bus`` takes the finger
 bus's frames, and both post their lines to a bounded outbox that only
 ``slcan-tx`` writes to the pty, without blocking (the master is
 non-blocking; a line the pty takes in part is finished before the next).
-When the host stops reading, the pty fills (about 19 KB host-bound and
-17 KB adapter-bound on Linux 6.x: the line discipline's 4 KiB plus the
-tty's flip buffers), then the outbox: a line posted to a full outbox is
-dropped and counted, as a real adapter's transmit buffer overflows, and the
-host's commands are still read and put on the bus. Before, both threads
-wrote to the pty themselves: once it was full, the answering thread blocked,
-stopped reading, the host's writes filled the other direction and blocked
-too, and neither side ever read again.
+When the host stops reading, the pty fills (Linux 6.x: 8 to 19 KB
+host-bound, the line discipline's 4 KiB plus flip buffers that small
+writes fill sooner; about 17 KB adapter-bound), then the outbox: a line
+posted to a full outbox is dropped and counted, as a real adapter's
+transmit buffer overflows, and the host's commands are still read and put
+on the bus. Before, both threads wrote to the pty themselves: once it was
+full, the answering thread blocked and stopped reading, the host's writes
+filled the other direction and blocked too, and neither side read again.
 
 The line rate, 4 fingers at 250 Hz on classic CAN: a line is 6 + 2n bytes
 for n data bytes. Host to adapter per tick: SYNC (8 B), 4 setpoints and the
@@ -30,8 +30,10 @@ controller status (22 B each), 118 B, plus the controller's heartbeat
 halves (22 B each) and a ``z`` CR for each of the 6 frames sent, 144 B,
 plus 5 heartbeats (12 B at 10 Hz) and the heartbeat's answer: 36.6 kB/s,
 37 % of a 1 Mbaud 8N1 UART (100 kB/s), which such a link would fill at
-about 690 Hz. A pty has no baud rate; python-can's reader, one byte per
-read call, is what limits it here.
+about 690 Hz (the CAN bus at 1 Mbit/s is full first, at about 640 Hz). A
+pty has no baud rate: what limits it is python-can's reader, one read call
+per byte, about 240 µs of CPU per 22-byte line on a loaded 2-core machine,
+some 1.6 ms of every 4 ms tick.
 """
 
 from __future__ import annotations
@@ -46,8 +48,9 @@ import can
 
 BELL = b"\x07"
 OK = b"\r"
-#: Lines the outbox holds while the pty is full: about 0.2 s of host-bound traffic at 250 Hz (11 lines a tick).
-OUTBOX_LINES = 512
+#: Lines the outbox holds while the pty is full: 6 ticks of host-bound lines at 250 Hz (11 a tick), so
+#: that a host that falls behind finds little more than the pty's backlog, stale already.
+OUTBOX_LINES = 64
 #: How long a thread waits for input or for room before it looks whether to stop (s).
 POLL_S = 0.05
 
