@@ -352,6 +352,7 @@ def _demo_command(arguments: argparse.Namespace) -> int:
 
 def _run_command(arguments: argparse.Namespace) -> int:
     from .demo import execute
+    from .port import shutdown_bus
 
     try:
         check_bus_numbers(arguments)
@@ -366,10 +367,13 @@ def _run_command(arguments: argparse.Namespace) -> int:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     print(f"controller: bus {choice.describe()}", file=sys.stderr)
-    with bus:
+    try:
         return execute(bus, config, arguments.duration, arguments.report, None, realtime,
                        log_paths=arguments.log or [], log_channel=choice.channel, keys=keys,
                        bus_summary=choice.summary())
+    finally:
+        if (problem := shutdown_bus(bus)) is not None:
+            print(f"warning: {problem}", file=sys.stderr)
 
 
 def _keys(arguments: argparse.Namespace):

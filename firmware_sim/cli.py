@@ -27,7 +27,7 @@ import sys
 import time
 import tty
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import can
 import can.cli
@@ -195,8 +195,10 @@ def _serve_slcan(scenario, arguments) -> int:
     with can.Bus(interface="virtual", channel=channel) as sim_bus, \
             can.Bus(interface="virtual", channel=channel) as adapter_bus:
         adapter = SlcanAdapter(master, adapter_bus).start()
+        simulator = FingerBusSimulator(sim_bus, scenario)
         try:
-            return _run(FingerBusSimulator(sim_bus, scenario), arguments.duration, arguments.summary)
+            return _run(simulator, arguments.duration, arguments.summary,
+                        summary=lambda: simulator.summary() | {"slcan": adapter.summary()})
         finally:
             adapter.shutdown()
             os.close(slave)
@@ -204,11 +206,14 @@ def _serve_slcan(scenario, arguments) -> int:
 
 
 def _run(simulator: FingerBusSimulator, duration: float | None, summary_path: str | None,
-         identity: dict | None = None) -> int:
+         identity: dict | None = None, summary: Callable[[], dict] | None = None) -> int:
     """Answer until ``duration`` s (or SIGINT, SIGTERM) with a progress line;
-    print the summary, with the run's ``identity`` (bus, start, host, version:
-    :func:`hand_protocol.bus_config.run_identity`), and write it to ``summary_path``."""
+    print the summary (``summary``, default the simulator's: the slcan
+    adapter's counts join it so), with the run's ``identity`` (bus, start,
+    host, version: :func:`hand_protocol.bus_config.run_identity`), and write
+    it to ``summary_path``."""
     identity = identity or {}
+    summary = summary or simulator.summary
     progress = Progress(PROGRESS_PERIOD_S)
     deadline = None if duration is None else time.monotonic() + duration
     try:
@@ -218,15 +223,16 @@ def _run(simulator: FingerBusSimulator, duration: float | None, summary_path: st
                 time.sleep(PROGRESS_PERIOD_S if deadline is None else
                            max(0.0, min(PROGRESS_PERIOD_S, deadline - time.monotonic())))
                 if progress.due():
-                    progress.show(_progress(simulator.summary()))
+                    progress.show(_progress(summary()))
         finally:  # also after a signal inside start(), whose thread may already answer
             simulator.shutdown()
     except KeyboardInterrupt:  # SIGINT, or SIGTERM (main()): the normal end of a run without --duration
         pass
-    progress.show(_progress(simulator.summary()))
+    final = summary() | identity
+    progress.show(_progress(final))
     progress.end()
-    summary = json.dumps(simulator.summary() | identity, indent=2)
-    print(summary)
+    text = json.dumps(final, indent=2)
+    print(text)
     if summary_path:
-        Path(summary_path).write_text(summary)
+        Path(summary_path).write_text(text)
     return 0
