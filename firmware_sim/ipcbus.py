@@ -1,0 +1,361 @@
+# ipcbus: a python-can interface that joins processes of one machine on a simulated CAN bus, over Unix sockets.
+"""A CAN bus between processes on one machine, as a python-can interface.
+
+    can.Bus(interface="ipcbus", channel="hand")          # in any process
+    python -m can.logger -i ipcbus -c hand                # python-can's tools find it by name
+
+Registered through python-can's ``can.interface`` entry point (pyproject.toml).
+Every frame a member sends reaches every other member of its channel (and the
+sender itself only with ``receive_own_messages``), classic and CAN FD frames
+alike, timestamped (time.time(), s) when the receiver takes them.
+
+Design: the kernel's own AF_UNIX sockets in the Linux *abstract* namespace, no
+broker, nothing off this machine. Each member listens on a SOCK_SEQPACKET
+socket named ``\\0ipcbus/<uid>/<channel>/<pid>-<random>``; an abstract name
+vanishes when its process dies, even by SIGKILL, so nothing stale can block
+the next member. The members of a channel are the listening sockets of that
+prefix in /proc/net/unix. A newcomer, holding the channel's join lock (the
+abstract name ``\\0ipcbus/<uid>/<channel>/join``, bound for the join only),
+starts listening and connects to every member already there; each member
+accepts pending connections before each send and while it waits for frames.
+So once ``__init__`` returns, every pair of members has exactly one
+connection: a frame the newcomer sends then reaches every member (queued on
+the connection until it is accepted), and a frame a member sends then reaches
+the newcomer. A member that leaves closes its connections; the others forget
+them at the next send or receive (EPIPE, end of file).
+
+Why SOCK_SEQPACKET connections, not one SOCK_DGRAM socket per member: the
+kernel queues at most net.unix.max_dgram_qlen (10 here) datagrams for an
+unconnected datagram socket whatever its SO_RCVBUF, so a receiver descheduled
+for a millisecond of a 1 kHz run would lose frames. On a connection only the
+sender's SO_SNDBUF bounds the queue (the receiver's SO_RCVBUF plays no part
+for AF_UNIX); :data:`SEND_BUFFER_BYTES` holds about 2700 frames (a queued frame
+costs about 770 bytes of buffer). A 1 kHz CAN FD run with 6 members carries
+about 8 kframes/s: the finger bus sends 5 frames a tick (5 kframes/s) plus the
+heartbeats, the controller 3 a tick; so each connection rides out a stall of
+its receiver of about half a second, and a member's connections cost at most
+5 x 2 MiB of kernel memory, only while their receivers stall.
+
+Sends never block: a member whose queue is full (a stalled process) loses that
+frame, counted in :attr:`IpcBus.dropped`; the others get it. Each member sees
+each sender's frames in the order sent; when several senders' frames wait, the
+receiver takes the one sent first (the send time travels in the frame).
+Frames of different senders can still reach two members in different orders
+(a sender preempted between its sends to them), unlike on a real CAN bus.
+
+A frame on the wire, little-endian (:data:`FRAME`, 16 bytes, then the data)::
+
+    offset size  field
+    0      1     layout version (1)
+    1      1     flags: 1 extended id, 2 remote, 4 error frame, 8 CAN FD,
+                 16 bit-rate switch, 32 error state indicator
+    2      1     dlc (python-can's Message.dlc)
+    3      1     number of data bytes that follow (0..64)
+    4      4     arbitration id
+    8      8     send time, CLOCK_MONOTONIC ns (orders several senders' frames)
+    16     n     data
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import re
+import secrets
+import select
+import socket
+import struct
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import can
+from can.bus import BusABC, CanProtocol
+
+#: Layout of a frame's header (see the module docstring).
+FRAME = struct.Struct("<BBBBIQ")
+LAYOUT_VERSION = 1
+EXTENDED, REMOTE, ERROR, FD, BITRATE_SWITCH, ERROR_STATE = 1, 2, 4, 8, 16, 32
+MAX_DATA = 64
+#: SO_SNDBUF asked for each connection (bytes; the kernel doubles it): about 2700 queued frames.
+SEND_BUFFER_BYTES = 1 << 20
+#: How long a newcomer waits for another's join to finish (s).
+JOIN_TIMEOUT_S = 10.0
+JOIN_RETRY_S = 0.001
+PREFIX = "ipcbus"
+CHANNEL_NAME = re.compile(r"[A-Za-z0-9._-]{1,64}")
+#: /proc/net/unix: flags of a listening socket (__SO_ACCEPTCON), type of SOCK_SEQPACKET.
+ACCEPTING, SEQPACKET_TYPE = 0x10000, 5
+PROC_NET_UNIX = "/proc/net/unix"
+SEND_FLAGS = int(socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL)
+PEEK_FLAGS = int(socket.MSG_PEEK | socket.MSG_DONTWAIT)
+_DISCONNECTED = (errno.EPIPE, errno.ECONNRESET, errno.ECONNREFUSED, errno.ENOENT, errno.ENOTCONN)
+
+
+@dataclass(frozen=True)
+class Member:
+    """A bus member found in /proc/net/unix: its channel, process id and socket name."""
+
+    channel: str
+    pid: int
+    name: str
+
+
+def _root() -> str:
+    return f"{PREFIX}/{os.getuid()}/"
+
+
+def check_channel(channel: Any) -> str:
+    """The channel name, or ValueError: 1-64 of letters, digits, ``.``, ``_``, ``-``."""
+    if not isinstance(channel, str) or not CHANNEL_NAME.fullmatch(channel):
+        raise ValueError(f"ipcbus channel must be 1-64 letters, digits, '.', '_' or '-', got {channel!r}")
+    return channel
+
+
+def members(channel: str | None = None) -> list[Member]:
+    """This user's ipcbus members now (of ``channel``, or of every channel), by channel and pid."""
+    root, found = "@" + _root(), []
+    with open(PROC_NET_UNIX) as table:
+        next(table)
+        for line in table:
+            fields = line.split()
+            if len(fields) < 8 or not fields[7].startswith(root):
+                continue
+            if int(fields[3], 16) & ACCEPTING == 0 or int(fields[4], 16) != SEQPACKET_TYPE:
+                continue
+            name_channel, _, member = fields[7][len(root):].partition("/")
+            pid = member.partition("-")[0]
+            if pid.isdigit() and (channel is None or name_channel == channel):
+                found.append(Member(name_channel, int(pid), "\0" + fields[7][1:]))
+    return sorted(found, key=lambda found_member: (found_member.channel, found_member.pid, found_member.name))
+
+
+def encode_frame(message: can.Message) -> bytes:
+    """``message`` as one datagram (the layout of the module docstring), stamped now."""
+    data = bytes(message.data or b"")
+    if len(data) > MAX_DATA:
+        raise ValueError(f"ipcbus: a frame carries at most {MAX_DATA} data bytes, got {len(data)}")
+    flags = (EXTENDED * message.is_extended_id | REMOTE * message.is_remote_frame | ERROR * message.is_error_frame
+             | FD * message.is_fd | BITRATE_SWITCH * message.bitrate_switch
+             | ERROR_STATE * message.error_state_indicator)
+    return FRAME.pack(LAYOUT_VERSION, flags, message.dlc, len(data), message.arbitration_id,
+                      time.monotonic_ns()) + data
+
+
+def decode_frame(datagram: bytes, channel: str, is_rx: bool = True) -> can.Message:
+    """The message a datagram carries, timestamped now (time.time(), s)."""
+    version, flags, dlc, length, arbitration_id, _ = FRAME.unpack_from(datagram)
+    if version != LAYOUT_VERSION or len(datagram) != FRAME.size + length:
+        raise can.CanOperationError(f"ipcbus: a datagram of layout {version}, {len(datagram)} bytes: not a frame")
+    return can.Message(timestamp=time.time(), arbitration_id=arbitration_id, is_extended_id=bool(flags & EXTENDED),
+                       is_remote_frame=bool(flags & REMOTE), is_error_frame=bool(flags & ERROR),
+                       is_fd=bool(flags & FD), bitrate_switch=bool(flags & BITRATE_SWITCH),
+                       error_state_indicator=bool(flags & ERROR_STATE), dlc=dlc, data=datagram[FRAME.size:],
+                       channel=channel, is_rx=is_rx)
+
+
+def _sent_at(datagram: bytes) -> int:
+    return FRAME.unpack_from(datagram)[5]
+
+
+class _JoinLock:
+    """The channel's join lock: an abstract name bound while held; it vanishes with its process."""
+
+    def __init__(self, channel: str):
+        self.name = f"\0{_root()}{channel}/join"
+        self.socket = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+
+    def __enter__(self) -> "_JoinLock":
+        deadline = time.monotonic() + JOIN_TIMEOUT_S
+        while True:
+            try:
+                self.socket.bind(self.name)
+                return self
+            except OSError as error:
+                if error.errno != errno.EADDRINUSE:
+                    self.socket.close()
+                    raise
+            if time.monotonic() > deadline:
+                self.socket.close()
+                raise can.CanInitializationError(f"ipcbus: another member's join held {self.name[1:]!r} "
+                                                 f"for over {JOIN_TIMEOUT_S:g} s")
+            time.sleep(JOIN_RETRY_S)
+
+    def __exit__(self, *exception) -> None:
+        self.socket.close()
+
+
+class IpcBus(BusABC):
+    """A member of an ipcbus channel (see the module docstring).
+
+    channel: the channel's name; receive_own_messages: also receive what this
+    member sends; fd: send and receive CAN FD frames too (without it, as on
+    SocketCAN, FD frames are refused to send and not received). Bit rates
+    (``bitrate``, ``data_bitrate``) are accepted and ignored: the frames travel
+    as fast as the processes take them.
+    """
+
+    def __init__(self, channel: Any = None, can_filters=None, receive_own_messages: bool = False, fd: bool = False,
+                 **kwargs: Any):
+        self.channel = check_channel(channel)
+        self.channel_info = f"ipcbus channel {self.channel!r}"
+        self.receive_own_messages, self.fd = receive_own_messages, bool(fd)
+        self._can_protocol = CanProtocol.CAN_FD if self.fd else CanProtocol.CAN_20
+        #: Frames not delivered to a member whose queue was full (a stalled process), since this member joined.
+        self.dropped = 0
+        self._lock = threading.Lock()
+        self._connections: dict[int, socket.socket] = {}
+        self._own: list[bytes] = []  # own frames for receive_own_messages, not yet received
+        self._epoll = select.epoll()
+        self._name = f"\0{_root()}{self.channel}/{os.getpid()}-{secrets.token_hex(4)}"
+        self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        try:
+            with _JoinLock(self.channel):
+                self._listener.bind(self._name)
+                self._listener.listen(socket.SOMAXCONN)
+                self._listener.setblocking(False)
+                for member in members(self.channel):
+                    if member.name != self._name:
+                        self._connect(member.name)
+        except OSError as error:
+            self._close_sockets()
+            raise can.CanInitializationError(f"ipcbus: cannot join channel {self.channel!r}: {error}") from error
+        except BaseException:
+            self._close_sockets()
+            raise
+        self._epoll.register(self._listener, select.EPOLLIN)
+        self._newcomers = select.poll()
+        self._newcomers.register(self._listener, select.POLLIN)
+        super().__init__(channel=self.channel, can_filters=can_filters, **kwargs)
+
+    def _connect(self, name: str) -> None:
+        connection = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        connection.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
+        try:
+            connection.connect(name)
+        except OSError as error:
+            connection.close()
+            if error.errno in _DISCONNECTED:  # it left between the listing and now
+                return
+            raise
+        self._add(connection)
+
+    def _add(self, connection: socket.socket) -> None:
+        connection.setblocking(False)
+        self._connections[connection.fileno()] = connection
+        self._epoll.register(connection, select.EPOLLIN)
+
+    def _forget(self, connection: socket.socket) -> None:
+        self._connections.pop(connection.fileno(), None)
+        self._epoll.unregister(connection)
+        connection.close()
+
+    def _accept_pending(self) -> None:
+        """Take the connections of members that joined since (each its own, queued in the listener)."""
+        while self._newcomers.poll(0):  # cheaper than a refused accept()
+            try:
+                connection, _ = self._listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            connection.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
+            self._add(connection)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send ``msg`` to every other member without waiting (``timeout`` is not used): a member whose queue is
+        full does not get it, counted in :attr:`dropped`."""
+        if self._is_shutdown:
+            raise can.CanOperationError("ipcbus: send on a bus that was shut down")
+        if msg.is_fd and not self.fd:
+            raise can.CanOperationError("ipcbus: a CAN FD frame on a bus opened without fd=True")
+        try:
+            datagram = encode_frame(msg)
+        except (ValueError, struct.error) as error:
+            raise can.CanOperationError(f"ipcbus: cannot send {msg}: {error}") from None
+        with self._lock:
+            self._accept_pending()
+            for connection in list(self._connections.values()):
+                try:
+                    connection.send(datagram, SEND_FLAGS)
+                except (BlockingIOError, InterruptedError):
+                    self.dropped += 1
+                except OSError as error:
+                    if error.errno not in _DISCONNECTED:
+                        raise can.CanOperationError(f"ipcbus: send failed: {error}") from error
+                    self._forget(connection)
+            if self.receive_own_messages:
+                self._own.append(datagram)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        """The next frame (the one sent first of those waiting), or None after ``timeout`` s (None: wait)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            with self._lock:
+                if self._is_shutdown:
+                    raise can.CanOperationError("ipcbus: receive on a bus that was shut down")
+                taken = self._take()
+            if taken is not None:
+                datagram, own = taken
+                message = decode_frame(datagram, self.channel, is_rx=not own)
+                if message.is_fd and not self.fd:
+                    continue  # as SocketCAN without CAN_RAW_FD_FRAMES: not for a classic member
+                return message, False
+            remaining = None if deadline is None else deadline - time.monotonic()
+            if remaining is not None and remaining <= 0:
+                return None, False
+            try:
+                self._epoll.poll(-1 if remaining is None else remaining)
+            except (OSError, ValueError):  # shut down by another thread meanwhile
+                if self._is_shutdown:
+                    raise can.CanOperationError("ipcbus: the bus was shut down while receiving") from None
+                raise
+
+    def _take(self) -> tuple[bytes, bool] | None:
+        """Of the frames waiting (the first of each connection, and own ones), take the earliest sent."""
+        self._accept_pending()
+        earliest, earliest_at = None, None
+        ready = [self._connections[fd] for fd, _ in self._epoll.poll(0) if fd in self._connections]
+        for connection in ready:
+            try:
+                header = connection.recv(FRAME.size, PEEK_FLAGS)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except OSError as error:
+                if error.errno not in _DISCONNECTED:
+                    raise can.CanOperationError(f"ipcbus: receive failed: {error}") from error
+                self._forget(connection)
+                continue
+            if not header:  # end of file: that member left
+                self._forget(connection)
+                continue
+            if earliest is None or _sent_at(header) < earliest_at:
+                earliest, earliest_at = connection, _sent_at(header)
+        if self._own and (earliest is None or _sent_at(self._own[0]) <= earliest_at):
+            return self._own.pop(0), True
+        if earliest is None:
+            return None
+        return earliest.recv(FRAME.size + MAX_DATA), False
+
+    def fileno(self) -> int:
+        """An epoll descriptor, readable when a frame (or a newcomer's connection) waits."""
+        return self._epoll.fileno()
+
+    def shutdown(self) -> None:
+        """Leave the channel (safe to call twice)."""
+        if self._is_shutdown:
+            return
+        super().shutdown()
+        with self._lock:
+            self._close_sockets()
+
+    def _close_sockets(self) -> None:
+        self._listener.close()
+        for connection in self._connections.values():
+            connection.close()
+        self._connections.clear()
+        self._epoll.close()
+
+    @staticmethod
+    def _detect_available_configs() -> list[dict[str, Any]]:
+        return [{"interface": "ipcbus", "channel": channel}
+                for channel in sorted({member.channel for member in members()})]
