@@ -5,6 +5,7 @@
                                [--duration S] [--summary PATH] [--log FILE ...] [--fd --auth --key-file KEYS]
     python -m firmware_sim attack [-i INTERFACE -c CHANNEL ...] --scenario FILE [--duration S] [--summary PATH]
     python -m firmware_sim slcan [--scenario FILE] [--duration S] [--summary PATH]
+    python -m firmware_sim bus [CHANNEL]
 
 Bus options are python-can's own (``can.cli.add_bus_arguments``), so
 ``-i socketcan -c vcan0``, ``-i virtual``, python-can config files and
@@ -13,7 +14,8 @@ Bus options are python-can's own (``can.cli.add_bus_arguments``), so
 bus behind a pseudo-terminal speaking slcan, for python-can's ``slcan``
 interface (see :mod:`firmware_sim.slcan`). ``attack`` plays only the
 scenario's ``attacks``, as a bus peer of its own (a third process beside
-the controller and the finger bus), holding no key.
+the controller and the finger bus), holding no key. ``bus`` lists the
+channels of ipcbus (:mod:`firmware_sim.ipcbus`), or the members of one.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import os
 import sys
 import time
 import tty
+from collections import Counter
 from pathlib import Path
 from typing import Sequence
 
@@ -40,6 +43,7 @@ from hand_protocol.secoc import load_key_file
 
 from .attacker import BusAttacker
 from .errors import ScenarioError
+from .ipcbus import check_channel, members
 from .scenario import DEFAULT_SCENARIO, load_scenario
 from .simulator import FingerBusSimulator
 from .slcan import SlcanAdapter
@@ -76,6 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
     slcan.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario JSON (default: the paper's)")
     slcan.add_argument("--duration", type=positive_float, default=None, help="stop after S seconds (default: Ctrl-C)")
     slcan.add_argument("--summary", type=writable_file, default=None, help="write the JSON summary here at the end")
+    bus = commands.add_parser("bus", help="list the ipcbus channels, or the members of CHANNEL (pid, command line)")
+    bus.add_argument("channel", nargs="?", metavar="CHANNEL", help="an ipcbus channel (default: list the channels)")
     return parser
 
 
@@ -96,6 +102,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _command(arguments: argparse.Namespace) -> int:
+    if arguments.command == "bus":
+        return _list_ipcbus(arguments.channel)
     try:
         scenario = load_scenario(arguments.scenario)
     except ScenarioError as error:
@@ -146,6 +154,33 @@ def _keys(arguments: argparse.Namespace, fd: bool):
     if arguments.auth and arguments.key_file is None:
         raise ValueError("--auth: give the keys with --key-file KEYS.json")
     return None if arguments.key_file is None else load_key_file(arguments.key_file)
+
+
+def _list_ipcbus(channel: str | None) -> int:
+    """Print this user's ipcbus channels and their member counts, or the members of ``channel``."""
+    if channel is None:
+        counts = Counter(member.channel for member in members())
+        for name, count in sorted(counts.items()):
+            print(f"{name}  {count} member{'s' * (count != 1)}")
+        if not counts:
+            print("no ipcbus channel is up")
+        return 0
+    try:
+        check_channel(channel)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    found = members(channel)
+    print(f"ipcbus channel {channel}: {len(found)} member{'s' * (len(found) != 1)}" if found else
+          f"ipcbus channel {channel}: no member, the channel is down")
+    for member in found:
+        try:
+            command = Path(f"/proc/{member.pid}/cmdline").read_bytes().rstrip(b"\0").replace(b"\0", b" ").decode(
+                errors="replace")
+        except OSError:
+            command = "(process gone)"
+        print(f"{member.pid:>8}  {command}")
+    return 0
 
 
 def _attack(bus: can.BusABC, scenario, arguments: argparse.Namespace) -> int:
