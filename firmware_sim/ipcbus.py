@@ -59,12 +59,14 @@ A frame on the wire, little-endian (:data:`FRAME`, 16 bytes, then the data)::
 from __future__ import annotations
 
 import errno
+import fcntl
 import os
 import re
 import secrets
 import select
 import socket
 import struct
+import termios
 import threading
 import time
 from dataclasses import dataclass
@@ -285,6 +287,14 @@ class IpcBus(BusABC):
                     self._forget(connection)
             if self.receive_own_messages:
                 self._own.append(datagram)
+
+    def queued_bytes(self) -> int:
+        """Bytes of this member's frames the others have not taken yet (the kernel's count, SIOCOUTQ): 0 once
+        every member read everything this one sent."""
+        with self._lock:
+            self._accept_pending()
+            return sum(struct.unpack("i", fcntl.ioctl(connection, termios.TIOCOUTQ, b"\0" * 4))[0]
+                       for connection in self._connections.values())
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         """The next frame (the one sent first of those waiting), or None after ``timeout`` s (None: wait)."""
