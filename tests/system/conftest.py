@@ -1,11 +1,25 @@
-# System tests on a real SocketCAN vcan0: run natively where vcan0 exists, else inside scripts/vcan-vm.
+# System tests on a bus between processes: ipcbus always, natively; SocketCAN vcan0 where it exists (or in scripts/vcan-vm).
+"""Each system test takes the ``bus`` fixture, parametrised over
+:func:`buses`: ``ipcbus`` on a fresh channel of its own (natively, at full
+rate, in every ``pytest`` run) and ``vcan0`` (a real SocketCAN, skipped where
+there is none). The ``vcan0`` cases marked ``vcan`` are the subset that needs
+the kernel's CAN stack, and the ones scripts/vcan-vm runs (``-m vcan``,
+tests/test_vcan_vm.py); docs/testing.md says which and why."""
 import math
 import os
+import signal
 import subprocess
+import sys
+import time
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
+import can
 import pytest
+
+from firmware_sim.ipcbus import members
+from tests.conftest import REPOSITORY
 
 VCAN0 = Path("/sys/class/net/vcan0")
 #: CAN FD frames need an FD-capable vcan0 (``ip link set vcan0 mtu 72``); classic CAN's MTU is 16.
@@ -108,13 +122,128 @@ class VcanTiming:
 TIMING = VcanTiming.from_environment()
 
 
+RECEIVERS = Path("/proc/net/can/rcvlist_all")
+#: The frame the test process sends last to the observers (an extended id the protocol never uses): once every
+#: observer has taken it, each has handed everything before it to its writer. Left out when a log is read.
+DRAINED_ID = 0x1FFFF7FE
+
+
 def pytest_collection_modifyitems(config, items):
     if VCAN0.exists():
         return
-    skip = pytest.mark.skip(reason="no vcan0 here: these run inside scripts/vcan-vm (tests/test_vcan_vm.py)")
+    skip_vm = pytest.mark.skip(reason="no vcan0 here: these run inside scripts/vcan-vm (tests/test_vcan_vm.py)")
+    skip = pytest.mark.skip(reason="no vcan0 here: this case runs on ipcbus natively, and on vcan0 where one exists")
     for item in items:
         if "vcan" in item.keywords:
+            item.add_marker(skip_vm)
+        elif getattr(item, "callspec", None) and item.callspec.params.get("bus") == "vcan0":
             item.add_marker(skip)
+
+
+def buses(vm: bool = False, ipcbus: bool = True) -> list:
+    """The ``bus`` parameters: ipcbus (unless ``ipcbus`` is False), then vcan0, marked ``vcan`` (run in the VM)
+    when ``vm``."""
+    vcan0 = pytest.param("vcan0", id="vcan0", marks=[pytest.mark.vcan] if vm else [])
+    return [*([pytest.param("ipcbus", id="ipcbus")] if ipcbus else []), vcan0]
+
+
+@dataclass(frozen=True)
+class SystemBus:
+    """The bus of one system test: SocketCAN ``vcan0``, or an ipcbus channel of the test's own."""
+
+    interface: str
+    channel: str
+
+    @property
+    def options(self) -> list[str]:
+        """The command lines' bus options (python-can's)."""
+        return ["-i", self.interface, "-c", self.channel]
+
+    @property
+    def is_vcan0(self) -> bool:
+        return self.interface == "socketcan"
+
+    def open(self, fd: bool = False) -> can.BusABC:
+        return can.Bus(interface=self.interface, channel=self.channel, fd=fd)
+
+    def listeners(self):
+        """What to compare against once a process has started: vcan0's receiving sockets (None where procfs does
+        not list them), the channel's member pids on ipcbus."""
+        if not self.is_vcan0:
+            return {member.pid for member in members(self.channel)}
+        try:
+            lines = RECEIVERS.read_text().splitlines()
+        except OSError:
+            return None
+        return sum(1 for line in lines if line.split()[:1] == ["vcan0"])
+
+    def listening(self, process, before, what: str) -> None:
+        """Wait until ``process`` is on the bus: one receiver on vcan0 more than ``before``, its pid a member of
+        the ipcbus channel."""
+        if before is None:
+            time.sleep(TIMING.scaled(2.0))  # no rcvlist to watch: a pause, scaled
+            return
+        deadline = time.monotonic() + TIMING.ready_s
+        while (self.listeners() <= before) if self.is_vcan0 else (process.pid not in self.listeners()):
+            assert process.poll() is None, f"{what} exited with {process.returncode} before it listened on {self}"
+            assert time.monotonic() < deadline, f"{what} not listening on {self} within {TIMING.ready_s:g} s"
+            time.sleep(0.05)
+
+    def observer(self, log: Path) -> subprocess.Popen:
+        """The outside observer recording every frame to ``log`` (candump's .log format), waited for: candump
+        on vcan0, ``python -m can.logger --fd`` on ipcbus."""
+        before = self.listeners()
+        if self.is_vcan0:
+            command = ["candump", "-L", "vcan0"]
+        else:
+            command = [sys.executable, "-m", "can.logger", *self.options, "--fd", "-f", str(log)]
+        process = subprocess.Popen(command, cwd=REPOSITORY, stdout=log.open("w") if self.is_vcan0 else
+                                   subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        try:
+            self.listening(process, before, "candump" if self.is_vcan0 else "the observer (can.logger)")
+        except BaseException:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+            raise
+        return process
+
+    def drained(self) -> None:
+        """On a quiet bus, wait until the observers have taken what they were sent (ipcbus: a last frame from
+        here, taken by every member, :data:`DRAINED_ID`); on vcan0 they get a pause."""
+        if self.is_vcan0:
+            time.sleep(TIMING.quiet_s)
+            return
+        with can.Bus(interface="ipcbus", channel=self.channel) as last:
+            last.send(can.Message(arbitration_id=DRAINED_ID, is_extended_id=True))
+            deadline = time.monotonic() + TIMING.stop_s
+            while last.queued_bytes():
+                assert time.monotonic() < deadline, f"the observers on {self} did not drain in {TIMING.stop_s:g} s"
+                time.sleep(0.01)
+
+    def __str__(self) -> str:
+        return self.channel if self.is_vcan0 else f"ipcbus {self.channel}"
+
+
+def read_log(path: Path) -> list[can.Message]:
+    """The frames of a candump-format log, without the test's own :data:`DRAINED_ID`."""
+    return [frame for frame in can.LogReader(str(path))
+            if not (frame.arbitration_id == DRAINED_ID and frame.is_extended_id)]
+
+
+@pytest.fixture
+def bus(request):
+    """The bus of the ``buses()`` parameter: vcan0, or a fresh ipcbus channel (unique per test and run)."""
+    if request.param == "vcan0":
+        return SystemBus("socketcan", "vcan0")
+    return SystemBus("ipcbus", f"sys-{uuid.uuid4().hex[:16]}")
+
+
+@pytest.fixture
+def fd_bus(bus, request):
+    """``bus`` able to carry CAN FD frames (vcan0: MTU 72 for the test, restored afterwards)."""
+    if bus.is_vcan0:
+        request.getfixturevalue("fd_vcan0")
+    return bus
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):

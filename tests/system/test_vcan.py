@@ -1,13 +1,16 @@
-# Controller and firmware_sim as separate processes on SocketCAN vcan0, recorded by candump and can.logger.
-"""Correctness on a real kernel bus, not timing.
+# Controller and firmware_sim as separate processes on ipcbus or SocketCAN vcan0, recorded by an observer and can.logger.
+"""Correctness on a bus between processes, not timing.
 
-Each run starts its processes in order and waits for each to be listening
-(its socket on vcan0) or answering (the simulator's heartbeat) rather than
-sleeping a fixed time; rates and windows come from :data:`TIMING`, scaled
-by the speed scripts/vcan-vm measured. The checks hold at any speed: every
-frame decodes, every setpoint is valid, the controller's report, the
-simulator's summary and candump count the same frames and the same faulty
-ticks, and the fault run's bad frames are all counted.
+Each test runs on the ``bus`` fixture (tests/system/conftest.py): ipcbus at
+full rate, and vcan0 where there is one (candump its outside observer; on
+ipcbus ``can.logger``). Each run starts its processes in order and waits
+for each to be listening (on the bus) or answering (the simulator's
+heartbeat) rather than sleeping a fixed time; rates and windows come from
+:data:`TIMING`, scaled by the speed scripts/vcan-vm measured. The checks
+hold at any speed: every frame decodes, every setpoint is valid, the
+controller's report, the simulator's summary and the observer count the
+same frames and the same faulty ticks, and the fault run's bad frames are
+all counted.
 """
 
 import json
@@ -31,10 +34,8 @@ from hand_protocol import (CONTROLLER_NODE, AllSetpoints, ContactState, Controll
                            Decoder, Emergency, ForceSetpoint, GeometryAssembler, GeometryPage, Heartbeat, NodeState,
                            Sync, Wrench, WrenchForce, WrenchTorque, dbc_path)
 from tests.conftest import REPOSITORY
-from tests.system.conftest import TIMING
+from tests.system.conftest import DRAINED_ID, TIMING, buses, read_log
 
-pytestmark = pytest.mark.vcan
-BUS = ["-i", "socketcan", "-c", "vcan0"]
 CONTROLLER_IDS = {0x000, 0x080, 0x200, 0x290, 0x490, 0x710} | set(range(0x201, 0x209))
 #: The CAN FD bus profile's options, python-can's own, for every process on the bus.
 FD = ["--fd", "--data-bitrate", "5000000"]
@@ -49,7 +50,6 @@ SIMULATOR_KINDS = {ContactState: "state", WrenchForce: "wrench", WrenchTorque: "
 #: After the controller's run, the last answers settle before the simulator stops (s); whatever is
 #: still in flight then is at most one tick's frames, which the count comparisons allow.
 SETTLE_S = 1.0
-RECEIVERS = Path("/proc/net/can/rcvlist_all")
 #: The numpy reference kernels: these tests check the bus, not speed, and numba's cache, keyed by the
 #: CPU, does not carry over into the VM, where a cold compile takes minutes.
 KERNEL = ["--kernel", "numpy"]
@@ -66,27 +66,6 @@ def _stop(process):
     process.wait(timeout=TIMING.stop_s)
 
 
-def _receivers() -> int | None:
-    """Sockets receiving every frame of vcan0 (candump, any python-can bus); None where procfs does not list them."""
-    try:
-        lines = RECEIVERS.read_text().splitlines()
-    except OSError:
-        return None
-    return sum(1 for line in lines if line.split()[:1] == ["vcan0"])
-
-
-def _listening(process, before: int | None, what: str) -> None:
-    """Wait until ``process`` has its socket on vcan0 (one receiver more than ``before``)."""
-    if before is None:
-        time.sleep(TIMING.scaled(2.0))  # no rcvlist to watch: a pause, scaled
-        return
-    deadline = time.monotonic() + TIMING.ready_s
-    while _receivers() <= before:
-        assert process.poll() is None, f"{what} exited with {process.returncode} before it listened on vcan0"
-        assert time.monotonic() < deadline, f"{what} not listening on vcan0 within {TIMING.ready_s:g} s"
-        time.sleep(0.05)
-
-
 def _answering(watcher: can.BusABC, process, what: str) -> None:
     """Wait until ``watcher`` sees a heartbeat from a finger or the wrench source."""
     decoder, deadline = Decoder(), time.monotonic() + TIMING.ready_s
@@ -101,7 +80,7 @@ def _answering(watcher: can.BusABC, process, what: str) -> None:
             continue
         if isinstance(message, Heartbeat) and message.node != CONTROLLER_NODE:
             return
-    pytest.fail(f"{what}: no heartbeat on vcan0 within {TIMING.ready_s:g} s")
+    pytest.fail(f"{what}: no heartbeat on the bus within {TIMING.ready_s:g} s")
 
 
 def scenario_file(out_dir, scenario=None):
@@ -117,13 +96,13 @@ def scenario_file(out_dir, scenario=None):
     return path
 
 
-def run_on_vcan(out_dir, scenario=None, inject=False, fd=False, key_file=None, attacks=None):
-    """Observers, then the finger bus, then (with ``inject``) the third
+def run_on_bus(bus, out_dir, scenario=None, inject=False, fd=False, key_file=None, attacks=None):
+    """On ``bus`` (a SystemBus): observers, then the finger bus, then (with ``inject``) the third
     process, each waited for, then the controller for ``TIMING.ticks`` ticks
     (``fd``: all in the CAN FD bus profile; ``key_file``: with --auth under
     its keys; ``attacks``: a scenario file whose attacks ``firmware_sim
     attack`` plays as the third process, its summary in attack.json);
-    returns the report, candump's frames, the logger's log, the simulator's summary."""
+    returns the report, the observer's frames, the logger's log, the simulator's summary."""
     profile = FD if fd else []
     secured = ["--auth", "--key-file", str(key_file)] if key_file else []
     scenario = scenario_file(out_dir, scenario)
@@ -131,38 +110,36 @@ def run_on_vcan(out_dir, scenario=None, inject=False, fd=False, key_file=None, a
     logger_log = out_dir / "can_logger.log"
     started = []
     try:
-        before = _receivers()
-        candump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=candump_log.open("w"), start_new_session=True)
+        candump = bus.observer(candump_log)
         started.append(candump)
-        _listening(candump, before, "candump")
-        before = _receivers()
-        logger = _start(["-m", "can.logger", *BUS, *profile, "-f", str(logger_log)],
+        before = bus.listeners()
+        logger = _start(["-m", "can.logger", *bus.options, *profile, "-f", str(logger_log)],
                         (out_dir / "can_logger.txt").open("w"))
         started.append(logger)
-        _listening(logger, before, "can.logger")
-        with can.Bus(interface="socketcan", channel="vcan0", fd=fd) as watcher:
-            simulator = _start(["-m", "firmware_sim", "run", *BUS, *profile, *secured,
+        bus.listening(logger, before, "can.logger")
+        with bus.open(fd=fd) as watcher:
+            simulator = _start(["-m", "firmware_sim", "run", *bus.options, *profile, *secured,
                                 "--summary", str(out_dir / "sim.json"), "--scenario", str(scenario)],
                                (out_dir / "sim.txt").open("w"))
             started.append(simulator)
             _answering(watcher, simulator, "firmware_sim")
         injector = None
         if inject:
-            before = _receivers()
+            before = bus.listeners()
             injector = subprocess.Popen([sys.executable, "-c", INJECTOR, str(ROUNDS), str(TIMING.process_s),
-                                         "fd" if fd else "classic"],
+                                         "fd" if fd else "classic", bus.interface, bus.channel],
                                         cwd=REPOSITORY, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                         start_new_session=True)
             started.append(injector)
-            _listening(injector, before, "the injector")
+            bus.listening(injector, before, "the injector")
         attacker = None
         if attacks is not None:
-            before = _receivers()
-            attacker = _start(["-m", "firmware_sim", "attack", *BUS, *profile, "--scenario", str(attacks),
+            before = bus.listeners()
+            attacker = _start(["-m", "firmware_sim", "attack", *bus.options, *profile, "--scenario", str(attacks),
                                "--summary", str(out_dir / "attack.json")], (out_dir / "attack.txt").open("w"))
             started.append(attacker)
-            _listening(attacker, before, "the attacker")
-        controller = subprocess.run([sys.executable, "-m", "controller", "run", *BUS, *profile, *secured, *KERNEL,
+            bus.listening(attacker, before, "the attacker")
+        controller = subprocess.run([sys.executable, "-m", "controller", "run", *bus.options, *profile, *secured, *KERNEL,
                                      "--tick-hz", str(TIMING.tick_hz), "--duration", repr(TIMING.duration_s),
                                      "--report", str(out_dir / "report.json"), "--fingers", str(FINGERS),
                                      "--geometry-timeout", repr(TIMING.geometry_timeout_s),
@@ -178,7 +155,7 @@ def run_on_vcan(out_dir, scenario=None, inject=False, fd=False, key_file=None, a
             assert attacker.returncode == 0, (out_dir / "attack.txt").read_text()
         time.sleep(SETTLE_S)
         _stop(simulator)
-        time.sleep(TIMING.quiet_s)
+        bus.drained()
         _stop(logger)
         candump.send_signal(signal.SIGINT)
         candump.wait(timeout=TIMING.stop_s)
@@ -189,12 +166,12 @@ def run_on_vcan(out_dir, scenario=None, inject=False, fd=False, key_file=None, a
                 process.wait()
     report = json.loads((out_dir / "report.json").read_text())
     summary = json.loads((out_dir / "sim.json").read_text())
-    frames = list(can.LogReader(str(candump_log)))
+    frames = read_log(candump_log)
     return report, frames, logger_log, summary
 
 
 def _check_log(report, frames, logger_log, summary):
-    """Everything candump saw, checked against physics, the report and the
+    """Everything the observer saw, checked against physics, the report and the
     simulator's summary; returns the count of frames that did not decode."""
     decoder, assembler = Decoder(), GeometryAssembler()
     geometries, wrench, force, setpoints, errors, sent_this_tick = {}, None, None, {}, 0, set()
@@ -283,36 +260,38 @@ def _check_log(report, frames, logger_log, summary):
     assert 0 <= controller_kinds["Sync"] - summary["ticks_served"] <= 1
     assert summary["internal_errors"] == 0
     # can.logger recorded the same frames (two senders' frames may reach two sockets in either order)
-    logged = list(can.LogReader(str(logger_log)))
+    logged = read_log(logger_log)
     assert len(logged) == len(frames)
     assert Counter((f.arbitration_id, bytes(f.data)) for f in logged) == \
         Counter((f.arbitration_id, bytes(f.data)) for f in frames)
     return errors
 
 
-def test_two_processes_on_vcan0_checked_by_candump_and_can_logger(out_dir):
-    report, frames, logger_log, summary = run_on_vcan(out_dir)
+@pytest.mark.parametrize("bus", buses(vm=True), indirect=True)
+def test_two_processes_checked_by_an_outside_observer_and_can_logger(bus, out_dir):
+    report, frames, logger_log, summary = run_on_bus(bus, out_dir)
     assert _check_log(report, frames, logger_log, summary) == 0
     decoded = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", dbc_path()],
                              stdin=(out_dir / "candump.log").open(), capture_output=True, text=True,
                              timeout=TIMING.decode_s)
     assert decoded.returncode == 0
-    lines = decoded.stdout.splitlines()
+    lines = [line for line in decoded.stdout.splitlines() if f"{DRAINED_ID:08x}" not in line.lower()]
     assert len(lines) == len(frames) and not [line for line in lines if "Unknown frame id" in line]
 
 
-def test_two_processes_on_vcan0_in_the_can_fd_profile(out_dir, fd_vcan0):
+@pytest.mark.parametrize("bus", buses(vm=True), indirect=True)
+def test_two_processes_in_the_can_fd_profile(fd_bus, out_dir):
     """The same run in the CAN FD bus profile: every frame CAN FD with
     bit-rate switching, one SETPOINT_ALL per tick instead of four setpoint
-    frames, the wrench in one WRENCH frame; candump prints them as FD
+    frames, the wrench in one WRENCH frame; the observer writes them as FD
     (``##``) and cantools decodes the FD log."""
-    report, frames, logger_log, summary = run_on_vcan(out_dir, fd=True)
+    report, frames, logger_log, summary = run_on_bus(fd_bus, out_dir, fd=True)
     assert _check_log(report, frames, logger_log, summary) == 0
     assert frames and all(frame.is_fd for frame in frames)
     ids = Counter(frame.arbitration_id for frame in frames)
     assert 0 < ids[0x200] <= report["ticks"] and ids[0x18B] >= report["ticks"]  # SETPOINT_ALL, WRENCH
     assert not any(ids[frame_id] for frame_id in (*range(0x201, 0x209), 0x189, 0x18A))
-    text = (out_dir / "candump.log").read_text().splitlines()
+    text = [line for line in (out_dir / "candump.log").read_text().splitlines() if f" {DRAINED_ID:08X}#" not in line]
     # candump -L writes a CAN FD frame as ID##<flags><data>: flags bit 0 is CANFD_BRS (bit 2, FDF, on newer kernels)
     assert all("##" in line for line in text) and all(int(line.split("##")[1][0], 16) & 1 for line in text)
     assert any(" 200##" in line for line in text) and any(" 18B##" in line for line in text)
@@ -321,7 +300,7 @@ def test_two_processes_on_vcan0_in_the_can_fd_profile(out_dir, fd_vcan0):
                              stdin=(out_dir / "candump.log").open(), capture_output=True, text=True,
                              timeout=TIMING.decode_s)
     assert decoded.returncode == 0, decoded.stderr
-    lines = decoded.stdout.splitlines()
+    lines = [line for line in decoded.stdout.splitlines() if f"{DRAINED_ID:08x}" not in line.lower()]
     assert len(lines) == len(frames) and not [line for line in lines if "Unknown frame id" in line]
     assert sum("SETPOINT_ALL(" in line for line in lines) == ids[0x200]
     assert sum("WRENCH(" in line and "WrenchTz:" in line for line in lines) == ids[0x18B]
@@ -333,6 +312,7 @@ INJECTOR = """
 import sys, time, can
 from hand_protocol import ContactState, encode
 rounds, timeout, fd = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3] == "fd"  # fd: to hear CAN FD frames
+interface, channel = sys.argv[4], sys.argv[5]
 frame_id, data = encode(ContactState(1, 0, 1.0, 0.0, 0.0))
 bad = bytearray(data); bad[0] ^= 0xFF
 
@@ -345,7 +325,7 @@ def status_after(bus, since, deadline):
     return False
 
 
-with can.Bus(interface="socketcan", channel="vcan0", fd=fd) as bus:
+with can.Bus(interface=interface, channel=channel, fd=fd) as bus:
     deadline, sent = time.monotonic() + timeout, 0.0
     for index in range(rounds):
         if not status_after(bus, sent, deadline):
@@ -360,12 +340,16 @@ with can.Bus(interface="socketcan", channel="vcan0", fd=fd) as bus:
 """
 
 
-@pytest.mark.parametrize("fd", [False, True], ids=["classic", "can-fd"])
-def test_fault_run_with_a_third_process_and_a_silent_finger(out_dir, fd, request):
+@pytest.mark.parametrize("fd, bus", [pytest.param(False, "ipcbus", id="classic-ipcbus"),
+                                     pytest.param(True, "ipcbus", id="can-fd-ipcbus"),
+                                     pytest.param(False, "vcan0", id="classic-vcan0"),
+                                     pytest.param(True, "vcan0", id="can-fd-vcan0", marks=pytest.mark.vcan)],
+                         indirect=["bus"])
+def test_fault_run_with_a_third_process_and_a_silent_finger(bus, out_dir, fd, request):
     """Bad frames from a third process (classic frames, which a CAN FD bus
     carries too) and a finger that falls silent, in both bus profiles."""
     if fd:
-        request.getfixturevalue("fd_vcan0")
+        request.getfixturevalue("fd_bus")
     scenario = out_dir / "silent.json"
     # finger 3 falls silent for at least 20 ticks so often that any run of the controller's length holds
     # a whole silence, or the end of one and the start of the next, whenever it happens to run
@@ -375,7 +359,7 @@ def test_fault_run_with_a_third_process_and_a_silent_finger(out_dir, fd, request
               for k in range(int(3 * TIMING.process_s / every_s) + 10)]
     scenario.write_text(json.dumps({"grasp": str(REPOSITORY / "firmware_sim" / "scenarios" / "paper_example.json"),
                                     "events": events}))
-    report, frames, logger_log, summary = run_on_vcan(out_dir, scenario=scenario, inject=True, fd=fd)
+    report, frames, logger_log, summary = run_on_bus(bus, out_dir, scenario=scenario, inject=True, fd=fd)
     frames_counted = report["frames"]
     # the injector saw the controller tick after its last round: every bad frame reached the controller
     assert (frames_counted["unknown"], frames_counted["bad_crc"], frames_counted["bad_dlc"]) == (ROUNDS,) * 3
@@ -384,7 +368,8 @@ def test_fault_run_with_a_third_process_and_a_silent_finger(out_dir, fd, request
     assert _check_log(report, frames, logger_log, summary) == 3 * ROUNDS
 
 
-def test_limp_fingers_lost_and_rebooted_in_turn_on_vcan0(out_dir):
+@pytest.mark.parametrize("bus", buses(), indirect=True)
+def test_limp_fingers_lost_and_rebooted_in_turn(bus, out_dir):
     """Fingers 3 and 4 in turn send an EMCY, go limp, and are rebooted a while later, again and again, so
     that whenever the controller runs it sees several losses: the object (the simulator's residual)
     settles within a few SYNCs of each, the lost finger gets no setpoint, and the report says the
@@ -399,7 +384,7 @@ def test_limp_fingers_lost_and_rebooted_in_turn_on_vcan0(out_dir):
     scenario = out_dir / "limp.json"
     scenario.write_text(json.dumps({"grasp": str(REPOSITORY / "firmware_sim" / "scenarios" / "paper_example.json"),
                                     "actuator": {"fault_behaviour": "limp"}, "events": events}))
-    report, frames, logger_log, summary = run_on_vcan(out_dir, scenario=scenario)
+    report, frames, logger_log, summary = run_on_bus(bus, out_dir, scenario=scenario)
     # the windows the controller ticked through from start to end (the first may hold its start-up)
     windows = [window for window in summary["after_events"] if window["kind"] == "emergency" and window["syncs"] >= 4]
     assert len(windows[1:]) >= 1, summary["after_events"]
@@ -412,17 +397,18 @@ def test_limp_fingers_lost_and_rebooted_in_turn_on_vcan0(out_dir):
     assert _check_log(report, frames, logger_log, summary) == 0
 
 
-def test_bench_loop_on_vcan0_runs_the_finger_bus_as_a_second_process(out_dir, fd_vcan0):
+@pytest.mark.parametrize("bus", buses(), indirect=True)
+def test_bench_loop_runs_the_finger_bus_as_a_second_process(fd_bus, out_dir):
     """``bench loop`` on a python-can bus: the controller in this process and
-    ``firmware_sim run`` as a second one on vcan0, in the CAN FD profile
+    ``firmware_sim run`` as a second one on the bus, in the CAN FD profile
     (timing inside the VM means nothing; the run and its accounting do)."""
     out = out_dir / "bench_loop.json"
-    completed = subprocess.run([sys.executable, "-m", "controller", "bench", "loop", *BUS, "--fd", "--profile",
+    completed = subprocess.run([sys.executable, "-m", "controller", "bench", "loop", *fd_bus.options, "--fd", "--profile",
                                 "1 kHz FD", "--duration", "0.2", "--out", str(out), *KERNEL], cwd=REPOSITORY,
                                capture_output=True, text=True, timeout=TIMING.scaled(60))
     assert completed.returncode == 0, completed.stderr[-2000:]
     report = json.loads(out.read_text())
-    assert report["bus"] == "socketcan vcan0, finger bus in a second process"
+    assert report["bus"] == f"{fd_bus.interface} {fd_bus.channel}, finger bus in a second process"
     entry = report["profiles"]["1 kHz FD"]
     assert list(report["profiles"]) == ["1 kHz FD"] and "refused" not in entry
     demo = entry["demo"]

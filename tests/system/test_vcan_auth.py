@@ -1,4 +1,4 @@
-# Authenticated frames on SocketCAN vcan0: controller, finger bus and an attacker as three processes.
+# Authenticated frames on a bus between processes (ipcbus, vcan0): controller, finger bus and an attacker as three processes.
 import json
 
 import numpy as np
@@ -7,9 +7,9 @@ import pytest
 from hand_protocol import ForceSetpoint, database, decode
 from hand_protocol.secoc import AuthError, Keys, SecOC, layouts, write_key_file
 from tests.conftest import REPOSITORY
-from tests.system.test_vcan import LIMITS, run_on_vcan
+from tests.system.conftest import buses
+from tests.system.test_vcan import LIMITS, run_on_bus
 
-pytestmark = pytest.mark.vcan
 #: The attacks of the third process, from its first SYNCs on: each kind a few times.
 ATTACKS = [{"at": 0.0, "kind": "forged_setpoint", "finger": 1, "count": 5, "value": [1.0, 6.0, 0.0]},
            {"at": 0.0, "kind": "replayed_setpoint", "finger": 2, "count": 5},
@@ -18,18 +18,19 @@ SETPOINTS_SECURED = {layout.secured_id for layout in layouts().values() if layou
 PAPER_MU = 0.4
 
 
-def test_an_attacker_process_on_vcan0_is_refused_by_the_fingers_and_the_controller(out_dir, fd_vcan0):
+@pytest.mark.parametrize("bus", buses(), indirect=True)
+def test_an_attacker_process_is_refused_by_the_fingers_and_the_controller(fd_bus, out_dir):
     """``--fd --auth`` on both sides under one key file; ``firmware_sim
     attack`` forges and replays setpoints and forges the wrench from a
     process of its own: every attack frame is refused where it lands, and
-    candump's genuine setpoints all verify and are valid."""
+    the observer's genuine setpoints all verify and are valid."""
     keys = Keys.ephemeral()
     key_file = out_dir / "keys.json"
     write_key_file(key_file, keys)
     attacks = out_dir / "attacks.json"
     attacks.write_text(json.dumps({"grasp": str(REPOSITORY / "firmware_sim" / "scenarios" / "paper_example.json"),
                                    "attacks": ATTACKS}))
-    report, frames, _, summary = run_on_vcan(out_dir, fd=True, key_file=key_file, attacks=attacks)
+    report, frames, _, summary = run_on_bus(fd_bus, out_dir, fd=True, key_file=key_file, attacks=attacks)
     sent = json.loads((out_dir / "attack.json").read_text())["attacks_sent"]
     assert sent == {"forged_setpoint": 5, "replayed_setpoint": 5, "forged_wrench": 5}
     assert summary["auth"] and summary["forged_applied"] == 0 and summary["slip_events"] == 0

@@ -1,11 +1,13 @@
-# A process lost, a flood and the bus going down, with real processes on SocketCAN vcan0, observed by candump.
-"""Each test starts candump and firmware_sim (as tests/system/test_vcan.py
-does), then the controller, and breaks something: kill -9 of the
-controller (every finger's watchdog trips and holds; a new controller takes
-over), kill -9 of the simulator (the controller reaches its safe state), a
-flood from a third process, vcan0 down for a while. candump's frames are
-checked: every setpoint inside its cone and within the limits. The in-process
-versions are tests/controller/test_takeover_flood_stop.py and
+# A process lost, a flood and the bus going down, with real processes on ipcbus or SocketCAN vcan0, observed from outside.
+"""Each test starts the outside observer (candump on vcan0, can.logger on
+ipcbus) and firmware_sim (as tests/system/test_vcan.py does), then the
+controller, and breaks something: kill -9 of the controller (every finger's
+watchdog trips and holds; a new controller takes over), kill -9 of the
+simulator (the controller reaches its safe state), a flood from a third
+process, vcan0 down for a while (vcan0 only: ipcbus has no link to take
+down). The observer's frames are checked: every setpoint inside its cone and
+within the limits. The in-process versions are
+tests/controller/test_takeover_flood_stop.py and
 tests/firmware_sim/test_watchdog.py.
 """
 
@@ -25,17 +27,16 @@ from controller.safety import Fault, setpoint_problems
 from hand_protocol import (ControllerStatus, DecodeError, Emergency, ForceSetpoint, GeometryAssembler, GeometryPage,
                            decode)
 from tests.conftest import REPOSITORY
-from tests.system.conftest import TIMING
-from tests.system.test_vcan import BUS, FINGERS, KERNEL, LIMITS, _answering, _listening, _receivers, _start, scenario_file
+from tests.system.conftest import TIMING, buses, read_log
+from tests.system.test_vcan import FINGERS, KERNEL, LIMITS, _answering, _start, scenario_file
 
-pytestmark = pytest.mark.vcan
 #: CiA 301 EMCY codes of a watchdog trip: heartbeat lost, setpoints (RPDO) lost (firmware_sim.watchdog).
 WATCHDOG_ERRORS = (0x8130, 0x8250)
 HOLD_TICKS = 10
 
 
-def _controller(out_dir, name, duration_s, *extra):
-    return _start(["-m", "controller", "run", *BUS, *KERNEL, "--tick-hz", str(TIMING.tick_hz), "--duration", repr(duration_s),
+def _controller(bus, out_dir, name, duration_s, *extra):
+    return _start(["-m", "controller", "run", *bus.options, *KERNEL, "--tick-hz", str(TIMING.tick_hz), "--duration", repr(duration_s),
                    "--report", str(out_dir / f"{name}.json"), "--fingers", str(FINGERS),
                    "--geometry-timeout", repr(TIMING.geometry_timeout_s),
                    "--wrench-timeout", repr(TIMING.wrench_timeout_s), *extra],
@@ -53,19 +54,18 @@ def _statuses(watcher: can.BusABC, count: int, process, what: str) -> None:
 
 
 class Observed:
-    """candump, then the simulator (waited for each), as a context; ``frames()`` reads candump's log."""
+    """The outside observer, then the simulator (waited for each), as a context; ``frames()`` reads the
+    observer's log."""
 
-    def __init__(self, out_dir, scenario):
-        self.out_dir, self.scenario, self.started = out_dir, scenario, []
+    def __init__(self, bus, out_dir, scenario):
+        self.bus, self.out_dir, self.scenario, self.started = bus, out_dir, scenario, []
 
     def __enter__(self):
-        before = _receivers()
-        self.candump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=(self.out_dir / "candump.log").open("w"),
-                                        start_new_session=True)
+        self.candump = self.bus.observer(self.out_dir / "candump.log")
         self.started.append(self.candump)
-        _listening(self.candump, before, "candump")
-        self.watcher = can.Bus(interface="socketcan", channel="vcan0")
-        self.simulator = _start(["-m", "firmware_sim", "run", *BUS, "--summary", str(self.out_dir / "sim.json"),
+        self.watcher = self.bus.open()
+        self.simulator = _start(["-m", "firmware_sim", "run", *self.bus.options,
+                                 "--summary", str(self.out_dir / "sim.json"),
                                  "--scenario", str(self.scenario)], (self.out_dir / "sim.txt").open("w"))
         self.started.append(self.simulator)
         _answering(self.watcher, self.simulator, "firmware_sim")
@@ -77,12 +77,13 @@ class Observed:
             if process.poll() is None and process is not self.candump:
                 os.killpg(process.pid, signal.SIGKILL if exception[0] else signal.SIGINT)
                 process.wait(timeout=TIMING.stop_s)
-        time.sleep(TIMING.quiet_s)
+        if exception[0] is None:
+            self.bus.drained()
         self.candump.send_signal(signal.SIGINT)
         self.candump.wait(timeout=TIMING.stop_s)
 
     def frames(self) -> list[can.Message]:
-        return list(can.LogReader(str(self.out_dir / "candump.log")))
+        return read_log(self.out_dir / "candump.log")
 
 
 def _messages(frames):
@@ -94,7 +95,7 @@ def _messages(frames):
 
 
 def _assert_setpoints_valid(frames) -> int:
-    """Every setpoint candump saw, inside the cone of its finger's geometry and within the limits; their count."""
+    """Every setpoint the observer saw, inside the cone of its finger's geometry and within the limits; their count."""
     assembler, geometries, count = GeometryAssembler(), {}, 0
     for _, message in _messages(frames):
         if isinstance(message, GeometryPage) and (geometry := assembler.add(message)) is not None:
@@ -108,15 +109,16 @@ def _assert_setpoints_valid(frames) -> int:
     return count
 
 
-def test_a_killed_controller_trips_every_watchdog_and_a_new_one_takes_over(out_dir):
-    with Observed(out_dir, scenario_file(out_dir)) as observed:
-        first = _controller(out_dir, "first", TIMING.process_s)
+@pytest.mark.parametrize("bus", buses(), indirect=True)
+def test_a_killed_controller_trips_every_watchdog_and_a_new_one_takes_over(bus, out_dir):
+    with Observed(bus, out_dir, scenario_file(out_dir)) as observed:
+        first = _controller(bus, out_dir, "first", TIMING.process_s)
         observed.started.append(first)
         _statuses(observed.watcher, 10, first, "the first controller")
         os.killpg(first.pid, signal.SIGKILL)                        # no NMT, no last word
         killed_at = time.time()
         first.wait(timeout=TIMING.stop_s)
-        second = _controller(out_dir, "second", TIMING.duration_s)
+        second = _controller(bus, out_dir, "second", TIMING.duration_s)
         observed.started.append(second)
         assert second.wait(timeout=TIMING.process_s) == 0, (out_dir / "second.txt").read_text()
         time.sleep(TIMING.scaled(0.5))
@@ -139,9 +141,10 @@ def test_a_killed_controller_trips_every_watchdog_and_a_new_one_takes_over(out_d
     assert _assert_setpoints_valid(frames) > 0
 
 
-def test_a_killed_simulator_brings_the_controller_to_its_safe_state_within_the_hold(out_dir):
-    with Observed(out_dir, scenario_file(out_dir)) as observed:
-        controller = _controller(out_dir, "report", TIMING.duration_s, "--hold-ticks", str(HOLD_TICKS))
+@pytest.mark.parametrize("bus", buses(), indirect=True)
+def test_a_killed_simulator_brings_the_controller_to_its_safe_state_within_the_hold(bus, out_dir):
+    with Observed(bus, out_dir, scenario_file(out_dir)) as observed:
+        controller = _controller(bus, out_dir, "report", TIMING.duration_s, "--hold-ticks", str(HOLD_TICKS))
         observed.started.append(controller)
         _statuses(observed.watcher, 10, controller, "the controller")
         os.killpg(observed.simulator.pid, signal.SIGKILL)
@@ -158,26 +161,28 @@ def test_a_killed_simulator_brings_the_controller_to_its_safe_state_within_the_h
 
 FLOODER = """
 import sys, time, can
-seconds = float(sys.argv[1])
-with can.Bus(interface="socketcan", channel="vcan0") as bus:
+seconds, interface, channel = float(sys.argv[1]), sys.argv[2], sys.argv[3]
+with can.Bus(interface=interface, channel=channel) as bus:
     end, sent = time.monotonic() + seconds, 0
     while time.monotonic() < end:
         for _ in range(100):
             try:
                 bus.send(can.Message(arbitration_id=0x7AB, data=bytes(8), is_extended_id=False))
                 sent += 1
-            except can.CanError:   # the socket's queue is full: the flood is at line rate
+            except can.CanError:   # the socket's queue is full: the flood is at line rate (ipcbus drops instead)
                 time.sleep(0.0005)
 print(sent)
 """
 
 
-def test_a_flood_from_a_third_process_does_not_starve_the_tick(out_dir):
-    with Observed(out_dir, scenario_file(out_dir)) as observed:
-        controller = _controller(out_dir, "report", TIMING.duration_s)
+@pytest.mark.parametrize("bus", buses(), indirect=True)
+def test_a_flood_from_a_third_process_does_not_starve_the_tick(bus, out_dir):
+    with Observed(bus, out_dir, scenario_file(out_dir)) as observed:
+        controller = _controller(bus, out_dir, "report", TIMING.duration_s)
         observed.started.append(controller)
         _statuses(observed.watcher, 5, controller, "the controller")
-        flooder = subprocess.run([sys.executable, "-c", FLOODER, repr(TIMING.duration_s / 3)], cwd=REPOSITORY,
+        flooder = subprocess.run([sys.executable, "-c", FLOODER, repr(TIMING.duration_s / 3), bus.interface,
+                                  bus.channel], cwd=REPOSITORY,
                                  capture_output=True, text=True, timeout=TIMING.process_s)
         assert flooder.returncode == 0, flooder.stderr
         assert controller.wait(timeout=TIMING.process_s) == 0, (out_dir / "report.txt").read_text()
@@ -188,19 +193,18 @@ def test_a_flood_from_a_third_process_does_not_starve_the_tick(out_dir):
     assert _assert_setpoints_valid(observed.frames()) > 0
 
 
-def test_vcan0_down_and_up_mid_run_is_a_bus_error_and_the_run_resumes(out_dir):
-    with Observed(out_dir, scenario_file(out_dir)) as observed:
-        controller = _controller(out_dir, "report", TIMING.duration_s)
+@pytest.mark.parametrize("bus", buses(vm=True, ipcbus=False), indirect=True)
+def test_vcan0_down_and_up_mid_run_is_a_bus_error_and_the_run_resumes(bus, out_dir):
+    with Observed(bus, out_dir, scenario_file(out_dir)) as observed:
+        controller = _controller(bus, out_dir, "report", TIMING.duration_s)
         observed.started.append(controller)
         _statuses(observed.watcher, 5, controller, "the controller")
         subprocess.run(["ip", "link", "set", "vcan0", "down"], check=True)   # candump ends here
         time.sleep(TIMING.scaled(0.3))
         subprocess.run(["ip", "link", "set", "vcan0", "up"], check=True)
-        before = _receivers()
         after_log = out_dir / "candump-after.log"
-        candump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=after_log.open("w"), start_new_session=True)
+        candump = bus.observer(after_log)
         observed.started.append(candump)
-        _listening(candump, before, "candump after the link came back")
         assert controller.wait(timeout=TIMING.process_s) == 0, (out_dir / "report.txt").read_text()
         candump.send_signal(signal.SIGINT)
         candump.wait(timeout=TIMING.stop_s)
