@@ -1,4 +1,4 @@
-# Where the kernel has no vcan0 (CI here), the system tests that need a real SocketCAN run inside scripts/vcan-vm.
+# Where the kernel has no vcan0 (CI here), the system tests needing a real SocketCAN run inside scripts/vcan-vm.
 """Only the vcan0 cases marked ``vcan`` run there (``-m vcan``): candump observing the classic and
 the CAN FD two-process runs, the CAN FD fault run (the kernel's handling of bad and classic frames
 on an FD socket) and vcan0 down and up; every system test also runs natively on ipcbus in the

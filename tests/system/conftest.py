@@ -1,4 +1,4 @@
-# System tests on a bus between processes: ipcbus always, natively; SocketCAN vcan0 where it exists (or in scripts/vcan-vm).
+# System tests on a bus between processes: ipcbus always, natively; SocketCAN vcan0 where it exists or in the VM.
 """Each system test takes the ``bus`` fixture, parametrised over
 :func:`buses`: ``ipcbus`` on a fresh channel of its own (natively, at full
 rate, in every ``pytest`` run) and ``vcan0`` (a real SocketCAN, skipped where

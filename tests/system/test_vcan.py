@@ -1,4 +1,4 @@
-# Controller and firmware_sim as separate processes on ipcbus or SocketCAN vcan0, recorded by an observer and can.logger.
+# Controller and firmware_sim as processes on ipcbus or SocketCAN vcan0, recorded by an observer and can.logger.
 """Correctness on a bus between processes, not timing.
 
 Each test runs on the ``bus`` fixture (tests/system/conftest.py): ipcbus at
@@ -139,7 +139,8 @@ def run_on_bus(bus, out_dir, scenario=None, inject=False, fd=False, key_file=Non
                                "--summary", str(out_dir / "attack.json")], (out_dir / "attack.txt").open("w"))
             started.append(attacker)
             bus.listening(attacker, before, "the attacker")
-        controller = subprocess.run([sys.executable, "-m", "controller", "run", *bus.options, *profile, *secured, *KERNEL,
+        controller = subprocess.run([sys.executable, "-m", "controller", "run", *bus.options, *profile, *secured,
+                                     *KERNEL,
                                      "--tick-hz", str(TIMING.tick_hz), "--duration", repr(TIMING.duration_s),
                                      "--report", str(out_dir / "report.json"), "--fingers", str(FINGERS),
                                      "--geometry-timeout", repr(TIMING.geometry_timeout_s),
@@ -403,7 +404,8 @@ def test_bench_loop_runs_the_finger_bus_as_a_second_process(fd_bus, out_dir):
     ``firmware_sim run`` as a second one on the bus, in the CAN FD profile
     (timing inside the VM means nothing; the run and its accounting do)."""
     out = out_dir / "bench_loop.json"
-    completed = subprocess.run([sys.executable, "-m", "controller", "bench", "loop", *fd_bus.options, "--fd", "--profile",
+    completed = subprocess.run([sys.executable, "-m", "controller", "bench", "loop", *fd_bus.options, "--fd",
+                                "--profile",
                                 "1 kHz FD", "--duration", "0.2", "--out", str(out), *KERNEL], cwd=REPOSITORY,
                                capture_output=True, text=True, timeout=TIMING.scaled(60))
     assert completed.returncode == 0, completed.stderr[-2000:]

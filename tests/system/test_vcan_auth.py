@@ -1,4 +1,4 @@
-# Authenticated frames on a bus between processes (ipcbus, vcan0): controller, finger bus and an attacker as three processes.
+# Authenticated frames on ipcbus or vcan0: controller, finger bus and an attacker as three processes.
 import json
 
 import numpy as np

@@ -1,4 +1,4 @@
-# A process lost, a flood and the bus going down, with real processes on ipcbus or SocketCAN vcan0, observed from outside.
+# A process lost, a flood, the bus going down: real processes on ipcbus or SocketCAN vcan0, observed from outside.
 """Each test starts the outside observer (candump on vcan0, can.logger on
 ipcbus) and firmware_sim (as tests/system/test_vcan.py does), then the
 controller, and breaks something: kill -9 of the controller (every finger's
@@ -36,7 +36,8 @@ HOLD_TICKS = 10
 
 
 def _controller(bus, out_dir, name, duration_s, *extra):
-    return _start(["-m", "controller", "run", *bus.options, *KERNEL, "--tick-hz", str(TIMING.tick_hz), "--duration", repr(duration_s),
+    return _start(["-m", "controller", "run", *bus.options, *KERNEL, "--tick-hz", str(TIMING.tick_hz),
+                   "--duration", repr(duration_s),
                    "--report", str(out_dir / f"{name}.json"), "--fingers", str(FINGERS),
                    "--geometry-timeout", repr(TIMING.geometry_timeout_s),
                    "--wrench-timeout", repr(TIMING.wrench_timeout_s), *extra],

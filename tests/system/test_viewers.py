@@ -1,4 +1,4 @@
-# The ecosystem's live viewers on this protocol: cantools monitor and can.viewer on a terminal, fed by firmware_sim over slcan.
+# Live viewers on this protocol: cantools monitor and can.viewer on a terminal, fed by firmware_sim (slcan, ipcbus).
 import fcntl
 import os
 import pty
@@ -9,6 +9,7 @@ import subprocess
 import sys
 import termios
 import time
+import uuid
 
 import pytest
 
@@ -71,4 +72,19 @@ def test_can_viewer_shows_the_heartbeat_ids(slcan_port):
     screen = screen_of([sys.executable, "-m", "can.viewer", "-i", "slcan", "-c", slcan_port, "-b", "1000000"],
                        b"0x709")
     assert "0x701" in screen and "0x709" in screen, screen[-2000:]  # fingers 1.. and the wrench source
+    assert "Traceback" not in screen
+
+
+def test_can_viewer_on_ipcbus_shows_the_heartbeats_of_a_finger_bus_process():
+    """``python -m can.viewer -i ipcbus`` finds the interface by its entry point and shows another process's frames."""
+    channel = f"viewer-{uuid.uuid4().hex[:16]}"
+    simulator = subprocess.Popen([sys.executable, "-m", "firmware_sim", "run", "-i", "ipcbus", "-c", channel,
+                                  "--duration", "120"], cwd=REPOSITORY, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL)
+    try:
+        screen = screen_of([sys.executable, "-m", "can.viewer", "-i", "ipcbus", "-c", channel], b"0x709")
+    finally:
+        simulator.terminate()
+        simulator.wait(timeout=30)
+    assert "0x701" in screen and "0x709" in screen, screen[-2000:]
     assert "Traceback" not in screen
