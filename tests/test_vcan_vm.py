@@ -2,9 +2,9 @@
 """Only the vcan0 cases marked ``vcan`` run there (``-m vcan``): candump observing the classic and
 the CAN FD two-process runs, the CAN FD fault run (the kernel's handling of bad and classic frames
 on an FD socket) and vcan0 down and up; every system test also runs natively on ipcbus in the
-normal run (tests/system/conftest.py, docs/testing.md). The VM measures how much slower it runs than this machine (VCAN_VM_SLOWDOWN, with this
-interpreter as the speed probe's), and the tests scale their tick rate and waits by it
-(tests/system/conftest.py, VcanTiming)."""
+normal run (tests/system/conftest.py, docs/testing.md). The VM measures how much slower it runs
+than this machine (VCAN_VM_SLOWDOWN, with this interpreter as the speed probe's), and the tests
+scale their tick rate and waits by it (tests/system/conftest.py, VcanTiming)."""
 import os
 import shutil
 import signal
