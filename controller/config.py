@@ -60,6 +60,9 @@ class ControllerConfig:
     reference implementation); None: the process default
     (:func:`controller.optim.compiled.set_default_kernel`, which the command
     line's ``--kernel`` sets; compiled otherwise).
+    series_ticks: the last ticks whose records and setpoints the report's
+    series and plots keep (memory stays fixed however long the run; the
+    whole run's figures come from running aggregates).
     """
 
     tick_hz: float = 250.0
@@ -96,6 +99,7 @@ class ControllerConfig:
     kernel: str | None = None
     max_delta_counter: int = 1
     max_drain_frames: int = 128
+    series_ticks: int = 10_000
 
     def __post_init__(self):
         checks = [(self.tick_hz > 0, "tick_hz must be > 0"),
@@ -122,6 +126,7 @@ class ControllerConfig:
                   (0 <= self.max_lost <= 7, "max_lost must be 0..7"),
                   (1 <= self.max_delta_counter <= 7, "max_delta_counter must be 1..7"),
                   (self.max_drain_frames >= 16, "max_drain_frames must be >= 16"),
+                  (self.series_ticks >= 1, f"series_ticks must be >= 1, got {self.series_ticks}"),
                   (self.geometry_retry_s > 0 and self.geometry_poll_s > 0, "geometry retry and poll must be > 0 s"),
                   (self.arith == "float" or self.projector == "reduced",
                    f"arith {self.arith} runs the reduced projector")]

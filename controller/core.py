@@ -49,6 +49,7 @@ from .grasp_model import GraspPlan, HeldGrasp, contact_of, enter_grasp
 from .optim.grasp import build_grasp_matrix
 from .optim import GraspError
 from .port import TickInputs
+from .m68k.summary import TargetCycles
 from .safety import Fault, quantize, setpoint_problems, wire_resolution_n
 from .sub_grasps import KnownForce, SubGrasps, prepare_sub_grasps
 
@@ -135,8 +136,9 @@ class ControllerCore:
         self.regrasp_started = 0
         self.regrasp_ticks: list[int] = []
         self.iterations_histogram: Counter = Counter()
-        #: (emulated cycles, iterations) of every tick run on the emulated 68040 (arith m68k).
-        self.target_cycles: list[tuple[int, int]] = []
+        #: the emulated cycles of every tick run on the emulated 68040 (arith m68k), in fixed memory
+        self.target_cycles = TargetCycles(config.cpu_hz, (config.compute_fraction - config.receive_window)
+                                          * config.period_s)
         self.slip_reports = 0
 
     @property
@@ -202,7 +204,7 @@ class ControllerCore:
             if self.grasp.state.last_cycles is None:  # the CPU faulted: the reference ran the tick
                 self.events["m68k_cpu_faults"] += 1
             else:
-                self.target_cycles.append((self.grasp.state.last_cycles, out.iterations))
+                self.target_cycles.add(self.grasp.state.last_cycles, out.iterations)
         while out.iterations < self.max_iterations and self.clock() < deadline:
             self.grasp.iterate()
             out.iterations += 1

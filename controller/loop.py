@@ -16,12 +16,16 @@ In the CAN FD profile (``config.fd``) the tick's setpoints leave in one
 SETPOINT_ALL frame with profile 5's rolling 8-bit counter instead of one
 frame per finger; with authentication (``config.auth``) they go per finger
 again, each secured under that finger's key.
+A run of any length keeps fixed memory: the last ``config.series_ticks``
+ticks' records and normal setpoints for plots, and whole-run aggregates
+(:class:`controller.tick_stats.TickLatencies`, :class:`SetpointStats`).
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -34,13 +38,14 @@ from .config import ControllerConfig
 from .core import ControllerCore, TickOutputs
 from .port import BusPort
 from .safety import Fault
+from .tick_stats import TickLatencies
 
 
 #: The controller's heartbeat period (s): the DBC's cycle time of CONTROLLER_HEARTBEAT (CiA 301 object 0x1017).
 HEARTBEAT_PERIOD_S = database().get_message_by_name("CONTROLLER_HEARTBEAT").cycle_time / 1000
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class TickRecord:
     """Times in s on the loop's clock; cost: Phi of the iterate; faults: flag bits."""
 
@@ -104,9 +109,11 @@ class TickLoop:
         self.config = config
         self.clock = clock
         self.sleep = sleep
-        self.records: list[TickRecord] = []
+        self.ticks = 0  # ticks run
+        self.records: deque[TickRecord] = deque(maxlen=config.series_ticks)  # the last ones
+        self.latencies = TickLatencies()  # of every tick
         self.counts = ScheduleCounts()
-        self.stats = SetpointStats()
+        self.stats = SetpointStats(config.series_ticks)
         self._counters = {node: 0 for node in core.nodes}
         self._all_counter = 0  # SETPOINT_ALL's (CAN FD) rolling 8-bit counter
         self._bus_errors = 0
@@ -115,12 +122,15 @@ class TickLoop:
         self.first_setpoints: tuple[int, dict[int, np.ndarray]] | None = None  # (tick, node -> (3,) N)
 
     def run(self, ticks: int, progress: Callable[[TickRecord], None] | None = None,
-            stop: Callable[[], bool] = lambda: False) -> list[TickRecord]:
+            stop: Callable[[], bool] = lambda: False) -> deque[TickRecord]:
         """Run ``ticks`` ticks (skipped cycles are not counted as ticks), or
-        fewer when ``stop()`` turns True (checked at each tick boundary)."""
+        fewer when ``stop()`` turns True (checked at each tick boundary);
+        returns the records of the last ``config.series_ticks`` ticks."""
         def body(index: int, due: float, missed: int) -> float:
             record = self._tick(index, due, missed)
+            self.ticks += 1
             self.records.append(record)
+            self.latencies.add(record)
             if progress is not None:
                 progress(record)
             return record.sent
@@ -198,14 +208,14 @@ class SetpointStats:
     """Running checks of every setpoint sent: count, smallest cone margin (N),
     largest residual |W c + f_ext| (N, N m; with lost fingers' known forces)
     and largest force component (N); ``normals`` keeps (tick, normal forces)
-    for plots."""
+    of the last ``series_ticks`` ticks that sent setpoints, for plots."""
 
-    def __init__(self):
+    def __init__(self, series_ticks: int):
         self.count = 0
         self.min_margin = math.inf
         self.max_residual = 0.0
         self.max_force = 0.0
-        self.normals: list[tuple[int, np.ndarray]] = []
+        self.normals: deque[tuple[int, np.ndarray]] = deque(maxlen=series_ticks)
 
     def add(self, tick: int, setpoints: np.ndarray, mu: np.ndarray, residual: float, normals: np.ndarray) -> None:
         """Setpoints (n, 3) N sent at ``tick`` to fingers of friction ``mu``

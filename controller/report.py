@@ -3,6 +3,11 @@
 
 Latencies per tick (µs): jitter (actual start - scheduled start), receive
 (start to window done), compute (update), tick (start to setpoints sent).
+Every figure covers the whole run in fixed memory: counts, minima and
+maxima exact, percentiles from log-spaced histograms within
+``percentile_resolution`` (relative, :mod:`controller.tick_stats`); the
+per-tick series (``tick_series``, the plots) hold only the last
+``series_ticks`` ticks, from tick ``series_from_tick`` on.
 """
 
 from __future__ import annotations
@@ -17,34 +22,7 @@ from hand_protocol.secoc import AUTH_ERRORS
 from .m68k.summary import m68k_summary
 from .budget import PAPER_OPTIMIZATION_S, iteration_flops, literal_iteration_flops, modelled_time_s
 from .optim import solve
-
-PERCENTILES = {"p50": 50, "p99": 99, "p999": 99.9}
-
-
-def _percentiles(values_s: np.ndarray) -> dict:
-    if values_s.size == 0:
-        return {key: None for key in (*PERCENTILES, "max")}
-    result = {key: float(np.percentile(values_s, q) * 1e6) for key, q in PERCENTILES.items()}
-    result["max"] = float(values_s.max() * 1e6)
-    return result
-
-
-#: The latency groups of a tick (µs), whole and by stage: jitter is the
-#: wake-up (due to start), receive is start to the last frame in (or the
-#: window's end), tick is start to the last setpoint sent; the stages split
-#: that into sync (drain, heartbeat, geometry requests, SYNC sent), wait
-#: (SYNC to the last frame in), compute and send (setpoints and status).
-LATENCY_GROUPS = ("jitter", "receive", "compute", "tick", "sync", "wait", "send")
-
-
-def latencies(records) -> dict:
-    """The latency percentiles (µs) of a list of TickRecord, by
-    LATENCY_GROUPS, and the first tick's compute (µs; None for no tick)."""
-    array = np.array([(r.started - r.due, r.received - r.started, r.computed - r.received, r.sent - r.started,
-                       r.synced - r.started, r.received - r.synced, r.sent - r.computed)
-                      for r in records]).reshape(-1, len(LATENCY_GROUPS))
-    groups = {name: _percentiles(array[:, column]) for column, name in enumerate(LATENCY_GROUPS)}
-    return groups | {"first_tick_compute": float(array[0, 2] * 1e6) if len(array) else None}
+from .tick_stats import LATENCY_GROUPS, RELATIVE_RESOLUTION
 
 
 def takeover_summary(session) -> dict:
@@ -64,7 +42,6 @@ def takeover_summary(session) -> dict:
 def build_report(session) -> dict:
     """The JSON report of a finished session."""
     loop, core, port, config = session.loop, session.core, session.port, session.config
-    records = loop.records
     grasp = core.grasp
     n = len(core.nodes)
     offline = solve(grasp.current_problem(), "phi", "dikin", start=grasp.forces.ravel())
@@ -74,16 +51,18 @@ def build_report(session) -> dict:
                "duplicate", "bad_range", "bad_mux", "undecodable", "unpaired_wrench", "bad_geometry",
                "geometry_requests", "flood_dropped", *AUTH_ERRORS)}
     stats = loop.stats
-    latency = latencies(records)
+    latency = loop.latencies.summary()
     return {
-        "ticks": len(records),
+        "ticks": loop.ticks,
         "tick_hz": config.tick_hz,
         "fingers": core.nodes,
         "overruns": loop.counts.overruns,
-        "overrun_rate": loop.counts.overruns / max(1, len(records)),
+        "overrun_rate": loop.counts.overruns / max(1, loop.ticks),
         "missed_cycles": loop.counts.missed_cycles,
         "overrun_policy": config.overrun_policy,
         "latency_us": latency,
+        "percentile_resolution": RELATIVE_RESOLUTION,
+        **series_window(loop),
         "iterations_per_tick": core.max_iterations,
         "iterations_histogram": {str(k): v for k, v in sorted(core.iterations_histogram.items())},
         "frames": frames,
@@ -109,7 +88,7 @@ def build_report(session) -> dict:
         "fixed_overflow_steps": grasp.overflow_steps,
         "fixed_point_flags": grasp.state.flags(),
         "m68k": None if config.arith != "m68k" else m68k_summary(
-            core.target_cycles, config.cpu_hz, (config.compute_fraction - config.receive_window) * config.period_s),
+            core.target_cycles),
         "bus_load": session.bus_load,
         "bus_load_warning": session.load_warning,
         "bus": {"profile": "fd" if config.fd else "classic", "auth": config.auth, "bitrate": config.bitrate,
@@ -187,11 +166,17 @@ def _degraded_lines(degraded: dict) -> list[str]:
             f"lost at the end {degraded['lost_fingers'] or 'none'}"]
 
 
+def series_window(loop) -> dict:
+    """The ticks the series hold: how many (the last ones) and the first (None for no tick)."""
+    return {"series_ticks": len(loop.records), "series_from_tick": loop.records[0].tick if loop.records else None}
+
+
 def tick_series(session) -> dict:
-    """Per-tick series of a finished session for plots (JSON-ready): tick,
-    cost, iterations, tick latency (start to setpoints sent, µs), response
-    (due time to setpoints sent, µs), and the normal setpoints c_i1 (N) of
-    every tick that sent them (None for a finger sent none)."""
+    """Per-tick series of the last ``config.series_ticks`` ticks of a
+    finished session for plots (JSON-ready): tick, cost, iterations, tick
+    latency (start to setpoints sent, µs), response (due time to setpoints
+    sent, µs), and the normal setpoints c_i1 (N) of the last ticks that sent
+    them (None for a finger sent none); and :func:`series_window`."""
     records = session.loop.records
     normals = session.loop.stats.normals
     return {"tick": [r.tick for r in records], "cost": [r.cost for r in records],
@@ -201,7 +186,7 @@ def tick_series(session) -> dict:
             "setpoint_tick": [tick for tick, _ in normals],
             "normal_setpoints_n": [[None if np.isnan(value) else float(value) for value in values]
                                    for _, values in normals],
-            "fingers": list(session.core.nodes), "tick_hz": session.config.tick_hz}
+            "fingers": list(session.core.nodes), "tick_hz": session.config.tick_hz, **series_window(session.loop)}
 
 
 def plots(session, directory: str | Path) -> list[Path]:

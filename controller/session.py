@@ -183,7 +183,7 @@ def run(session: Session, ticks: int, *, realtime: RealtimeOptions = RealtimeOpt
     try:
         session.loop.run(ticks, progress, stop or (lambda: False))
         if stop is not None and stop():
-            session.stop = {"signal": stop.received, "after_ticks": len(session.loop.records),
+            session.stop = {"signal": stop.received, "after_ticks": session.loop.ticks,
                             "safe_state": session.config.safe_state, "nmt_stop_to": session.loop.stop_safely()}
     finally:
         release_realtime(realtime)
