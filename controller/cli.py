@@ -282,6 +282,9 @@ def _loop_options(parser: argparse.ArgumentParser, default_duration: float | Non
                              "the extension: .log candump, .asc, .blf, .csv, .trc); repeat for several formats")
     parser.add_argument("--target-mflops", type=positive_float, default=3.5,
                         help="sustained MFLOPS of the modelled hand computer (default 3.5)")
+    parser.add_argument("--series-ticks", type=integer(1), default=10_000, metavar="N",
+                        help="the last ticks the report's plots and series keep (default 10000); the whole run's "
+                             "figures come from running aggregates, so memory stays fixed however long the run")
     _core_options(parser)
     parser.add_argument("--fingers", type=integer(1, MAX_FINGERS), default=None,
                         help=f"wait at start-up until this many fingers (1..{MAX_FINGERS}) answer")
@@ -333,7 +336,7 @@ def _config_and_realtime(arguments: argparse.Namespace, bus: Mapping):
                               overrun_policy=arguments.overrun_policy,
                               fingers=arguments.fingers, geometry_timeout_s=arguments.geometry_timeout,
                               wrench_timeout_s=arguments.wrench_timeout, target_mflops=arguments.target_mflops,
-                              **_core_fields(arguments))
+                              series_ticks=arguments.series_ticks, **_core_fields(arguments))
     return config, RealtimeOptions(arguments.sched_fifo, arguments.cpus, arguments.mlock, arguments.gc_freeze)
 
 

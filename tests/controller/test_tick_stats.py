@@ -86,3 +86,22 @@ def test_empty_nan_and_bad_ranges():
         LogHistogram(1e-9, 1.0).add(math.nan)
     with pytest.raises(ValueError, match="smallest < largest"):
         LogHistogram(1.0, 1e-9)
+
+
+def test_the_m68k_cycles_summary_is_numpy_s_within_the_bound_with_exact_overruns():
+    from controller.m68k.summary import TargetCycles, m68k_summary
+
+    rng = np.random.default_rng(9)
+    cycles = rng.integers(200_000, 700_000, 3_000)
+    iterations = rng.integers(0, 4, 3_000)  # a tick of 0 iterations has no cycles per iteration
+    target = TargetCycles(cpu_hz=25e6, budget_s=0.02)
+    for tick_cycles, tick_iterations in zip(cycles, iterations):
+        target.add(int(tick_cycles), int(tick_iterations))
+    summary = m68k_summary(target)
+    assert summary["ticks"] == 3_000 and summary["cycles_per_tick"]["max"] == cycles.max()
+    assert summary["emulated_overruns"] == np.count_nonzero(cycles > 0.02 * 25e6) > 0
+    for key, q in (("p50", 50), ("p99", 99)):
+        assert abs(summary["cycles_per_tick"][key] - np.percentile(cycles, q)) <= _bound(cycles, q, 1.0)
+    per_iteration = cycles[iterations > 0] / iterations[iterations > 0]
+    assert abs(summary["cycles_per_iteration"] - np.median(per_iteration)) <= _bound(per_iteration, 50, 1.0)
+    assert summary["tick_ms_p50"] == pytest.approx(summary["cycles_per_tick"]["p50"] / 25e6 * 1e3, rel=1e-12)
