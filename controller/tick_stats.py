@@ -44,9 +44,9 @@ class LogHistogram:
         self.max = -math.inf
 
     def add(self, value: float) -> None:
-        """One value; NaN is refused (ValueError)."""
-        if math.isnan(value):
-            raise ValueError("LogHistogram: NaN has no place")
+        """One finite value (ValueError for NaN or infinity)."""
+        if not math.isfinite(value):
+            raise ValueError(f"LogHistogram: values must be finite, got {value}")
         self.count += 1
         self.total += value
         self.min = min(self.min, value)

@@ -80,10 +80,14 @@ def test_values_outside_the_range_stay_within_min_and_max():
     assert histogram.percentile(50) == pytest.approx(6e3, rel=0.2) and 5e3 <= histogram.percentile(50) <= 7e3
 
 
-def test_empty_nan_and_bad_ranges():
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_a_value_that_is_not_finite_is_refused(value):
+    with pytest.raises(ValueError, match=f"must be finite, got {value}"):
+        LogHistogram(1e-9, 1.0).add(value)
+
+
+def test_empty_and_bad_ranges():
     assert LogHistogram(1e-9, 1.0).percentile(50) is None and LogHistogram(1e-9, 1.0).mean is None
-    with pytest.raises(ValueError, match="NaN"):
-        LogHistogram(1e-9, 1.0).add(math.nan)
     with pytest.raises(ValueError, match="smallest < largest"):
         LogHistogram(1.0, 1e-9)
 
