@@ -25,7 +25,7 @@ def _scenario(**changes):
 
 
 def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log_paths=(), keys=None,
-             controller_keys=None, **scenario_changes):
+             controller_keys=None, progress=None, **scenario_changes):
     """Simulator, observer and controller on one virtual channel (CAN FD
     when the config's profile is); returns (report, session, simulator
     summary, observed frames). ``third_peer``: called with the channel name
@@ -33,16 +33,16 @@ def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log
     after the run; ``controller_bus_as``: wraps the controller's bus (a
     failing adapter, say); ``log_paths``: the controller logs every frame
     there; ``keys``: both sides' keys, for a config with auth
-    (``controller_keys``: the controller's, when they differ)."""
+    (``controller_keys``: the controller's, when they differ); ``progress``:
+    called with the simulator and each tick's record once the tick's frames
+    left (an event timed in ticks run, not in seconds)."""
     config = config or ControllerConfig()
     channel = f"controller-test-{next(_channels)}"
     protocol = can.CanProtocol.CAN_FD if config.fd else can.CanProtocol.CAN_20
     buses = [can.Bus(interface="virtual", channel=channel, protocol=protocol) for _ in range(3)]
     if controller_bus_as is not None:
         buses[2] = controller_bus_as(buses[2])
-    sim_bus, observer_bus, controller_bus = buses
-    observed = can.BufferedReader()
-    notifier = can.Notifier(observer_bus, [observed])
+    sim_bus, observer_bus, controller_bus = buses  # the observer's queue keeps every frame until read, in order
     simulator = FingerBusSimulator(sim_bus, _scenario(**scenario_changes), fd=config.fd, keys=keys).start()
     stop_peer = lambda: None  # noqa: E731
     log = BusLog(log_paths, "vcan0") if log_paths else None
@@ -50,18 +50,15 @@ def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log
         session = start(controller_bus, config, log=log, keys=keys if controller_keys is None else controller_keys)
         if third_peer is not None:
             stop_peer = third_peer(channel)
-        report = run(session, ticks)
+        report = run(session, ticks, progress=None if progress is None else lambda record: progress(simulator, record))
     finally:
         if log is not None:
             log.close()
         stop_peer()
         simulator.shutdown()
-        notifier.stop()
+        frames = list(iter(lambda: observer_bus.recv(0.0), None))  # all of them: no listener thread to lag behind
         for bus in buses:
             bus.shutdown()
-    frames = []
-    while (frame := observed.get_message(0.0)) is not None:
-        frames.append(frame)
     return report, session, simulator.summary(), frames
 
 

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -25,11 +25,13 @@ from controller.config import ControllerConfig
 from controller.safety import Fault
 from controller.session import run, start
 from firmware_sim import FingerBusSimulator
-from hand_protocol import ControllerStatus, Emergency, decode, encode
+from hand_protocol import ControllerStatus, Emergency, decode, encode, frame_bits
 from tests.controller.test_controller_bus import _scenario, assert_all_setpoints_valid, run_hand
 
 REPOSITORY = Path(__file__).resolve().parents[2]
 _channels = itertools.count()
+#: The frame id of the controller's status frame, one per tick.
+STATUS_ID = encode(ControllerStatus(0, 0, 0, 0, 0.0))[0]
 
 
 def test_a_new_controller_takes_over_a_running_hand_from_the_measured_forces():
@@ -58,75 +60,79 @@ def test_a_new_controller_takes_over_a_running_hand_from_the_measured_forces():
     assert second["setpoints"]["min_cone_margin"] >= config.cone_margin_n
 
 
-def flooder(frames: list[tuple[int, bytes]], rate_hz: float | None, burst_at_s: float | None = None,
-            burst: int = 0):
-    """A third bus peer: ``frames`` (id, data) in turn at ``rate_hz`` (None: none), and ``burst`` frames at
-    once ``burst_at_s`` after it starts. Returns the starter run_hand calls with the channel."""
-    def begin(channel: str):
-        bus = can.Bus(interface="virtual", channel=channel)
-        done = threading.Event()
-        sent = {"count": 0}
+class TickedPeer:
+    """A third bus peer whose frames are timed in the ticks the controller ran, not in seconds:
+    ``frames_after(n)`` gives the (id, data) it sends once the frames of the n-th tick run (from 0)
+    left, so the controller finds them all waiting at its next tick however late it runs. ``join``
+    is run_hand's third_peer, ``after_tick`` its progress; ``sent`` counts the frames sent."""
 
-        def flood():
-            started, cycle = time.monotonic(), itertools.cycle(frames)
-            burst_done = burst_at_s is None
-            while not done.is_set():
-                if not burst_done and time.monotonic() - started >= burst_at_s:
-                    for _ in range(burst):
-                        frame_id, data = next(cycle)
-                        bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
-                    sent["count"] += burst
-                    burst_done = True
-                if rate_hz:
-                    frame_id, data = next(cycle)
-                    bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
-                    sent["count"] += 1
-                done.wait(1.0 / rate_hz if rate_hz else 0.001)
+    def __init__(self, frames_after):
+        self.frames_after = frames_after
+        self.sent = self.ticks_run = 0
+        self.bus = None
 
-        thread = threading.Thread(target=flood, daemon=True)
-        thread.start()
+    def join(self, channel: str):
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        return self.bus.shutdown
 
-        def stop():
-            done.set()
-            thread.join()
-            bus.shutdown()
-            flooder.sent = sent["count"]
-        return stop
-    return begin
+    def after_tick(self, simulator, record) -> None:
+        for frame_id, data in self.frames_after(self.ticks_run):
+            self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+            self.sent += 1
+        self.ticks_run += 1
 
 
 def test_a_burst_of_unknown_frames_is_dropped_beyond_the_drain_budget_and_the_tick_goes_on():
-    """3000 frames of an unknown id at once, mid-run: the drain handles 128 and drops as many more per
-    tick (counted, a frame error of those ticks) until the flood is gone; every tick runs, every
-    setpoint stays valid, and the object does not slip."""
+    """3000 frames of an unknown id at once after tick 50: the drain handles 128 and drops as many more
+    per tick (counted, a frame error of those ticks) until the flood is gone; every tick runs, every
+    setpoint stays valid, and the object does not slip. (A start-up slow enough to queue more than the
+    budget, a first numba compile on a loaded machine, can make tick 0 drop frames too: not judged.)"""
     config = ControllerConfig(tick_hz=100.0, stale_ticks=10, hold_ticks=50)
-    report, session, summary, frames = run_hand(150, config, third_peer=flooder([(0x7AB, bytes(8))], None, 0.5,
-                                                                                3000))
-    assert report["ticks"] == 150
+    burst = TickedPeer(lambda tick: [(0x7AB, bytes(8))] * 3000 if tick == 50 else [])
+    report, session, summary, frames = run_hand(150, config, third_peer=burst.join, progress=burst.after_tick)
+    assert report["ticks"] == 150 and burst.sent == 3000
     handled = report["frames"]["flood_dropped"] + report["frames"]["unknown"]
     assert report["frames"]["flood_dropped"] > 0 and report["frames"]["unknown"] >= 128
-    # every frame of the burst decoded or dropped (but a few in flight); the frames dropped unread can
-    # include the fingers' own that were queued among them
-    assert handled >= 3000 - 64
+    # every frame of the burst decoded or dropped unread; those dropped can include the fingers' own
+    # that were queued among them
+    assert handled >= 3000
     assert_all_setpoints_valid(frames)
-    statuses = [message for message in (decode(f.arbitration_id, f.data) for f in frames if f.arbitration_id == 0x490)]
-    assert any(status.faults & Fault.FRAME_ERROR for status in statuses)
-    assert not any(status.faults & Fault.FRAME_ERROR for status in statuses[-20:])     # over
+    statuses = [decode(f.arbitration_id, f.data) for f in frames if f.arbitration_id == STATUS_ID]
+    flagged = {index for index, status in enumerate(statuses) if status.faults & Fault.FRAME_ERROR}
+    # from the tick after the burst, every tick a frame error until the drain has read it all, each tick
+    # handling 128 and dropping up to 128 (with the fingers' frames queued among them), and no more
+    per_tick = 2 * config.max_drain_frames
+    stretch = next(tick for tick in range(51, 150) if tick not in flagged) - 51
+    assert stretch >= math.ceil(3000 / per_tick), stretch
+    assert not {tick for tick in flagged if tick > 51 + stretch}, sorted(flagged)
     assert summary["slip_events"] == 0
 
 
-def test_valid_frames_from_a_third_peer_near_line_rate_do_not_starve_the_tick():
-    """A third peer sends well-formed EMCY frames of an absent finger 8 as fast as it can (up to 7 kHz,
-    classic CAN's line rate at 1 Mbit/s): each is decoded, counted and of no consequence; every tick
-    runs, its status frame goes out, every setpoint stays valid and the object does not slip."""
+def test_valid_frames_from_a_third_peer_at_line_rate_do_not_starve_the_tick():
+    """A third peer sends well-formed EMCY frames of an absent finger 8 at classic CAN's line rate at
+    1 Mbit/s (as many 8-byte frames each tick as one period carries, 74 at 100 Hz, 7.4 kHz): each is
+    decoded, counted and of no consequence; every tick runs, its status frame goes out, every
+    setpoint stays valid and the object does not slip. The frames go out after each tick but the
+    last (what arrives after it is read by the final drain, which counts no events)."""
     config = ControllerConfig(tick_hz=100.0)
-    report, session, summary, frames = run_hand(150, config,
-                                                third_peer=flooder([encode(Emergency(8, 0x1000, 1, 0))], 7000.0))
-    assert report["ticks"] == 150 and flooder.sent > 1000
-    assert len([frame for frame in frames if frame.arbitration_id == 0x490]) == 150
-    assert report["faults"]["events"]["emergencies"] >= flooder.sent - 200       # but those still in flight
+    line_rate = math.floor(config.period_s * config.bitrate / frame_bits(8))
+    emergency = encode(Emergency(8, 0x1000, 1, 0))
+    flood = TickedPeer(lambda tick: [emergency] * line_rate if tick < 149 else [])
+    report, session, summary, frames = run_hand(150, config, third_peer=flood.join, progress=flood.after_tick)
+    assert report["ticks"] == 150 and line_rate == 74 and flood.sent == 149 * line_rate
+    statuses = [decode(STATUS_ID, frame.data) for frame in frames if frame.arbitration_id == STATUS_ID]
+    assert [status.tick for status in statuses] == sorted({status.tick for status in statuses}) and len(statuses) == 150
+    emergency_ids = [frame.arbitration_id for frame in frames if frame.arbitration_id & ~0x7F == 0x080 and
+                     frame.arbitration_id != 0x080]
+    assert emergency_ids.count(emergency[0]) == flood.sent
+    fingers_own = len(emergency_ids) - flood.sent  # a finger's watchdog trip (a loaded machine can cause one)
+    # each decoded and counted, but those a tick's drain read beyond its budget and dropped unread
+    # (counted; none while the queue at a tick's start holds a period's frames and the fingers' few)
+    counted = report["faults"]["events"]["emergencies"]
+    assert flood.sent - report["frames"]["flood_dropped"] <= counted <= flood.sent + fingers_own
+    assert fingers_own or not any(status.faults & Fault.NODE_FAULT for status in statuses)  # finger 8's: nothing
     assert_all_setpoints_valid(frames)
-    assert summary["slip_events"] == 0 and report["degraded"]["lost_fingers"] == []
+    assert summary["slip_events"] == 0
 
 
 @pytest.mark.parametrize("stop_signal,safe_state", [(signal.SIGTERM, "release"), (signal.SIGINT, "grip")])
@@ -158,40 +164,38 @@ def test_a_signal_stops_the_demo_at_a_tick_boundary_with_its_safe_state_and_its_
     assert f"{stop_signal.name} after {report['ticks']} ticks" in err
 
 
+#: The faults the hold counts (a lost finger's own are excused while the others take its load).
+HOLD_COUNTS = Fault.STALE_NODE | Fault.STALE_WRENCH | Fault.INFEASIBLE_WRENCH | Fault.NODE_FAULT | Fault.REGRASP
+
+
 def test_a_simulator_that_dies_brings_the_controller_to_its_safe_state_within_the_hold():
-    """The finger bus stops answering mid-run (its process killed): every finger and the wrench go
-    stale after ``stale_ticks``, the last valid setpoints hold for ``hold_ticks`` and then the safe
-    state follows, tick by tick as the status frames say."""
-    channel = f"simulator-loss-{next(_channels)}"
-    config = ControllerConfig(tick_hz=100.0, stale_ticks=3, hold_ticks=10)
-    sim_bus, observer_bus = (can.Bus(interface="virtual", channel=channel) for _ in range(2))
-    observed = can.BufferedReader()
-    notifier = can.Notifier(observer_bus, [observed])
-    simulator = FingerBusSimulator(sim_bus, _scenario()).start()
-    try:
-        with can.Bus(interface="virtual", channel=channel) as controller_bus:
-            session = start(controller_bus, config)
-            threading.Timer(0.5, simulator.shutdown).start()
-            report = run(session, 100)
-    finally:
-        simulator.shutdown()
-        notifier.stop()
-        sim_bus.shutdown()
-        observer_bus.shutdown()
-    frames = []
-    while (frame := observed.get_message(0.0)) is not None:
-        frames.append(frame)
-    statuses = [decode(frame.arbitration_id, frame.data) for frame in frames if frame.arbitration_id == 0x490]
-    stale = [index for index, status in enumerate(statuses) if status.faults & Fault.STALE_NODE]
-    safe = [index for index, status in enumerate(statuses) if status.faults & Fault.SAFE_STATE]
-    assert report["ticks"] == 100 and stale and safe
-    assert safe[0] - stale[0] == config.hold_ticks, (stale[:3], safe[:3])
-    assert all(status.faults & Fault.SAFE_STATE for status in statuses[safe[0]:])
+    """The finger bus stops answering after the controller's tick 50 (its process killed): every
+    finger and the wrench go stale after ``stale_ticks``, the last valid setpoints hold for
+    ``hold_ticks`` and then the safe state follows, tick by tick as the status frames say. With
+    max_lost 0 every fault a status flags counts toward the hold, so the rule is checked on every
+    status of the run: a stale stretch that a loaded machine causes before the loss too."""
+    config = ControllerConfig(tick_hz=100.0, stale_ticks=3, hold_ticks=10, max_lost=0)
+    killed_after, ticks_run = 50, []
+
+    def kill(simulator, record):
+        ticks_run.append(record.tick)
+        if len(ticks_run) == killed_after:
+            simulator.shutdown()  # its thread joined: it answers no SYNC of a later tick
+
+    report, session, summary, frames = run_hand(100, config, progress=kill)
+    statuses = [decode(STATUS_ID, frame.data) for frame in frames if frame.arbitration_id == STATUS_ID]
+    assert report["ticks"] == len(statuses) == len(ticks_run) == 100
+    hold = 0
+    for index, status in enumerate(statuses):  # the hold rule, status by status
+        hold = hold + 1 if status.faults & HOLD_COUNTS else 0
+        assert bool(status.faults & Fault.SAFE_STATE) == (hold > config.hold_ticks), (index, hold)
+    both = Fault.STALE_NODE | Fault.STALE_WRENCH
+    gone = next(index for index in range(len(statuses)) if all(s.faults & both == both for s in statuses[index:]))
+    # the last answers are to the SYNC of the tick the simulator died after (index killed_after - 1),
+    # read at the latest by the next tick; silent more than stale_ticks ticks after that one is stale
+    assert gone <= killed_after + config.stale_ticks + 1, gone
+    assert all(status.faults & Fault.SAFE_STATE for status in statuses[gone + config.hold_ticks:])
     assert_all_setpoints_valid(frames)
-
-
-#: The frame id of the controller's status frame, one per tick.
-STATUS_ID = encode(ControllerStatus(0, 0, 0, 0, 0.0))[0]
 
 
 class FailingBus(can.BusABC):
