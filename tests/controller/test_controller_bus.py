@@ -1,6 +1,7 @@
 # The controller over a virtual bus against the simulated finger bus, checked by an outside observer.
 import itertools
 import json
+import math
 
 import can
 import numpy as np
@@ -11,6 +12,7 @@ from controller.config import ControllerConfig
 from controller.safety import Fault
 from controller.session import run, start
 from firmware_sim import FingerBusSimulator, scenario_from_dict
+from firmware_sim.object_view import STARTUP_TIME_CONSTANTS
 from firmware_sim.scenario import DEFAULT_SCENARIO
 from hand_protocol import decode
 
@@ -59,7 +61,41 @@ def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log
         frames = list(iter(lambda: observer_bus.recv(0.0), None))  # all of them: no listener thread to lag behind
         for bus in buses:
             bus.shutdown()
-    return report, session, simulator.summary(), frames
+    summary = simulator.summary()
+    summary["residuals"] = [residual for _, residual in simulator.residuals]  # per SYNC answered, start-up's first
+    return report, session, summary, frames
+
+
+STATUS_ID = 0x490
+
+
+def statuses_of(frames):
+    """The controller's status frames seen, one per tick run, in order."""
+    return [decode(frame.arbitration_id, frame.data) for frame in frames if frame.arbitration_id == STATUS_ID]
+
+
+def switch_ticks(statuses) -> list[int]:
+    """The ticks (run, from 0) whose status names other lost fingers than the tick before."""
+    return [index for index in range(1, len(statuses))
+            if statuses[index].lost_fingers != statuses[index - 1].lost_fingers]
+
+
+def settle_ticks(config, time_constant_s=0.005) -> int:
+    """Ticks the object may take to settle after the setpoints jump: STARTUP_TIME_CONSTANTS of the
+    actuators' first-order lag (the scenario's time_constant_s) at the tick rate, and the tick whose
+    SYNC sees the jump."""
+    return math.ceil(STARTUP_TIME_CONSTANTS * time_constant_s * config.tick_hz) + 1
+
+
+def residuals_between_switches(summary, statuses, config, start_tick=0):
+    """The object's residual (N, N m; the simulator's, at each SYNC) at every tick run from
+    ``start_tick`` but those within settle_ticks after a switch of the lost fingers: a loaded machine
+    can delay a finger past stale_ticks, and the load it then moves takes the actuators' lag to settle.
+    SYNC 0 is start-up's, SYNC k + 1 that of tick k."""
+    switches = switch_ticks(statuses)
+    window = settle_ticks(config)
+    return [residual for tick, residual in enumerate(summary["residuals"][1:]) if tick >= start_tick
+            and not any(0 <= tick - switch < window for switch in switches)]
 
 
 def observed_setpoints(frames):

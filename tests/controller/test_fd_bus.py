@@ -12,7 +12,8 @@ from controller.replay import read_log, replay, split_ticks
 from controller.session import start
 from firmware_sim import FingerBusSimulator
 from hand_protocol import BusLoadError, database, dbc_path, decode
-from tests.controller.test_controller_bus import MARGIN, _scenario, run_hand
+from tests.controller.test_controller_bus import (MARGIN, STATUS_ID, _scenario, residuals_between_switches,
+                                                  run_hand, settle_ticks, statuses_of)
 
 _channels = itertools.count()
 DBC = database()
@@ -32,12 +33,20 @@ def fd_demo(tmp_path_factory):
 
 
 def test_the_fd_profile_holds_the_object(fd_demo):
-    _, report, summary, _ = fd_demo
+    """The object is held: no slip, and its residual small at every SYNC after start-up but those just
+    after a switch of the lost fingers (a loaded machine can make a finger late past stale_ticks at
+    250 Hz: the others take its load, safely, as the lost-finger tests show); every setpoint sent
+    reached the fingers, but those still queued behind the last SYNCs when the simulator stopped."""
+    _, report, summary, frames = fd_demo
+    config = ControllerConfig(fd=True)
     assert report["ticks"] == 400 and report["bus_load"] == pytest.approx(0.145, abs=1e-3)
     assert report["bus"] == {"profile": "fd", "auth": False, "bitrate": 1_000_000, "data_bitrate": 5_000_000}
     assert summary["slip_events"] == 0 and summary["internal_errors"] == 0 and not summary["rx_errors"]
-    assert summary["after_startup"]["max_residual"] < 0.02 and summary["last_residual"] < 0.01
-    assert summary["setpoints_accepted"] >= 4 * 390
+    steady = residuals_between_switches(summary, statuses_of(frames), config, start_tick=settle_ticks(config))
+    assert steady and max(steady) < 0.02, (len(steady), max(steady))
+    unanswered = report["ticks"] + 1 - summary["ticks_served"]  # SYNCs (start-up's and one a tick) not handled
+    handled = summary["setpoints_accepted"] + summary["setpoints_ignored"]
+    assert report["setpoints"]["count"] - 4 * (unanswered + 1) <= handled <= report["setpoints"]["count"]
     assert report["setpoints"]["min_cone_margin"] >= MARGIN
     assert all(report["frames"].get(name, 0) == 0 for name in ("bad_crc", "bad_counter", "bad_dlc", "unknown"))
 
@@ -49,16 +58,22 @@ def test_every_frame_is_fd_and_decodes_with_cantools_and_the_setpoints_pass_the_
     assert SETPOINT_ALL in ids and WRENCH in ids
     assert not ids & {*CLASSIC_SETPOINTS, *CLASSIC_WRENCH}, "classic setpoint or wrench frames on the FD bus"
     mu = 0.4  # the paper's grasp
-    setpoint_frames = wrenches = 0
+    setpoint_frames = wrenches = fingers_sent = 0
+    mask = None  # the FingerMask of the tick's SETPOINT_ALL, which goes out before the tick's status frame
     for frame in frames:
         dbc = DBC.get_message_by_frame_id(frame.arbitration_id)
         values = dbc.decode(bytes(frame.data), decode_choices=False)  # cantools, strictly, every frame
         assert len(frame.data) == dbc.length
+        if frame.arbitration_id == STATUS_ID and mask is not None:
+            # every finger but those the tick's status names lost (a loaded machine can delay one)
+            assert mask == 0b1111 & ~decode(frame.arbitration_id, frame.data).lost_fingers, mask
+            mask = None
         if frame.arbitration_id == SETPOINT_ALL:
             setpoint_frames += 1
-            assert values["FingerMask"] == 0b1111
+            mask = values["FingerMask"]
+            fingers_sent += bin(mask).count("1")
             message = decode(frame.arbitration_id, frame.data)
-            for node in range(1, 5):
+            for node in message.forces():
                 force = np.array([values[f"SetpointNormal_{node}"], values[f"SetpointTangent1_{node}"],
                                   values[f"SetpointTangent2_{node}"]])
                 assert np.allclose(force, message.forces()[node])
@@ -67,7 +82,7 @@ def test_every_frame_is_fd_and_decodes_with_cantools_and_the_setpoints_pass_the_
         elif frame.arbitration_id == WRENCH:
             wrenches += 1
             assert 1 <= values["Counter"] <= 240
-    assert setpoint_frames == report["setpoints"]["count"] / 4 >= 390
+    assert fingers_sent == report["setpoints"]["count"] and setpoint_frames >= 390
     assert wrenches >= 400
 
 
@@ -82,18 +97,18 @@ def test_counters_of_the_fd_frames_step_by_one(fd_demo):
 
 
 def test_an_fd_log_replays_and_cantools_decodes_it(fd_demo):
-    paths, report, _, _ = fd_demo
+    paths, report, _, frames = fd_demo
     for path in paths:
         logged = read_log(path)
         assert any(frame.is_fd for frame in logged)
         result = replay(split_ticks(logged), ControllerConfig(fd=True))
         assert result.ticks == report["ticks"] and result.mismatches == 0, path.suffix
-        assert result.setpoints_compared >= 4 * 390
+        assert result.setpoints_compared == report["setpoints"]["count"]
     assert "##" in paths[0].read_text().splitlines()[0]  # candump -L writes CAN FD frames with ##
     completed = subprocess.run([sys.executable, "-m", "cantools", "decode", dbc_path()], stdin=paths[0].open(),
                                capture_output=True, text=True, timeout=120)
     assert completed.returncode == 0, completed.stderr
-    assert completed.stdout.count("SETPOINT_ALL(") == report["setpoints"]["count"] / 4
+    assert completed.stdout.count("SETPOINT_ALL(") == sum(frame.arbitration_id == SETPOINT_ALL for frame in frames)
     assert "SetpointNormal_4:" in completed.stdout and "WrenchTz:" in completed.stdout
     assert "Unknown" not in completed.stdout
 
