@@ -27,7 +27,7 @@ def _scenario(**changes):
 
 
 def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log_paths=(), keys=None,
-             controller_keys=None, progress=None, **scenario_changes):
+             controller_keys=None, progress=None, tick_events=None, **scenario_changes):
     """Simulator, observer and controller on one virtual channel (CAN FD
     when the config's profile is); returns (report, session, simulator
     summary, observed frames). ``third_peer``: called with the channel name
@@ -37,8 +37,13 @@ def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log
     there; ``keys``: both sides' keys, for a config with auth
     (``controller_keys``: the controller's, when they differ); ``progress``:
     called with the simulator and each tick's record once the tick's frames
-    left (an event timed in ticks run, not in seconds)."""
+    left (an event timed in ticks run, not in seconds); ``tick_events``:
+    scenario events (without ``at``) by the tick run (from 0) after which
+    the simulator plays them, so a start-up slowed by a loaded machine
+    cannot move them before the run or out of it."""
     config = config or ControllerConfig()
+    if tick_events:
+        progress = _playing(tick_events, progress)
     channel = f"controller-test-{next(_channels)}"
     protocol = can.CanProtocol.CAN_FD if config.fd else can.CanProtocol.CAN_20
     buses = [can.Bus(interface="virtual", channel=channel, protocol=protocol) for _ in range(3)]
@@ -62,8 +67,26 @@ def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log
         for bus in buses:
             bus.shutdown()
     summary = simulator.summary()
-    summary["residuals"] = [residual for _, residual in simulator.residuals]  # per SYNC answered, start-up's first
+    # the object's residual (N, N m) at each SYNC answered, start-up's first, and when (s from its start)
+    summary["residuals"] = [residual for _, residual in simulator.residuals]
+    summary["residual_times_s"] = [at for at, _ in simulator.residuals]
     return report, session, summary, frames
+
+
+def _playing(tick_events, progress):
+    """A run_hand progress that has the simulator play ``tick_events`` (tick -> event dicts) after
+    that tick, on its own thread, then calls ``progress``."""
+    parsed = {tick: _scenario(events=[{"at": 0.0} | event for event in events]).events
+              for tick, events in tick_events.items()}
+    ticks_run = []
+
+    def after_tick(simulator, record):
+        for event in parsed.get(len(ticks_run), ()):
+            simulator._at(simulator.clock(), lambda event=event: simulator._apply_event(event))
+        ticks_run.append(record.tick)
+        if progress is not None:
+            progress(simulator, record)
+    return after_tick
 
 
 STATUS_ID = 0x490

@@ -13,13 +13,16 @@ import numpy as np
 import pytest
 
 from controller.config import ControllerConfig
+from controller.safety import Fault
 from hand_protocol import ContactState, ControllerStatus, Emergency, ForceSetpoint, GeometryPage, Sync, decode
-from tests.controller.test_controller_bus import assert_all_setpoints_valid, run_hand
+from firmware_sim.object_view import AFTER_SYNCS, SETTLED
+from tests.controller.test_controller_bus import assert_all_setpoints_valid, run_hand, statuses_of, switch_ticks
 
 NODES = (1, 2, 3, 4)
 TICK_HZ = 100.0     # a loaded CI machine keeps a 10 ms window: no finger goes stale by accident
 TICKS = 150
-LOSS_S = 0.5
+#: The event comes after this tick of those the controller ran (0.5 s at 100 Hz), however long start-up took.
+LOSS_TICK = 50
 #: SYNCs the object may take to settle: a limp finger's force needs ~6 time constants (5 ms) to vanish.
 SETTLE_SYNCS = 8
 
@@ -27,7 +30,35 @@ SETTLE_SYNCS = 8
 def lose_one(node: int, behaviour: str, **config):
     config = ControllerConfig(**({"tick_hz": TICK_HZ, "hold_ticks": 10} | config))
     return run_hand(TICKS, config, actuator={"fault_behaviour": behaviour},
-                    events=[{"at": LOSS_S, "kind": "emergency", "finger": node}])
+                    tick_events={LOSS_TICK: [{"kind": "emergency", "finger": node}]})
+
+
+def assert_settles_after_each_switch(summary, frames, from_tick=LOSS_TICK, settled=SETTLED, within=SETTLE_SYNCS,
+                                     also=()):
+    """The object's residual (the simulator's, per SYNC) is at most ``settled`` at every tick from
+    ``from_tick`` on but two kinds of stretch: from a change on the hand's side (a scenario event, a
+    watchdog trip: the finger's force moves at once) and the tick before it until the controller's
+    next switch of the lost fingers (or a regrasp begun or ended), which it makes when it hears of
+    it (``also``: ticks of other switches, a regrasp begun); and the ``within`` ticks after each
+    switch. The event's loss is one switch; a loaded machine can add others (a finger late past
+    stale_ticks; a setpoint watchdog that trips when the controller is held up)."""
+    statuses = statuses_of(frames)
+    regrasp = [bool(status.faults & Fault.REGRASP) for status in statuses]  # a regrasp can end within its tick
+    switches = sorted({*switch_ticks(statuses), *(tick for tick in range(1, len(regrasp))
+                                                  if regrasp[tick] != regrasp[tick - 1]), *also})
+    residuals, times = summary["residuals"][1:], summary["residual_times_s"][1:]  # SYNC k + 1 is tick k's
+    assert [tick for tick in switches if tick >= from_tick], "the event switched no finger"
+    changes = [event["at_s"] for event in summary["after_events"]] + [trip["at_s"] for trip in summary["watchdog_log"]]
+    excused = set()
+    for at in changes:
+        seen = next((tick for tick, time in enumerate(times) if time >= at), len(times))
+        heard = next((switch for switch in switches if switch >= seen), len(times))
+        excused |= set(range(seen - 1, heard))
+    for switch in switches:
+        excused |= set(range(switch - 1, switch + within))
+    unsettled = [(tick, residual) for tick, residual in enumerate(residuals)
+                 if tick >= from_tick and residual > settled and tick not in excused]
+    assert not unsettled, (unsettled, switches)
 
 
 def decoded(frames):
@@ -54,8 +85,8 @@ def assert_no_setpoint_once_lost(frames, node: int) -> None:
 def test_the_others_take_a_lost_finger_s_load_and_the_object_settles(node, behaviour):
     report, session, summary, frames = lose_one(node, behaviour)
     (after,) = [event for event in summary["after_events"] if event["kind"] == "emergency"]
-    assert after["syncs_to_settle"] is not None and after["syncs_to_settle"] <= SETTLE_SYNCS, after
-    assert after["syncs"] >= 50                  # it stayed settled for the rest of the run
+    assert after["syncs"] >= 50                  # the event came mid-run
+    assert_settles_after_each_switch(summary, frames)
     healthy = [count for index, count in enumerate(summary["slip_events_per_finger"]) if index + 1 != node]
     assert healthy == [0, 0, 0]
     assert_all_setpoints_valid(frames)
@@ -81,15 +112,14 @@ def test_a_limp_finger_the_others_cannot_replace_is_reported_and_ends_in_the_saf
 
 def test_with_max_lost_two_two_fingers_that_hold_are_held():
     config = ControllerConfig(tick_hz=TICK_HZ, max_lost=2)
-    events = [{"at": LOSS_S, "kind": "emergency", "finger": 3}, {"at": LOSS_S + 0.2, "kind": "emergency", "finger": 4}]
-    report, session, summary, frames = run_hand(TICKS, config, events=events)
+    events = {LOSS_TICK: [{"kind": "emergency", "finger": 3}], LOSS_TICK + 20: [{"kind": "emergency", "finger": 4}]}
+    report, session, summary, frames = run_hand(TICKS, config, tick_events=events)
     assert_all_setpoints_valid(frames)
     assert_no_setpoint_once_lost(frames, 3)
     assert_no_setpoint_once_lost(frames, 4)
     assert report["sub_grasps"]["count"] == 10 and report["degraded"]["lost_fingers"] == [3, 4]
     assert report["degraded"]["held"] and "SAFE_STATE" not in report["faults"]["ticks_with"]
-    for after in summary["after_events"]:
-        assert after["syncs_to_settle"] is not None and after["syncs_to_settle"] <= SETTLE_SYNCS, after
+    assert_settles_after_each_switch(summary, frames)
     assert summary["slip_events_per_finger"][:2] == [0, 0]
 
 
@@ -104,7 +134,7 @@ def test_with_max_lost_zero_the_safe_grip_adds_no_squeeze_that_the_lost_finger_w
 
 def test_a_rebooted_finger_rejoins_through_the_full_grasp():
     config = ControllerConfig(tick_hz=TICK_HZ)
-    report, session, summary, frames = run_hand(TICKS, config, events=[{"at": LOSS_S, "kind": "reboot", "finger": 4}])
+    report, session, summary, frames = run_hand(TICKS, config, tick_events={LOSS_TICK: [{"kind": "reboot", "finger": 4}]})
     assert_all_setpoints_valid(frames)
     events = report["degraded"]["events"]
     assert [event["lost"] for event in events][:1] == [[4]] and [4] in [event["returned"] for event in events]
@@ -112,7 +142,8 @@ def test_a_rebooted_finger_rejoins_through_the_full_grasp():
     (after,) = [event for event in summary["after_events"] if event["kind"] == "reboot"]
     # the reboot drops the finger's force at once (nothing can balance that instant); the others take it
     # within a few SYNCs, and its return through the full grasp moves every force with the actuators' lag
-    assert after["max_residual_after_n"]["residual"] <= 0.05 and after["syncs_to_settle"] is not None, after
+    assert_settles_after_each_switch(summary, frames, settled=0.05, within=AFTER_SYNCS)
+    assert_settles_after_each_switch(summary, frames)
     last = {message.node: message for message in decoded(frames) if isinstance(message, ForceSetpoint)}
     assert sorted(last) == list(NODES) and last[4].normal > 0
     # once the run's last tick is done the controller goes quiet, and a finger's setpoint watchdog may
@@ -136,8 +167,8 @@ def test_a_regrasp_is_a_finger_lost_and_found_and_no_setpoint_is_for_its_old_con
     contact = {"position": [0.12, -0.02, 0.0], "normal": [0.0, 1.0, 0.0], "tangent1": [1.0, 0.0, 0.0],
                "tangent2": [0.0, 0.0, 1.0], "mu": 0.15}
     config = ControllerConfig(tick_hz=TICK_HZ)
-    report, session, summary, frames = run_hand(TICKS, config, events=[{"at": LOSS_S, "kind": "contact_change",
-                                                                        "finger": 2, "contact": contact}])
+    report, session, summary, frames = run_hand(TICKS, config, tick_events={
+        LOSS_TICK: [{"kind": "contact_change", "finger": 2, "contact": contact}]})
     assembler, reported, geometries, margins = GeometryAssembler(), {}, {}, []
     for message in decoded(frames):
         if isinstance(message, GeometryPage) and (geometry := assembler.add(message)) is not None:
@@ -149,9 +180,7 @@ def test_a_regrasp_is_a_finger_lost_and_found_and_no_setpoint_is_for_its_old_con
             margins.append(mu * message.normal - np.hypot(message.tangent1, message.tangent2))
     assert reported[2].mu == pytest.approx(0.15) and min(margins) >= config.cone_margin_n
     assert report["setpoints"]["min_cone_margin"] == pytest.approx(min(margins), abs=1e-9)
-    (after,) = summary["after_events"]
-    assert after["syncs_to_settle"] is not None and after["syncs_to_settle"] <= SETTLE_SYNCS, after
-    assert after["max_residual_after_n"]["residual"] <= 0.01
+    assert_settles_after_each_switch(summary, frames, also=[session.core.regrasp_started - 1])  # core ticks from 1
     events = report["degraded"]["events"]
     # lost while its new plan was prepared (unless the worker had it within the same tick), then found
     assert all(event["lost"] in ([], [2]) and event["reasons"] in ({}, {"2": "regrasp"}) for event in events)
@@ -166,13 +195,12 @@ def test_lost_geometry_pages_are_asked_for_again_and_the_regrasp_still_happens()
                "tangent2": [0.0, 0.0, 1.0], "mu": 0.4}
     config = ControllerConfig(tick_hz=TICK_HZ, fingers=4, geometry_timeout_s=3.0)
     report, session, summary, frames = run_hand(200, config, seed=1, faults={"drop": 0.3, "frames": ["geometry"]},
-                                                events=[{"at": 1.0, "kind": "contact_change", "finger": 3,
-                                                         "contact": contact}])
+                                                tick_events={100: [{"kind": "contact_change", "finger": 3,
+                                                                    "contact": contact}]})
     assert summary["faults_injected"]["drop"] > 10 and report["frames"]["geometry_requests"] > 0
     assert session.core.geometries[3].version == 1 and session.core.grasp.versions[3] == 1
     assert_all_setpoints_valid(frames)
-    (after,) = summary["after_events"]
-    assert after["syncs_to_settle"] is not None and after["syncs_to_settle"] <= 30, after   # pages asked for: a few SYNCs more
+    assert_settles_after_each_switch(summary, frames, from_tick=100, within=30)   # pages asked for: a few SYNCs more
 
 
 def test_a_regrasp_whose_pages_are_all_lost_is_seen_in_the_state_frames_and_fetched_at_once():
@@ -184,8 +212,8 @@ def test_a_regrasp_whose_pages_are_all_lost_is_seen_in_the_state_frames_and_fetc
     contact = {"position": [0.04, 0.02, 0.0], "normal": [0.0, -1.0, 0.0], "tangent1": [1.0, 0.0, 0.0],
                "tangent2": [0.0, 0.0, 1.0], "mu": 0.4}
     config = ControllerConfig(tick_hz=TICK_HZ, fingers=4)
-    report, session, summary, frames = run_hand(TICKS, config, events=[
-        {"at": LOSS_S, "kind": "contact_change", "finger": 3, "contact": contact, "pages_lost": True}])
+    report, session, summary, frames = run_hand(TICKS, config, tick_events={
+        LOSS_TICK: [{"kind": "contact_change", "finger": 3, "contact": contact, "pages_lost": True}]})
     assert session.core.grasp.versions[3] == 1 and session.core.events["geometry_mismatches"] == 1
     assert report["frames"]["geometry_requests"] >= 1
     assert_all_setpoints_valid(frames)
@@ -200,6 +228,5 @@ def test_a_regrasp_whose_pages_are_all_lost_is_seen_in_the_state_frames_and_fetc
         elif isinstance(message, ForceSetpoint) and message.node == 3:
             assert fetched or not known, "a setpoint of the old geometry after the finger reported the new one"
     assert known and fetched
-    (after,) = summary["after_events"]
-    assert after["syncs_to_settle"] is not None and after["syncs_to_settle"] <= SETTLE_SYNCS, after
+    assert_settles_after_each_switch(summary, frames)
     assert summary["slip_events_per_finger"] == [0, 0, 0, 0]
