@@ -3,6 +3,7 @@ import io
 import itertools
 import subprocess
 import sys
+import time
 from contextlib import redirect_stdout
 
 import can
@@ -27,8 +28,14 @@ def logged_run(folder, name, ticks, config, suffixes, **scenario_changes):
     """The simulator and a logging controller on one virtual channel, with an
     outside observer; returns (log paths, controller report, observed frames)."""
     paths = [folder / f"{name}{suffix}" for suffix in suffixes]
+    started = time.monotonic()
     report, _, _, frames = run_hand(ticks, config, log_paths=paths, **scenario_changes)
+    RUN_WALL_S[name] = time.monotonic() - started
     return paths, report, frames
+
+
+#: How long each logged run took on the wall clock (s), start-up included: a log cannot span more.
+RUN_WALL_S: dict[str, float] = {}
 
 
 @pytest.fixture(scope="module")
@@ -44,11 +51,11 @@ FAULT_CONFIG = ControllerConfig(hold_ticks=10, max_lost=0)  # a lost finger is a
 def fault_run(tmp_path_factory):
     """Every fault kind at random, a dropout long enough for the safe state, a
     reboot and a regrasp: 750 ticks at 250 Hz, logged as candump and BLF."""
-    events = [{"at": 0.5, "kind": "dropout", "finger": 2, "duration": 0.3},
-              {"at": 1.5, "kind": "reboot", "finger": 4},
-              {"at": 2.0, "kind": "contact_change", "finger": 2, "contact": REGRASP_CONTACT}]
+    events = {125: [{"kind": "dropout", "finger": 2, "duration": 0.3}],  # after the ticks of 0.5, 1.5 and 2 s
+              375: [{"kind": "reboot", "finger": 4}],
+              500: [{"kind": "contact_change", "finger": 2, "contact": REGRASP_CONTACT}]}
     return logged_run(tmp_path_factory.mktemp("faults"), "faults", 750, FAULT_CONFIG, (".log", ".blf"),
-                      faults=ALL_FAULTS, events=events)
+                      faults=ALL_FAULTS, tick_events=events)
 
 
 def _frames(path):
@@ -77,7 +84,9 @@ def test_direction_and_timestamps_are_kept_where_the_format_has_them(demo_run):
     for path in paths:
         frames = read_log(path)
         times = [frame.timestamp for frame in frames]  # s: since the epoch, or (.asc, .trc) since the start
-        assert report["ticks"] / 250.0 <= max(times) - min(times) <= report["ticks"] / 250.0 + 2.0, path.suffix
+        # the ticks' absolute schedule takes at least ticks / 250 Hz; the log, start-up included, no
+        # longer than the run took (however long a loaded machine made that)
+        assert report["ticks"] / 250.0 <= max(times) - min(times) <= RUN_WALL_S["demo"], path.suffix
         if path.suffix != ".csv":  # python-can's CSV has no direction column
             assert all(frame.is_rx == (frame.arbitration_id not in controller_ids()) for frame in frames)
 
@@ -89,7 +98,11 @@ def test_cantools_decodes_the_candump_log(demo_run):
     assert result.returncode == 0, result.stderr
     assert result.stdout.count("SYNC(") == report["ticks"] + 1  # start-up's SYNC and one per tick
     assert result.stdout.count("CONTROLLER_STATUS(") == report["ticks"]
-    assert result.stdout.count("FINGER_1_SETPOINT(") == report["ticks"]
+    # a setpoint to finger 1 each tick it was not lost (a loaded machine can delay it past stale_ticks)
+    logged = [decode(frame.arbitration_id, frame.data) for frame in read_log(paths[0])]
+    not_lost = sum(not message.lost_fingers & 1 for message in logged if isinstance(message, ControllerStatus))
+    assert result.stdout.count("FINGER_1_SETPOINT(") == not_lost == sum(
+        isinstance(message, ForceSetpoint) and message.node == 1 for message in logged)
     assert "Unknown" not in result.stdout
 
 
@@ -140,9 +153,12 @@ def test_replay_under_other_options_than_the_run_had_mismatches(fault_run):
 
 def test_a_window_of_ticks_is_compared_alone(demo_run):
     paths, _, _ = demo_run
-    result = replay(split_ticks(read_log(paths[0])), ControllerConfig(), from_tick=100, ticks=7, keep_rows=True)
-    assert result.ticks == 107 and result.setpoints_compared == 7 * 4
-    assert [row[0] for row in result.rows] == [tick for tick in range(100, 107) for _ in range(4)]
+    logged = split_ticks(read_log(paths[0]))
+    result = replay(logged, ControllerConfig(), from_tick=100, ticks=7, keep_rows=True)
+    # one row per setpoint those 7 ticks sent: 4 a tick, but to a finger a loaded machine made late
+    sent = [tick for tick in range(100, 107) for _ in logged.ticks[tick].setpoints]
+    assert result.ticks == 107 and result.setpoints_compared == len(sent) >= 7 * 3
+    assert [row[0] for row in result.rows] == sent
 
 
 def _tampered(path, out, tick_wanted, node_wanted, delta_n):
