@@ -135,8 +135,12 @@ def test_a_logged_fault_run_replays_with_no_mismatch(fault_run):
     seen = Fault(0)
     for tick in logged.ticks:
         seen |= Fault(tick.status.faults)
-    # the faults are really in the log: frame errors, a stale finger, the safe state, a regrasp
-    assert Fault.FRAME_ERROR | Fault.STALE_NODE | Fault.SAFE_STATE | Fault.REGRASP in seen
+    # the faults are really in the log: frame errors, a stale finger, the safe state, a regrasp (its
+    # flag in the log if the new plan took a tick or more; the worker can have it within the tick it
+    # began, as on a machine where that tick ran late; a state frame naming the new version before
+    # its pages flags it too)
+    assert Fault.FRAME_ERROR | Fault.STALE_NODE | Fault.SAFE_STATE in seen and len(report["regrasp_ticks"]) == 1
+    assert Fault.REGRASP in seen or report["regrasp_ticks"] == [0]
     assert report["frames"]["bad_crc"] > 0 and report["frames"]["duplicate"] > 0
     for path in paths:
         result = replay(split_ticks(read_log(path)), FAULT_CONFIG)
