@@ -1,6 +1,7 @@
 # The controller over a virtual bus against the simulated finger bus, checked by an outside observer.
 import itertools
 import json
+import math
 
 import can
 import numpy as np
@@ -11,6 +12,7 @@ from controller.config import ControllerConfig
 from controller.safety import Fault
 from controller.session import run, start
 from firmware_sim import FingerBusSimulator, scenario_from_dict
+from firmware_sim.object_view import STARTUP_TIME_CONSTANTS
 from firmware_sim.scenario import DEFAULT_SCENARIO
 from hand_protocol import decode
 
@@ -25,7 +27,7 @@ def _scenario(**changes):
 
 
 def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log_paths=(), keys=None,
-             controller_keys=None, **scenario_changes):
+             controller_keys=None, progress=None, tick_events=None, **scenario_changes):
     """Simulator, observer and controller on one virtual channel (CAN FD
     when the config's profile is); returns (report, session, simulator
     summary, observed frames). ``third_peer``: called with the channel name
@@ -33,16 +35,21 @@ def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log
     after the run; ``controller_bus_as``: wraps the controller's bus (a
     failing adapter, say); ``log_paths``: the controller logs every frame
     there; ``keys``: both sides' keys, for a config with auth
-    (``controller_keys``: the controller's, when they differ)."""
+    (``controller_keys``: the controller's, when they differ); ``progress``:
+    called with the simulator and each tick's record once the tick's frames
+    left (an event timed in ticks run, not in seconds); ``tick_events``:
+    scenario events (without ``at``) by the tick run (from 0) after which
+    the simulator plays them, so a start-up slowed by a loaded machine
+    cannot move them before the run or out of it."""
     config = config or ControllerConfig()
+    if tick_events:
+        progress = _playing(tick_events, progress)
     channel = f"controller-test-{next(_channels)}"
     protocol = can.CanProtocol.CAN_FD if config.fd else can.CanProtocol.CAN_20
     buses = [can.Bus(interface="virtual", channel=channel, protocol=protocol) for _ in range(3)]
     if controller_bus_as is not None:
         buses[2] = controller_bus_as(buses[2])
-    sim_bus, observer_bus, controller_bus = buses
-    observed = can.BufferedReader()
-    notifier = can.Notifier(observer_bus, [observed])
+    sim_bus, observer_bus, controller_bus = buses  # the observer's queue keeps every frame until read, in order
     simulator = FingerBusSimulator(sim_bus, _scenario(**scenario_changes), fd=config.fd, keys=keys).start()
     stop_peer = lambda: None  # noqa: E731
     log = BusLog(log_paths, "vcan0") if log_paths else None
@@ -50,19 +57,68 @@ def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log
         session = start(controller_bus, config, log=log, keys=keys if controller_keys is None else controller_keys)
         if third_peer is not None:
             stop_peer = third_peer(channel)
-        report = run(session, ticks)
+        report = run(session, ticks, progress=None if progress is None else lambda record: progress(simulator, record))
     finally:
         if log is not None:
             log.close()
         stop_peer()
         simulator.shutdown()
-        notifier.stop()
+        frames = list(iter(lambda: observer_bus.recv(0.0), None))  # all of them: no listener thread to lag behind
         for bus in buses:
             bus.shutdown()
-    frames = []
-    while (frame := observed.get_message(0.0)) is not None:
-        frames.append(frame)
-    return report, session, simulator.summary(), frames
+    summary = simulator.summary()
+    # the object's residual (N, N m) at each SYNC answered, start-up's first, and when (s from its start)
+    summary["residuals"] = [residual for _, residual in simulator.residuals]
+    summary["residual_times_s"] = [at for at, _ in simulator.residuals]
+    return report, session, summary, frames
+
+
+def _playing(tick_events, progress):
+    """A run_hand progress that has the simulator play ``tick_events`` (tick -> event dicts) after
+    that tick, on its own thread, then calls ``progress``."""
+    parsed = {tick: _scenario(events=[{"at": 0.0} | event for event in events]).events
+              for tick, events in tick_events.items()}
+    ticks_run = []
+
+    def after_tick(simulator, record):
+        for event in parsed.get(len(ticks_run), ()):
+            simulator._at(simulator.clock(), lambda event=event: simulator._apply_event(event))
+        ticks_run.append(record.tick)
+        if progress is not None:
+            progress(simulator, record)
+    return after_tick
+
+
+STATUS_ID = 0x490
+
+
+def statuses_of(frames):
+    """The controller's status frames seen, one per tick run, in order."""
+    return [decode(frame.arbitration_id, frame.data) for frame in frames if frame.arbitration_id == STATUS_ID]
+
+
+def switch_ticks(statuses) -> list[int]:
+    """The ticks (run, from 0) whose status names other lost fingers than the tick before."""
+    return [index for index in range(1, len(statuses))
+            if statuses[index].lost_fingers != statuses[index - 1].lost_fingers]
+
+
+def settle_ticks(config, time_constant_s=0.005) -> int:
+    """Ticks the object may take to settle after the setpoints jump: STARTUP_TIME_CONSTANTS of the
+    actuators' first-order lag (the scenario's time_constant_s) at the tick rate, and the tick whose
+    SYNC sees the jump."""
+    return math.ceil(STARTUP_TIME_CONSTANTS * time_constant_s * config.tick_hz) + 1
+
+
+def residuals_between_switches(summary, statuses, config, start_tick=0):
+    """The object's residual (N, N m; the simulator's, at each SYNC) at every tick run from
+    ``start_tick`` but those within settle_ticks after a switch of the lost fingers: a loaded machine
+    can delay a finger past stale_ticks, and the load it then moves takes the actuators' lag to settle.
+    SYNC 0 is start-up's, SYNC k + 1 that of tick k."""
+    switches = switch_ticks(statuses)
+    window = settle_ticks(config)
+    return [residual for tick, residual in enumerate(summary["residuals"][1:]) if tick >= start_tick
+            and not any(0 <= tick - switch < window for switch in switches)]
 
 
 def observed_setpoints(frames):
