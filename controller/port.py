@@ -23,6 +23,7 @@ never decoded.
 from __future__ import annotations
 
 import itertools
+import os
 import select
 import threading
 import time
@@ -48,8 +49,11 @@ from .buslog import BusLog
 #: write_timeout), as "do not wait" on socketcan. pyserial's timeout alone
 #: does not bound a write to a full pty or USB serial line: the first
 #: os.write refuses (EAGAIN) and pyserial retries at once, for ever, before
-#: its timer is looked at (pyserial issues 690 and 280); so where the bus has
-#: a file (serial lines, sockets) the port first waits for it to take bytes.
+#: its timer is looked at (pyserial issues 690 and 280); so where the bus is
+#: a serial line (its python-can ``fileno`` is a tty) the port first waits
+#: for it to take bytes. Other buses' ``fileno`` only says when a frame
+#: waits (python-can's contract: ipcbus's is an epoll descriptor, never
+#: writable), and their sends bound themselves.
 SEND_TIMEOUT_S = 0.05
 #: How long closing the bus may take (s) before the run ends without it.
 SHUTDOWN_TIMEOUT_S = 2.0
@@ -355,12 +359,13 @@ class BusPort:
 
 
 def _file_of(bus) -> int | None:
-    """The bus's file descriptor (python-can's ``fileno``: serial lines, sockets), or None."""
+    """The serial line under the bus (python-can's ``fileno`` when it is a
+    tty: slcan, serial), or None for every other bus."""
     try:
         fd = bus.fileno()
+        return fd if isinstance(fd, int) and fd >= 0 and os.isatty(fd) else None
     except (AttributeError, NotImplementedError, OSError, ValueError):
         return None
-    return fd if isinstance(fd, int) and fd >= 0 else None
 
 
 def shutdown_bus(bus: can.BusABC, timeout_s: float = SHUTDOWN_TIMEOUT_S) -> str | None:
