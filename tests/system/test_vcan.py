@@ -268,7 +268,7 @@ def _check_log(report, frames, logger_log, summary):
     return errors
 
 
-@pytest.mark.parametrize("bus", buses(vm=True), indirect=True)
+@pytest.mark.parametrize("bus", buses(), indirect=True)
 def test_two_processes_checked_by_an_outside_observer_and_can_logger(bus, out_dir):
     report, frames, logger_log, summary = run_on_bus(bus, out_dir)
     assert _check_log(report, frames, logger_log, summary) == 0
@@ -344,7 +344,7 @@ with can.Bus(interface=interface, channel=channel, fd=fd) as bus:
 @pytest.mark.parametrize("fd, bus", [pytest.param(False, "ipcbus", id="classic-ipcbus"),
                                      pytest.param(True, "ipcbus", id="can-fd-ipcbus"),
                                      pytest.param(False, "vcan0", id="classic-vcan0"),
-                                     pytest.param(True, "vcan0", id="can-fd-vcan0", marks=pytest.mark.vcan)],
+                                     pytest.param(True, "vcan0", id="can-fd-vcan0")],
                          indirect=["bus"])
 def test_fault_run_with_a_third_process_and_a_silent_finger(bus, out_dir, fd, request):
     """Bad frames from a third process (classic frames, which a CAN FD bus
