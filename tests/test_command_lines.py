@@ -12,12 +12,12 @@ import os
 import socket
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 
 from tests.conftest import REPOSITORY
+from tests.forked_command_lines import run_all
 
 MISSING = "/nonexistent-folder/out.json"
 PAPER_GRASP = REPOSITORY / "firmware_sim" / "scenarios" / "paper_example.json"
@@ -152,18 +152,10 @@ def _kernel_has_socketcan() -> bool:
     return True
 
 
-def _run(argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    environment = {key: value for key, value in os.environ.items() if not key.startswith("CAN_")} | {"HOME": str(cwd)}
-    try:
-        return subprocess.run([sys.executable, "-m", *argv], cwd=cwd, env=environment, capture_output=True,
-                              text=True, timeout=60)
-    except subprocess.TimeoutExpired as expired:
-        return subprocess.CompletedProcess(argv, None, str(expired.stdout), f"timed out: {expired}")
-
-
 @pytest.fixture(scope="module")
 def completed(tmp_path_factory) -> dict[str, subprocess.CompletedProcess]:
-    """Every case of CASES and SPECIAL, run four at a time."""
+    """Every case of CASES and SPECIAL, each its own process (forked from one
+    that loaded the command lines, tests/forked_command_lines.py), four at a time."""
     folder = tmp_path_factory.mktemp("command_lines")
     for name, text in SCENARIOS.items():
         (folder / f"{name}.json").write_text(text)
@@ -172,9 +164,8 @@ def completed(tmp_path_factory) -> dict[str, subprocess.CompletedProcess]:
     (folder / "foreign.log").write_text("".join(f"({1.0 + index:f}) vcan0 7F0#01 R\n" for index in range(20)))
     runs = {name: [part.format(tmp=folder) for part in argv]
             for name, argv in {**{name: case[0] for name, case in CASES.items()}, **SPECIAL}.items()}
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        futures = {name: pool.submit(_run, argv, folder) for name, argv in runs.items()}
-        return {name: future.result() for name, future in futures.items()}
+    environment = {key: value for key, value in os.environ.items() if not key.startswith("CAN_")} | {"HOME": str(folder)}
+    return run_all(runs, folder, environment)
 
 
 def _assert_refused(result: subprocess.CompletedProcess, max_lines: int = 3) -> None:
