@@ -99,12 +99,11 @@ def test_a_burst_of_unknown_frames_is_dropped_beyond_the_drain_budget_and_the_ti
     assert_all_setpoints_valid(frames)
     statuses = [decode(f.arbitration_id, f.data) for f in frames if f.arbitration_id == STATUS_ID]
     flagged = {index for index, status in enumerate(statuses) if status.faults & Fault.FRAME_ERROR}
-    # from the tick after the burst, every tick a frame error until the queue is read: each drain
-    # handles 128 and drops up to 128, and the receive window decodes what waits before the fingers'
-    # answers (more on an idle machine), and none after
-    stretch = next(tick for tick in range(51, 150) if tick not in flagged) - 51
-    assert stretch >= 1, sorted(flagged)
-    assert not {tick for tick in flagged if tick > 51 + stretch}, sorted(flagged)
+    # a frame error from the tick after the burst on (each drain handles 128 and drops up to 128), none
+    # before it but at start-up, and the loop clean again well before the end; between, a finger's frames
+    # dropped unread with the flood can make its next ones a counter error a few ticks later
+    assert 51 in flagged and not {tick for tick in flagged if 0 < tick < 51}, sorted(flagged)
+    assert not {tick for tick in flagged if tick >= 130}, sorted(flagged)
     assert summary["slip_events"] == 0
 
 

@@ -98,8 +98,16 @@ def test_a_faulted_finger_ignores_setpoints(simulated, behaviour):
 def test_a_reset_reboots_a_faulted_finger(simulated):
     simulator, client, _, _ = _gripping(simulated, "hold")
     client.send(Nmt(NmtCommand.RESET_NODE, 4))
-    items = client.collect(0.05)
-    assert [beat.state for beat in messages_of(items, Heartbeat) if beat.node == 4][0] == NodeState.BOOT
+    # a FAULT heartbeat sent before the reset was handled may still arrive first (a loaded machine);
+    # the node's next heartbeats are its boot-up, and none says FAULT again
+    states: list[NodeState] = []
+    deadline = time.monotonic() + 5.0
+    while NodeState.BOOT not in states and time.monotonic() < deadline:
+        states += [beat.state for beat in messages_of(client.collect(0.01), Heartbeat) if beat.node == 4]
+    assert NodeState.BOOT in states, states
+    assert set(states[:states.index(NodeState.BOOT)]) <= {NodeState.FAULT}, states
+    later = [beat.state for beat in messages_of(client.collect(0.05), Heartbeat) if beat.node == 4]
+    assert NodeState.FAULT not in later, later
     assert eventually(lambda: simulator.summary()["node_states"][4] == "PRE_OPERATIONAL")
     items = client.sync_and_await([1, 2, 3])
     assert sorted(state.node for state in messages_of(items, ContactState)) == [1, 2, 3]
