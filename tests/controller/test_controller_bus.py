@@ -3,6 +3,8 @@ import itertools
 import json
 import math
 
+from dataclasses import replace
+
 import can
 import numpy as np
 import pytest
@@ -26,6 +28,10 @@ def _scenario(**changes):
     return scenario_from_dict(data, base=DEFAULT_SCENARIO.parent, name="test")
 
 
+#: Start-up waits of the in-process runs (s): bounds of a failure, never a wait when the finger bus answers.
+STARTUP_WAIT_S = 1.0
+
+
 def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log_paths=(), keys=None,
              controller_keys=None, progress=None, tick_events=None, **scenario_changes):
     """Simulator, observer and controller on one virtual channel (CAN FD
@@ -41,7 +47,11 @@ def run_hand(ticks, config=None, *, third_peer=None, controller_bus_as=None, log
     scenario events (without ``at``) by the tick run (from 0) after which
     the simulator plays them, so a start-up slowed by a loaded machine
     cannot move them before the run or out of it."""
+    # the start-up waits bound a failure only (an answer ends them): at least STARTUP_WAIT_S here, as the
+    # system tests' 1 s, since the simulator's thread can miss 0.1 s on a loaded machine
     config = config or ControllerConfig()
+    config = replace(config, wrench_timeout_s=max(config.wrench_timeout_s, STARTUP_WAIT_S),
+                     geometry_timeout_s=max(config.geometry_timeout_s, STARTUP_WAIT_S))
     if tick_events:
         progress = _playing(tick_events, progress)
     channel = f"controller-test-{next(_channels)}"
