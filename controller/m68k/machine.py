@@ -29,6 +29,7 @@ from hand_protocol import ForceSetpoint, extras, wire_scales
 from ..fixedpoint.recursion import FixedPointRecursion
 from .layout import (CODE_BASE, COUNTERS, FIELD, HEADER_BYTES, HEADER_FIELDS, IO_BASE, MAX_CONTACTS, RAM_KIB,
                      RETURN_ADDRESS, STACK_TOP)
+from .um_clock import UMClock
 
 #: Cycles per slice of emulation. A call over RUNAWAY_CYCLES per step it was asked for (a step at
 #: N = 16 is about 1.5e6) is a runaway kernel.
@@ -129,9 +130,25 @@ class HandComputer:
     def _invalid_access(mode: str, width: int, address: int) -> None:
         raise M68kFault(f"m68k tick: invalid {width}-bit {'read' if mode == 'R' else 'write'} at 0x{address:x}")
 
-    def call(self, symbol: str, steps: int = 1) -> int:
+    def call(self, symbol: str, steps: int = 1, clock: UMClock | None = None) -> int:
         """Call the kernel's ``symbol`` (void, no arguments) until it returns;
-        its emulated cycles. ``steps``: the steps it runs (for the runaway limit)."""
+        its emulated cycles. ``steps``: the steps it runs (for the runaway
+        limit). ``clock``: also price every instruction by the User's Manual
+        (an instruction hook for the call, slow)."""
+        if clock is None:
+            return self._run(symbol, steps)
+        self.cpu.set_instr_hook_callback(clock.hook)
+        try:
+            return self._run(symbol, steps)
+        finally:
+            self.cpu.set_instr_hook_callback(None)
+            clock.finish()
+
+    def um_clock(self) -> UMClock:
+        """A User's Manual clock for this CPU (the return and fault traps are not priced)."""
+        return UMClock(self.cpu, self.memory, ignore=(RETURN_ADDRESS, FAULT_ADDRESS))
+
+    def _run(self, symbol: str, steps: int) -> int:
         limit = RUNAWAY_CYCLES * max(1, steps)
         self.cpu.w_sp(STACK_TOP - 4)
         self.memory.w32(STACK_TOP - 4, RETURN_ADDRESS)
@@ -228,16 +245,18 @@ class M68kTick:
     def _header(self, name: str) -> int:
         return self.computer.memory.r32s(IO_BASE + 4 * FIELD[name])
 
-    def tick(self, forces: np.ndarray, carry: np.ndarray, wrench: np.ndarray, iterations: int) -> TickResult:
+    def tick(self, forces: np.ndarray, carry: np.ndarray, wrench: np.ndarray, iterations: int,
+             clock: UMClock | None = None) -> TickResult:
         """Up to ``iterations`` steps of (17) from ``forces`` and ``carry``
-        (N, 3) raw words under ``wrench`` (6,) raw words, on the 68040."""
+        (N, 3) raw words under ``wrench`` (6,) raw words, on the 68040;
+        ``clock`` (optional) prices the call by the User's Manual too."""
         with self.computer.lock:
             self.computer.load(self)
             self._write("wrench", wrench)
             self._write("forces", forces)
             self._write("carry", carry)
             self.computer.memory.w32(IO_BASE + 4 * FIELD["iterations"], int(iterations))
-            cycles = self.computer.call("tick", iterations)
+            cycles = self.computer.call("tick", iterations, clock)
             size = 3 * self.n
             return TickResult(forces=self._read("forces", size).reshape(-1, 3),
                               carry=self._read("carry", size).reshape(-1, 3),
