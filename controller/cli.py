@@ -274,6 +274,10 @@ def _loop_options(parser: argparse.ArgumentParser, default_duration: float | Non
                         help="run time, s (default: " + ("until Ctrl-C or SIGTERM, which end the run at a tick "
                                                          "boundary with its report and exit 0)"
                                                          if default_duration is None else f"{default_duration:g})"))
+    parser.add_argument("--cycle-model", choices=("musashi", "um"), default="musashi",
+                        help="with --arith m68k: the emulated 68040's cycles by Musashi alone (default), or also by "
+                             "the MC68040 User's Manual's times with an instruction-cache model (um: every "
+                             "instruction priced, slow; the report's m68k.um_cycles_per_tick)")
     parser.add_argument("--max-iter", type=_iterations, default=None, metavar="K|auto",
                         help="iterations of (17) per tick; auto (default) from the MC68040 model")
     parser.add_argument("--report", type=writable_file, help="write the JSON report here")
@@ -336,7 +340,8 @@ def _config_and_realtime(arguments: argparse.Namespace, bus: Mapping):
                               overrun_policy=arguments.overrun_policy,
                               fingers=arguments.fingers, geometry_timeout_s=arguments.geometry_timeout,
                               wrench_timeout_s=arguments.wrench_timeout, target_mflops=arguments.target_mflops,
-                              series_ticks=arguments.series_ticks, **_core_fields(arguments))
+                              series_ticks=arguments.series_ticks, cycle_model=arguments.cycle_model,
+                              **_core_fields(arguments))
     return config, RealtimeOptions(arguments.sched_fifo, arguments.cpus, arguments.mlock, arguments.gc_freeze)
 
 

@@ -42,7 +42,10 @@ class ControllerConfig:
     arith: "float" (float64), "fixed" (the tick in Q-format integers, as an
     FPU-less hand computer runs it) or "m68k" (the same integers as MC68040
     machine code on an emulated CPU, :mod:`controller.m68k`; cpu_hz: its
-    clock, Hz, for the emulated time); q_format: that format, e.g. "Q16.16",
+    clock, Hz, for the emulated time; cycle_model: "musashi", its cycles by
+    Musashi, or "um", also every instruction priced by the MC68040 User's
+    Manual with an instruction-cache model, :mod:`controller.m68k.um_clock`,
+    slow); q_format: that format, e.g. "Q16.16",
     or "auto": the finest one that holds the force limits, the fingers' mu,
     wi and the cone margin (:func:`controller.fixedpoint.qformat.q_format_for`).
     max_lost: fingers that may be lost at once (a fault, not operational,
@@ -93,6 +96,7 @@ class ControllerConfig:
     arith: str = "float"
     q_format: str = "Q16.16"
     cpu_hz: float = 25e6
+    cycle_model: str = "musashi"
     max_lost: int = 1
     geometry_retry_s: float = 0.05
     geometry_poll_s: float = 1.0
@@ -122,6 +126,9 @@ class ControllerConfig:
                   (self.wrench_timeout_s > 0, "wrench_timeout_s must be > 0"),
                   (self.arith in ("float", "fixed", "m68k"), "arith must be float, fixed or m68k"),
                   (self.cpu_hz > 0, "cpu_hz must be > 0"),
+                  (self.cycle_model in ("musashi", "um"), f"cycle_model must be musashi or um, got {self.cycle_model}"),
+                  (self.cycle_model == "musashi" or self.arith == "m68k",
+                   "cycle model um prices the emulated 68040's instructions: it needs arith m68k"),
                   (self.kernel in (None, "compiled", "numpy"), "kernel must be compiled or numpy"),
                   (0 <= self.max_lost <= 7, "max_lost must be 0..7"),
                   (1 <= self.max_delta_counter <= 7, "max_delta_counter must be 1..7"),

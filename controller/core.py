@@ -49,6 +49,7 @@ from .grasp_model import GraspPlan, HeldGrasp, contact_of, enter_grasp
 from .optim.grasp import build_grasp_matrix
 from .optim import GraspError
 from .port import TickInputs
+from .m68k.machine import hand_computer
 from .m68k.summary import TargetCycles
 from .safety import Fault, quantize, setpoint_problems, wire_resolution_n
 from .sub_grasps import KnownForce, SubGrasps, prepare_sub_grasps
@@ -139,6 +140,8 @@ class ControllerCore:
         #: the emulated cycles of every tick run on the emulated 68040 (arith m68k), in fixed memory
         self.target_cycles = TargetCycles(config.cpu_hz, (config.compute_fraction - config.receive_window)
                                           * config.period_s)
+        #: the second clock of the emulated 68040 (cycle_model um): every instruction priced, slow
+        self.um_clock = hand_computer().um_clock() if config.cycle_model == "um" else None
         self.slip_reports = 0
 
     @property
@@ -200,11 +203,15 @@ class ControllerCore:
         rounded setpoints become the last valid ones if they pass their check."""
         on_target = getattr(self.grasp.state, "iterate_tick", None)
         if on_target is not None:  # all K on the emulated hand computer, whose clock is its cycles
-            out.iterations = on_target(self.max_iterations)
+            clock = self.um_clock
+            out.iterations = on_target(self.max_iterations, clock)
             if self.grasp.state.last_cycles is None:  # the CPU faulted: the reference ran the tick
                 self.events["m68k_cpu_faults"] += 1
-            else:
+            elif clock is None:
                 self.target_cycles.add(self.grasp.state.last_cycles, out.iterations)
+            else:
+                self.target_cycles.add(self.grasp.state.last_cycles, out.iterations, clock.cycles, clock.misses,
+                                       sum(clock.unknown.values()))
         while out.iterations < self.max_iterations and self.clock() < deadline:
             self.grasp.iterate()
             out.iterations += 1

@@ -151,7 +151,17 @@ def _m68k_lines(m68k: dict | None) -> list[str]:
     return [f"emulated MC68040 at {m68k['cpu_hz'] / 1e6:g} MHz: {m68k['cycles_per_iteration']:.0f} cycles/iteration, "
             f"cycles/tick p50 {ticks['p50']:.0f} p99 {ticks['p99']:.0f} max {ticks['max']:.0f} "
             f"({m68k['tick_ms_p50']:.2f} ms), emulated overruns {m68k['emulated_overruns']} of {m68k['ticks']} "
-            f"(budget {m68k['budget_cycles']:.0f} cycles); Musashi's count, not silicon"]
+            f"(budget {m68k['budget_cycles']:.0f} cycles); Musashi's count, not silicon"] + _um_lines(m68k)
+
+
+def _um_lines(m68k: dict) -> list[str]:
+    """The table's line on the second clock (none unless --cycle-model um priced the ticks)."""
+    ticks = m68k.get("um_cycles_per_tick")
+    if not ticks:
+        return []
+    return [f"MC68040 User's Manual times: cycles/tick p50 {ticks['p50']:.0f} p99 {ticks['p99']:.0f} "
+            f"max {ticks['max']:.0f}, {m68k['um_icache_misses_per_tick_mean']:.0f} instruction-cache misses a tick, "
+            f"{m68k['um_unpriced_instructions']} instructions without a time; an estimate, not silicon"]
 
 
 def _degraded_lines(degraded: dict) -> list[str]:

@@ -16,6 +16,7 @@ import numpy as np
 from ..arithmetic import FixedIterate
 from ..fixedpoint.recursion import FixedPointRecursion
 from .machine import M68kFault, M68kTick
+from .um_clock import UMClock
 
 FLAG_NAMES = ("multiplies", "divides", "adds", "overflows", "underflows", "zero_divides", "probe_overflows")
 
@@ -33,11 +34,14 @@ class M68kIterate(FixedIterate):
         self.last_cycles = 0
         self._wire: np.ndarray | None = None  # the kernel's wire integers of the current words
 
-    def iterate_tick(self, iterations: int) -> int:
+    def iterate_tick(self, iterations: int, clock: UMClock | None = None) -> int:
         """``iterations`` steps of (17) on the 68040 (its cycles in
-        ``last_cycles``, None after a CPU fault); returns the steps done (all of them)."""
+        ``last_cycles``, None after a CPU fault); returns the steps done (all
+        of them). ``clock``: reset, then prices the tick by the User's Manual."""
+        if clock is not None:
+            clock.reset()
         try:
-            result = self.machine.tick(self.words, self.carry, self.recursion.wrench, iterations)
+            result = self.machine.tick(self.words, self.carry, self.recursion.wrench, iterations, clock)
         except M68kFault as error:
             self.cpu_faults += 1
             self.last_fault = str(error)

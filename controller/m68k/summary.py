@@ -11,6 +11,9 @@ from ..tick_stats import LogHistogram
 #: Musashi's own caveat, stated wherever its counts are reported.
 CYCLE_CAVEAT = ("Musashi's 68040 cycle counts approximate the real chip's (it times most instructions as a 68020): "
                 "an emulator's count, not a measurement on silicon")
+#: The second clock's caveat (controller.m68k.um_clock).
+UM_CAVEAT = ("UM cycles price each executed instruction by the MC68040 User's Manual's cache-hit times plus a "
+             "modelled instruction cache: an estimate from the manual, not a measurement on silicon")
 #: Cycle counts resolved relatively from 1 to 1e15 cycles.
 CYCLE_RANGE = (1.0, 1e15)
 
@@ -18,32 +21,57 @@ CYCLE_RANGE = (1.0, 1e15)
 class TargetCycles:
     """The emulated cycles of every tick run on the 68040 (arith m68k).
     cpu_hz: the emulated clock, Hz; budget_s: the tick's compute budget, s.
-    An emulated overrun is a tick whose cycles exceed ``budget_s * cpu_hz``."""
+    An emulated overrun is a tick whose cycles exceed ``budget_s * cpu_hz``
+    (Musashi's count). With the second clock (``--cycle-model um``) each
+    tick's User's Manual cycles and instruction-cache misses are kept too."""
 
     def __init__(self, cpu_hz: float, budget_s: float):
         self.cpu_hz = cpu_hz
         self.budget_cycles = budget_s * cpu_hz
         self.per_tick = LogHistogram(*CYCLE_RANGE)
         self.per_iteration = LogHistogram(*CYCLE_RANGE)
+        self.um_per_tick = LogHistogram(*CYCLE_RANGE)
+        self.um_misses = 0
+        self.um_unpriced = 0
         self.overruns = 0
 
-    def add(self, cycles: int, iterations: int) -> None:
-        """One tick's emulated cycles and the iterations it ran."""
+    def add(self, cycles: int, iterations: int, um_cycles: int | None = None, um_misses: int = 0,
+            um_unpriced: int = 0) -> None:
+        """One tick's emulated cycles (Musashi's) and the iterations it ran;
+        um_cycles, um_misses, um_unpriced: its User's Manual cycles,
+        instruction-cache misses and instructions without a time (um_cycles
+        None: not priced)."""
         self.per_tick.add(cycles)
+        if um_cycles is not None:
+            self.um_per_tick.add(um_cycles)
+            self.um_misses += um_misses
+            self.um_unpriced += um_unpriced
         if iterations:
             self.per_iteration.add(cycles / iterations)
         self.overruns += cycles > self.budget_cycles
 
 
+def _percentiles(histogram: LogHistogram) -> dict | None:
+    """p50, p99 and max, or None for no sample."""
+    if not histogram.count:
+        return None
+    return {"p50": histogram.percentile(50), "p99": histogram.percentile(99), "max": histogram.max}
+
+
 def m68k_summary(cycles: TargetCycles) -> dict:
-    """JSON-ready: cycles per tick (p50, p99, max), per iteration (median),
-    the median tick's emulated time (ms) and the emulated overruns."""
+    """JSON-ready: cycles per tick (p50, p99, max; Musashi's and, when
+    priced, the User's Manual's with the instruction-cache misses), per
+    iteration (median), the median tick's emulated time (ms) and the
+    emulated overruns."""
     per_tick = cycles.per_tick
     median = per_tick.percentile(50)
     return {"cpu_hz": cycles.cpu_hz, "ticks": per_tick.count,
-            "cycles_per_tick": None if not per_tick.count else {
-                "p50": median, "p99": per_tick.percentile(99), "max": per_tick.max},
+            "cycles_per_tick": _percentiles(per_tick),
+            "um_cycles_per_tick": _percentiles(cycles.um_per_tick),
+            "um_icache_misses_per_tick_mean": (cycles.um_misses / cycles.um_per_tick.count
+                                               if cycles.um_per_tick.count else None),
+            "um_unpriced_instructions": cycles.um_unpriced,
             "cycles_per_iteration": cycles.per_iteration.percentile(50),
             "tick_ms_p50": None if median is None else median / cycles.cpu_hz * 1e3,
             "budget_cycles": cycles.budget_cycles, "emulated_overruns": cycles.overruns,
-            "caveat": CYCLE_CAVEAT}
+            "caveat": CYCLE_CAVEAT, "um_caveat": UM_CAVEAT}
