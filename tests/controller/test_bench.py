@@ -297,8 +297,11 @@ def test_bench_m68k_json_gives_cycles_by_n_and_k_bit_identical_to_fixed_point(tm
     assert main(["bench", "m68k", "--json", "--out", str(out)]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["identical_to_fixed"] is True and summary["cases"] == 13
-    cycles = summary["cycles_per_iteration"]
-    assert list(cycles) == ["2", "4", "6", "8"] and cycles["2"] < cycles["4"] < cycles["6"] < cycles["8"]
+    cycles, um_cycles = summary["cycles_per_iteration"], summary["um_cycles_per_iteration"]
+    assert list(cycles) == list(um_cycles) == ["2", "4", "6", "8", "paper"]
+    assert cycles["2"] < cycles["4"] < cycles["6"] < cycles["8"] and um_cycles["2"] < um_cycles["8"]
+    assert all(0 < um_cycles[key] < cycles[key] for key in cycles) and summary["um_unpriced_instructions"] == {}
+    assert all(misses > 0 for misses in summary["icache_misses_per_iteration"].values())
     ticks = summary["tick_ms_at_25mhz"]
     assert 0 < ticks["1"] < ticks["2"] < ticks["4"]
     paper = summary["paper"]
