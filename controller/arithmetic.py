@@ -67,6 +67,11 @@ def smallest_passing(passes: Callable[[int], bool], limit: int = SQUEEZE_LIMIT) 
     return high
 
 
+def margin_word(q: QFormat, margin: float) -> int:
+    """The cone margin (N) as a raw word of ``q``, rounded up."""
+    return int(np.ceil(margin * q.one))
+
+
 def _past_margin(steps: int, one: int) -> int:
     """A little past the least squeeze (grid steps, ``one`` of them per N),
     so that the iterate is well inside: twice it, or it plus 1 N."""
@@ -78,6 +83,9 @@ class FloatIterate:
     steps it in place (its own array, no allocation per iteration), and then
     retargets and squeezes it compiled too (:class:`CompiledRetarget`; the
     squeezed setpoints are its buffer, overwritten by the next squeeze)."""
+
+    #: No integer check of the setpoints on an emulated CPU (M68kIterate's, :mod:`controller.m68k`).
+    verdicts = None
 
     def __init__(self, cost: Cost, affine: AffineSet, recursion: ProjectedGradientRecursion,
                  forces: np.ndarray, internal_force: np.ndarray | None, margin: float):
@@ -143,6 +151,9 @@ class FloatIterate:
 class FixedIterate:
     """The iterate in Q words and (17) in integers (:class:`FixedPointRecursion`)."""
 
+    #: No integer check of the setpoints on an emulated CPU (M68kIterate's, :mod:`controller.m68k`).
+    verdicts = None
+
     def __init__(self, recursion: FixedPointRecursion, forces: np.ndarray, wrench_wire,
                  internal_force: np.ndarray | None, margin: float):
         q: QFormat = recursion.q
@@ -153,7 +164,7 @@ class FixedIterate:
         self.setpoint_scales = np.array([float(scale) for scale in wire_scales(ForceSetpoint)])
         self.words = q.from_float(forces)
         self.internal = None if internal_force is None else q.from_float(internal_force)
-        self.margin = int(np.ceil(margin * q.one))
+        self.margin = margin_word(q, margin)
         self.overflow_steps = 0
         self.q_format = str(q)
         if isinstance(recursion, CompiledFixedPointRecursion):
@@ -232,8 +243,12 @@ class FixedIterate:
         if self.internal is None:
             return self.setpoints()
         alu = self.recursion.alu
-        extra = alu.mul(int(round(normal_force * self.q.one)), self.internal)
+        extra = alu.mul(self.squeeze_word(normal_force), self.internal)
         return self._setpoints_of(alu.add(self.words, extra))
+
+    def squeeze_word(self, normal_force: float) -> int:
+        """The squeeze ``normal_force`` (N) as a raw word (set-up's rounding of a configured constant)."""
+        return int(round(normal_force * self.q.one))
 
     def setpoints(self) -> np.ndarray:
         """The wire integers of the iterate, as the N values they stand for."""

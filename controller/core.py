@@ -188,6 +188,7 @@ class ControllerCore:
         self.degraded.note_tick(self.tick, self.lost, self.entered and not out.faults & Fault.INFEASIBLE_WRENCH,
                                 out.residual)
         out.cost = self.grasp.cost_value()
+        self._count_target_cycles(out)
         self.iterations_histogram[out.iterations] += 1
         if out.faults:
             for flag in Fault:
@@ -203,12 +204,11 @@ class ControllerCore:
             out.iterations = on_target(self.max_iterations)
             if self.grasp.state.last_cycles is None:  # the CPU faulted: the reference ran the tick
                 self.events["m68k_cpu_faults"] += 1
-            else:
-                self.target_cycles.add(self.grasp.state.last_cycles, out.iterations)
         while out.iterations < self.max_iterations and self.clock() < deadline:
             self.grasp.iterate()
             out.iterations += 1
-        candidate = self._checked(self.grasp.setpoints(), self.plan)
+        setpoints = self.grasp.setpoints()
+        candidate = self._checked(setpoints, self.plan, self.grasp.state.verdicts)
         if candidate is None:
             out.faults |= Fault.INFEASIBLE_WRENCH
         else:
@@ -236,15 +236,29 @@ class ControllerCore:
             return self._squeezed() or setpoints
         return setpoints
 
-    def _checked(self, setpoints: np.ndarray, plan: GraspPlan) -> dict[int, np.ndarray] | None:
-        """Setpoints (N, 3) of ``plan``'s fingers rounded and checked, by node; None when they fail."""
+    def _checked(self, setpoints: np.ndarray, plan: GraspPlan,
+                 verdicts: np.ndarray | None = None) -> dict[int, np.ndarray] | None:
+        """Setpoints (N, 3) of ``plan``'s fingers rounded and checked, by node; None when they fail.
+        verdicts: the emulated CPU's integer check codes of them (None: none
+        ran); setpoints that either check refuses fail, and a disagreement is counted."""
         rounded = quantize(setpoints, self.resolution)
         config = self.config
-        if setpoint_problems(rounded, plan.mu, config.cone_margin_n, config.max_normal_n, config.max_tangential_n,
-                             kernel=plan.kernel):
+        passed = not setpoint_problems(rounded, plan.mu, config.cone_margin_n, config.max_normal_n,
+                                       config.max_tangential_n, kernel=plan.kernel)
+        if verdicts is not None:
+            cpu_passed = not np.any(verdicts)
+            self.target_cycles.add_check(cpu_passed, passed)
+            passed = passed and cpu_passed
+        if not passed:
             self.events["setpoints_rejected"] += 1
             return None
         return {node: rounded[index] for index, node in enumerate(plan.nodes)}
+
+    def _count_target_cycles(self, out: TickOutputs) -> None:
+        """The tick's calls of the emulated 68040 (arith m68k) into its cycle count."""
+        take_calls = getattr(self.grasp.state, "take_calls", None)
+        if take_calls is not None:
+            self.target_cycles.add_calls(take_calls(), out.iterations)
 
     def _squeezed(self) -> dict[int, np.ndarray] | None:
         """The safe grip: the controlled fingers' internal force (``W_S e_S = 0``)
@@ -253,7 +267,8 @@ class ControllerCore:
         if plan.internal_force is None:
             return None
         if self.entered:
-            return self._checked(self.grasp.squeezed(squeeze), plan)
+            squeezed = self.grasp.squeezed(squeeze)
+            return self._checked(squeezed, plan, self.grasp.state.verdicts)
         if any(node not in self.last_valid for node in plan.nodes):
             return None
         held = np.array([self.last_valid[node] for node in plan.nodes])
@@ -304,7 +319,8 @@ class ControllerCore:
         returned, newly_lost = self.lost - lost, lost - self.lost
         try:
             grasp = enter_grasp(plan, start, wrench, wire)
-            checked = self._checked(grasp.setpoints(), plan)  # valid setpoints for every finger of the plan at once
+            setpoints = grasp.setpoints()
+            checked = self._checked(setpoints, plan, grasp.state.verdicts)  # valid for every finger of the plan at once
             if checked is None:
                 raise GraspError("the setpoints on the new plan fail their check")
             self.grasp, self.last_valid, entered = grasp, checked, True

@@ -23,13 +23,14 @@ import dataclasses
 
 import numpy as np
 
-from hand_protocol import ContactGeometry
+from hand_protocol import ContactGeometry, ForceSetpoint, wire_scales
 
-from .arithmetic import ARITHMETICS, FixedIterate, FloatIterate
+from .arithmetic import ARITHMETICS, FixedIterate, FloatIterate, margin_word
 from .fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, QFormat, parse_q_format
+from .fixedpoint.check import IntegerSetpointCheck, SetpointLimits
 from .fixedpoint.qformat import DEFAULT_Q_FORMAT, q_format_for
 from .m68k.iterate import M68kIterate
-from .m68k.machine import M68kTick
+from .m68k.machine import M68kTick, StageConstants
 from .optim import GraspProblem, InfeasibleGraspError, solve, starting_point
 from .optim.compiled import CompiledRecursion, Workspace, resolve_kernel
 from .optim.costs import Cost, make_cost
@@ -68,6 +69,8 @@ class GraspPlan:
     the fingers' largest mu, wi and the margin). kernel: "compiled" (numba,
     compiled or loaded from the cache here, before any tick) or "numpy" (the
     reference); None: the process default (:func:`resolve_kernel`).
+    setpoint_limits: what the emulated 68040's integer check of the
+    setpoints enforces (arith m68k; default: ``margin`` and ``max_force_n``).
 
     Holds the nodes, mu, W, the affine set and projector of (17), the
     fixed-point recursion (fixed), and an internal force ``W e = 0`` strictly
@@ -77,7 +80,8 @@ class GraspPlan:
 
     def __init__(self, geometries: dict[int, ContactGeometry], *, margin: float, wp: float = 1.0,
                  wi: float = 0.512, projector: str = "reduced", arith: str = "float",
-                 q_format: QFormat | str = DEFAULT_Q_FORMAT, max_force_n: float = 25.0, kernel: str | None = None):
+                 q_format: QFormat | str = DEFAULT_Q_FORMAT, max_force_n: float = 25.0, kernel: str | None = None,
+                 setpoint_limits: SetpointLimits | None = None):
         kernel = resolve_kernel(kernel)
         if arith not in ARITHMETICS:
             raise ValueError(f"arith: must be one of {ARITHMETICS}, got {arith!r}")
@@ -100,7 +104,7 @@ class GraspPlan:
         self.recursion = (CompiledRecursion(self.cost, self.affine, projector, self.workspace)
                           if compiled and arith == "float" else ProjectedGradientRecursion(self.cost, self.affine,
                                                                                           projector))
-        self.internal_force = _internal_force(self.problem)
+        self.internal_force = internal_force_of(self.problem)
         self.fixed: FixedPointRecursion | None = None
         self.q: QFormat | None = None
         #: The emulated 68040 with this grasp's constants (arith m68k).
@@ -114,10 +118,15 @@ class GraspPlan:
             self.fixed = (CompiledFixedPointRecursion if compiled else FixedPointRecursion)(
                 self.problem, self.recursion.projector, self.q)
             if arith == "m68k":
-                self.m68k = M68kTick(self.fixed)
+                limits = setpoint_limits or SetpointLimits(margin, max_force_n, max_force_n)
+                internal = None if self.internal_force is None else self.q.from_float(self.internal_force)
+                self.m68k = M68kTick(self.fixed, StageConstants(
+                    internal, margin_word(self.q, margin),
+                    IntegerSetpointCheck(self.mu, limits, wire_scales(ForceSetpoint))))
         self.kernel = kernel
         self.options = {"margin": margin, "wp": wp, "wi": wi, "projector": projector, "arith": arith,
-                        "q_format": self.q or DEFAULT_Q_FORMAT, "max_force_n": max_force_n, "kernel": kernel}
+                        "q_format": self.q or DEFAULT_Q_FORMAT, "max_force_n": max_force_n, "kernel": kernel,
+                        "setpoint_limits": setpoint_limits}
 
     def without(self, lost: frozenset[int]) -> "GraspPlan":
         """The plan of the same grasp without the fingers ``lost`` (node ids),
@@ -153,7 +162,7 @@ class GraspPlan:
         return int(sum(array.nbytes for array in arrays))
 
 
-def _internal_force(problem: GraspProblem) -> np.ndarray | None:
+def internal_force_of(problem: GraspProblem) -> np.ndarray | None:
     """e with W e = 0 strictly inside every cone, scaled to unit mean
     normal force; None without force closure."""
     try:

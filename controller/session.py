@@ -36,6 +36,7 @@ from .budget import auto_iterations
 from .buslog import BusLog
 from .config import ControllerConfig
 from .core import ControllerCore
+from .fixedpoint.check import SetpointLimits
 from .fixedpoint.targets import MC68040
 from .grasp_model import GraspPlan, start_grasp
 from .loop import TickLoop, TickRecord
@@ -135,7 +136,8 @@ def prepare_core(config: ControllerConfig, geometries: dict[int, ContactGeometry
     margin = config.cone_margin_n + 2 * wire_resolution_n()  # rounding to the wire keeps the margin
     plan = GraspPlan(geometries, margin=margin, wp=config.wp, wi=config.wi, projector=config.projector,
                      arith=config.arith, q_format=config.q_format, kernel=config.kernel,
-                     max_force_n=max(config.max_normal_n, config.max_tangential_n))
+                     max_force_n=max(config.max_normal_n, config.max_tangential_n),
+                     setpoint_limits=SetpointLimits(config.cone_margin_n, config.max_normal_n, config.max_tangential_n))
     start_point, initial = "phase_one", None
     measured = _measured_forces(inputs, plan.nodes)
     for kind, forces in (("measured", measured), ("initial_forces", config.initial_forces)):

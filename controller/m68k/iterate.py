@@ -1,37 +1,68 @@
-# The held grasp's fixed-point iterate with each tick's K iterations run on the emulated MC68040.
+# The held grasp's fixed-point iterate with the whole tick on the emulated MC68040: iterations, retarget, squeeze, check.
 """``--arith m68k``: :class:`M68kIterate` is a
 :class:`~controller.arithmetic.FixedIterate` (the same words, carry, ALU
-counters, retarget and squeeze in integers) whose tick, the K iterations of
-(17) and the setpoints' wire integers, runs as machine code on the grasp's
-:class:`~controller.m68k.machine.M68kTick`. A step the kernel hands back
-(an exact sum that would leave 64 bits) and the rest of that tick run on the
-reference, counted in ``reference_steps``. A tick in which the emulated CPU
-faults (:class:`M68kFault`, a defect, never an input) runs on the reference
-too, counted in ``cpu_faults`` with the last message: the loop goes on."""
+counters and refusals) whose stages run as machine code on the grasp's
+:class:`~controller.m68k.machine.M68kTick`: each tick's K iterations of
+(17), the retarget to a new wrench (shift, cone test, squeeze search), the
+squeeze of the safe grip, and after each of them the setpoints' wire
+integers and their integer check (:mod:`controller.fixedpoint.check`,
+``verdicts``: the codes of the setpoints last handed out, None when the
+host computed them). A step or a retarget the kernel hands back (an exact
+sum that would leave 64 bits) runs on the reference, counted in
+``reference_steps`` and ``reference_retargets``. A call in which the
+emulated CPU faults (:class:`M68kFault`, a defect, never an input) runs on
+the reference too, counted in ``cpu_faults`` with the last message: the
+loop goes on. The CPU calls since the last :meth:`M68kIterate.take_calls`
+are kept for the tick's cycle count."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..arithmetic import FixedIterate
+from ..arithmetic import NO_INTERNAL_FORCE, FixedIterate
 from ..fixedpoint.recursion import FixedPointRecursion
+from ..optim import InfeasibleGraspError
 from .machine import M68kFault, M68kTick
 
 FLAG_NAMES = ("multiplies", "divides", "adds", "overflows", "underflows", "zero_divides", "probe_overflows")
+#: The stages that can run on the CPU, in the tick's order (the report's ``m68k.stages``).
+STAGES = ("iterate", "retarget", "squeeze", "check")
 
 
 class M68kIterate(FixedIterate):
-    """The iterate in Q words, each tick's iterations on ``machine``."""
+    """The iterate in Q words, each tick's stages on ``machine``."""
 
     def __init__(self, recursion: FixedPointRecursion, machine: M68kTick, forces: np.ndarray, wrench_wire,
                  internal_force: np.ndarray | None, margin: float):
         super().__init__(recursion, forces, wrench_wire, internal_force, margin)
         self.machine = machine
         self.reference_steps = 0
+        self.reference_retargets = 0
         self.cpu_faults = 0
         self.last_fault: str | None = None
-        self.last_cycles = 0
+        self.last_cycles: int | None = 0
+        self.verdicts: np.ndarray | None = None
         self._wire: np.ndarray | None = None  # the kernel's wire integers of the current words
+        self._codes: np.ndarray | None = None  # and their check codes
+        self._calls: list[tuple[tuple[str, ...], int | None]] = []
+
+    def take_calls(self) -> list[tuple[tuple[str, ...], int | None]]:
+        """The CPU calls since the last take, each (its stages, its cycles or None after a fault); cleared."""
+        calls, self._calls = self._calls, []
+        return calls
+
+    def _faulted(self, error: M68kFault, stages: tuple[str, ...]) -> None:
+        """A call's CPU fault: counted; the grasp's constants are loaded again next call."""
+        self.cpu_faults += 1
+        self.last_fault = str(error)
+        self.machine.computer.loaded = None
+        self._calls.append((stages, None))
+        self._wire = self._codes = None
+
+    def _add_counts(self, counts: np.ndarray) -> None:
+        flags = self.recursion.alu.flags
+        for name, count in zip(FLAG_NAMES, counts.tolist()):
+            setattr(flags, name, getattr(flags, name) + count)
 
     def iterate_tick(self, iterations: int) -> int:
         """``iterations`` steps of (17) on the 68040 (its cycles in
@@ -39,23 +70,20 @@ class M68kIterate(FixedIterate):
         try:
             result = self.machine.tick(self.words, self.carry, self.recursion.wrench, iterations)
         except M68kFault as error:
-            self.cpu_faults += 1
-            self.last_fault = str(error)
-            self.machine.computer.loaded = None  # load the grasp's constants again next tick
-            self.last_cycles, self._wire = None, None
+            self._faulted(error, ("iterate", "check"))
+            self.last_cycles = None
             for _ in range(iterations):
                 self.iterate()
             return iterations
-        flags = self.recursion.alu.flags
-        for name, count in zip(FLAG_NAMES, result.counts.tolist()):
-            setattr(flags, name, getattr(flags, name) + count)
+        self._add_counts(result.counts)
         self.overflow_steps += result.overflow_steps
         self.words, self.carry = result.forces, result.carry
         self.last_cycles = result.cycles
-        self._wire = result.wire
+        self._calls.append((("iterate", "check"), result.cycles))
+        self._wire, self._codes = result.wire, result.verdicts
         for _ in range(result.done, iterations):
             self.reference_steps += 1
-            self._wire = None
+            self._wire = self._codes = None
             self.iterate()
         return iterations
 
@@ -64,12 +92,55 @@ class M68kIterate(FixedIterate):
         return self.machine.tick(self.words, self.carry, self.recursion.wrench, 1).cycles
 
     def retarget(self, old_wrench: np.ndarray, new_wrench: np.ndarray, wire) -> None:
-        super().retarget(old_wrench, new_wrench, wire)
-        self._wire = None
+        """FixedIterate.retarget on the 68040 (the same words, counters and refusals)."""
+        if wire is None:
+            super().retarget(old_wrench, new_wrench, wire)  # refused: it needs the wire integers
+            return
+        try:
+            result = self.machine.retarget(self.words, wire)
+        except M68kFault as error:
+            self._faulted(error, ("retarget", "check"))
+            super().retarget(old_wrench, new_wrench, wire)
+            return
+        if result.refusal == "reference":
+            self.reference_retargets += 1
+            self._calls.append(((), result.cycles))  # handed back: the cycles ran, the stage did not
+            self._wire = self._codes = None
+            super().retarget(old_wrench, new_wrench, wire)
+            return
+        self._add_counts(result.counts)
+        if result.refusal == "taken":
+            self._calls.append((("retarget", "check"), result.cycles))
+            self.recursion.wrench = result.wrench
+            self.words, self.carry = result.forces, np.zeros_like(result.forces)
+            self._wire, self._codes = result.wire, result.verdicts
+            return
+        self._calls.append((("retarget",), result.cycles))
+        if result.refusal == "no_internal_force":
+            raise InfeasibleGraspError(NO_INTERNAL_FORCE)
+        self._refuse("the wrench (a result saturated)" if result.refusal == "saturated"
+                     else "the squeeze the new wrench needs")
 
     def setpoints(self) -> np.ndarray:
-        """The kernel's wire integers of the iterate (after a retarget, before
-        the next tick: the reference's), as the N values they stand for."""
+        """The kernel's wire integers of the iterate (after a step or a
+        retarget the reference ran: the reference's), as the N values they
+        stand for; their check codes in ``verdicts``."""
+        self.verdicts = self._codes
         if self._wire is None:
             return super().setpoints()
         return self._wire * self.setpoint_scales
+
+    def squeezed(self, normal_force: float) -> np.ndarray:
+        """FixedIterate.squeezed on the 68040, its check codes in ``verdicts``."""
+        if self.internal is None:
+            return self.setpoints()
+        try:
+            result = self.machine.squeeze(self.words, self.squeeze_word(normal_force))
+        except M68kFault as error:
+            self._faulted(error, ("squeeze", "check"))
+            self.verdicts = None
+            return super().squeezed(normal_force)
+        self._add_counts(result.counts)
+        self._calls.append((("squeeze", "check"), result.cycles))
+        self.verdicts = result.verdicts
+        return result.wire * self.setpoint_scales

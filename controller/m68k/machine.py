@@ -8,7 +8,10 @@ after another grasp was). Each
 :meth:`M68kTick.tick` writes the wrench, the iterate, its carry and K, calls
 ``tick`` until it returns (an A-line trap at its return address ends the
 run, not a cycle budget), and reads the outputs back with the emulated
-cycles. Any CPU exception (a bus or address error, an illegal
+cycles; :meth:`M68kTick.retarget` and :meth:`M68kTick.squeeze` call the
+kernel's other stages (:file:`stages.c`) the same way. Every call leaves
+the wire integers of its words and their integer check
+(:mod:`controller.fixedpoint.check`). Any CPU exception (a bus or address error, an illegal
 instruction) or an access outside the RAM ends the run too and raises
 :class:`M68kFault`.
 
@@ -24,8 +27,9 @@ from importlib import resources
 
 import numpy as np
 
-from hand_protocol import ForceSetpoint, extras, wire_scales
+from hand_protocol import ForceSetpoint, WrenchForce, WrenchTorque, extras, wire_scales
 
+from ..fixedpoint.check import IntegerSetpointCheck
 from ..fixedpoint.recursion import FixedPointRecursion
 from .layout import (CODE_BASE, COUNTERS, FIELD, HEADER_BYTES, HEADER_FIELDS, IO_BASE, MAX_CONTACTS, RAM_KIB,
                      RETURN_ADDRESS, STACK_TOP)
@@ -38,6 +42,8 @@ RUNAWAY_CYCLES = 1 << 25
 FAULT_VECTORS = [vector for vector in range(2, 64) if vector != 10]
 FAULT_ADDRESS = RETURN_ADDRESS + 0x10
 STATUS = ("step", "converged", "overflow", "reference")
+#: stages.c's enum refusal: retarget()'s outcomes.
+REFUSALS = ("taken", "no_internal_force", "saturated", "no_squeeze", "reference")
 INT32 = np.dtype(">i4")
 #: The grasp's constant matrices (FixedPointRecursion's names) and their header prefixes.
 CONSTANT_MATRICES = {"multiplier_map": "multiplier", "constraint_t": "constraint", "projector": "projector",
@@ -75,7 +81,8 @@ def kernel_image() -> tuple[bytes, dict[str, int]]:
 @dataclass(frozen=True)
 class TickResult:
     """What one call of the kernel wrote: forces and carry (N, 3) raw words,
-    wire (N, 3) the setpoints' wire integers, counts (8,) the ALU counter
+    wire (N, 3) the setpoints' wire integers, verdicts (N,) their check codes
+    (:meth:`IntegerSetpointCheck.codes`), counts (8,) the ALU counter
     deltas (FixedALU's flags in order, then NEEDS_REFERENCE), done: steps
     run (fewer than asked when one needs the reference), status of the last,
     overflow_steps among them, cycles: emulated CPU cycles of the call."""
@@ -83,11 +90,40 @@ class TickResult:
     forces: np.ndarray
     carry: np.ndarray
     wire: np.ndarray
+    verdicts: np.ndarray
     counts: np.ndarray
     done: int
     status: str
     overflow_steps: int
     cycles: int
+
+
+@dataclass(frozen=True)
+class StageResult:
+    """What a retarget or a squeeze wrote: refusal (one of REFUSALS;
+    "taken" for a squeeze), and on "taken" forces (N, 3) the moved iterate
+    (a squeeze: the iterate, which stays), wrench (6,) the new wrench's raw
+    words, wire (N, 3) and verdicts (N,) of the moved (squeezed) words; counts
+    and cycles as :class:`TickResult`'s."""
+
+    refusal: str
+    forces: np.ndarray
+    wrench: np.ndarray
+    wire: np.ndarray
+    verdicts: np.ndarray
+    counts: np.ndarray
+    cycles: int
+
+
+@dataclass(frozen=True)
+class StageConstants:
+    """The grasp's constants of the stages after (17): internal (N, 3) raw
+    words of the internal force (None without force closure), margin: the
+    iterate's cone margin (raw word), check: the setpoints' integer check."""
+
+    internal: np.ndarray | None
+    margin: int
+    check: IntegerSetpointCheck
 
 
 def _int32(values, what: str) -> np.ndarray:
@@ -174,18 +210,19 @@ def hand_computer() -> HandComputer:
 
 class M68kTick:
     """One grasp's tick on the emulated 68040: its memory image (header and
-    constants, ``recursion``'s) made here, loaded by the first tick."""
+    constants, ``recursion``'s and ``stages``') made here, loaded by the first call."""
 
-    def __init__(self, recursion: FixedPointRecursion):
+    def __init__(self, recursion: FixedPointRecursion, stages: StageConstants):
         n = recursion.mu.shape[0]
         if n > MAX_CONTACTS:
             raise ValueError(f"m68k tick: {n} contacts, the kernel holds at most {MAX_CONTACTS}")
         self.n = n
         self.computer = hand_computer()
         self.start_cycles = 0
-        self.image = self._image(recursion)
+        self.stages = stages
+        self.image = self._image(recursion, stages)
 
-    def _image(self, recursion: FixedPointRecursion) -> bytes:
+    def _image(self, recursion: FixedPointRecursion, stages: StageConstants) -> bytes:
         """The header and the grasp's constants laid out after it (bytes from IO_BASE)."""
         n, q = self.n, recursion.q
         header = np.zeros(len(HEADER_FIELDS), np.int64)
@@ -200,7 +237,17 @@ class M68kTick:
             header[FIELD[prefix + "_largest"]] = int(np.max(np.abs(words), initial=0))
         constants["setpoint_numerators"] = [scale.numerator for scale in scales]
         constants["setpoint_denominators"] = [scale.denominator for scale in scales]
-        sizes = {"wrench": 6, "forces": 3 * n, "carry": 3 * n, "wire": 3 * n, "counts": COUNTERS}
+        wrench_scales = wire_scales(WrenchForce) + wire_scales(WrenchTorque)
+        constants["internal"] = np.zeros((n, 3), np.int64) if stages.internal is None else stages.internal
+        constants["wrench_numerators"] = [scale.numerator for scale in wrench_scales]
+        constants["wrench_denominators"] = [scale.denominator for scale in wrench_scales]
+        constants["check_mu"] = stages.check.mu
+        header[FIELD["has_internal"]] = stages.internal is not None
+        header[FIELD["retarget_margin"]], header[FIELD["check_margin"]] = stages.margin, stages.check.margin
+        header[FIELD["check_max_normal"]] = stages.check.max_normal
+        header[FIELD["check_max_tangential"]] = stages.check.max_tangential
+        sizes = {"wrench": 6, "forces": 3 * n, "carry": 3 * n, "wire": 3 * n, "counts": COUNTERS,
+                 "verdicts": n, "wrench_wire": 6}
         header[FIELD["n"]], header[FIELD["rank"]] = n, recursion.multiplier_map[0].shape[0]
         header[FIELD["fraction_bits"]], header[FIELD["min_raw"]] = q.fraction_bits, q.min_raw
         header[FIELD["max_raw"]], header[FIELD["floor"]] = q.max_raw, recursion.floor
@@ -228,6 +275,9 @@ class M68kTick:
     def _header(self, name: str) -> int:
         return self.computer.memory.r32s(IO_BASE + 4 * FIELD[name])
 
+    def _set_header(self, name: str, value: int) -> None:
+        self.computer.memory.w_block(IO_BASE + 4 * FIELD[name], _int32([value], name).tobytes())
+
     def tick(self, forces: np.ndarray, carry: np.ndarray, wrench: np.ndarray, iterations: int) -> TickResult:
         """Up to ``iterations`` steps of (17) from ``forces`` and ``carry``
         (N, 3) raw words under ``wrench`` (6,) raw words, on the 68040."""
@@ -236,11 +286,40 @@ class M68kTick:
             self._write("wrench", wrench)
             self._write("forces", forces)
             self._write("carry", carry)
-            self.computer.memory.w32(IO_BASE + 4 * FIELD["iterations"], int(iterations))
+            self._set_header("iterations", iterations)
             cycles = self.computer.call("tick", iterations)
             size = 3 * self.n
             return TickResult(forces=self._read("forces", size).reshape(-1, 3),
                               carry=self._read("carry", size).reshape(-1, 3),
-                              wire=self._read("wire", size).reshape(-1, 3), counts=self._read("counts", COUNTERS),
-                              done=self._header("done"), status=STATUS[self._header("status")],
-                              overflow_steps=self._header("overflow_steps"), cycles=cycles)
+                              wire=self._read("wire", size).reshape(-1, 3), verdicts=self._read("verdicts", self.n),
+                              counts=self._read("counts", COUNTERS), done=self._header("done"),
+                              status=STATUS[self._header("status")], overflow_steps=self._header("overflow_steps"),
+                              cycles=cycles)
+
+    def retarget(self, forces: np.ndarray, wrench_wire) -> StageResult:
+        """FixedIterate.retarget on the 68040: ``forces`` (N, 3) raw words
+        onto the wrench of wire integers ``wrench_wire`` (6,), squeezed if
+        the margin needs it."""
+        with self.computer.lock:
+            self.computer.load(self)
+            self._write("forces", forces)
+            self._write("wrench_wire", wrench_wire)
+            cycles = self.computer.call("retarget")
+            return self._stage_result(REFUSALS[self._header("refusal")], cycles)
+
+    def squeeze(self, forces: np.ndarray, amount: int) -> StageResult:
+        """FixedIterate.squeezed on the 68040: ``forces`` (N, 3) raw words
+        plus ``amount`` (a raw word, N) times the internal force."""
+        with self.computer.lock:
+            self.computer.load(self)
+            self._write("forces", forces)
+            self._set_header("squeeze", amount)
+            return self._stage_result("taken", self.computer.call("squeeze"))
+
+    def _stage_result(self, refusal: str, cycles: int) -> StageResult:
+        size = 3 * self.n
+        return StageResult(refusal=refusal, forces=self._read("forces", size).reshape(-1, 3),
+                           wrench=self._read("wrench", 6), wire=self._read("wire", size).reshape(-1, 3),
+                           verdicts=self._read("verdicts", self.n), counts=self._read("counts", COUNTERS),
+                           cycles=cycles)
+

@@ -12,8 +12,9 @@
  * controller/m68k/layout.py's HEADER_FIELDS), then the arrays it points to,
  * written by the controller: the grasp's constants once at start-up (start()
  * reads them), the wrench, the iterate and its carry and K every tick. tick() runs K steps
- * and writes back the iterate, its carry, the setpoints' wire integers, the
- * counters (deltas of FixedALU's flags), the steps done and the last status.
+ * and writes back the iterate, its carry, the setpoints' wire integers and
+ * their check codes, the counters (deltas of FixedALU's flags), the steps
+ * done and the last status. The retarget and the squeeze are stages.c's.
  */
 
 typedef long long i64;
@@ -41,6 +42,9 @@ enum header {
     H_SETPOINT_NUMERATORS, H_SETPOINT_DENOMINATORS,
     H_ITERATIONS, H_WRENCH, H_FORCES, H_CARRY, H_WIRE, H_COUNTS,
     H_DONE, H_STATUS, H_OVERFLOW_STEPS,
+    H_INTERNAL, H_HAS_INTERNAL, H_RETARGET_MARGIN, H_WRENCH_NUMERATORS, H_WRENCH_DENOMINATORS,
+    H_CHECK_MU, H_CHECK_MARGIN, H_CHECK_MAX_NORMAL, H_CHECK_MAX_TANGENTIAL,
+    H_WRENCH_WIRE, H_SQUEEZE, H_VERDICTS, H_REFUSAL,
     H_FIELDS
 };
 
@@ -679,6 +683,10 @@ static void load_words(int field, i64 *out, int size)
         out[j] = words[j];
 }
 
+static i64 forces_words[MAX_CONTACTS][3], carry_words[MAX_CONTACTS][3];
+
+#include "stages.c"
+
 /* Start-up, and after every change of grasp: the grasp's constants from the header and its arrays. */
 void start(void)
 {
@@ -717,22 +725,17 @@ void start(void)
     round_half = 1ULL << (fraction_bits - 1);
     round_low = wrapping_mul(min_raw, 1LL << fraction_bits) - (i64)round_half;
     round_high = wrapping_mul(max_raw + 1, 1LL << fraction_bits) - (i64)round_half;
+    start_stages();
 }
 
-static i64 forces_words[MAX_CONTACTS][3], carry_words[MAX_CONTACTS][3];
-
-/* The tick: K steps of (17), then the iterate, its carry, the wire integers and the counters out. */
+/* The tick: K steps of (17), then the iterate, its carry, the wire integers, their check and the counters out. */
 void tick(void)
 {
     i32 *forces_out = mutable_array_at(H_FORCES), *carry_out = mutable_array_at(H_CARRY);
-    i32 *wire = mutable_array_at(H_WIRE), *counts_out = mutable_array_at(H_COUNTS);
-    const i32 *numerators = array_at(H_SETPOINT_NUMERATORS), *denominators = array_at(H_SETPOINT_DENOMINATORS);
     int iterations = header[H_ITERATIONS], done = 0, status = CONVERGED, overflow_steps = 0, j;
     u32 before[COUNTERS];
-    for (j = 0; j < COUNTERS; j++)
-        counts[j] = 0;
+    begin_call();
     load_words(H_WRENCH, g.wrench, 6);
-    load_words(H_FORCES, &forces_words[0][0], g.size);
     load_words(H_CARRY, &carry_words[0][0], g.size);
     while (done < iterations) {
         for (j = 0; j < COUNTERS; j++)
@@ -747,14 +750,11 @@ void tick(void)
         done++;
     }
     for (j = 0; j < g.size; j++) {
-        i64 word = (&forces_words[0][0])[j];
-        int component = j % 3;
-        forces_out[j] = (i32)word;
+        forces_out[j] = (i32)(&forces_words[0][0])[j];
         carry_out[j] = (i32)(&carry_words[0][0])[j];
-        wire[j] = (i32)rounded_quotient(word * denominators[component], (i64)numerators[component] << fraction_bits);
     }
-    for (j = 0; j < COUNTERS; j++)
-        counts_out[j] = (i32)counts[j];
+    setpoints_out(&forces_words[0][0]);
+    write_counts();
     header[H_DONE] = done;
     header[H_STATUS] = status;
     header[H_OVERFLOW_STEPS] = overflow_steps;

@@ -7,12 +7,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from controller.arithmetic import margin_word
 from controller.fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, parse_q_format
+from controller.fixedpoint.check import IntegerSetpointCheck, SetpointLimits
 from controller.fixedpoint.alu import ArithmeticFlags
 from controller.fixedpoint.wire import WireWords
 from controller.m68k import M68kTick
 from controller.m68k import layout
-from controller.m68k.machine import M68kFault
+from controller.grasp_model import internal_force_of
+from controller.m68k.machine import M68kFault, StageConstants
 from controller.optim import starting_point
 from controller.optim.costs import make_cost
 from controller.optim.projection import AffineSet
@@ -25,6 +28,15 @@ Q16 = parse_q_format("Q16.16")
 RANDOM = [random_grasp(np.random.default_rng(9100 + index), 2 + index % 7) for index in range(20)]
 KERNEL_SOURCE = Path(layout.__file__).with_name("tick.c")
 SETPOINT_WORDS = WireWords(Q16, wire_scales(ForceSetpoint))
+MARGIN = 0.01
+
+
+def stage_constants(problem, q, margin=MARGIN):
+    """The constants of the stages after (17) for ``problem`` in ``q``, as GraspPlan makes them."""
+    internal = internal_force_of(problem)
+    return StageConstants(None if internal is None else q.from_float(internal), margin_word(q, margin),
+                          IntegerSetpointCheck(problem.mu, SetpointLimits(margin, 25.0, 25.0),
+                                               wire_scales(ForceSetpoint)))
 
 
 def _grasp(problem, q):
@@ -34,7 +46,7 @@ def _grasp(problem, q):
     reference = FixedPointRecursion(problem, projector, q)
     words = reference.rebalance(q.from_float(starting_point(problem, affine)))
     reference.alu.flags = ArithmeticFlags()
-    return reference, M68kTick(reference), words
+    return reference, M68kTick(reference, stage_constants(problem, q)), words
 
 
 def _reference_tick(reference, words, carry, iterations):
@@ -75,6 +87,7 @@ def _assert_same_ticks(problem, q, ticks, words=None, wrench_steps=False):
         assert result.status == ("reference" if result.done < iterations else result.status)
         if q == Q16:
             assert np.array_equal(result.wire, SETPOINT_WORDS.to_wire(words)), f"tick {tick}"
+        assert np.array_equal(result.verdicts, machine.stages.check.codes(result.wire)), f"tick {tick}"
         words, carry, _ = _reference_tick(reference, words, carry, iterations - result.done)
         steps["machine"] += result.done
         steps["reference"] += iterations - result.done
@@ -183,7 +196,7 @@ def test_two_grasps_share_the_one_cpu_each_with_its_own_constants():
 
 def test_an_access_outside_the_ram_ends_the_run_as_a_fault(paper):
     reference, machine, words = _grasp(paper, Q16)
-    broken = M68kTick(reference)
+    broken = M68kTick(reference, stage_constants(paper, Q16))
     image = bytearray(broken.image)
     image[4 * layout.FIELD["mu"]:4 * layout.FIELD["mu"] + 4] = (0x7FFF0000).to_bytes(4, "big")
     broken.image = bytes(image)
