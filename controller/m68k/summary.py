@@ -45,11 +45,12 @@ class TargetCycles:
         self.overruns += cycles > self.budget_cycles
 
     def add_calls(self, calls: list[tuple[tuple[str, ...], int | None]], iterations: int) -> None:
-        """One tick's CPU calls (:meth:`M68kIterate.take_calls`): their
-        stages counted; the tick's cycles counted unless a call faulted (the
-        reference then ran part of it) or none ran."""
-        for stages, _ in calls:
-            self.stage_calls.update(stages)
+        """One tick's CPU calls (:meth:`M68kIterate.take_calls`): the stages
+        of those that ran counted; the tick's cycles counted unless a call
+        faulted (the reference then ran part of it) or none ran."""
+        for stages, cycles in calls:
+            if cycles is not None:
+                self.stage_calls.update(stages)
         if calls and all(cycles is not None for _, cycles in calls):
             iterating = [cycles for stages, cycles in calls if "iterate" in stages]
             self.add(sum(cycles for _, cycles in calls), iterations if iterating else 0, sum(iterating))
