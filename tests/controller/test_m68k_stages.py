@@ -255,3 +255,81 @@ def test_a_tick_s_cycles_are_the_sum_of_its_cpu_calls_and_a_faulted_tick_is_not_
     assert summary["stages"] == list(STAGES)
     assert summary["stage_calls"] == {"iterate": 2, "retarget": 2, "squeeze": 1, "check": 4}
     assert (summary["checks"], summary["check_disagreements"]) == (2, 1)
+
+
+def _wrench_from_tick(tick, segments):
+    """A run_hand progress that has the wrench source follow ``segments``
+    (their ``at`` counted from the end of that tick run), so that a slow
+    start-up cannot play them before the controller runs."""
+    from firmware_sim.wrench import WrenchSchedule
+
+    ticks_run = []
+
+    def after_tick(simulator, record):
+        ticks_run.append(record.tick)
+        if len(ticks_run) == tick:
+            elapsed = simulator.clock() - simulator.started_at
+            simulator.wrench = WrenchSchedule([segment | {"at": segment["at"] + elapsed} for segment in segments],
+                                              simulator.wrench.at(elapsed))
+    return after_tick
+
+
+def test_a_run_on_the_68040_runs_all_four_stages_there_and_both_checks_agree(paper):
+    """The paper's hand at 100 Hz on the emulated 68040 through a wrench
+    swing (a retarget every tick), a step it cannot hold (refused, then the
+    safe grip's squeeze after hold_ticks) and back: the report lists the
+    four stages as run on the CPU, the host's float64 check never disagreed
+    with the CPU's integer one, and every setpoint an outside observer saw
+    on the bus is in its cone by the margin and within the limits."""
+    from tests.controller.test_controller_bus import assert_all_setpoints_valid, run_hand
+
+    own = list(paper.external_wrench)
+    wrench = [{"at": 0.0, "kind": "sine", "amplitude": [0.5, 0.5, 0.5, 0.05, 0.05, 0.05], "frequency_hz": 2.0,
+               "duration": 0.4},
+              {"at": 0.5, "kind": "step", "value": [30.0, -1.0, 30.0, 0.0, 0.0, 0.0]},
+              {"at": 0.9, "kind": "step", "value": own}]
+    config = ControllerConfig(arith="m68k", tick_hz=100.0, max_iterations=1, hold_ticks=10)
+    report, session, summary, frames = run_hand(160, config, progress=_wrench_from_tick(20, wrench))
+    assert_all_setpoints_valid(frames)
+    m68k = report["m68k"]
+    assert m68k["stages"] == list(STAGES) and m68k["check_disagreements"] == 0, m68k
+    calls = m68k["stage_calls"]
+    assert m68k["checks"] >= calls["iterate"] > 100 and calls["retarget"] > 20 and calls["squeeze"] > 0, m68k
+    assert report["faults"]["ticks_with"]["SAFE_STATE"] > 0 and "m68k_cpu_faults" not in report["faults"]["events"]
+    assert m68k["ticks"] == calls["iterate"] == report["ticks"]
+
+
+def test_a_demo_on_the_68040_reports_the_four_stages_and_its_logged_setpoints_are_valid(tmp_path, paper):
+    """``demo --arith m68k`` with a scenario whose wrench swings, then steps
+    to one the grasp cannot hold and back, every second for a minute (so a
+    slow start-up still meets it): the report lists the four stages as run
+    on the CPU with no check disagreement, and every setpoint in the logged
+    frames, decoded by an outside reader, is valid."""
+    import json
+    import subprocess
+    import sys
+
+    import can
+
+    from firmware_sim.scenario import DEFAULT_SCENARIO
+    from tests.controller.test_controller_bus import assert_all_setpoints_valid
+
+    own = list(paper.external_wrench)
+    wrench = [segment for start in range(60) for segment in (
+        {"at": start, "kind": "sine", "amplitude": [0.5, 0.5, 0.5, 0.05, 0.05, 0.05], "frequency_hz": 4.0,
+         "duration": 0.5},
+        {"at": start + 0.5, "kind": "step", "value": [30.0, -1.0, 30.0, 0.0, 0.0, 0.0]},
+        {"at": start + 0.8, "kind": "step", "value": own})]
+    scenario = tmp_path / "swing_and_pull.json"
+    scenario.write_text(json.dumps({"grasp": str(DEFAULT_SCENARIO.parent / "paper_example.json"), "wrench": wrench}))
+    report_path, log_path = tmp_path / "report.json", tmp_path / "frames.log"
+    done = subprocess.run([sys.executable, "-m", "controller", "demo", "--arith", "m68k", "--duration", "2.5",
+                           "--hold-ticks", "10", "--scenario", str(scenario), "--report", str(report_path),
+                           "--log", str(log_path)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(report_path.read_text())
+    m68k = report["m68k"]
+    assert m68k["stages"] == list(STAGES) and m68k["check_disagreements"] == 0, m68k
+    assert m68k["checks"] >= m68k["stage_calls"]["iterate"] == m68k["ticks"] == report["ticks"]
+    assert report["faults"]["ticks_with"]["SAFE_STATE"] > 0
+    assert_all_setpoints_valid(list(can.LogReader(log_path)))
