@@ -51,6 +51,10 @@ class SetpointLimits:
     max_tangential_n: float
 
 
+#: ControllerConfig's defaults.
+DEFAULT_LIMITS = SetpointLimits(0.01, 25.0, 25.0)
+
+
 class IntegerSetpointCheck:
     """The check of one grasp's setpoints as integers: mu (N,) the contacts'
     friction coefficients, ``limits``, scales: the wire steps (N) of the

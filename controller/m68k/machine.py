@@ -29,7 +29,7 @@ import numpy as np
 
 from hand_protocol import ForceSetpoint, WrenchForce, WrenchTorque, extras, wire_scales
 
-from ..fixedpoint.check import IntegerSetpointCheck
+from ..fixedpoint.check import DEFAULT_LIMITS, IntegerSetpointCheck
 from ..fixedpoint.recursion import FixedPointRecursion
 from .layout import (CODE_BASE, COUNTERS, FIELD, HEADER_BYTES, HEADER_FIELDS, IO_BASE, MAX_CONTACTS, RAM_KIB,
                      RETURN_ADDRESS, STACK_TOP)
@@ -125,6 +125,14 @@ class StageConstants:
     margin: int
     check: IntegerSetpointCheck
 
+    @classmethod
+    def of_iterations(cls, recursion: FixedPointRecursion) -> "StageConstants":
+        """For a grasp that only iterates (a benchmark): no internal force,
+        no margin, the check with the recursion's rounded-down mu and
+        ControllerConfig's default limits."""
+        return cls(None, 0, IntegerSetpointCheck(recursion.q.to_float(recursion.mu), DEFAULT_LIMITS,
+                                                 wire_scales(ForceSetpoint)))
+
 
 def _int32(values, what: str) -> np.ndarray:
     """Values as 32-bit words; raises ValueError naming ``what`` when one does not fit."""
@@ -210,16 +218,17 @@ def hand_computer() -> HandComputer:
 
 class M68kTick:
     """One grasp's tick on the emulated 68040: its memory image (header and
-    constants, ``recursion``'s and ``stages``') made here, loaded by the first call."""
+    constants, ``recursion``'s and ``stages``', default
+    :meth:`StageConstants.of_iterations`) made here, loaded by the first call."""
 
-    def __init__(self, recursion: FixedPointRecursion, stages: StageConstants):
+    def __init__(self, recursion: FixedPointRecursion, stages: StageConstants | None = None):
         n = recursion.mu.shape[0]
         if n > MAX_CONTACTS:
             raise ValueError(f"m68k tick: {n} contacts, the kernel holds at most {MAX_CONTACTS}")
         self.n = n
         self.computer = hand_computer()
         self.start_cycles = 0
-        self.stages = stages
+        self.stages = stages = stages or StageConstants.of_iterations(recursion)
         self.image = self._image(recursion, stages)
 
     def _image(self, recursion: FixedPointRecursion, stages: StageConstants) -> bytes:

@@ -86,7 +86,8 @@ def _wrenches(problem):
 
 
 @pytest.mark.parametrize("q,expected", [(Q16, {"taken", "squeezed", SATURATED}),
-                                        (Q8_24, {"taken", "squeezed", SATURATED, OUT_OF_RANGE})], ids=str)
+                                        (Q8_24, {"taken", "squeezed", SATURATED, OUT_OF_RANGE})],
+                         ids=["Q16.16", "Q8.24"])
 def test_the_retarget_on_the_68040_is_the_reference_s_through_wrench_steps(paper, q, expected):
     """The paper example and 20 random grasps of 2 to 8 contacts, each
     through wrench steps with two iterations after each: the same outcome
