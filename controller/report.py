@@ -144,14 +144,16 @@ def table(report: dict) -> str:
 
 
 def _m68k_lines(m68k: dict | None) -> list[str]:
-    """The table's line on the emulated 68040 (none unless arith m68k ran it)."""
+    """The table's lines on the emulated 68040 (none unless arith m68k ran it)."""
     if not m68k or not m68k["ticks"]:
         return []
     ticks = m68k["cycles_per_tick"]
     return [f"emulated MC68040 at {m68k['cpu_hz'] / 1e6:g} MHz: {m68k['cycles_per_iteration']:.0f} cycles/iteration, "
             f"cycles/tick p50 {ticks['p50']:.0f} p99 {ticks['p99']:.0f} max {ticks['max']:.0f} "
             f"({m68k['tick_ms_p50']:.2f} ms), emulated overruns {m68k['emulated_overruns']} of {m68k['ticks']} "
-            f"(budget {m68k['budget_cycles']:.0f} cycles); Musashi's count, not silicon"]
+            f"(budget {m68k['budget_cycles']:.0f} cycles); Musashi's count, not silicon",
+            f"stages on the emulated MC68040: {', '.join(m68k['stages'])}; its integer setpoint check and the "
+            f"host's float64 one disagreed {m68k['check_disagreements']} times of {m68k['checks']}"]
 
 
 def _degraded_lines(degraded: dict) -> list[str]:

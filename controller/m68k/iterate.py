@@ -1,4 +1,4 @@
-# The held grasp's fixed-point iterate with the whole tick on the emulated MC68040: iterations, retarget, squeeze, check.
+# The fixed-point iterate with the whole tick on the emulated MC68040: iterations, retarget, squeeze, check.
 """``--arith m68k``: :class:`M68kIterate` is a
 :class:`~controller.arithmetic.FixedIterate` (the same words, carry, ALU
 counters and refusals) whose stages run as machine code on the grasp's

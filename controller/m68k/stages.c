@@ -1,4 +1,4 @@
-/* The tick's other stages on the 68040: the retarget to a new wrench (with its squeeze search), the squeeze, the setpoints' wire integers and their check. */
+/* The tick's stages after (17) on the 68040: the retarget to a new wrench, the squeeze, the setpoints' wire integers and their check. */
 /*
  * #included by tick.c after its ALU, rebalance(), inside() and header access:
  * controller/arithmetic.py's FixedIterate.retarget and FixedIterate.squeezed

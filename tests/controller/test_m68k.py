@@ -244,6 +244,7 @@ def test_demo_runs_on_the_emulated_68040_with_its_cycles_in_the_report(tmp_path)
     assert m68k["stages"] == ["iterate", "check"] and m68k["checks"] == report["ticks"]
     assert m68k["check_disagreements"] == 0
     assert "emulated MC68040 at 25 MHz" in done.stdout
+    assert "stages on the emulated MC68040: iterate, check;" in done.stdout and "disagreed 0 times" in done.stdout
     assert report["setpoints"]["min_cone_margin"] >= report["setpoints"]["cone_margin_required"]
 
 

@@ -17,7 +17,6 @@ from controller.m68k.summary import TargetCycles, m68k_summary
 from controller.optim import InfeasibleGraspError, starting_point
 from controller.optim.costs import make_cost
 from controller.optim.projection import AffineSet
-from controller.optim.random_grasp import random_grasp
 from controller.optim.recursion import ProjectedGradientRecursion
 from controller.safety import setpoint_problems
 from hand_protocol import ForceSetpoint, WrenchForce, WrenchTorque, wire_scales
