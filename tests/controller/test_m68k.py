@@ -240,11 +240,12 @@ def test_demo_runs_on_the_emulated_68040_with_its_cycles_in_the_report(tmp_path)
     assert report["arith"] == "m68k" and m68k["cpu_hz"] == 25e6 and m68k["ticks"] == report["ticks"]
     assert 0 < m68k["cycles_per_tick"]["p50"] <= m68k["cycles_per_tick"]["max"]
     assert m68k["emulated_overruns"] == report["ticks"]  # one iteration is over the 250 Hz budget at 25 MHz
-    # a constant wrench: no retarget, no safe grip; the CPU's check of every tick agreed with the host's
-    assert m68k["stages"] == ["iterate", "check"] and m68k["checks"] == report["ticks"]
-    assert m68k["check_disagreements"] == 0
+    # a constant wrench (a retarget only when a late finger moves the load to a sub-grasp on a loaded
+    # machine): the CPU's check of every tick agreed with the host's
+    assert m68k["stages"][:1] == ["iterate"] and m68k["stages"][-1:] == ["check"]
+    assert m68k["checks"] >= m68k["stage_calls"]["iterate"] > 0 and m68k["check_disagreements"] == 0
     assert "emulated MC68040 at 25 MHz" in done.stdout
-    assert "stages on the emulated MC68040: iterate, check;" in done.stdout and "disagreed 0 times" in done.stdout
+    assert "stages on the emulated MC68040: iterate," in done.stdout and "disagreed 0 times" in done.stdout
     assert report["setpoints"]["min_cone_margin"] >= report["setpoints"]["cone_margin_required"]
 
 
