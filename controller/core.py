@@ -140,8 +140,9 @@ class ControllerCore:
         #: the emulated cycles of every tick run on the emulated 68040 (arith m68k), in fixed memory
         self.target_cycles = TargetCycles(config.cpu_hz, (config.compute_fraction - config.receive_window)
                                           * config.period_s)
-        #: the second clock of the emulated 68040 (cycle_model um): every instruction priced, slow
-        self.um_clock = hand_computer().um_clock() if config.cycle_model == "um" else None
+        if config.cycle_model == "um":  # the second clock prices every call of the emulated 68040 (slow)
+            computer = hand_computer()
+            computer.clock = computer.um_clock()
         self.slip_reports = 0
 
     @property
@@ -150,8 +151,10 @@ class ControllerCore:
         return self.sub_grasps.plans[self.lost]
 
     def close(self) -> None:
-        """Stop the regrasp worker."""
+        """Stop the regrasp worker; the emulated 68040's second clock off."""
         self._executor.shutdown(wait=False, cancel_futures=True)
+        if self.config.cycle_model == "um":
+            hand_computer().clock = None
 
     def update(self, inputs: TickInputs, compute_deadline: float) -> TickOutputs:
         """One tick; never raises on input."""
@@ -191,6 +194,7 @@ class ControllerCore:
         self.degraded.note_tick(self.tick, self.lost, self.entered and not out.faults & Fault.INFEASIBLE_WRENCH,
                                 out.residual)
         out.cost = self.grasp.cost_value()
+        self._count_target_cycles(out)
         self.iterations_histogram[out.iterations] += 1
         if out.faults:
             for flag in Fault:
@@ -203,19 +207,14 @@ class ControllerCore:
         rounded setpoints become the last valid ones if they pass their check."""
         on_target = getattr(self.grasp.state, "iterate_tick", None)
         if on_target is not None:  # all K on the emulated hand computer, whose clock is its cycles
-            clock = self.um_clock
-            out.iterations = on_target(self.max_iterations, clock)
+            out.iterations = on_target(self.max_iterations)
             if self.grasp.state.last_cycles is None:  # the CPU faulted: the reference ran the tick
                 self.events["m68k_cpu_faults"] += 1
-            elif clock is None:
-                self.target_cycles.add(self.grasp.state.last_cycles, out.iterations)
-            else:
-                self.target_cycles.add(self.grasp.state.last_cycles, out.iterations, clock.cycles, clock.misses,
-                                       sum(clock.unknown.values()))
         while out.iterations < self.max_iterations and self.clock() < deadline:
             self.grasp.iterate()
             out.iterations += 1
-        candidate = self._checked(self.grasp.setpoints(), self.plan)
+        setpoints = self.grasp.setpoints()
+        candidate = self._checked(setpoints, self.plan, self.grasp.state.verdicts)
         if candidate is None:
             out.faults |= Fault.INFEASIBLE_WRENCH
         else:
@@ -243,15 +242,29 @@ class ControllerCore:
             return self._squeezed() or setpoints
         return setpoints
 
-    def _checked(self, setpoints: np.ndarray, plan: GraspPlan) -> dict[int, np.ndarray] | None:
-        """Setpoints (N, 3) of ``plan``'s fingers rounded and checked, by node; None when they fail."""
+    def _checked(self, setpoints: np.ndarray, plan: GraspPlan,
+                 verdicts: np.ndarray | None = None) -> dict[int, np.ndarray] | None:
+        """Setpoints (N, 3) of ``plan``'s fingers rounded and checked, by node; None when they fail.
+        verdicts: the emulated CPU's integer check codes of them (None: none
+        ran); setpoints that either check refuses fail, and a disagreement is counted."""
         rounded = quantize(setpoints, self.resolution)
         config = self.config
-        if setpoint_problems(rounded, plan.mu, config.cone_margin_n, config.max_normal_n, config.max_tangential_n,
-                             kernel=plan.kernel):
+        passed = not setpoint_problems(rounded, plan.mu, config.cone_margin_n, config.max_normal_n,
+                                       config.max_tangential_n, kernel=plan.kernel)
+        if verdicts is not None:
+            cpu_passed = not np.any(verdicts)
+            self.target_cycles.add_check(cpu_passed, passed)
+            passed = passed and cpu_passed
+        if not passed:
             self.events["setpoints_rejected"] += 1
             return None
         return {node: rounded[index] for index, node in enumerate(plan.nodes)}
+
+    def _count_target_cycles(self, out: TickOutputs) -> None:
+        """The tick's calls of the emulated 68040 (arith m68k) into its cycle count."""
+        take_calls = getattr(self.grasp.state, "take_calls", None)
+        if take_calls is not None:
+            self.target_cycles.add_calls(take_calls(), out.iterations)
 
     def _squeezed(self) -> dict[int, np.ndarray] | None:
         """The safe grip: the controlled fingers' internal force (``W_S e_S = 0``)
@@ -260,7 +273,8 @@ class ControllerCore:
         if plan.internal_force is None:
             return None
         if self.entered:
-            return self._checked(self.grasp.squeezed(squeeze), plan)
+            squeezed = self.grasp.squeezed(squeeze)
+            return self._checked(squeezed, plan, self.grasp.state.verdicts)
         if any(node not in self.last_valid for node in plan.nodes):
             return None
         held = np.array([self.last_valid[node] for node in plan.nodes])
@@ -311,7 +325,8 @@ class ControllerCore:
         returned, newly_lost = self.lost - lost, lost - self.lost
         try:
             grasp = enter_grasp(plan, start, wrench, wire)
-            checked = self._checked(grasp.setpoints(), plan)  # valid setpoints for every finger of the plan at once
+            setpoints = grasp.setpoints()
+            checked = self._checked(setpoints, plan, grasp.state.verdicts)  # valid for every finger of the plan at once
             if checked is None:
                 raise GraspError("the setpoints on the new plan fail their check")
             self.grasp, self.last_valid, entered = grasp, checked, True

@@ -6,7 +6,10 @@ overruns exact."""
 
 from __future__ import annotations
 
+from collections import Counter
+
 from ..tick_stats import LogHistogram
+from .iterate import STAGES
 
 #: Musashi's own caveat, stated wherever its counts are reported.
 CYCLE_CAVEAT = ("Musashi's 68040 cycle counts approximate the real chip's (it times most instructions as a 68020): "
@@ -23,7 +26,10 @@ class TargetCycles:
     cpu_hz: the emulated clock, Hz; budget_s: the tick's compute budget, s.
     An emulated overrun is a tick whose cycles exceed ``budget_s * cpu_hz``
     (Musashi's count). With the second clock (``--cycle-model um``) each
-    tick's User's Manual cycles and instruction-cache misses are kept too."""
+    tick's User's Manual cycles and instruction-cache misses are kept too.
+    Also the calls of each stage that ran on the CPU (``stage_calls``), and
+    the setpoint checks of the CPU that the host's float64 check judged
+    otherwise (``check_disagreements`` of ``checks``)."""
 
     def __init__(self, cpu_hz: float, budget_s: float):
         self.cpu_hz = cpu_hz
@@ -34,21 +40,42 @@ class TargetCycles:
         self.um_misses = 0
         self.um_unpriced = 0
         self.overruns = 0
+        self.stage_calls: Counter = Counter()
+        self.checks = 0
+        self.check_disagreements = 0
 
-    def add(self, cycles: int, iterations: int, um_cycles: int | None = None, um_misses: int = 0,
-            um_unpriced: int = 0) -> None:
-        """One tick's emulated cycles (Musashi's) and the iterations it ran;
-        um_cycles, um_misses, um_unpriced: its User's Manual cycles,
-        instruction-cache misses and instructions without a time (um_cycles
-        None: not priced)."""
+    def add(self, cycles: int, iterations: int, iteration_cycles: int | None = None,
+            um: tuple[int, int, int] | None = None) -> None:
+        """One tick's emulated cycles (Musashi's, all its CPU calls), the
+        iterations it ran and the cycles of the call that ran them (default:
+        ``cycles``); um: its User's Manual (cycles, instruction-cache misses,
+        instructions without a time), None when not priced."""
         self.per_tick.add(cycles)
-        if um_cycles is not None:
-            self.um_per_tick.add(um_cycles)
-            self.um_misses += um_misses
-            self.um_unpriced += um_unpriced
+        if um is not None:
+            self.um_per_tick.add(um[0])
+            self.um_misses += um[1]
+            self.um_unpriced += um[2]
         if iterations:
-            self.per_iteration.add(cycles / iterations)
+            self.per_iteration.add((cycles if iteration_cycles is None else iteration_cycles) / iterations)
         self.overruns += cycles > self.budget_cycles
+
+    def add_calls(self, calls: list[tuple[tuple[str, ...], int | None]], iterations: int) -> None:
+        """One tick's CPU calls (:meth:`M68kIterate.take_calls`): the stages
+        of those that ran counted; the tick's cycles counted unless a call
+        faulted (the reference then ran part of it) or none ran."""
+        for stages, cycles, _ in calls:
+            if cycles is not None:
+                self.stage_calls.update(stages)
+        if calls and all(cycles is not None for _, cycles, _ in calls):
+            iterating = [cycles for stages, cycles, _ in calls if "iterate" in stages]
+            priced = [um for _, _, um in calls]
+            um = None if None in priced else tuple(int(sum(column)) for column in zip(*priced))
+            self.add(sum(cycles for _, cycles, _ in calls), iterations if iterating else 0, sum(iterating), um)
+
+    def add_check(self, cpu_passed: bool, host_passed: bool) -> None:
+        """One setpoint check by both: the CPU's integer and the host's float64 verdict."""
+        self.checks += 1
+        self.check_disagreements += cpu_passed != host_passed
 
 
 def _percentiles(histogram: LogHistogram) -> dict | None:
@@ -61,8 +88,9 @@ def _percentiles(histogram: LogHistogram) -> dict | None:
 def m68k_summary(cycles: TargetCycles) -> dict:
     """JSON-ready: cycles per tick (p50, p99, max; Musashi's and, when
     priced, the User's Manual's with the instruction-cache misses), per
-    iteration (median), the median tick's emulated time (ms) and the
-    emulated overruns."""
+    iteration (median), the median tick's emulated time (ms), the emulated
+    overruns, the stages that ran on the CPU (in the tick's order) with their
+    calls, and the setpoint checks with the CPU's and the host's disagreements."""
     per_tick = cycles.per_tick
     median = per_tick.percentile(50)
     return {"cpu_hz": cycles.cpu_hz, "ticks": per_tick.count,
@@ -74,4 +102,7 @@ def m68k_summary(cycles: TargetCycles) -> dict:
             "cycles_per_iteration": cycles.per_iteration.percentile(50),
             "tick_ms_p50": None if median is None else median / cycles.cpu_hz * 1e3,
             "budget_cycles": cycles.budget_cycles, "emulated_overruns": cycles.overruns,
+            "stages": [stage for stage in STAGES if cycles.stage_calls[stage]],
+            "stage_calls": {stage: cycles.stage_calls[stage] for stage in STAGES},
+            "checks": cycles.checks, "check_disagreements": cycles.check_disagreements,
             "caveat": CYCLE_CAVEAT, "um_caveat": UM_CAVEAT}

@@ -187,9 +187,9 @@ def test_the_report_gives_um_cycles_per_tick_only_when_priced():
     assert m68k_summary(cycles)["um_cycles_per_tick"] is None
     cycles.add(300, 1)
     assert m68k_summary(cycles)["um_cycles_per_tick"] is None
-    cycles.add(500, 1, um_cycles=200, um_misses=4, um_unpriced=0)
+    cycles.add_calls([(("retarget", "check"), 500, (150, 3, 0)), (("iterate", "check"), 700, (250, 5, 0))], 1)
     summary = m68k_summary(cycles)
-    assert summary["um_cycles_per_tick"]["max"] == 200 and summary["um_icache_misses_per_tick_mean"] == 4
+    assert summary["um_cycles_per_tick"]["max"] == 400 and summary["um_icache_misses_per_tick_mean"] == 8
     json.dumps(summary)
 
 
