@@ -174,16 +174,6 @@ class FixedIterate:
         """The ALU's counters: operations, overflows, underflows, zero divides, probe overflows."""
         return dict(vars(self.recursion.alu.flags))
 
-    def operations_per_step(self) -> dict[str, int]:
-        """Multiplies, divides and adds of one step from the current iterate
-        (a trial step: the iterate and the ALU's counters stay as they were)."""
-        alu = self.recursion.alu
-        before = alu.flags.snapshot()
-        self.recursion.step(self.words, self.carry)
-        counts = alu.flags.since(before)
-        alu.flags = before
-        return {"multiplies": counts.multiplies, "divides": counts.divides, "adds": counts.adds}
-
     def iterate(self) -> None:
         step = self.recursion.step(self.words, self.carry)
         if step.status == "overflow":

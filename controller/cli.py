@@ -35,8 +35,6 @@ from hand_protocol.cli_types import (ArgumentParser, add_version, check_bus_numb
 from hand_protocol.interrupt import report_interrupt, sigterm_interrupts
 
 from .fixedpoint import parse_q_format
-from .m68k.machine import available as m68k_available
-from .m68k.machine import install_hint as m68k_install_hint
 from .optim import METHODS, GraspError, GraspFormatError, load_grasp, solve
 from .optim.compiled import set_default_kernel, warm_up_solver
 from .optim.cone import cone_margin
@@ -192,14 +190,21 @@ def _report_command(arguments: argparse.Namespace) -> int:
     from .results.write import write_report
 
     write_report(ReportOptions(runs=arguments.runs, loop_duration_s=arguments.duration, points=arguments.points,
-                               max_fingers=arguments.max_fingers, repeats=arguments.repeats,
-                               target_mflops=arguments.target_mflops), arguments.out)
+                               max_fingers=arguments.max_fingers, repeats=arguments.repeats), arguments.out)
     return 0
 
 
 def _iterations(text: str) -> int | None:
     """``--max-iter`` of the tick loop: K >= 1, or auto (None)."""
     return None if text == "auto" else positive_int(text)
+
+
+def _share(text: str) -> float:
+    """``--cpu-budget``: a share of the period, 0 < share <= 1."""
+    share = positive_float(text)
+    if share > 1:
+        raise argparse.ArgumentTypeError(f"must be a share of the period, 0 < share <= 1, got {text}")
+    return share
 
 
 def _q_format(text: str) -> str:
@@ -226,9 +231,13 @@ def _cpus(text: str) -> tuple[int, ...]:
 def _arith_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arith", choices=("float", "fixed", "m68k"), default="float",
                         help="the tick recursion in float64, in fixed-point integers, or in those integers as "
-                             "MC68040 machine code on an emulated CPU (m68k, needs the [m68k] extra; default float)")
+                             "MC68040 machine code on an emulated CPU (m68k; default float)")
     parser.add_argument("--cpu-hz", type=positive_float, default=25e6, metavar="HZ",
-                        help="the emulated 68040's clock for --arith m68k, Hz (default 25e6)")
+                        help="the emulated 68040's clock, Hz (default 25e6): its time for --arith m68k, and the "
+                             "budget of --max-iter auto for every arith")
+    parser.add_argument("--cpu-budget", type=_share, default=0.8, metavar="SHARE",
+                        help="the share of each period the 68040 computes, the rest being its I/O (0 < SHARE <= 1, "
+                             "default 0.8): period x --cpu-hz x SHARE cycles per tick")
     parser.add_argument("--q-format", type=_q_format, default="Q16.16", metavar="Qm.n|auto",
                         help="fixed-point format: m integer bits (sign included) + n fraction bits <= 32 "
                              "(default Q16.16); auto: the finest that holds the force limits, mu and cone margin")
@@ -264,7 +273,7 @@ def _core_fields(arguments: argparse.Namespace) -> dict:
     return {"cone_margin_n": arguments.cone_margin, "safe_state": arguments.safe_state,
             "hold_ticks": arguments.hold_ticks, "projector": arguments.projector, "max_lost": arguments.max_lost,
             "max_delta_counter": arguments.max_delta_counter, "arith": arguments.arith, "q_format": arguments.q_format,
-            "cpu_hz": arguments.cpu_hz, "kernel": arguments.kernel}
+            "cpu_hz": arguments.cpu_hz, "cpu_budget": arguments.cpu_budget, "kernel": arguments.kernel}
 
 
 def _loop_options(parser: argparse.ArgumentParser, default_duration: float | None) -> None:
@@ -275,13 +284,12 @@ def _loop_options(parser: argparse.ArgumentParser, default_duration: float | Non
                                                          "boundary with its report and exit 0)"
                                                          if default_duration is None else f"{default_duration:g})"))
     parser.add_argument("--max-iter", type=_iterations, default=None, metavar="K|auto",
-                        help="iterations of (17) per tick; auto (default) from the MC68040 model")
+                        help="iterations of (17) per tick; auto (default): per grasp, the most whose tick fits "
+                             "the emulated 68040's budget (--cpu-hz, --cpu-budget), from its counted cycles")
     parser.add_argument("--report", type=writable_file, help="write the JSON report here")
     parser.add_argument("--log", type=writable_file, action="append", metavar="FILE",
                         help="record every frame, both directions, through python-can's writers (format from "
                              "the extension: .log candump, .asc, .blf, .csv, .trc); repeat for several formats")
-    parser.add_argument("--target-mflops", type=positive_float, default=3.5,
-                        help="sustained MFLOPS of the modelled hand computer (default 3.5)")
     parser.add_argument("--series-ticks", type=integer(1), default=10_000, metavar="N",
                         help="the last ticks the report's plots and series keep (default 10000); the whole run's "
                              "figures come from running aggregates, so memory stays fixed however long the run")
@@ -335,7 +343,7 @@ def _config_and_realtime(arguments: argparse.Namespace, bus: Mapping):
                               max_iterations=arguments.max_iter,
                               overrun_policy=arguments.overrun_policy,
                               fingers=arguments.fingers, geometry_timeout_s=arguments.geometry_timeout,
-                              wrench_timeout_s=arguments.wrench_timeout, target_mflops=arguments.target_mflops,
+                              wrench_timeout_s=arguments.wrench_timeout,
                               series_ticks=arguments.series_ticks, **_core_fields(arguments))
     return config, RealtimeOptions(arguments.sched_fifo, arguments.cpus, arguments.mlock, arguments.gc_freeze)
 
@@ -457,7 +465,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench_parser.add_argument("suite", choices=("solver", "loop", "arith", "codec", "m68k"),
                               help="which benchmark (arith: float64 against fixed point; codec: µs per frame of "
                                    "the compiled codec against cantools; m68k: the tick kernel's cycles on the "
-                                   "emulated MC68040, needs the [m68k] extra)")
+                                   "emulated MC68040)")
     bench_parser.add_argument("--json", action="store_true", help="m68k: one JSON object on stdout")
     bench_parser.add_argument("--runs", type=positive_int, default=None,
                               help="solver: solves per case (default 100); codec: timed calls per frame and path "
@@ -488,8 +496,6 @@ def build_parser() -> argparse.ArgumentParser:
                                help="points of the rotating-wrench trajectory")
     report_parser.add_argument("--max-fingers", type=integer(2), default=16, help="largest N of the scaling runs")
     report_parser.add_argument("--repeats", type=positive_int, default=200, help="timed iterations per scaling point")
-    report_parser.add_argument("--target-mflops", type=positive_float, default=3.5,
-                               help="sustained MFLOPS of the modelled hand computer (default 3.5)")
     _kernel_option(report_parser)
     report_parser.set_defaults(handler=_report_command)
     replay_parser = commands.add_parser("replay", help="a logged run's ticks again, no bus, no clock: are the "
@@ -511,8 +517,6 @@ def missing_extras(arguments: argparse.Namespace) -> str | None:
     """The line for an optional extra the command needs and lacks (None:
     nothing missing), so it is refused before any work starts."""
     command, suite = arguments.command, getattr(arguments, "suite", None)
-    if (getattr(arguments, "arith", None) == "m68k" or suite == "m68k") and not m68k_available():
-        return m68k_install_hint()
     if command == "demo" and arguments.plots:
         return missing_extra("demo --plots", "plots", ("matplotlib",))
     if suite == "solver":

@@ -13,8 +13,9 @@ OVERRUN_POLICIES = ("skip", "restart")
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """tick_hz: Hz. max_iterations: iterations of (17) per tick, or None for
-    the target-processor model (``auto``). receive_window: fraction of the
+    """tick_hz: Hz. max_iterations: iterations of (17) per tick, or None
+    (``auto``) for the most whose worst-case tick fits the emulated 68040's
+    budget, measured per grasp at start-up (:mod:`controller.tick_budget`). receive_window: fraction of the
     period spent collecting the tick's states and wrench. compute_fraction:
     the compute deadline, as a fraction of the period after the tick's start.
     cone_margin_n: every setpoint has ``mu c1 - |ct| >= cone_margin_n`` (N).
@@ -33,7 +34,6 @@ class ControllerConfig:
     frames that carry forces travel SecOC-secured (:mod:`hand_protocol.secoc`):
     SYNC, NMT, per-finger setpoints, contact states and the wrench; the
     keys are not part of the config (:func:`controller.session.start`).
-    target_mflops: sustained rate of the modelled hand computer, MFLOPS.
     wp, wi: weights of Phi. geometry_timeout_s: start-up wait for geometry.
     wrench_timeout_s: start-up wait for the first wrench after one SYNC (s).
     initial_forces: (3N,) start point in N; None starts at the offline optimum.
@@ -42,7 +42,10 @@ class ControllerConfig:
     arith: "float" (float64), "fixed" (the tick in Q-format integers, as an
     FPU-less hand computer runs it) or "m68k" (the same integers as MC68040
     machine code on an emulated CPU, :mod:`controller.m68k`; cpu_hz: its
-    clock, Hz, for the emulated time); q_format: that format, e.g. "Q16.16",
+    clock, Hz, for the emulated time; cpu_budget: the share of each period
+    the hand computer spends on the tick's computation, the rest being its
+    I/O: ``period x cpu_hz x cpu_budget`` cycles per tick, whatever the
+    arith, since the hand computer is the 68040); q_format: that format, e.g. "Q16.16",
     or "auto": the finest one that holds the force limits, the fingers' mu,
     wi and the cone margin (:func:`controller.fixedpoint.qformat.q_format_for`).
     max_lost: fingers that may be lost at once (a fault, not operational,
@@ -82,7 +85,6 @@ class ControllerConfig:
     fd: bool = False
     auth: bool = False
     data_bitrate: int = 5_000_000
-    target_mflops: float = 3.5
     wp: float = 1.0
     wi: float = 0.512
     geometry_timeout_s: float = 1.0
@@ -93,6 +95,7 @@ class ControllerConfig:
     arith: str = "float"
     q_format: str = "Q16.16"
     cpu_hz: float = 25e6
+    cpu_budget: float = 0.8
     max_lost: int = 1
     geometry_retry_s: float = 0.05
     geometry_poll_s: float = 1.0
@@ -111,7 +114,7 @@ class ControllerConfig:
                   (self.stale_ticks >= 1 and self.hold_ticks >= 0, "stale_ticks >= 1, hold_ticks >= 0"),
                   (self.safe_state in SAFE_STATES, f"safe_state must be one of {SAFE_STATES}"),
                   (self.overrun_policy in OVERRUN_POLICIES, f"overrun_policy must be one of {OVERRUN_POLICIES}"),
-                  (self.target_mflops > 0 and self.bitrate > 0, "target_mflops and bitrate must be > 0"),
+                  (self.bitrate > 0, "bitrate must be > 0"),
                   (self.fd or not self.auth, "auth needs the CAN FD profile (--fd): a secured frame is longer "
                                              "than the 8 bytes of classic CAN"),
                   (not self.fd or self.data_bitrate >= self.bitrate,
@@ -122,6 +125,7 @@ class ControllerConfig:
                   (self.wrench_timeout_s > 0, "wrench_timeout_s must be > 0"),
                   (self.arith in ("float", "fixed", "m68k"), "arith must be float, fixed or m68k"),
                   (self.cpu_hz > 0, "cpu_hz must be > 0"),
+                  (0 < self.cpu_budget <= 1, f"cpu_budget must be in (0, 1], got {self.cpu_budget}"),
                   (self.kernel in (None, "compiled", "numpy"), "kernel must be compiled or numpy"),
                   (0 <= self.max_lost <= 7, "max_lost must be 0..7"),
                   (1 <= self.max_delta_counter <= 7, "max_delta_counter must be 1..7"),
@@ -140,3 +144,8 @@ class ControllerConfig:
     def period_s(self) -> float:
         """Tick period, s."""
         return 1.0 / self.tick_hz
+
+    @property
+    def cpu_budget_cycles(self) -> float:
+        """The emulated 68040's cycles per tick for the computation: period x cpu_hz x cpu_budget."""
+        return self.period_s * self.cpu_hz * self.cpu_budget

@@ -45,13 +45,14 @@ from hand_protocol.secoc import AUTH_EMCY_CODE, AUTH_ERRORS
 
 from .config import ControllerConfig
 from .degraded import DegradedLog
-from .grasp_model import GraspPlan, HeldGrasp, contact_of, enter_grasp
+from .grasp_model import GraspPlan, HeldGrasp, contact_of, enter_grasp, start_grasp
 from .optim.grasp import build_grasp_matrix
 from .optim import GraspError
 from .port import TickInputs
 from .m68k.summary import TargetCycles
 from .safety import Fault, quantize, setpoint_problems, wire_resolution_n
 from .sub_grasps import KnownForce, SubGrasps, prepare_sub_grasps
+from .tick_budget import GraspBudget, measure_grasps
 
 _DEGRADED = Fault.STALE_NODE | Fault.STALE_WRENCH | Fault.INFEASIBLE_WRENCH | Fault.NODE_FAULT | Fault.REGRASP
 _BLOCKING = Fault.INFEASIBLE_WRENCH | Fault.NODE_FAULT | Fault.REGRASP
@@ -87,7 +88,12 @@ class ControllerCore:
     """The controller's state between ticks.
 
     grasp: the held grasp at start-up; geometries: node -> geometry it was
-    built from; max_iterations: K; clock: s, for the compute deadline;
+    built from; max_iterations: K, or None for each grasp's own K from its
+    counted cycles on the emulated 68040 (:mod:`controller.tick_budget`:
+    the held grasp and its sub-grasps from the start-up forces; a regrasped
+    grasp and its sub-grasps from its start point under the wrench of the
+    regrasp, or when it cannot balance that wrench, the K of the grasp it
+    replaces: the same fingers); clock: s, for the compute deadline;
     executor: where a regrasp is prepared (default: one worker thread; a
     replay hands in one that finishes it when the log says it finished);
     start_point: where the held grasp started ("measured", "initial_forces"
@@ -96,14 +102,14 @@ class ControllerCore:
     """
 
     def __init__(self, config: ControllerConfig, grasp: HeldGrasp, geometries: dict[int, ContactGeometry],
-                 max_iterations: int, clock: Callable[[], float],
+                 max_iterations: int | None, clock: Callable[[], float],
                  executor: concurrent.futures.Executor | None = None, *, start_point: str = "phase_one"):
         self.config = config
         self.start_point = start_point
         self.grasp = grasp
         self.nodes = list(grasp.nodes)
         self.geometries = dict(geometries)
-        self.max_iterations = max_iterations
+        self._iterations = max_iterations
         self.clock = clock
         self.resolution = wire_resolution_n()
         self.tick = 0
@@ -119,6 +125,9 @@ class ControllerCore:
         self.released = False
         self.wrench, self.wrench_wire = grasp.wrench.copy(), grasp.wrench_wire
         self.sub_grasps: SubGrasps = prepare_sub_grasps(grasp.plan, config.max_lost, grasp.wrench)
+        #: lost nodes -> the budget of that grasp's tick on the 68040 (empty for a configured K)
+        self.budgets: dict[frozenset, GraspBudget] = self._measured(self.sub_grasps.plans,
+                                                                    dict(zip(grasp.nodes, grasp.forces)), {})
         self.regrasping: set[int] = set()  # fingers whose new geometry is not (yet) a usable grasp
         self.mismatched: set[int] = set()  # fingers reporting a geometry version other than the one held
         self.found: set[int] = set()  # regrasped fingers not yet back in the iterate
@@ -132,14 +141,55 @@ class ControllerCore:
         self._executor = executor or concurrent.futures.ThreadPoolExecutor(max_workers=1,
                                                                             thread_name_prefix="regrasp")
         self._regrasp: concurrent.futures.Future | None = None
+        self._replaced_budgets: dict[frozenset, GraspBudget] = {}  # the budgets before the regrasp in progress
         self._sub_grasps_job: concurrent.futures.Future | None = None
         self.regrasp_started = 0
         self.regrasp_ticks: list[int] = []
         self.iterations_histogram: Counter = Counter()
         #: the emulated cycles of every tick run on the emulated 68040 (arith m68k), in fixed memory
-        self.target_cycles = TargetCycles(config.cpu_hz, (config.compute_fraction - config.receive_window)
-                                          * config.period_s)
+        self.target_cycles = TargetCycles(config.cpu_hz, config.cpu_budget * config.period_s)
         self.slip_reports = 0
+
+    @property
+    def max_iterations(self) -> int:
+        """K of the controlled fingers' grasp: the configured one, else its budget's."""
+        return self._iterations if self._iterations is not None else self.budgets[self.lost].iterations
+
+    @max_iterations.setter
+    def max_iterations(self, iterations: int) -> None:
+        """K for every grasp from now on (a replay sets each tick's logged one)."""
+        self._iterations = iterations
+
+    def _measured(self, plans: dict[frozenset, GraspPlan], forces: dict[int, np.ndarray] | None,
+                  replaced: dict[frozenset, GraspBudget]) -> dict[frozenset, GraspBudget]:
+        """The budgets of ``plans`` (lost nodes -> plan) from ``forces`` (node ->
+        (3,) N); None: those in ``replaced`` of the same lost nodes (the same
+        fingers), else its full grasp's (the most fingers: the smallest K);
+        none for a configured K."""
+        if self._iterations is not None:
+            return {}
+        if forces is None:
+            return {lost: replaced.get(lost, replaced[frozenset()]) for lost in plans}
+        return measure_grasps(plans, forces, self.config.cpu_budget_cycles)
+
+    def _regrasped(self, geometries: dict[int, ContactGeometry], options: dict, wrench: np.ndarray,
+                   replaced: dict[frozenset, GraspBudget]):
+        """The regrasp worker's job: the new full plan, the forces its budgets
+        are measured from (None when it cannot balance ``wrench``) and its budget."""
+        plan = GraspPlan(geometries, **options)
+        forces = None
+        if self._iterations is None:
+            try:
+                forces = dict(zip(plan.nodes, start_grasp(plan, wrench).forces))
+            except GraspError:
+                pass  # the K of the grasp it replaces (_measured)
+        return plan, forces, self._measured({frozenset(): plan}, forces, replaced)
+
+    def _regrasped_sub_grasps(self, plan: GraspPlan, forces: dict[int, np.ndarray] | None, wrench: np.ndarray,
+                              replaced: dict[frozenset, GraspBudget]):
+        """The worker's second job: the regrasped grasp's sub-grasps and their budgets."""
+        sub_grasps = prepare_sub_grasps(plan, self.config.max_lost, wrench)
+        return sub_grasps, self._measured(sub_grasps.plans, forces, replaced)
 
     @property
     def plan(self) -> GraspPlan:
@@ -430,7 +480,9 @@ class ControllerCore:
                 if job is not None:
                     job.cancel()
             geometries, options = dict(self.geometries), self.plan.options | {"q_format": self.config.q_format}
-            self._regrasp = self._executor.submit(lambda: GraspPlan(geometries, **options))
+            self._replaced_budgets = dict(self.budgets)
+            self._regrasp = self._executor.submit(self._regrasped, geometries, options, self.wrench.copy(),
+                                                  self._replaced_budgets)
             self.regrasping |= changed
             for node in changed:  # computed for the old contact: never sent again
                 self.last_valid.pop(node, None)
@@ -440,7 +492,7 @@ class ControllerCore:
         if self._regrasp is None or not self._regrasp.done():
             return
         try:
-            plan = self._regrasp.result()
+            plan, forces, budgets = self._regrasp.result()
         except Exception:  # bad geometry from the wire, no grasp: the fingers stay lost until a valid one
             self.events["regrasps_failed"] += 1
         else:
@@ -448,13 +500,14 @@ class ControllerCore:
             kept = {lost: kept for lost, kept in self.sub_grasps.plans.items() if self.regrasping <= lost}
             self.sub_grasps = SubGrasps({frozenset(): plan} | kept, 0.0,
                                         {lost: self.sub_grasps.can_balance[lost] for lost in kept})
+            self.budgets = budgets | {lost: self.budgets[lost] for lost in kept if lost in self.budgets}
             self.found |= self.regrasping
             self.regrasping = set()
             self.entered = False  # the iterate is on the old plan: the new one is entered this tick
             if self.lost not in self.sub_grasps.plans:
                 self.lost = frozenset()
-            self._sub_grasps_job = self._executor.submit(prepare_sub_grasps, plan, self.config.max_lost,
-                                                         self.wrench.copy())
+            self._sub_grasps_job = self._executor.submit(self._regrasped_sub_grasps, plan, forces,
+                                                         self.wrench.copy(), self._replaced_budgets)
         self.regrasp_ticks.append(self.tick - self.regrasp_started)
         self._regrasp = None
 
@@ -489,5 +542,5 @@ class ControllerCore:
         if job is None or not job.done():
             return
         self._sub_grasps_job = None
-        if not job.cancelled() and job.exception() is None and job.result().full is self.sub_grasps.full:
-            self.sub_grasps = job.result()
+        if not job.cancelled() and job.exception() is None and job.result()[0].full is self.sub_grasps.full:
+            self.sub_grasps, self.budgets = job.result()

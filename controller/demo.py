@@ -35,6 +35,7 @@ from .realtime import RealtimeOptions
 from .report import plots, table
 from .session import StartupError, run, start
 from .stop_signals import StopOnSignals
+from .tick_budget import not_fitting
 
 PEER_GROUP = "grasp_force.bus_peers"
 
@@ -118,6 +119,8 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
     print(f"controller: fingers {session.core.grasp.nodes}, {config.tick_hz:g} Hz, "
           f"K = {session.core.max_iterations}, bus load {session.bus_load:.1%} at {bus_rate}"
           + (f" (warning: {session.load_warning})" if session.load_warning else ""), file=sys.stderr)
+    if (over := not_fitting(session.core.budgets)) is not None:
+        print(f"controller: warning: {over}", file=sys.stderr)
     progress = ProgressLine(ticks)
     with StopOnSignals() as stop:  # SIGINT/SIGTERM: stop at a tick boundary, safe state, report, exit 0
         # a run until stopped keeps one record per tick: its memory grows with the run's length

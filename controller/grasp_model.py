@@ -125,6 +125,12 @@ class GraspPlan:
         return GraspPlan({node: geometry for node, geometry in self.geometries.items() if node not in lost},
                          **self.options)
 
+    def on_cpu(self) -> "GraspPlan":
+        """A plan of the same grasp as the emulated 68040 runs it (arith m68k,
+        the reduced projector, this plan's Q format, Q16.16 for float), apart
+        from this one: counting its cycles leaves this plan's iterate alone."""
+        return GraspPlan(self.geometries, **self.options | {"arith": "m68k", "projector": "reduced"})
+
     def columns(self, node: int) -> np.ndarray:
         """The three columns (6, 3) of W that finger ``node``'s force multiplies."""
         index = self.nodes.index(node)

@@ -20,8 +20,8 @@ import numpy as np
 from hand_protocol.secoc import AUTH_ERRORS
 
 from .m68k.summary import m68k_summary
-from .budget import PAPER_OPTIMIZATION_S, iteration_flops, literal_iteration_flops, modelled_time_s
 from .optim import solve
+from .tick_budget import PAPER_CPU_HZ, PAPER_OPTIMIZATION_S, budgets_summary, iterations_in_paper_time, not_fitting
 from .tick_stats import LATENCY_GROUPS, RELATIVE_RESOLUTION
 
 
@@ -43,7 +43,6 @@ def build_report(session) -> dict:
     """The JSON report of a finished session."""
     loop, core, port, config = session.loop, session.core, session.port, session.config
     grasp = core.grasp
-    n = len(core.nodes)
     offline = solve(grasp.current_problem(), "phi", "dikin", start=grasp.forces.ravel())
     final_cost = grasp.cost_value()
     frames = {key: int(port.frames.get(key, 0)) for key in
@@ -93,16 +92,7 @@ def build_report(session) -> dict:
         "bus_load_warning": session.load_warning,
         "bus": {"profile": "fd" if config.fd else "classic", "auth": config.auth, "bitrate": config.bitrate,
                 "data_bitrate": config.data_bitrate if config.fd else None},
-        "budget": {
-            "target_mflops": config.target_mflops,
-            "flops_per_iteration": iteration_flops(n),
-            "literal_flops_per_iteration": literal_iteration_flops(n),
-            "modelled_target_s_per_iteration": modelled_time_s(n, 1, config.target_mflops),
-            "modelled_target_s_per_tick": modelled_time_s(n, core.max_iterations, config.target_mflops),
-            "wall_compute_s_per_tick_p50": (latency["compute"]["p50"] or 0.0) * 1e-6,
-            "paper_optimization_s": PAPER_OPTIMIZATION_S,
-            "iterations_in_paper_5ms": math.floor(PAPER_OPTIMIZATION_S / modelled_time_s(n, 1, config.target_mflops)),
-        },
+        "cpu_budget": cpu_budget_summary(core),
         "realtime": session.realtime,
     }
 
@@ -134,13 +124,41 @@ def table(report: dict) -> str:
         "frames " + ", ".join(f"{key} {value}" for key, value in frames.items() if value or key in ("sent", "received")),
         f"faults (ticks with) {report['faults']['ticks_with'] or 'none'}; events {report['faults']['events'] or 'none'}",
         *_degraded_lines(report["degraded"]),
-        f"modelled MC68040 ({report['budget']['target_mflops']} MFLOPS): "
-        f"{report['budget']['modelled_target_s_per_iteration'] * 1e6:.0f} µs/iteration, "
-        f"{report['budget']['modelled_target_s_per_tick'] * 1e3:.2f} ms/tick; "
-        f"wall compute p50 {report['budget']['wall_compute_s_per_tick_p50'] * 1e6:.0f} µs/tick",
+        *_cpu_budget_lines(report["cpu_budget"]),
+        f"wall compute p50 {(latency['compute']['p50'] or 0.0):.0f} µs/tick",
         *_m68k_lines(report["m68k"]),
     ]
     return "\n".join(lines)
+
+
+def cpu_budget_summary(core) -> dict:
+    """The emulated 68040's budget per tick (cycles: period x cpu_hz x
+    cpu_budget) and, with ``--max-iter auto``, per grasp ("all", "without
+    3") its fixed cycles, cycles per iteration and K (:mod:`controller.tick_budget`),
+    and the iterations of the full grasp in the paper's 5 ms at 25 MHz."""
+    config = core.config
+    full = core.budgets.get(frozenset())
+    return {"cpu_hz": config.cpu_hz, "cpu_budget": config.cpu_budget, "budget_cycles": config.cpu_budget_cycles,
+            "auto": bool(core.budgets), "grasps": budgets_summary(core.budgets),
+            "not_fitting": not_fitting(core.budgets),
+            "paper_optimization_s": PAPER_OPTIMIZATION_S, "paper_cpu_hz": PAPER_CPU_HZ,
+            "iterations_in_paper_5ms": None if full is None else iterations_in_paper_time(full.cycles_per_iteration)}
+
+
+def _cpu_budget_lines(budget: dict) -> list[str]:
+    """The table's lines on K from counted cycles (none for a configured K)."""
+    if not budget["auto"]:
+        return []
+    grasps = budget["grasps"]
+    full = grasps["all"]
+    others = [entry for name, entry in grasps.items() if name != "all"]
+    lines = [f"K from the emulated 68040's cycles: budget {budget['budget_cycles']:.0f} cycles/tick "
+             f"({budget['cpu_budget']:g} of the period at {budget['cpu_hz'] / 1e6:g} MHz); all fingers: fixed "
+             f"{full['fixed_cycles']} + {full['cycles_per_iteration']} cycles/iteration, K = {full['iterations']}"
+             + (f"; {len(others)} sub-grasps: K {min(e['iterations'] for e in others)}.."
+                f"{max(e['iterations'] for e in others)}" if others else "")
+             + f"; the paper's 5 ms at 25 MHz holds {budget['iterations_in_paper_5ms']} iteration(s)"]
+    return lines + ([budget["not_fitting"]] if budget["not_fitting"] else [])
 
 
 def _m68k_lines(m68k: dict | None) -> list[str]:

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -32,11 +31,9 @@ from hand_protocol import (WRENCH_NODE, BusLoadConfig, ContactGeometry, Geometry
                            bus_load, check_bus_load)
 from hand_protocol.secoc import Keys, SecOC, node_name
 
-from .budget import auto_iterations
 from .buslog import BusLog
 from .config import ControllerConfig
 from .core import ControllerCore
-from .fixedpoint.targets import MC68040
 from .grasp_model import GraspPlan, start_grasp
 from .loop import TickLoop, TickRecord
 from .optim import GraspError
@@ -131,7 +128,7 @@ def prepare_core(config: ControllerConfig, geometries: dict[int, ContactGeometry
                  clock: Callable[[], float], executor: concurrent.futures.Executor | None = None) -> ControllerCore:
     """The held grasp from the fingers' geometry and the first wrench, its
     sub-grasps (in the core), and the iteration cap K (the configured one,
-    or the target model's)."""
+    or per grasp from its counted cycles on the emulated 68040, in the core)."""
     margin = config.cone_margin_n + 2 * wire_resolution_n()  # rounding to the wire keeps the margin
     plan = GraspPlan(geometries, margin=margin, wp=config.wp, wi=config.wi, projector=config.projector,
                      arith=config.arith, q_format=config.q_format, kernel=config.kernel,
@@ -143,18 +140,8 @@ def prepare_core(config: ControllerConfig, geometries: dict[int, ContactGeometry
             start_point, initial = kind, forces
             break
     grasp = start_grasp(plan, inputs.wrench, initial_forces=initial, wrench_wire=inputs.wrench_wire)
-    share = config.compute_fraction - config.receive_window
-    if config.max_iterations:
-        iterations = config.max_iterations
-    elif config.arith == "fixed":  # the integer MC68040 (EC/LC) model, from one counted trial step
-        per_iteration = MC68040.fixed_time_s(**grasp.state.operations_per_step())
-        iterations = max(1, math.floor(share * config.period_s / per_iteration))
-    elif config.arith == "m68k":  # the emulated MC68040's cycles of one trial step, at its clock
-        per_iteration = grasp.state.cycles_per_step() / config.cpu_hz
-        iterations = max(1, math.floor(share * config.period_s / per_iteration))
-    else:
-        iterations = auto_iterations(len(geometries), config.period_s, share, config.target_mflops)
-    return ControllerCore(config, grasp, geometries, iterations, clock, executor, start_point=start_point)
+    return ControllerCore(config, grasp, geometries, config.max_iterations, clock, executor,
+                          start_point=start_point)
 
 
 def _measured_forces(inputs: TickInputs, nodes: list[int]) -> np.ndarray | None:

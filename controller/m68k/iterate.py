@@ -59,10 +59,6 @@ class M68kIterate(FixedIterate):
             self.iterate()
         return iterations
 
-    def cycles_per_step(self) -> int:
-        """Emulated cycles of one step from the current iterate (a trial: the iterate and counters stay)."""
-        return self.machine.tick(self.words, self.carry, self.recursion.wrench, 1).cycles
-
     def retarget(self, old_wrench: np.ndarray, new_wrench: np.ndarray, wire) -> None:
         super().retarget(old_wrench, new_wrench, wire)
         self._wire = None

@@ -1,0 +1,118 @@
+# K from counted cycles: a grasp's fixed and per-iteration cycles on the emulated 68040, and the iterations that fit.
+"""``--max-iter auto``: the iterations of (17) per tick, K, from the hand
+computer's own count.
+
+The hand computer is the emulated MC68040 whatever arithmetic the host
+runs, so every arith takes K from it. Its budget per tick is
+``period x cpu_hz x cpu_budget`` cycles (:attr:`ControllerConfig.cpu_budget_cycles`;
+the rest of the period is its I/O). For each grasp the core may hold (the
+held one and each sub-grasp, again after a regrasp) :func:`measure_grasp`
+counts, on that grasp's kernel (:class:`controller.m68k.M68kTick`):
+
+* the fixed cost: a tick of 0 iterations, i.e. whatever the tick runs
+  besides the iterations (its I/O and every stage the kernel runs there);
+* the cost per iteration: the worst, over TRIAL_STEPS steps from the
+  grasp's start point, of a 1-iteration tick's cycles less the fixed cost.
+
+A tick of K iterations costs the fixed part plus K steps, each step's
+cycles depending on the data only through the line search's probes and
+the step's halvings, both bounded loops. The ticks continue from the
+start point (the offline optimum or balanced measured forces), where the
+trial steps ran, so their worst bounds each step of a tick and
+``fixed + K x worst`` the tick. K is the largest K >= 1 with that
+within the budget; K = 1 when even one iteration does not fit (said in the
+report and at start-up). A step that runs longer (a large wrench change,
+say) shows as an emulated overrun in the report's m68k section (arith m68k).
+
+Musashi's count, not silicon: see :data:`controller.m68k.summary.CYCLE_CAVEAT`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .grasp_model import GraspPlan, HeldGrasp
+
+#: The paper's optimization time on its 25 MHz MC68040 (s, Hz): 125 000 cycles.
+PAPER_OPTIMIZATION_S = 5e-3
+PAPER_CPU_HZ = 25e6
+#: Trial steps per grasp (about 0.3 million cycles each at N = 4, a few ms of host time in all).
+TRIAL_STEPS = 8
+
+
+@dataclass(frozen=True)
+class GraspBudget:
+    """One grasp's tick on the 68040: fixed_cycles (a tick of 0 iterations),
+    cycles_per_iteration (the worst trial step beyond it), budget_cycles
+    (per tick) and iterations K."""
+
+    fixed_cycles: int
+    cycles_per_iteration: int
+    budget_cycles: float
+    iterations: int
+
+    @property
+    def fits(self) -> bool:
+        """Whether a tick of K iterations fits the budget (False: not even one does, K = 1)."""
+        return self.fixed_cycles + self.iterations * self.cycles_per_iteration <= self.budget_cycles
+
+    def summary(self) -> dict:
+        """JSON-ready: the four figures and whether the tick fits."""
+        return {"fixed_cycles": self.fixed_cycles, "cycles_per_iteration": self.cycles_per_iteration,
+                "budget_cycles": self.budget_cycles, "iterations": self.iterations, "fits": self.fits}
+
+
+def iterations_that_fit(fixed_cycles: int, cycles_per_iteration: int, budget_cycles: float) -> int:
+    """The largest K >= 1 with ``fixed + K x per iteration <= budget`` (1 when none does)."""
+    return max(1, math.floor((budget_cycles - fixed_cycles) / max(1, cycles_per_iteration)))
+
+
+def measure_grasp(plan: GraspPlan, forces: np.ndarray, budget_cycles: float,
+                  trial_steps: int = TRIAL_STEPS) -> GraspBudget:
+    """``plan``'s tick on the emulated 68040 from ``forces`` (N, 3) N, strictly
+    inside its cones (they balance the wrench ``-W c`` they make): the fixed
+    cost, the worst of ``trial_steps`` steps, and the K that fits ``budget_cycles``."""
+    forces = np.asarray(forces, float).reshape(-1, 3)
+    cpu = HeldGrasp(plan.on_cpu(), forces, -(plan.grasp_matrix @ forces.ravel())).state
+    machine, wrench = cpu.machine, cpu.recursion.wrench
+    fixed = machine.tick(cpu.words, cpu.carry, wrench, 0).cycles
+    words, carry, worst = cpu.words, cpu.carry, 0
+    for _ in range(trial_steps):
+        result = machine.tick(words, carry, wrench, 1)
+        worst = max(worst, result.cycles - fixed)
+        words, carry = result.forces, result.carry
+    return GraspBudget(fixed, worst, budget_cycles, iterations_that_fit(fixed, worst, budget_cycles))
+
+
+def measure_grasps(plans: dict[frozenset, GraspPlan], forces: dict[int, np.ndarray],
+                   budget_cycles: float) -> dict[frozenset, GraspBudget]:
+    """:func:`measure_grasp` for every plan (lost nodes -> plan), each from
+    ``forces`` (node -> (3,) N) of its fingers: a sub-grasp starts from the
+    full grasp's forces without the lost fingers', which then hold theirs."""
+    return {lost: measure_grasp(plan, np.array([forces[node] for node in plan.nodes]), budget_cycles)
+            for lost, plan in plans.items()}
+
+
+def budgets_summary(budgets: dict[frozenset, GraspBudget]) -> dict:
+    """JSON-ready, by grasp: "all" for the full one, else "without 1+2"."""
+    return {("all" if not lost else "without " + "+".join(map(str, sorted(lost)))): budget.summary()
+            for lost, budget in sorted(budgets.items(), key=lambda item: (len(item[0]), sorted(item[0])))}
+
+
+def iterations_in_paper_time(cycles_per_iteration: float) -> int:
+    """Iterations of (17) in the paper's 5 ms at 25 MHz (125 000 cycles) at ``cycles_per_iteration``."""
+    return math.floor(PAPER_OPTIMIZATION_S * PAPER_CPU_HZ / cycles_per_iteration)
+
+
+def not_fitting(budgets: dict[frozenset, GraspBudget]) -> str | None:
+    """The one line for grasps whose tick does not fit even one iteration (None: every one fits)."""
+    over = {name: entry for name, entry in budgets_summary(budgets).items() if not entry["fits"]}
+    if not over:
+        return None
+    entry = next(iter(over.values()))
+    return (f"K = 1 does not fit the 68040's budget of {entry['budget_cycles']:.0f} cycles per tick on grasp "
+            f"{', '.join(over)}: one iteration takes {entry['fixed_cycles'] + entry['cycles_per_iteration']} cycles "
+            f"with the fixed cost (raise --cpu-hz or --cpu-budget, or lower --tick-hz)")
