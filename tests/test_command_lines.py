@@ -43,7 +43,8 @@ SCENARIO_CASES = [("--scenario", "{tmp}/absent.json"), ("--scenario", "{tmp}"), 
 #: The tick loop's options (run and demo share them): demo tries every value, run the first of each.
 LOOP_CASES = {
     "--tick-hz": ["0", "-250", "nan", "inf", "fast"], "--duration": ["-1", "0", "nan", "inf"],
-    "--max-iter": ["0", "-3", "many"], "--report": [MISSING, "{tmp}"], "--target-mflops": ["0", "nan"],
+    "--max-iter": ["0", "-3", "many"], "--report": [MISSING, "{tmp}"],
+    "--cpu-budget": ["0", "-0.5", "1.5", "nan", "most"], "--target-mflops": ["3.5"],  # the MFLOPS model is gone
     "--cone-margin": ["0", "-0.01"], "--safe-state": ["drop"], "--hold-ticks": ["-1", "1.5"], "--fingers": ["0", "9"],
     "--geometry-timeout": ["0", "-1"], "--overrun-policy": ["ignore"], "--projector": ["full"], "--arith": ["double"],
     "--wrench-timeout": ["0", "-0.1", "nan"], "--max-lost": ["-1", "8", "one"],
@@ -107,7 +108,7 @@ def _cases() -> dict[str, tuple[list[str], str]]:
                     ("loop", "--q-format", "Q2.1", "--arith", "fixed", "--duration", "0.02")]:
         add("bench", options)
     for options in [("--out", "{tmp}/a_file"), ("--runs", "0"), ("--duration", "0"), ("--duration", "nan"),
-                    ("--points", "1"), ("--max-fingers", "1"), ("--repeats", "0"), ("--target-mflops", "-1")]:
+                    ("--points", "1"), ("--max-fingers", "1"), ("--repeats", "0"), ("--target-mflops", "3.5")]:
         add("report", options)
     for options in [("--duration", "-3"), ("--duration", "0"), ("--duration", "nan"), ("--duration", "inf"),
                     ("--summary", MISSING), ("--summary", "{tmp}")]:
@@ -121,7 +122,7 @@ def _cases() -> dict[str, tuple[list[str], str]]:
     add("replay", ("{tmp}/foreign.log",), "foreign.log")
     for options in [("--from-tick", "-1"), ("--from-tick", "x"), ("--ticks", "0"), ("--ticks", "nan"),
                     ("--hold-ticks", "-1"), ("--cone-margin", "0"), ("--safe-state", "drop"),
-                    ("--q-format", "Q16"), ("--max-lost", "8")]:
+                    ("--q-format", "Q16"), ("--max-lost", "8"), ("--cpu-budget", "2")]:
         add("replay", ("{tmp}/foreign.log", *options))
     add("hand_protocol table", ("--out", MISSING))
     add("hand_protocol table", ("--out", "{tmp}"))

@@ -1,4 +1,4 @@
-# `bench arith`: the tick recursion in float64 against fixed point: time, operation counts, modelled targets, quality.
+# `bench arith`: the tick recursion in float64 against fixed point: time, operation counts, a modelled target, quality.
 """Arithmetic benchmark.
 
 For the paper example and random grasps of N = 2, 4, 8 contacts (fixed
@@ -9,9 +9,10 @@ seeds), both paths of the reduced (17) on Phi from the same start point:
   within QUALITY_N of it; the fixed path's iterations until it stops;
 * per iteration: wall time on this machine (median over the timed steps;
   the fixed path is an emulation, so its wall time says nothing about a
-  target), multiplies, divides and adds (counted by the fixed ALU; modelled
-  for float in :func:`controller.budget.float_operations`), and the
-  modelled time on each target of :mod:`controller.fixedpoint.targets`;
+  target), the fixed path's multiplies, divides and adds (counted by its
+  ALU) and their modelled time on each target of
+  :mod:`controller.fixedpoint.targets` (the MC68040 is not modelled: the
+  emulated one counts its cycles, ``bench m68k``);
 * both paths' wall time with the compiled kernels next to the numpy
   reference's, in the same run: the compiled fixed path takes the same
   steps from the same words (checked: the same final words and counters).
@@ -25,7 +26,6 @@ import numpy as np
 
 from hand_protocol.progress import STEP_EVERY_S, Progress
 
-from ..budget import float_operations, iteration_flops
 from ..fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, parse_q_format
 from ..fixedpoint.targets import TARGETS
 from ..optim import solve, starting_point
@@ -114,7 +114,6 @@ def _case(label: str, problem, q, max_iterations: int) -> dict:
     counts = {"multiplies": fixed["counts"].multiplies / steps, "divides": fixed["counts"].divides / steps,
               "adds": fixed["counts"].adds / steps}
     n = problem.n_contacts
-    float_counts = float_operations(n)
     return {
         "n_contacts": n,
         "float": {"iterations_to_tolerance": floating.iterations,
@@ -122,8 +121,7 @@ def _case(label: str, problem, q, max_iterations: int) -> dict:
                                                              QUALITY_N),
                   "error_n": float(np.max(np.abs(floating.forces - reference.forces))),
                   "iteration_s": float(np.median(float_times)),
-                  "compiled_iteration_s": float(np.median(compiled_float_times)), "operations": float_counts,
-                  "modelled_s": {cpu.name: cpu.float_time_s(iteration_flops(n)) for cpu in TARGETS}},
+                  "compiled_iteration_s": float(np.median(compiled_float_times))},
         "fixed": {"iterations_until_stop": len(fixed["iterates"]) - 1, "stop": fixed["status"],
                   "iterations_within_quality": _first_within(fixed["iterates"], reference.forces, QUALITY_N),
                   "error_n": float(np.max(np.abs(fixed["iterates"][-1].ravel() - reference.forces))),
@@ -168,18 +166,19 @@ def _print_table(report: dict) -> None:
         for path in ("float", "fixed"):
             entry = case[path]
             iterations = entry.get("iterations_to_tolerance", entry.get("iterations_until_stop"))
-            ops = entry["operations"]
             within = entry["iterations_within_quality"]
+            counted = (f"{entry['operations']['multiplies']:>6.0f} {entry['operations']['divides']:>5.0f} "
+                       f"{entry['operations']['adds']:>6.0f} "
+                       + " ".join(f"{entry['modelled_s'][name] * 1e6:>9.0f} µs" for name in names)
+                       if "operations" in entry else f"{'-':>6} {'-':>5} {'-':>6} " + " ".join(f"{'-':>12}" for _ in names))
             print(f"{label:<11} {path:<6} {iterations:>6} {within if within is not None else '-':>7} "
                   f"{entry['error_n']:>9.1e} {entry['iteration_s'] * 1e6:>8.0f} "
                   f"{entry['compiled_iteration_s'] * 1e6:>8.1f} {entry['iteration_s'] / entry['compiled_iteration_s']:>6.0f}x "
-                  f"{ops['multiplies']:>6.0f} "
-                  f"{ops['divides']:>5.0f} {ops['adds']:>6.0f} "
-                  + " ".join(f"{entry['modelled_s'][name] * 1e6:>9.0f} µs" for name in names))
+                  + counted)
     same = all(case["fixed"]["compiled_same_path"] for case in report["cases"].values())
     print(f"µs/iter: the numpy reference; compiled: the numba kernels, same run "
           f"({'the same words and counts as the reference in every case' if same else 'A PATH DIFFERS'})")
     print(f"float iterations: to stationarity {DEFAULT_TOLERANCE:g}; fixed: until it stops (at most "
-          f"{report['max_fixed_iterations']}). Modelled times per iteration on {', '.join(names)} use the cycle costs in "
-          "controller/fixedpoint/targets.py (assumed, not measured); float on the MC68040 is its FPU variant, "
-          "on the Cortex-M4 software float64.")
+          f"{report['max_fixed_iterations']}). Operations: the fixed ALU's count; modelled times per iteration on "
+          f"{', '.join(names)} use the cycle costs in controller/fixedpoint/targets.py (assumed, not measured); the "
+          "MC68040's are counted on the emulated one (bench m68k)")

@@ -1,5 +1,5 @@
 # `bench m68k`: the tick kernel on the emulated MC68040: cycles per iteration and per tick, and what fits 5 ms at 25 MHz.
-"""The 68040 benchmark (needs the ``[m68k]`` extra).
+"""The 68040 benchmark.
 
 * cycles per iteration of (17) at N = 2, 4, 6 and 8 contacts (random
   grasps, fixed seeds), and on the paper example (N = 4): the median over
@@ -9,11 +9,6 @@
 * cycles per tick at K = 1, 2 and 4 on the paper example, and the time at
   25 MHz;
 * the iterations that fit the paper's 5 ms at 25 MHz;
-* the calibration of the earlier models, in the same run: the float model's
-  flops per iteration over the emulated time gives a MFLOPS-equivalent to
-  set beside the assumed 3.5; the integer model of
-  :mod:`controller.fixedpoint.targets` (assumed cycles per multiply, divide,
-  add) beside the emulated cycles;
 * bit identity with the Python fixed-point path on every step of every case
   (words, carry and counters), and the wall time per iteration of the
   emulation, the numpy fixed-point reference and the numba kernel, measured
@@ -34,9 +29,7 @@ import numpy as np
 
 from hand_protocol.progress import STEP_EVERY_S, Progress
 
-from ..budget import PAPER_OPTIMIZATION_S, iteration_flops
 from ..fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, parse_q_format
-from ..fixedpoint.targets import MC68040
 from ..m68k import M68kTick
 from ..m68k.summary import CYCLE_CAVEAT
 from ..optim import load_grasp, starting_point
@@ -44,6 +37,7 @@ from ..optim.costs import make_cost
 from ..optim.projection import AffineSet
 from ..optim.random_grasp import random_grasp
 from ..optim.recursion import ProjectedGradientRecursion
+from ..tick_budget import PAPER_OPTIMIZATION_S
 from .output import save_report
 from .solver import PAPER_GRASP
 
@@ -52,7 +46,6 @@ GRASPS_PER_COUNT = 3
 STEPS = 12
 TICK_ITERATIONS = (1, 2, 4)
 CPU_HZ = 25e6
-ASSUMED_MFLOPS = 3.5
 
 
 def _recursions(problem, q):
@@ -167,7 +160,6 @@ def _summary(q, cases: dict, measured: dict, ticks: dict) -> dict:
                                       for name in ("multiplies", "divides", "adds")}
     paper = measured["paper"]
     seconds = paper["cycles"] / CPU_HZ
-    modelled_cycles = MC68040.fixed_time_s(**paper["operations"]) * MC68040.clock_hz
     return {
         "q_format": str(q), "cpu_hz": CPU_HZ, "cases": len(measured),
         "identical_to_fixed": all(case["identical"] for case in measured.values()),
@@ -181,10 +173,6 @@ def _summary(q, cases: dict, measured: dict, ticks: dict) -> dict:
         "tick_ms_at_25mhz": {str(k): cycles / CPU_HZ * 1e3 for k, cycles in ticks.items()},
         "ticks": [{"iterations": k, "cycles": cycles, "ms_at_25mhz": cycles / CPU_HZ * 1e3} for k, cycles in ticks.items()],
         "paper_optimization_s": PAPER_OPTIMIZATION_S,
-        "calibration": {
-            "mflops_equivalent": iteration_flops(4) / seconds / 1e6, "assumed_mflops": ASSUMED_MFLOPS,
-            "float_flops_per_iteration": iteration_flops(4),
-            "integer_model_cycles": modelled_cycles, "integer_model_ratio": paper["cycles"] / modelled_cycles},
         "operations_per_iteration": {str(n): per_count[n]["operations"] for n in CONTACT_COUNTS},
         "wall_us_per_iteration": {str(n): {"m68k_emulated": per_count[n]["wall_s"] * 1e6,
                                            "fixed_numpy": per_count[n]["reference_wall_s"] * 1e6,
@@ -217,10 +205,5 @@ def _print_table(report: dict) -> None:
     print("ticks on the paper example: " + ", ".join(
         f"K = {k}: {report['tick_cycles'][k]:.0f} cycles ({report['tick_ms_at_25mhz'][k]:.2f} ms)"
         for k in report["tick_cycles"]))
-    calibration = report["calibration"]
-    print(f"the paper's 5 ms at 25 MHz holds {paper['iterations_in_5_ms']} iteration(s) of this kernel; "
-          f"MFLOPS-equivalent {calibration['mflops_equivalent']:.3f} (float model's "
-          f"{calibration['float_flops_per_iteration']} flops per iteration) against the assumed "
-          f"{calibration['assumed_mflops']}; the integer model (20 cycles a multiply, 44 a divide, 1 an add) "
-          f"says {calibration['integer_model_cycles']:.0f} cycles, the emulator {calibration['integer_model_ratio']:.1f}x that")
+    print(f"the paper's 5 ms at 25 MHz holds {paper['iterations_in_5_ms']} iteration(s) of this kernel")
     print(f"caveat: {report['caveat']}")

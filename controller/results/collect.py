@@ -5,7 +5,8 @@ Every figure in the report comes from these runs on this machine: the
 paper example's solves and flows, solve times against cvxpy + Clarabel in
 the same process, the tick loop (empty loop and demo) at 250 Hz and 1 kHz,
 the LP comparison along a rotating wrench, the scaling of one iteration
-with N, and the bus-load budget.
+with N (wall time of the compiled kernels, cycles on the emulated 68040),
+and the bus-load budget.
 """
 
 from __future__ import annotations
@@ -19,8 +20,6 @@ from hand_protocol.progress import STEP_EVERY_S, Progress
 
 from ..bench.loop import PROFILES, measure_loops
 from ..bench.solver import measure_case
-from ..budget import (PAPER_OPTIMIZATION_S, dikin_iteration_flops, iteration_flops, literal_iteration_flops,
-                      modelled_time_s)
 from ..optim import grasp_from_dict
 from .bus_load_sweep import bus_load_sweep
 from .lp_comparison import DEFAULT_AXIS, compare_along_trajectory
@@ -38,41 +37,19 @@ class ReportOptions:
     """runs: solves per method for the timing table; loop_duration_s: s of
     tick loop per rate; points: wrench trajectory points; max_fingers:
     largest N of the scaling runs; repeats: timed iterations per scaling
-    point; target_mflops: the modelled hand computer, MFLOPS."""
+    point."""
 
     runs: int = 20
     loop_duration_s: float = 5.0
     points: int = 241
     max_fingers: int = 16
     repeats: int = 200
-    target_mflops: float = 3.5
     axis: tuple[float, float, float] = DEFAULT_AXIS
 
     def command(self, out: str) -> str:
         """The command line that reproduces a report with these options."""
         return (f"python -m controller report --out {out} --runs {self.runs} --duration {self.loop_duration_s:g} "
-                f"--points {self.points} --max-fingers {self.max_fingers} --repeats {self.repeats} "
-                f"--target-mflops {self.target_mflops:g}")
-
-
-def modelled_optimizations(paper: dict, loops: dict, mflops: float) -> dict:
-    """Modelled target time (s) of each paper-example solve and of one tick's
-    iterations, against the paper's 5 ms."""
-    n = len(paper["figures"]["2"]["normal_forces_n"][0])
-    rows = {}
-    for run in paper["figures"].values():
-        flops = iteration_flops if run["method"] == "rec17" else dikin_iteration_flops
-        rows[f"{run['method']}/{run['cost']}"] = {
-            "iterations": run["iterations"], "flops_per_iteration": flops(n),
-            "modelled_s": modelled_time_s(n, run["iterations"], mflops, flops)}
-    for name, entry in loops.items():
-        if "demo" in entry:
-            k = entry["demo"]["iterations_per_tick"]
-            rows[f"tick at {name} (K = {k})"] = {
-                "iterations": k, "flops_per_iteration": iteration_flops(n),
-                "modelled_s": modelled_time_s(n, k, mflops)}
-    return {"target_mflops": mflops, "paper_optimization_s": PAPER_OPTIMIZATION_S, "n_contacts": n,
-            "literal_flops_per_iteration": literal_iteration_flops(n), "rows": rows}
+                f"--points {self.points} --max-fingers {self.max_fingers} --repeats {self.repeats}")
 
 
 def collect(options: ReportOptions) -> dict:
@@ -95,17 +72,11 @@ def collect(options: ReportOptions) -> dict:
     progress.end()
     machine = {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()}
     return {"options": asdict(options), "machine": machine, "loop_scenario": LOOP_SCENARIO, "paper": paper, "solver": solver, "loops": loops, "loop_series": series,
-            "modelled": modelled_optimizations(paper, loops, options.target_mflops),
             "lp_comparison": comparison, "scaling": scaled, "bus_load": bus_load_sweep(), "m68k": m68k}
 
 
 def _m68k_figures(progress: Callable[[str], None]) -> dict:
-    """``bench m68k``'s summary, or why it is missing (the [m68k] extra not
-    installed); ``progress`` told each case."""
-    from ..m68k import available, install_hint
-
-    if not available():
-        return {"skipped": install_hint()}
+    """``bench m68k``'s summary; ``progress`` told each case."""
     from ..bench.m68k import measure_m68k
 
     return measure_m68k("Q16.16", lambda label: progress(f"emulated MC68040: {label}"))[0]

@@ -120,22 +120,31 @@ def lp_figure(comparison: dict, path: Path) -> Path:
     return _save(figure, path)
 
 
-def scaling_figure(result: dict, path: Path) -> Path:
-    """Time and flops per iteration and projector memory against N (log-log)."""
+def scaling_figure(result: dict, cycles: dict[str, dict[int, float]], path: Path) -> Path:
+    """Against N (log-log): the compiled kernels' wall time per iteration,
+    the emulated 68040's cycles per iteration per clock (``cycles``: clock
+    name -> N -> cycles, :func:`controller.results.scaling.cpu_cycles`) and
+    the projector's memory; every N of the runs labelled once on each axis."""
     plt = _pyplot()
-    figure, (times, flops, memory) = plt.subplots(1, 3, figsize=(14, 4))
+    from matplotlib.ticker import NullFormatter, NullLocator
+
+    figure, (times, on_cpu, memory) = plt.subplots(1, 3, figsize=(14, 4))
     counts = result["contact_counts"]
     for label, series in result["variants"].items():
         power = f" (N^{series['time_power']:.2f})" if "time_power" in series else ""
         times.loglog(counts, np.array(series["iteration_s"]) * 1e6, marker="o", label=label + power)
-        power = f" (N^{series['flops_power']:.2f})" if "flops_power" in series else ""
-        flops.loglog(counts, series["flops"], marker="o", label=label + power)
         if any(series["projector_bytes"]):
             memory.loglog(counts, np.array(series["projector_bytes"]) / 1024, marker="o", label=label)
-    times.set(title="wall time per iteration (this machine)", xlabel="contacts N", ylabel="µs")
-    flops.set(title="modelled flops per iteration", xlabel="contacts N", ylabel="flops")
+    for clock, by_n in cycles.items():
+        on_cpu.loglog(sorted(by_n), [by_n[n] for n in sorted(by_n)], marker="o", label=f"rec17 fixed point, {clock}")
+    times.set(title="wall time per iteration, compiled kernel (this machine)", xlabel="contacts N", ylabel="µs")
+    on_cpu.set(title="cycles per iteration on the emulated MC68040", xlabel="contacts N", ylabel="cycles")
     memory.set(title="precomputed Q-bar", xlabel="contacts N", ylabel="KiB")
-    for axis in (times, flops, memory):
+    for axis, ticks in ((times, counts), (on_cpu, sorted({n for by_n in cycles.values() for n in by_n})),
+                        (memory, counts)):
+        axis.set_xticks(ticks, [str(n) for n in ticks])
+        axis.xaxis.set_minor_locator(NullLocator())
+        axis.xaxis.set_minor_formatter(NullFormatter())
         axis.legend(fontsize=8)
     return _save(figure, path)
 

@@ -1,13 +1,15 @@
-# Time, flops and projector memory of one iteration against the number of fingers N, with fitted powers.
+# Wall time of one compiled iteration and projector memory against the number of fingers N, with fitted powers.
 """Scaling of one warm-started iteration with the number of contacts.
 
 For N = 2..16 (random grasps, fixed seeds): the median wall time (s) of one
-iteration of the reduced and the literal (17) and of the reduced Dikin
-recursion, their modelled flops (:mod:`controller.budget`) and the bytes of
-the precomputed projector (the Dikin recursion has none: it rebuilds its
-projection every step). The growth is summarised by the least-squares
-slope of log(time) and log(flops) against log(N) over N >= 4, where the
-work, not Python's per-call overhead, dominates.
+iteration of the compiled (numba) kernels the tick and the solvers run, the
+reduced and the literal (17) (:class:`CompiledRecursion`) and the reduced
+Dikin recursion (:class:`CompiledDikin`, its constrained gradient and step),
+and the bytes of the precomputed projector (the Dikin recursion has none:
+it rebuilds its projection every step). The growth is summarised by the
+least-squares slope of log(time) against log(N) over N >= 4. The hand
+computer's side, cycles per iteration on the emulated 68040 against N, is
+``bench m68k``'s (the report's ``m68k`` section), plotted beside these.
 """
 
 from __future__ import annotations
@@ -16,9 +18,8 @@ import time
 
 import numpy as np
 
-from ..budget import dikin_iteration_flops, iteration_flops, literal_iteration_flops
+from ..optim.compiled import CompiledDikin, CompiledRecursion, Workspace
 from ..optim.costs import make_cost
-from ..optim.dikin import DikinRecursion
 from ..optim.iteration import iterate
 from ..optim.projection import AffineSet
 from ..optim.random_grasp import random_grasp
@@ -26,32 +27,38 @@ from ..optim.recursion import ProjectedGradientRecursion
 from ..optim.solve import starting_point
 
 CONTACT_COUNTS = (2, 3, 4, 6, 8, 12, 16)
-#: (label, recursion class, projector form, flop model)
-VARIANTS = (("rec17 reduced", ProjectedGradientRecursion, "reduced", iteration_flops),
-            ("rec17 literal", ProjectedGradientRecursion, "literal", literal_iteration_flops),
-            ("dikin reduced", DikinRecursion, "reduced", dikin_iteration_flops))
+#: (label, compiled recursion class, projector form)
+VARIANTS = (("rec17 reduced", CompiledRecursion, "reduced"),
+            ("rec17 literal", CompiledRecursion, "literal"),
+            ("dikin reduced", CompiledDikin, "reduced"))
 FIT_FROM_N = 4
 WARM_ITERATIONS = 10
 
 
 def time_iteration(problem, recursion_class, form: str, repeats: int) -> dict:
-    """Median wall time (s) of one iteration on Phi from the point that
-    WARM_ITERATIONS reduced (17) iterations reach (the same for every
+    """Median wall time (s) of one compiled iteration on Phi from the point
+    that WARM_ITERATIONS reduced (17) iterations reach (the same for every
     variant, and not yet converged), the projector's bytes and its build
-    time (s)."""
+    time (s, the kernels compiled or loaded before)."""
     cost = make_cost("phi", problem)
     affine = AffineSet(problem)
+    workspace = Workspace(cost, affine)
+    recursion_class(cost, affine, form, workspace)  # compiled or loaded from the cache, not timed
     build = time.perf_counter()
-    recursion = recursion_class(cost, affine, form)
+    recursion = recursion_class(cost, affine, form, workspace)
     build = time.perf_counter() - build
     warm_up = ProjectedGradientRecursion(cost, affine, "reduced")
     warm = iterate(warm_up.step, cost, affine, starting_point(problem, affine), tolerance=0.0,
                    max_iterations=WARM_ITERATIONS, method="warm-up").forces.reshape(-1, 3)
+    warm, candidate = np.ascontiguousarray(warm, float), np.empty_like(warm)
+    dikin = recursion_class is CompiledDikin
     samples = []
     for _ in range(repeats):
         start = time.perf_counter()
-        gradient = cost.euclidean_gradient(warm)
-        recursion.step(warm, gradient, cost.force_gradient(warm))
+        if dikin:
+            recursion.advance(warm, candidate, workspace.measure(warm))
+        else:
+            recursion.advance(warm, candidate)
         samples.append(time.perf_counter() - start)
     projector = getattr(recursion, "projector", None)
     return {"iteration_s": float(np.median(samples)), "build_s": build,
@@ -67,10 +74,10 @@ def fitted_power(counts, values) -> float:
 
 def scaling(counts=CONTACT_COUNTS, repeats: int = 200, progress=None) -> dict:
     """Per-variant series over ``counts`` and their fitted powers (JSON-ready)."""
-    result = {"contact_counts": list(counts), "repeats": repeats, "variants": {}}
-    for label, recursion_class, form, flops in VARIANTS:
-        series = {"iteration_s": [], "flops": [], "projector_bytes": [], "build_s": [],
-                  "precomputed_projector": recursion_class is ProjectedGradientRecursion}
+    result = {"contact_counts": list(counts), "repeats": repeats, "kernel": "compiled", "variants": {}}
+    for label, recursion_class, form in VARIANTS:
+        series = {"iteration_s": [], "projector_bytes": [], "build_s": [],
+                  "precomputed_projector": recursion_class is CompiledRecursion}
         for count in counts:
             if progress:
                 progress(f"scaling: {label} N={count}")
@@ -78,9 +85,17 @@ def scaling(counts=CONTACT_COUNTS, repeats: int = 200, progress=None) -> dict:
             measured = time_iteration(problem, recursion_class, form, repeats if count < 12 else max(5, repeats // 10))
             for key in ("iteration_s", "projector_bytes", "build_s"):
                 series[key].append(measured[key])
-            series["flops"].append(flops(count))
         if len(counts) >= 2 and sum(count >= FIT_FROM_N for count in counts) >= 2:
             series["time_power"] = fitted_power(counts, series["iteration_s"])
-            series["flops_power"] = fitted_power(counts, series["flops"])
         result["variants"][label] = series
     return result
+
+
+def cpu_cycles(m68k: dict) -> dict[str, dict[int, float]]:
+    """The emulated 68040's cycles per iteration by N from ``bench m68k``'s
+    summary, per clock: "Musashi" (``cycles_per_iteration``) and, when the
+    summary has it, "MC68040 UM" (``um_cycles_per_iteration``, the User's
+    Manual's times with the cache model)."""
+    clocks = {"Musashi": "cycles_per_iteration", "MC68040 UM": "um_cycles_per_iteration"}
+    return {name: {int(n): float(cycles) for n, cycles in m68k[key].items()}
+            for name, key in clocks.items() if key in m68k}

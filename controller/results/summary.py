@@ -6,6 +6,7 @@ table of the README, drawn from the same results."""
 from __future__ import annotations
 
 from .figures import LP_LABELS
+from .scaling import cpu_cycles
 
 SOLVE_COMMAND = "python -m controller solve controller/grasps/paper_example.json --cost {cost} --method {method}"
 PAPER_COUNTS = {"rec17/phi": "none given", "dikin/phi": "3-7", "dikin/psi": "3-7"}
@@ -82,24 +83,9 @@ def _loop_rows(results: dict) -> list[str]:
     return rows
 
 
-def _modelled_rows(results: dict) -> list[str]:
-    modelled = results["modelled"]
-    rows = []
-    for name, row in modelled["rows"].items():
-        rows.append(f"| modelled MC68040 ({modelled['target_mflops']:g} MFLOPS), {name} | {row['iterations']} x "
-                    f"{row['flops_per_iteration']} flops = {_ms(row['modelled_s'])} | paper: "
-                    f"{_ms(modelled['paper_optimization_s'])} per optimization | "
-                    f"`python -m controller demo --target-mflops {modelled['target_mflops']:g}` |")
-    return rows
-
-
 def _m68k_rows(results: dict) -> list[str]:
-    """The emulated 68040's measured cycles (a row saying why when the [m68k] extra is missing)."""
-    m68k = results.get("m68k")
-    if m68k is None:
-        return []
-    if "skipped" in m68k:
-        return [f"| emulated MC68040 | not measured: {m68k['skipped']} | | `python -m controller bench m68k` |"]
+    """The emulated 68040's measured cycles."""
+    m68k = results["m68k"]
     paper = m68k["paper"]
     ticks = ", ".join(f"K = {tick['iterations']}: {tick['ms_at_25mhz']:.1f} ms" for tick in m68k["ticks"])
     return [f"| emulated MC68040 at 25 MHz (Musashi's count), one (17) iteration, paper example | "
@@ -107,17 +93,13 @@ def _m68k_rows(results: dict) -> list[str]:
             f"({'bit-identical' if m68k['identical_to_fixed'] else 'NOT identical'} to the Python fixed point); "
             f"ticks {ticks}; {paper['iterations_in_5_ms']} iteration(s) fit {_ms(m68k['paper_optimization_s'])} | "
             f"paper: {_ms(m68k['paper_optimization_s'])} per optimization "
-            f"| `python -m controller bench m68k` |",
-            f"| the models against it | MFLOPS-equivalent {m68k['calibration']['mflops_equivalent']:.3f} (assumed "
-            f"{m68k['calibration']['assumed_mflops']:g}); the integer op-count model is "
-            f"{m68k['calibration']['integer_model_ratio']:.1f}x low | | `python -m controller bench m68k --json` |"]
+            f"| `python -m controller bench m68k` |"]
 
 
 def results_table(results: dict) -> str:
     """The results table (Markdown)."""
     lines = ["| measure | this machine | reference | command |", "| --- | --- | --- | --- |"]
-    lines += (_solve_rows(results) + _iteration_rows(results) + _loop_rows(results) + _modelled_rows(results)
-              + _m68k_rows(results))
+    lines += _solve_rows(results) + _iteration_rows(results) + _loop_rows(results) + _m68k_rows(results)
     return "\n".join(lines)
 
 
@@ -175,18 +157,12 @@ def _short_loop_rows(results: dict) -> list[str]:
 
 
 def _short_target_rows(results: dict) -> list[str]:
-    """The modelled MC68040's cold solve and ticks, and the emulated one's iteration when it was measured."""
-    modelled = results["modelled"]
-    names = [name for name in modelled["rows"] if name == "rec17/phi" or name.startswith("tick")]
-    paper = f"paper: {_ms(modelled['paper_optimization_s'])} per optimization"
-    labels = [name if name.startswith("tick") else f"{name} solve" for name in names]
-    rows = [f"| modelled MC68040 ({modelled['target_mflops']:g} MFLOPS): {', '.join(labels)} | "
-            f"{_joined([modelled['rows'][name]['modelled_s'] * 1e3 for name in names], '.3f')} ms | {paper} |"]
-    m68k = results.get("m68k")
-    if m68k is not None and "skipped" not in m68k:
-        rows.append(f"| emulated MC68040 at 25 MHz (Musashi's count), one (17) iteration | "
-                    f"{m68k['paper']['ms_per_iteration_at_25mhz']:.1f} ms | {paper} |")
-    return rows
+    """The emulated 68040's iteration of (17) on the paper example, in counted cycles."""
+    m68k = results["m68k"]
+    paper = m68k["paper"]
+    return [f"| emulated MC68040 at 25 MHz (Musashi's count), one (17) iteration | "
+            f"{paper['cycles_per_iteration']:.0f} cycles = {paper['ms_per_iteration_at_25mhz']:.1f} ms: "
+            f"{paper['iterations_in_5_ms']} in 5 ms | paper: {_ms(m68k['paper_optimization_s'])} per optimization |"]
 
 
 def short_table(results: dict) -> str:
@@ -217,13 +193,16 @@ def _lp_section(results: dict) -> list[str]:
 def _scaling_section(results: dict) -> list[str]:
     scaled = results["scaling"]
     counts = scaled["contact_counts"]
-    lines = ["| variant | " + " | ".join(f"N={n}" for n in counts) + " | time ~ N^a | flops ~ N^b |",
-             "| --- |" + " --- |" * (len(counts) + 2)]
+    lines = ["| variant (compiled kernel) | " + " | ".join(f"N={n}" for n in counts) + " | time ~ N^a |",
+             "| --- |" + " --- |" * (len(counts) + 1)]
     for label, series in scaled["variants"].items():
-        cells = [f"{t * 1e6:.0f} µs, {f} flops" + (f", {b / 1024:.1f} KiB" if series["precomputed_projector"] else "")
-                 for t, f, b in zip(series["iteration_s"], series["flops"], series["projector_bytes"])]
-        powers = [f"{series[key]:.2f}" if key in series else "n/a" for key in ("time_power", "flops_power")]
-        lines.append(f"| {label} | " + " | ".join(cells) + f" | {powers[0]} | {powers[1]} |")
+        cells = [f"{t * 1e6:.1f} µs" + (f", {b / 1024:.1f} KiB" if series["precomputed_projector"] else "")
+                 for t, b in zip(series["iteration_s"], series["projector_bytes"])]
+        power = f"{series['time_power']:.2f}" if "time_power" in series else "n/a"
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {power} |")
+    for clock, by_n in cpu_cycles(results["m68k"]).items():
+        lines.append(f"| rec17 on the emulated MC68040, {clock} | "
+                     + " | ".join(f"{by_n[n]:.0f} cycles" if n in by_n else "" for n in counts) + " | |")
     return lines
 
 
@@ -252,12 +231,11 @@ def render(results: dict, command: str, plots: dict[str, str]) -> str:
               f"Least-squares powers over N >= 4 (N = {results['scaling']['contact_counts']}).", "",
               f"![scaling]({plots['scaling']})", ""]
     lines += _scaling_section(results)
-    lines += ["", "Wall time per iteration against the modelled work: "
-              + "; ".join(f"{label} grows as N^{series['time_power']:.2f} while its flops grow as "
-                          f"N^{series['flops_power']:.2f}" for label, series in results["scaling"]["variants"].items()
-                          if "time_power" in series)
-              + ". Where the time grows more slowly than the flops, Python's per-call overhead, not arithmetic, "
-                "sets the time; the modelled MC68040 time follows the flops."]
+    lines += ["", "Wall time per iteration of the compiled kernels on this machine: "
+              + "; ".join(f"{label} grows as N^{series['time_power']:.2f}"
+                          for label, series in results["scaling"]["variants"].items() if "time_power" in series)
+              + ". The hand computer's time is the emulated MC68040's counted cycles (the last rows, from "
+                "`python -m controller bench m68k`), not a model."]
     lines += ["", "## Bus load", "", f"![bus load]({plots['bus_load']})", ""]
     lines += _bus_section(results)
     return "\n".join(lines) + "\n"

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from .collect import ReportOptions, collect
 from .figures import bus_load_figure, flows_figure, lp_figure, paper_figure, realtime_figure, scaling_figure
+from .scaling import cpu_cycles
 from .summary import render, results_table
 
 
@@ -23,7 +24,7 @@ def draw(results: dict, directory: Path) -> dict[str, str]:
             paths[key] = realtime_figure(results["loop_series"][profile], results["loops"][profile]["empty"]["jitter_us"],
                                          directory / name)
     paths["lp"] = lp_figure(results["lp_comparison"], directory / "lp_comparison.png")
-    paths["scaling"] = scaling_figure(results["scaling"], directory / "scaling.png")
+    paths["scaling"] = scaling_figure(results["scaling"], cpu_cycles(results["m68k"]), directory / "scaling.png")
     paths["bus_load"] = bus_load_figure(results["bus_load"], directory / "bus_load.png")
     return {key: path.name for key, path in paths.items()}
 

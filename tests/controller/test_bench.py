@@ -8,7 +8,7 @@ import pytest
 from controller.bench.loop import LOW_SWITCH_INTERVAL_S, PROFILES, run_loop_bench
 from controller.bench.solver import run_solver_bench
 from controller.fixedpoint import FixedALU, FixedPointRecursion, parse_q_format
-from controller.fixedpoint.targets import MC68040
+from controller.fixedpoint.targets import CORTEX_M4
 
 Q16 = parse_q_format("Q16.16")
 
@@ -261,8 +261,8 @@ def test_bench_arith_counts_what_the_fixed_path_does(tmp_path, capsys, paper, re
         assert fixed.path["probes full"] >= fixed.path["lines"] and case["fixed"]["overflows"] == 0, label
         expected = {kind: value / steps for kind, value in hand_counts(fixed.n_contacts, fixed.rank, fixed.path).items()}
         assert case["fixed"]["operations"] == expected, label
-        modelled = (20 * expected["multiplies"] + 44 * expected["divides"] + expected["adds"]) / 25e6
-        assert case["fixed"]["modelled_s"][MC68040.name] == pytest.approx(modelled, rel=1e-12), label
+        modelled = (expected["multiplies"] + 40 * expected["divides"] + expected["adds"]) / 168e6
+        assert case["fixed"]["modelled_s"][CORTEX_M4.name] == pytest.approx(modelled, rel=1e-12), label
     paper_case = report["cases"]["paper"]
     assert paper_case["fixed"]["error_n"] <= 1e-3 and paper_case["fixed"]["operations"]["divides"] > 0
     assert "Cortex-M4" in capsys.readouterr().out
@@ -303,7 +303,6 @@ def test_bench_m68k_json_gives_cycles_by_n_and_k_bit_identical_to_fixed_point(tm
     assert 0 < ticks["1"] < ticks["2"] < ticks["4"]
     paper = summary["paper"]
     assert paper["iterations_in_5_ms"] == int(5e-3 * 25e6 // paper["cycles_per_iteration"])
-    assert summary["calibration"]["mflops_equivalent"] == pytest.approx(
-        summary["calibration"]["float_flops_per_iteration"] / (paper["cycles_per_iteration"] / 25e6) / 1e6)
+    assert "calibration" not in summary  # the MFLOPS model is gone: the cycles are counted
     written = json.loads(out.read_text())
     assert written["cycles_per_iteration"] == cycles and all(case["identical"] for case in written["cases"].values())

@@ -1,4 +1,4 @@
-# The controller's run and demo commands, real-time options, and the embedded budget model.
+# The controller's run and demo commands and real-time options.
 import json
 import struct
 import subprocess
@@ -6,12 +6,11 @@ import sys
 
 import pytest
 
-from controller.budget import auto_iterations, iteration_flops, literal_iteration_flops, modelled_time_s
 from controller.cli import main
 from controller.report import LATENCY_GROUPS
 
 REPORT_KEYS = {"ticks", "tick_hz", "overruns", "missed_cycles", "latency_us", "iterations_histogram", "frames",
-               "setpoints", "final_cost_gap", "faults", "bus_load", "budget", "realtime"}
+               "setpoints", "final_cost_gap", "faults", "bus_load", "cpu_budget", "realtime"}
 
 
 def _png_size(path):
@@ -80,17 +79,6 @@ def test_realtime_options_apply_or_warn_and_are_undone():
              "assert (os.sched_getscheduler(0), os.sched_getaffinity(0)) == before\n")
     completed = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
     assert completed.returncode == 0, completed.stderr
-
-
-def test_budget_model():
-    # the literal (n^2 x n^2) Q-bar product dominates: 2 * 144^2 flops at N = 4
-    assert literal_iteration_flops(4) - iteration_flops(4) == 2 * 144 ** 2 - 18 * 16
-    # the paper's 5 ms per optimization buys 10 modelled iterations at N = 4
-    assert int(5e-3 // modelled_time_s(4, 1, 3.5)) == 10
-    assert modelled_time_s(4, 3, 3.5) == pytest.approx(3 * iteration_flops(4) / 3.5e6)
-    # 250 Hz, 35 % of the period for compute: 1.4 ms / 0.469 ms -> 2 iterations
-    assert auto_iterations(4, 0.004, 0.35, 3.5) == 2
-    assert auto_iterations(16, 0.001, 0.35, 3.5) == 1
 
 
 def test_demo_with_the_literal_projector(tmp_path):
