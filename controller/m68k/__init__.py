@@ -6,6 +6,6 @@ words, counters and statuses are those of :mod:`controller.fixedpoint`
 (bit-identical, tested); the cycles give the hand computer's time at a clock.
 """
 
-from .machine import M68kTick, TickResult, available, install_hint
+from .machine import M68kTick, TickResult
 
-__all__ = ["M68kTick", "TickResult", "available", "install_hint"]
+__all__ = ["M68kTick", "TickResult"]

@@ -24,7 +24,7 @@ from importlib import resources
 
 import numpy as np
 
-from hand_protocol import ForceSetpoint, extras, wire_scales
+from hand_protocol import ForceSetpoint, wire_scales
 
 from ..fixedpoint.recursion import FixedPointRecursion
 from .layout import (CODE_BASE, COUNTERS, FIELD, HEADER_BYTES, HEADER_FIELDS, IO_BASE, MAX_CONTACTS, RAM_KIB,
@@ -46,20 +46,6 @@ CONSTANT_MATRICES = {"multiplier_map": "multiplier", "constraint_t": "constraint
 
 class M68kFault(RuntimeError):
     """The emulated CPU took an exception or ran away inside the kernel."""
-
-
-def install_hint() -> str:
-    """The line for a run that needs the emulator without machine68k installed."""
-    return f"the emulated 68040 (--arith m68k, bench m68k) needs machine68k: {extras.install_hint('m68k')}"
-
-
-def available() -> bool:
-    """Whether machine68k (the ``[m68k]`` extra) is installed."""
-    try:
-        import machine68k  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def kernel_image() -> tuple[bytes, dict[str, int]]:
@@ -161,14 +147,11 @@ _computer_lock = threading.Lock()
 
 
 def hand_computer() -> HandComputer:
-    """The process's emulated 68040, made on first use (raises ImportError with the install hint)."""
+    """The process's emulated 68040, made on first use."""
     global _computer
     with _computer_lock:
         if _computer is None:
-            try:
-                _computer = HandComputer()
-            except ImportError as error:
-                raise ImportError(install_hint()) from error
+            _computer = HandComputer()
         return _computer
 
 

@@ -194,15 +194,6 @@ def test_an_access_outside_the_ram_ends_the_run_as_a_fault(paper):
     assert np.array_equal(result.forces, _reference_tick(reference, words, np.zeros_like(words), 1)[0])
 
 
-def test_arith_m68k_without_the_emulator_exits_2_with_the_install_hint(monkeypatch, capsys):
-    from controller import cli
-
-    monkeypatch.setattr(cli, "m68k_available", lambda: False)
-    assert cli.main(["demo", "--arith", "m68k", "--duration", "0.1"]) == 2
-    error = capsys.readouterr().err
-    assert error.count("\n") == 1 and "pip install" in error and "[m68k]" in error
-
-
 def test_the_committed_binary_is_what_the_build_script_makes(tmp_path):
     """The reproducible build: skipped only where the cross compiler is absent (CI installs it)."""
     import shutil

@@ -45,7 +45,7 @@ def test_a_wheel_install_is_told_the_distribution_and_the_extra(tmp_path, monkey
 
 def test_this_checkout_is_told_an_editable_install_of_itself(monkeypatch, tmp_path):
     monkeypatch.chdir(extras.PACKAGES_FOLDER)
-    assert extras.install_hint("m68k") == "pip install -e '.[m68k]'"
+    assert extras.install_hint("plots") == "pip install -e '.[plots]'"
     monkeypatch.chdir(tmp_path)  # elsewhere, the clone is named by its path
     assert extras.install_hint("serial") == f"pip install -e '{extras.PACKAGES_FOLDER}[serial]'"
 
