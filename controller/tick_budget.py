@@ -15,14 +15,17 @@ counts, on that grasp's kernel (:class:`controller.m68k.M68kTick`):
   grasp's start point, of a 1-iteration tick's cycles less the fixed cost.
 
 A tick of K iterations costs the fixed part plus K steps, each step's
-cycles depending on the data only through the line search's probes and
-the step's halvings, both bounded loops. The ticks continue from the
-start point (the offline optimum or balanced measured forces), where the
-trial steps ran, so their worst bounds each step of a tick and
-``fixed + K x worst`` the tick. K is the largest K >= 1 with that
-within the budget; K = 1 when even one iteration does not fit (said in the
-report and at start-up). A step that runs longer (a large wrench change,
-say) shows as an emulated overrun in the report's m68k section (arith m68k).
+cycles depending on the data only through the line search's probes and the
+step's halvings, both bounded loops. A tick continues from where the last
+one left the iterate, at or near the start point (the offline optimum or
+balanced measured forces), where the trial steps ran; there the steps take
+the same paths, so the worst trial step bounds each step of such a tick and
+``fixed + K x worst`` the tick. K is the largest K >= 1 with that within
+the budget; K = 1 when even one iteration does not fit (said in the report
+and at start-up). A retarget moves the iterate off that point, and the
+steps right after it may halve more (up to 2.3 times the cycles on the
+paper example after a 0.1 N squeeze): such a tick shows as an emulated
+overrun in the report's m68k section (arith m68k).
 
 Musashi's count, not silicon: see :data:`controller.m68k.summary.CYCLE_CAVEAT`.
 """
