@@ -36,29 +36,35 @@ WARM_ITERATIONS = 10
 
 
 def time_iteration(problem, recursion_class, form: str, repeats: int) -> dict:
-    """Median wall time (s) of one compiled iteration on Phi from the point
-    that WARM_ITERATIONS reduced (17) iterations reach (the same for every
-    variant, and not yet converged), the projector's bytes and its build
-    time (s, the kernels compiled or loaded before)."""
+    """Median wall time (s) of one iteration of ``recursion_class`` (a
+    compiled one, or a numpy reference: ``bench solver`` times those) on Phi
+    from the point that WARM_ITERATIONS reduced (17) iterations reach (the
+    same for every variant, and not yet converged), the projector's bytes
+    and its build time (s; a compiled kernel compiled or loaded before)."""
     cost = make_cost("phi", problem)
     affine = AffineSet(problem)
-    workspace = Workspace(cost, affine)
-    recursion_class(cost, affine, form, workspace)  # compiled or loaded from the cache, not timed
+    compiled = issubclass(recursion_class, (CompiledRecursion, CompiledDikin))
+    workspace = Workspace(cost, affine) if compiled else None
+    arguments = (cost, affine, form) + ((workspace,) if compiled else ())
+    if compiled:
+        recursion_class(*arguments)  # compiled or loaded from the cache, not timed
     build = time.perf_counter()
-    recursion = recursion_class(cost, affine, form, workspace)
+    recursion = recursion_class(*arguments)
     build = time.perf_counter() - build
     warm_up = ProjectedGradientRecursion(cost, affine, "reduced")
     warm = iterate(warm_up.step, cost, affine, starting_point(problem, affine), tolerance=0.0,
                    max_iterations=WARM_ITERATIONS, method="warm-up").forces.reshape(-1, 3)
     warm, candidate = np.ascontiguousarray(warm, float), np.empty_like(warm)
-    dikin = recursion_class is CompiledDikin
     samples = []
     for _ in range(repeats):
         start = time.perf_counter()
-        if dikin:
+        if isinstance(recursion, CompiledDikin):
             recursion.advance(warm, candidate, workspace.measure(warm))
-        else:
+        elif isinstance(recursion, CompiledRecursion):
             recursion.advance(warm, candidate)
+        else:
+            gradient = cost.euclidean_gradient(warm)
+            recursion.step(warm, gradient, cost.force_gradient(warm))
         samples.append(time.perf_counter() - start)
     projector = getattr(recursion, "projector", None)
     return {"iteration_s": float(np.median(samples)), "build_s": build,

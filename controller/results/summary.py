@@ -162,7 +162,8 @@ def _short_target_rows(results: dict) -> list[str]:
     paper = m68k["paper"]
     return [f"| emulated MC68040 at 25 MHz (Musashi's count), one (17) iteration | "
             f"{paper['cycles_per_iteration']:.0f} cycles = {paper['ms_per_iteration_at_25mhz']:.1f} ms: "
-            f"{paper['iterations_in_5_ms']} in 5 ms | paper: {_ms(m68k['paper_optimization_s'])} per optimization |"]
+            f"{paper['iterations_in_5_ms']} in {_ms(m68k['paper_optimization_s'])} | paper: "
+            f"{_ms(m68k['paper_optimization_s'])} per optimization |"]
 
 
 def short_table(results: dict) -> str:
