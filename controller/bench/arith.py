@@ -167,10 +167,12 @@ def _print_table(report: dict) -> None:
             entry = case[path]
             iterations = entry.get("iterations_to_tolerance", entry.get("iterations_until_stop"))
             within = entry["iterations_within_quality"]
-            counted = (f"{entry['operations']['multiplies']:>6.0f} {entry['operations']['divides']:>5.0f} "
-                       f"{entry['operations']['adds']:>6.0f} "
-                       + " ".join(f"{entry['modelled_s'][name] * 1e6:>9.0f} µs" for name in names)
-                       if "operations" in entry else f"{'-':>6} {'-':>5} {'-':>6} " + " ".join(f"{'-':>12}" for _ in names))
+            if "operations" in entry:  # the fixed path's, counted by its ALU
+                ops = entry["operations"]
+                counted = (f"{ops['multiplies']:>6.0f} {ops['divides']:>5.0f} {ops['adds']:>6.0f} "
+                           + " ".join(f"{entry['modelled_s'][name] * 1e6:>9.0f} µs" for name in names))
+            else:
+                counted = f"{'-':>6} {'-':>5} {'-':>6} " + " ".join(f"{'-':>12}" for _ in names)
             print(f"{label:<11} {path:<6} {iterations:>6} {within if within is not None else '-':>7} "
                   f"{entry['error_n']:>9.1e} {entry['iteration_s'] * 1e6:>8.0f} "
                   f"{entry['compiled_iteration_s'] * 1e6:>8.1f} {entry['iteration_s'] / entry['compiled_iteration_s']:>6.0f}x "
