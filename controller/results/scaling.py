@@ -103,5 +103,5 @@ def cpu_cycles(m68k: dict) -> dict[str, dict[int, float]]:
     summary has it, "MC68040 UM" (``um_cycles_per_iteration``, the User's
     Manual's times with the cache model)."""
     clocks = {"Musashi": "cycles_per_iteration", "MC68040 UM": "um_cycles_per_iteration"}
-    return {name: {int(n): float(cycles) for n, cycles in m68k[key].items()}
+    return {name: {int(n): cycles for n, cycles in m68k[key].items()}
             for name, key in clocks.items() if key in m68k}
