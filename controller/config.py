@@ -13,8 +13,9 @@ OVERRUN_POLICIES = ("skip", "restart")
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """tick_hz: Hz. max_iterations: iterations of (17) per tick, or None for
-    the target-processor model (``auto``). receive_window: fraction of the
+    """tick_hz: Hz. max_iterations: iterations of (17) per tick, or None
+    (``auto``) for the most whose worst-case tick fits the emulated 68040's
+    budget, measured per grasp at start-up (:mod:`controller.tick_budget`). receive_window: fraction of the
     period spent collecting the tick's states and wrench. compute_fraction:
     the compute deadline, as a fraction of the period after the tick's start.
     cone_margin_n: every setpoint has ``mu c1 - |ct| >= cone_margin_n`` (N).
@@ -33,7 +34,6 @@ class ControllerConfig:
     frames that carry forces travel SecOC-secured (:mod:`hand_protocol.secoc`):
     SYNC, NMT, per-finger setpoints, contact states and the wrench; the
     keys are not part of the config (:func:`controller.session.start`).
-    target_mflops: sustained rate of the modelled hand computer, MFLOPS.
     wp, wi: weights of Phi. geometry_timeout_s: start-up wait for geometry.
     wrench_timeout_s: start-up wait for the first wrench after one SYNC (s).
     initial_forces: (3N,) start point in N; None starts at the offline optimum.
@@ -42,7 +42,10 @@ class ControllerConfig:
     arith: "float" (float64), "fixed" (the tick in Q-format integers, as an
     FPU-less hand computer runs it) or "m68k" (the same integers as MC68040
     machine code on an emulated CPU, :mod:`controller.m68k`; cpu_hz: its
-    clock, Hz, for the emulated time; cycle_model: "musashi", its cycles by
+    clock, Hz, for the emulated time; cpu_budget: the share of each period
+    the hand computer spends on the tick's computation, the rest being its
+    I/O: ``period x cpu_hz x cpu_budget`` cycles per tick, whatever the
+    arith, since the hand computer is the 68040; cycle_model: "musashi", its cycles by
     Musashi, or "um", also every instruction priced by the MC68040 User's
     Manual with an instruction-cache model, :mod:`controller.m68k.um_clock`,
     slow); q_format: that format, e.g. "Q16.16",
@@ -85,7 +88,6 @@ class ControllerConfig:
     fd: bool = False
     auth: bool = False
     data_bitrate: int = 5_000_000
-    target_mflops: float = 3.5
     wp: float = 1.0
     wi: float = 0.512
     geometry_timeout_s: float = 1.0
@@ -97,6 +99,7 @@ class ControllerConfig:
     q_format: str = "Q16.16"
     cpu_hz: float = 25e6
     cycle_model: str = "musashi"
+    cpu_budget: float = 0.8
     max_lost: int = 1
     geometry_retry_s: float = 0.05
     geometry_poll_s: float = 1.0
@@ -115,7 +118,7 @@ class ControllerConfig:
                   (self.stale_ticks >= 1 and self.hold_ticks >= 0, "stale_ticks >= 1, hold_ticks >= 0"),
                   (self.safe_state in SAFE_STATES, f"safe_state must be one of {SAFE_STATES}"),
                   (self.overrun_policy in OVERRUN_POLICIES, f"overrun_policy must be one of {OVERRUN_POLICIES}"),
-                  (self.target_mflops > 0 and self.bitrate > 0, "target_mflops and bitrate must be > 0"),
+                  (self.bitrate > 0, "bitrate must be > 0"),
                   (self.fd or not self.auth, "auth needs the CAN FD profile (--fd): a secured frame is longer "
                                              "than the 8 bytes of classic CAN"),
                   (not self.fd or self.data_bitrate >= self.bitrate,
@@ -129,6 +132,7 @@ class ControllerConfig:
                   (self.cycle_model in ("musashi", "um"), f"cycle_model must be musashi or um, got {self.cycle_model}"),
                   (self.cycle_model == "musashi" or self.arith == "m68k",
                    "cycle model um prices the emulated 68040's instructions: it needs arith m68k"),
+                  (0 < self.cpu_budget <= 1, f"cpu_budget must be in (0, 1], got {self.cpu_budget}"),
                   (self.kernel in (None, "compiled", "numpy"), "kernel must be compiled or numpy"),
                   (0 <= self.max_lost <= 7, "max_lost must be 0..7"),
                   (1 <= self.max_delta_counter <= 7, "max_delta_counter must be 1..7"),
@@ -147,3 +151,8 @@ class ControllerConfig:
     def period_s(self) -> float:
         """Tick period, s."""
         return 1.0 / self.tick_hz
+
+    @property
+    def cpu_budget_cycles(self) -> float:
+        """The emulated 68040's cycles per tick for the computation: period x cpu_hz x cpu_budget."""
+        return self.period_s * self.cpu_hz * self.cpu_budget
