@@ -101,7 +101,7 @@ def cpu_cycles(m68k: dict) -> dict[str, dict[int, float]]:
     """The emulated 68040's cycles per iteration by N from ``bench m68k``'s
     summary, per clock: "Musashi" (``cycles_per_iteration``) and, when the
     summary has it, "MC68040 UM" (``um_cycles_per_iteration``, the User's
-    Manual's times with the cache model)."""
+    Manual's times with the cache model); the paper example's entry is not an N."""
     clocks = {"Musashi": "cycles_per_iteration", "MC68040 UM": "um_cycles_per_iteration"}
-    return {name: {int(n): cycles for n, cycles in m68k[key].items()}
+    return {name: {int(n): cycles for n, cycles in m68k[key].items() if str(n).isdigit()}
             for name, key in clocks.items() if key in m68k}
