@@ -27,6 +27,9 @@ import numpy as np
 from .qformat import QFormat
 
 INT64_LIMIT = 1 << 63
+WORD_MIN, WORD_MAX = -(1 << 31), (1 << 31) - 1
+#: The largest magnitude of the line search's wide terms: the difference of two sums of sixteen still fits 64 bits.
+WIDE_LIMIT = 1 << 57
 
 
 @dataclass
@@ -184,6 +187,91 @@ class FixedALU:
         self.flags.multiplies += int(a.size)
         self.flags.adds += max(0, int(a.size) - 1)
         return int(self._exact_sum_of_products(a, b, int(a.size), lambda x, y: np.sum(x * y)))
+
+    # --- the 68040's word arithmetic (docs/fixed_point.md): 32-bit words, exact 64-bit products and sums
+
+    def extract(self, exact, shift, low: int = WORD_MIN, high: int = WORD_MAX) -> np.ndarray:
+        """Exact int64 values (products or exact sums of products) as words
+        of ``shift`` fewer fraction bits (elementwise, ``shift`` an int or an
+        array): to nearest, halves up, for shift > 0 (0 beyond 62 bits); an
+        exact left shift for shift <= 0. A result outside [low, high]
+        saturates and counts as an overflow (a left shift of 31 bits or more
+        of a nonzero value is one)."""
+        exact, shift = np.broadcast_arrays(_words(exact), _words(shift))
+        result = np.zeros(exact.shape, np.int64)
+        right = (shift > 0) & (shift <= 62)
+        if right.any():
+            s = shift[right]
+            result[right] = (exact[right] + (np.int64(1) << (s - 1))) >> s
+        left = (shift <= 0) & (exact != 0)
+        if left.any():
+            k, value = -shift[left], exact[left]
+            fits = (k < 31) & (value <= (high >> np.minimum(k, 62))) & (value >= (low >> np.minimum(k, 62)))
+            shifted = np.where(fits, value << np.where(fits, k, 0), np.where(value > 0, high, low))
+            self.flags.overflows += int(np.count_nonzero(~fits))
+            result[left] = shifted
+        return self._clip(result, low, high)
+
+    def extract_wide(self, exact, shift) -> np.ndarray:
+        """:meth:`extract` into int64 values of at most WIDE_LIMIT in magnitude."""
+        return self.extract(exact, shift, -WIDE_LIMIT, WIDE_LIMIT)
+
+    def _clip(self, values: np.ndarray, low: int, high: int) -> np.ndarray:
+        if values.size == 0 or (values.max() <= high and values.min() >= low):
+            return values
+        self.flags.overflows += int(np.count_nonzero((values > high) | (values < low)))
+        return np.clip(values, low, high)
+
+    def add_words(self, a, b, low: int = WORD_MIN, high: int = WORD_MAX) -> np.ndarray:
+        """a + b of words, saturated to [low, high] (an overflow counted)."""
+        result = _words(a) + _words(b)
+        self.flags.adds += int(result.size)
+        return self._clip(result, low, high)
+
+    def reciprocal(self, denominator) -> tuple[np.ndarray, np.ndarray]:
+        """``(w, e)`` with ``1 / denominator ~ w * 2**e`` for positive words:
+        the denominator shifted to [2**29, 2**30) (exactly, or rounded right
+        by one bit from 31), w = 2**59 over it rounded (in (2**29, 2**30]):
+        one 64/32 division. A denominator <= 0 counts a zero divide and an
+        overflow (w = 2**30, e = -30)."""
+        denominator = _words(denominator)
+        self.flags.divides += int(denominator.size)
+        bad = denominator <= 0
+        if bad.any():
+            self.flags.zero_divides += int(np.count_nonzero(bad))
+            self.flags.overflows += int(np.count_nonzero(bad))
+            denominator = np.where(bad, 1 << 29, denominator)
+        length = bit_length(denominator)
+        normal = np.where(length == 31, (denominator + 1) >> 1, denominator << np.maximum(30 - length, 0))
+        weight = ((np.int64(1) << 60) + normal) // (2 * normal)
+        return weight, -29 - length
+
+    @staticmethod
+    def newton_quotient(numerator: int, denominator: int, fraction_bits: int) -> int:
+        """``numerator / denominator * 2**fraction_bits`` rounded (halves away
+        from zero) and clamped to a word, for int64 values, denominator > 0:
+        both first shifted right until the denominator has at most 30 bits
+        (one 64/32 division). Not counted as an overflow when clamped: a step
+        beyond the word is clamped by the caller anyway."""
+        drop = max(0, int(denominator).bit_length() - 30)
+        denominator, numerator = int(denominator) >> drop, int(numerator) >> drop
+        magnitude = abs(numerator)
+        if magnitude >= 1 << (62 - fraction_bits):
+            quotient = WORD_MAX
+        else:
+            quotient = min(WORD_MAX, ((magnitude << (fraction_bits + 1)) + denominator) // (2 * denominator))
+        return -quotient if numerator < 0 else quotient
+
+
+def bit_length(values) -> np.ndarray:
+    """Bits of each nonnegative int64 value (0 for 0), in integer steps only."""
+    values = _words(values).copy()
+    length = np.zeros(values.shape, np.int64)
+    for step in (32, 16, 8, 4, 2, 1):
+        big = values >= (np.int64(1) << step)
+        length += np.where(big, step, 0)
+        values = np.where(big, values >> step, values)
+    return length + (values > 0)
 
 
 def constant_words(matrix, word_bits: int = 32) -> tuple[np.ndarray, int]:

@@ -1,10 +1,8 @@
 # FixedPointRecursion with its step run by the compiled int64 kernel, buffers allocated once per grasp.
 """``kernel="compiled"`` for the fixed-point tick: :class:`CompiledFixedPointRecursion`
-is a :class:`FixedPointRecursion` whose :meth:`step` runs
-:func:`kernels.step`, with the ALU's counters carried in and out, so the
-words, the status and every counter are those of the reference. A step
-whose exact sums would leave 64 bits (the ALU's Python-integer path) runs
-on the reference instead, counted in ``reference_steps``."""
+is a :class:`FixedPointRecursion` whose :meth:`step`, :meth:`rebalance` and
+:meth:`inside` run :mod:`kernels`, with the ALU's counters carried in and
+out, so the words, the status and every counter are those of the reference."""
 
 from __future__ import annotations
 
@@ -46,63 +44,54 @@ class CompiledFixedPointRecursion(FixedPointRecursion):
     def _prepare(self) -> None:
         """The kernel's buffers, once per grasp, and the kernel compiled or loaded."""
         n, q = self.mu.shape[0], self.q
-        self.reference_steps = 0
         self._q = np.array([q.fraction_bits, q.min_raw, q.max_raw], np.int64)
-        self._counts = np.zeros(len(FLAG_NAMES) + 1, np.int64)
-        self._blocks = np.zeros((4, n, 3, 3), np.int64)
-        self._vectors = np.zeros((9, n, 3), np.int64)
-        self._scalars = np.zeros((3, max(3 * n, 6)), np.int64)
-        self._coefficients = np.zeros((8, n), np.int64)
-        self._probe = np.zeros((2, n), np.int64)
+        self._counts = np.zeros(len(FLAG_NAMES), np.int64)
+        self._exact = np.zeros(3 * n, np.int64)
+        self._scalars = np.zeros((kernels.SCALARS, n), np.int64)
+        self._vectors = np.zeros((kernels.VECTORS, n, 3), np.int64)
+        self._residual = np.zeros(6, np.int64)
         self._outputs = [(np.zeros((n, 3), np.int64), np.zeros((n, 3), np.int64)) for _ in range(2)]
         self._next = 0
         self._zero_carry = np.zeros((n, 3), np.int64)
-        self._constants = tuple(np.ascontiguousarray(value) if isinstance(value, np.ndarray) else value for value in (
-            self.mu, self.wp, self.wi, self.adjugate_forms, self.weight_gradient, self.metric,
-            *self.multiplier_map, *self.constraint_t, *self.projector, *self.grasp_matrix, *self.shift))
+        self._constants = (self.mu, self.mu_bits, self.weight_gradient, self.adjugate_forms, self.adjugate_bits,
+                           self.projector_upper, self.projector_diagonal, self.projector_bits, *self.metric)
         probe = np.zeros((n, 3), np.int64)
         probe[:, 0] = q.one
         saved = self.alu.flags.snapshot()
         warm_up([(kernels.step, self._arguments(probe, self._zero_carry, *self._outputs[0])),
                  (kernels.rebalance, self._rebalance_arguments(probe, np.empty_like(probe))),
-                 (kernels.inside, (probe, self.mu, 0, self._q, self._counts, self._vectors[0]))])
+                 (kernels.inside, (probe, self.mu, self.mu_bits, 0, self._q, self._counts))])
         self.alu.flags = saved
 
     def _load_counts(self) -> np.ndarray:
-        """The ALU's counters into the kernel's, NEEDS_REFERENCE cleared."""
         counts = self._counts
-        counts[:-1] = tuple(vars(self.alu.flags).values())
-        counts[-1] = 0
+        counts[:] = tuple(vars(self.alu.flags).values())
         return counts
 
     def _store_counts(self) -> None:
-        vars(self.alu.flags).update(zip(FLAG_NAMES, self._counts[:-1].tolist()))
+        vars(self.alu.flags).update(zip(FLAG_NAMES, self._counts.tolist()))
 
     def _rebalance_arguments(self, forces, out) -> tuple:
-        n = self.mu.shape[0]
-        return (forces, *self.grasp_matrix, *self.shift, self.wrench, self._q, self._counts, self._scalars[0, :6],
-                self._scalars[1, :3 * n], out)
+        return (forces, *self.grasp_matrix, *self.shift, self.wrench, self._q, self._counts, self._residual, out)
 
     def rebalance(self, forces: np.ndarray) -> np.ndarray:
-        """``c - S (W c + f_ext)`` as the reference's, compiled: a new array (N, 3)."""
+        """``c + S (W c + f_ext)`` as the reference's, compiled: a new array (N, 3)."""
         self._load_counts()
         out = np.empty((self.mu.shape[0], 3), np.int64)
         kernels.rebalance(*self._rebalance_arguments(_words(forces), out))
-        if self._counts[kernels.NEEDS_REFERENCE]:
-            return super().rebalance(forces)
         self._store_counts()
         return out
 
     def inside(self, forces: np.ndarray, margin: int = 0) -> bool:
         """The exact cone test with ``margin`` (raw word) as the reference's, compiled."""
         self._load_counts()
-        result = kernels.inside(_words(forces), self.mu, int(margin), self._q, self._counts, self._vectors[0])
+        result = kernels.inside(_words(forces), self.mu, self.mu_bits, int(margin), self._q, self._counts)
         self._store_counts()
         return bool(result)
 
     def _arguments(self, forces, carry, out_forces, out_carry) -> tuple:
-        return (forces, carry, *self._constants, self.wrench, self.floor, self.max_move, self._q, self._counts,
-                self._blocks, self._vectors, self._scalars, self._coefficients, self._probe, out_forces, out_carry)
+        return (forces, carry, *self._constants, self._q, self._counts, self._exact, self._scalars, self._vectors,
+                out_forces, out_carry)
 
     def step(self, forces: np.ndarray, carry: np.ndarray | None = None) -> FixedStep:
         """One step of (17) as the reference's (same words, status and counters).
@@ -115,9 +104,6 @@ class CompiledFixedPointRecursion(FixedPointRecursion):
             self._next ^= 1
             out_forces, out_carry = self._outputs[self._next]
         status = kernels.step(*self._arguments(_words(forces), _words(carry), out_forces, out_carry))
-        if status == kernels.REFERENCE:
-            self.reference_steps += 1
-            return super().step(forces, carry)
         self._store_counts()
         if status == kernels.STEP:
             self._next ^= 1

@@ -1,20 +1,16 @@
-# Compiled (numba) kernel of one fixed-point step of (17): FixedALU's int64 semantics and counters, FixedPointRecursion's path.
-"""One step of :meth:`FixedPointRecursion.step` in int64, compiled.
+# Compiled (numba) kernel of one fixed-point step of (17): FixedALU's word arithmetic and counters, FixedPointRecursion's path.
+"""One step of :meth:`FixedPointRecursion.step` in int64 scalars, compiled.
 
 Every operation is the elementwise form of the one :class:`FixedALU` does on
-arrays, with the same rounding (to nearest, halves up), saturation and
-counters, and the step takes the same path through the same operations as
-:mod:`recursion`, whose names the functions here carry. The counters live in
-``counts`` (int64, the fields of :class:`ArithmeticFlags` in order, then
-NEEDS_REFERENCE): each operation adds exactly what the ALU adds, so equal
-counts show the same path. Two things of the reference are not 64-bit:
-the ALU's exact sums in Python integers when a sum of products could wrap,
-and the step's Python-integer quotients; where either would be needed,
-NEEDS_REFERENCE is set, the step stops, and the caller runs the numpy
-reference for that step instead (:class:`CompiledFixedPointRecursion`).
+arrays (:meth:`~FixedALU.extract`, :meth:`~FixedALU.reciprocal`, ...), with
+the same rounding, saturation and counters, and the step takes the same path
+through the same operations as :mod:`recursion`, whose names the functions
+here carry. The counters live in ``counts`` (int64, the fields of
+:class:`ArithmeticFlags` in order): each part adds what the reference adds,
+so equal counts show the same path. controller/m68k/tick.c is this file in C.
 
-Words and counters: int64 arrays; forces (N, 3) raw words; ``q``:
-(fraction bits, min raw, max raw).
+Words: int64 arrays; forces (N, 3) raw words; ``q``: (fraction bits, min
+raw, max raw) of the forces' format.
 """
 
 from __future__ import annotations
@@ -22,280 +18,72 @@ from __future__ import annotations
 import numpy as np
 
 from ..optim.jit import kernel
-from .recursion import CARRY_BITS, MAX_HALVINGS, NEWTON_STEPS
+from .alu import WIDE_LIMIT, WORD_MAX, WORD_MIN
+from .recursion import (BETA_CAP, CARRY_BITS, GRADIENT_ADDS, GRADIENT_MULTIPLIES, LINE_ADDS, LINE_BITS,
+                        LINE_MULTIPLIES, MAX_HALVINGS, MAX_PROBES, NEWTON_SETTLED, TERMS_ADDS, TERMS_MULTIPLIES)
 
-MULTIPLIES, DIVIDES, ADDS, OVERFLOWS, UNDERFLOWS, ZERO_DIVIDES, PROBE_OVERFLOWS, NEEDS_REFERENCE = range(8)
+MULTIPLIES, DIVIDES, ADDS, OVERFLOWS, UNDERFLOWS, ZERO_DIVIDES, PROBE_OVERFLOWS = range(7)
 #: Status of a step, as :class:`FixedStep`'s strings.
-STEP, CONVERGED, OVERFLOW, REFERENCE = range(4)
+STEP, CONVERGED, OVERFLOW = range(3)
 STATUS = ("step", "converged", "overflow")
-INT64_MAX = np.iinfo(np.int64).max
+#: Rows of the scratch: per contact (N,) and per component (N, 3).
+(LENGTH, Q0, D0, N0, WEIGHT, EXPONENT, DA, Q1, Q2, N1, N2, PROBE_A, PROBE_Q, PROBE_DQ, PROBE_N, PROBE_DN,
+ PROBE_D, PROBE_WEIGHT, PROBE_EXPONENT, SCALARS) = range(20)
+VH, KV, GRADIENT, DIRECTION, DH, KD, WHOLE, KEPT, MOVED, VECTORS = range(10)
 
 
 # --- alu.py, elementwise ---------------------------------------------------------------------------
 
 @kernel(leaf=True)
-def saturate(value, q, counts):
-    """Clip to the word, counting a clipped value as an overflow."""
-    if value > q[2]:
+def extract(exact, shift, low, high, counts):
+    """FixedALU.extract of one value."""
+    if shift > 62:
+        result = np.int64(0)
+    elif shift > 0:
+        result = (exact + (np.int64(1) << (shift - 1))) >> shift
+    elif exact == 0:
+        return np.int64(0)
+    elif -shift >= 31 or exact > (high >> -shift) or exact < (low >> -shift):
         counts[OVERFLOWS] += 1
-        return q[2]
-    if value < q[1]:
+        return high if exact > 0 else low
+    else:
+        result = exact << -shift
+    if result > high:
         counts[OVERFLOWS] += 1
-        return q[1]
-    return value
+        return high
+    if result < low:
+        counts[OVERFLOWS] += 1
+        return low
+    return result
 
 
 @kernel(leaf=True)
-def round_shift(exact, shift, q, counts):
-    """``exact / 2**shift`` to nearest (halves up), underflow counted; an
-    exact left shift of ``exact`` clipped to one past the word for shift <= 0."""
-    if shift <= 0:
-        low, high = (q[1] >> -shift) - 1, (q[2] >> -shift) + 1
-        return min(max(exact, low), high) << -shift
-    rounded = (exact + (1 << (shift - 1))) >> shift
-    if rounded == 0 and exact != 0:
-        counts[UNDERFLOWS] += 1
-    return rounded
+def word(exact, shift, counts):
+    """extract into a 32-bit word."""
+    return extract(exact, shift, WORD_MIN, WORD_MAX, counts)
 
 
 @kernel(leaf=True)
-def add(a, b, q, counts):
+def wide(exact, shift, counts):
+    """extract_wide: into at most WIDE_LIMIT."""
+    return extract(exact, shift, -WIDE_LIMIT, WIDE_LIMIT, counts)
+
+
+@kernel(leaf=True)
+def add_words(a, b, low, high, counts):
     counts[ADDS] += 1
-    return saturate(a + b, q, counts)
-
-
-@kernel(leaf=True)
-def sub(a, b, q, counts):
-    counts[ADDS] += 1
-    return saturate(a - b, q, counts)
-
-
-@kernel(leaf=True)
-def mul(a, b, extra_shift, q, counts):
-    """Rounded product of words, divided by ``2**extra_shift`` before rounding."""
-    counts[MULTIPLIES] += 1
-    return saturate(round_shift(a * b, q[0] + extra_shift, q, counts), q, counts)
-
-
-@kernel(leaf=True)
-def mul_floor(a, b, q, counts):
-    """Product rounded toward minus infinity."""
-    counts[MULTIPLIES] += 1
-    return saturate((a * b) >> q[0], q, counts)
-
-
-@kernel(leaf=True)
-def div(a, b, q, counts):
-    """Rounded quotient ``a / b`` of words; b = 0 saturates by the sign of a."""
-    numerator = a << q[0]
-    counts[DIVIDES] += 1
-    zero = b == 0
-    if zero:
-        counts[ZERO_DIVIDES] += 1
+    result = a + b
+    if result > high:
         counts[OVERFLOWS] += 1
-    safe = 1 if zero else abs(b)
-    magnitude = (2 * abs(numerator) + safe) // (2 * safe)
-    quotient = -magnitude if (numerator < 0) != (b < 0) else magnitude
-    if quotient == 0 and numerator != 0 and not zero:
-        counts[UNDERFLOWS] += 1
-    if zero:
-        quotient = q[1] if numerator < 0 else q[2]
-    return saturate(quotient, q, counts)
-
-
-@kernel(leaf=True)
-def largest_magnitude(words):
-    """max |word| of an array (0 for none)."""
-    largest = 0
-    for value in words.flat:
-        largest = max(largest, abs(value))
-    return largest
-
-
-@kernel(leaf=True)
-def same_words(a, b):
-    """True when two word arrays of one shape are equal."""
-    first, second = a.reshape(a.size), b.reshape(b.size)
-    for i in range(first.size):
-        if first[i] != second[i]:
-            return False
-    return True
-
-
-@kernel(leaf=True)
-def sums_fit(terms, a, b, counts):
-    """True when ``terms`` products of the largest magnitudes of ``a`` and ``b``
-    stay below 2**63 (the ALU's int64 sum); else NEEDS_REFERENCE is set."""
-    first, second = largest_magnitude(a), largest_magnitude(b)
-    if first == 0 or second == 0 or second <= INT64_MAX // (terms * first):
-        return True
-    counts[NEEDS_REFERENCE] = 1
-    return False
-
-
-@kernel(leaf=True)
-def block_matmul(a, b, q, counts, out):
-    """Rounded ``a @ b`` per block (N, 3, 3) into ``out``, one rounding per entry."""
-    if not sums_fit(3, a, b, counts):
-        return
-    for i in range(a.shape[0]):
-        for r in range(3):
-            for c in range(3):
-                exact = a[i, r, 0] * b[i, 0, c] + a[i, r, 1] * b[i, 1, c] + a[i, r, 2] * b[i, 2, c]
-                out[i, r, c] = saturate(round_shift(exact, q[0], q, counts), q, counts)
-    counts[MULTIPLIES] += 27 * a.shape[0]
-    counts[ADDS] += 18 * a.shape[0]
-
-
-@kernel(leaf=True)
-def times(matrix, bits, vector, q, counts, out):
-    """A constant matrix (words with ``bits`` fraction bits, (m, k)) times a
-    vector (k,) of words, rounded once per entry, into ``out`` (m,)."""
-    rows, terms = matrix.shape
-    if not sums_fit(terms, matrix, vector, counts):
-        return
-    for row in range(rows):
-        exact = 0
-        for column in range(terms):
-            exact += matrix[row, column] * vector[column]
-        out[row] = saturate(round_shift(exact, bits, q, counts), q, counts)
-    counts[MULTIPLIES] += rows * terms
-    counts[ADDS] += rows * (terms - 1)
-
-
-@kernel(leaf=True)
-def wide_dot(a, b, counts):
-    """Exact ``sum(a * b)`` with 2n fraction bits (int64; NEEDS_REFERENCE when it might not fit)."""
-    counts[MULTIPLIES] += a.size
-    counts[ADDS] += max(0, a.size - 1)
-    if not sums_fit(a.size, a, b, counts):
-        return 0
-    first, second = a.reshape(a.size), b.reshape(b.size)
-    total = 0
-    for i in range(a.size):
-        total += first[i] * second[i]
-    return total
-
-
-@kernel(leaf=True)
-def scaled_quotient(numerator, bits, denominator, counts):
-    """``floor(numerator * 2**bits / denominator)`` (:func:`recursion._scaled_quotient`);
-    NEEDS_REFERENCE when the shift would leave 64 bits."""
-    if bits >= 0:
-        if bits > 62 or abs(numerator) > (INT64_MAX >> bits):
-            counts[NEEDS_REFERENCE] = 1
-            return 0
-        return (numerator << bits) // denominator
-    if -bits > 62 or abs(denominator) > (INT64_MAX >> -bits):
-        counts[NEEDS_REFERENCE] = 1
-        return 0
-    return numerator // (denominator << -bits)
-
-
-# --- recursion.py ----------------------------------------------------------------------------------
-
-@kernel(leaf=True)
-def coordinates(forces, mu, q, counts, v):
-    """v = (a, x, y) per contact into ``v`` (N, 3), a = mu c1 rounded down."""
-    for i in range(forces.shape[0]):
-        v[i, 0] = mul_floor(mu[i], forces[i, 0], q, counts)
-        v[i, 1], v[i, 2] = forces[i, 1], forces[i, 2]
-
-
-@kernel(leaf=True)
-def gradient(forces, mu, wp, wi, q, counts, v, adjugate, inverse, product, blocks, out):
-    """The force gradient (N, 3) of Phi into ``out``; adjugate, inverse,
-    product, blocks: (N, 3, 3) scratch."""
-    coordinates(forces, mu, q, counts, v)
-    n = forces.shape[0]
-    for i in range(n):
-        a, x, y = v[i, 0], v[i, 1], v[i, 2]
-        a2, x2, y2 = mul(a, a, 0, q, counts), mul(x, x, 0, q, counts), mul(y, y, 0, q, counts)
-        xy, ax, ay = mul(x, y, 0, q, counts), mul(a, x, 0, q, counts), mul(a, y, 0, q, counts)
-        adjugate[i, 0, 0] = sub(a2, y2, q, counts)
-        adjugate[i, 1, 1] = sub(a2, x2, q, counts)
-        adjugate[i, 2, 2] = a2
-        adjugate[i, 0, 1] = adjugate[i, 1, 0] = xy
-        adjugate[i, 0, 2] = adjugate[i, 2, 0] = -ax
-        adjugate[i, 1, 2] = adjugate[i, 2, 1] = -ay
-        determinant_factor = sub(adjugate[i, 0, 0], x2, q, counts)  # s = a^2 - x^2 - y^2
-        for r in range(3):
-            for c in range(3):  # adj / s / a
-                inverse[i, r, c] = div(div(adjugate[i, r, c], determinant_factor, q, counts), a, q, counts)
-    block_matmul(inverse, wi, q, counts, product)
-    if counts[NEEDS_REFERENCE]:
-        return
-    block_matmul(product, inverse, q, counts, blocks)
-    if counts[NEEDS_REFERENCE]:
-        return
-    for i in range(n):
-        for r in range(3):
-            for c in range(3):
-                blocks[i, r, c] = sub(wp[i, r, c], blocks[i, r, c], q, counts)
-        trace = add(add(blocks[i, 0, 0], blocks[i, 1, 1], q, counts), blocks[i, 2, 2], q, counts)
-        out[i, 0] = mul(mu[i], trace, 0, q, counts)
-        out[i, 1] = add(blocks[i, 0, 2], blocks[i, 2, 0], q, counts)
-        out[i, 2] = add(blocks[i, 1, 2], blocks[i, 2, 1], q, counts)
-
-
-@kernel(leaf=True)
-def direction(gradient_, multiplier_map, multiplier_bits, constraint_t, constraint_bits, projector,
-              projector_bits, q, counts, multipliers, removed, reduced, out):
-    """``-Q-bar (g - C' L g)`` (N, 3) into ``out``; multipliers (r,), removed,
-    reduced (3N,) scratch."""
-    flat = gradient_.reshape(gradient_.size)
-    times(multiplier_map, multiplier_bits, flat, q, counts, multipliers)
-    if counts[NEEDS_REFERENCE]:
-        return
-    times(constraint_t, constraint_bits, multipliers, q, counts, removed)
-    if counts[NEEDS_REFERENCE]:
-        return
-    for j in range(flat.size):
-        reduced[j] = sub(flat[j], removed[j], q, counts)
-    projected = out.reshape(out.size)
-    times(projector, projector_bits, reduced, q, counts, projected)
-    for j in range(projected.size):
-        projected[j] = -projected[j]
-
-
-@kernel(leaf=True)
-def inside(forces, mu, margin, q, counts, v):
-    """Every contact strictly inside its cone by more than ``margin`` (raw word): exact."""
-    coordinates(forces, mu, q, counts, v)
-    n = forces.shape[0]
-    counts[ADDS] += n
-    for i in range(n):
-        if v[i, 0] - margin <= 0:
-            return False
-    counts[MULTIPLIES] += 3 * n
-    counts[ADDS] += 2 * n
-    for i in range(n):
-        reduced = v[i, 0] - margin
-        if not reduced * reduced - (v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]) > 0:
-            return False
-    return True
-
-
-@kernel(leaf=True)
-def rebalance(forces, grasp_matrix, grasp_bits, shift, shift_bits, wrench, q, counts, residual, change, out):
-    """``c - S (W c + f_ext)`` into ``out`` (N, 3); residual (6,), change (3N,) scratch."""
-    flat = forces.reshape(forces.size)
-    times(grasp_matrix, grasp_bits, flat, q, counts, residual)
-    if counts[NEEDS_REFERENCE]:
-        return
-    for j in range(6):
-        residual[j] = add(residual[j], wrench[j], q, counts)
-    times(shift, shift_bits, residual, q, counts, change)
-    if counts[NEEDS_REFERENCE]:
-        return
-    moved = out.reshape(out.size)
-    for j in range(flat.size):
-        moved[j] = add(flat[j], change[j], q, counts)
+        return high
+    if result < low:
+        counts[OVERFLOWS] += 1
+        return low
+    return result
 
 
 @kernel(leaf=True)
 def bit_length(value):
-    """Python's int.bit_length of a non-negative int64."""
     length = 0
     while value:
         value >>= 1
@@ -304,76 +92,33 @@ def bit_length(value):
 
 
 @kernel(leaf=True)
-def scaled_direction(direction_, q, out):
-    """``direction * 2**k`` into ``out`` with the largest |entry| in [1/2, 1); returns k."""
-    largest = largest_magnitude(direction_)
-    flat, scaled = direction_.reshape(direction_.size), out.reshape(out.size)
-    if largest == 0:
-        for j in range(flat.size):
-            scaled[j] = flat[j]
-        return 0
-    exponent = q[0] - bit_length(largest)
-    for j in range(flat.size):
-        if exponent >= 0:
-            scaled[j] = flat[j] << exponent
-        else:
-            magnitude = (abs(flat[j]) + (1 << (-exponent - 1))) >> -exponent
-            scaled[j] = -magnitude if flat[j] < 0 else magnitude
-    return exponent
+def reciprocal(denominator, counts):
+    """FixedALU.reciprocal of one value: (w, e)."""
+    counts[DIVIDES] += 1
+    if denominator <= 0:
+        counts[ZERO_DIVIDES] += 1
+        counts[OVERFLOWS] += 1
+        denominator = np.int64(1) << 29
+    length = bit_length(denominator)
+    normal = (denominator + 1) >> 1 if length == 31 else denominator << (30 - length)
+    return ((np.int64(1) << 60) + normal) // (2 * normal), -29 - length
 
 
 @kernel(leaf=True)
-def form(left, right, matrix, use_matrix, q, counts, product, out):
-    """left' F right per contact into ``out`` (N,): F = J = diag(1, -1, -1),
-    or ``matrix`` (N, 3, 3) when ``use_matrix``; product (N, 3) scratch."""
-    n = left.shape[0]
-    if use_matrix:
-        if not sums_fit(3, matrix, right, counts):
-            return
-        for i in range(n):
-            for r in range(3):
-                exact = matrix[i, r, 0] * right[i, 0] + matrix[i, r, 1] * right[i, 1] + matrix[i, r, 2] * right[i, 2]
-                product[i, r] = saturate(round_shift(exact, q[0], q, counts), q, counts)
-        counts[MULTIPLIES] += 9 * n
-        counts[ADDS] += 6 * n
+def newton_quotient(numerator, denominator, fraction_bits):
+    """FixedALU.newton_quotient."""
+    drop = max(0, bit_length(denominator) - 30)
+    denominator, numerator = denominator >> drop, numerator >> drop
+    magnitude = -numerator if numerator < 0 else numerator
+    if magnitude >= np.int64(1) << (62 - fraction_bits):
+        quotient = np.int64(WORD_MAX)
     else:
-        for i in range(n):
-            product[i, 0], product[i, 1], product[i, 2] = right[i, 0], -right[i, 1], -right[i, 2]
-    for i in range(n):
-        out[i] = (mul(left[i, 0], product[i, 0], 0, q, counts) + mul(left[i, 1], product[i, 1], 0, q, counts)
-                  + mul(left[i, 2], product[i, 2], 0, q, counts))
-
-
-A0, DA, Q0, Q1, Q2, N0, N1, N2 = range(8)
-
-
-@kernel(leaf=True)
-def line(forces, scaled, mu, adjugate_forms, weight_gradient, q, counts, v, dv, product, coefficients):
-    """The line's per-contact coefficients (8, N) into ``coefficients`` (rows
-    A0 ... N2: a0, da, q0, q1, q2, n0, n1, n2) for the scaled direction;
-    returns the slope Tr(Wp D) (scaled by 2**k, raw word)."""
-    coordinates(forces, mu, q, counts, v)
-    n = forces.shape[0]
-    for i in range(n):
-        dv[i, 0] = mul(mu[i], scaled[i, 0], 0, q, counts)
-        dv[i, 1], dv[i, 2] = scaled[i, 1], scaled[i, 2]
-        coefficients[A0, i], coefficients[DA, i] = v[i, 0], dv[i, 0]
-    for row, left, right, use_matrix in ((Q0, v, v, False), (Q1, v, dv, False), (Q2, dv, dv, False),
-                                         (N0, v, v, True), (N1, v, dv, True), (N2, dv, dv, True)):
-        form(left, right, adjugate_forms, use_matrix, q, counts, product, coefficients[row])
-        if counts[NEEDS_REFERENCE]:
-            return 0
-    for i in range(n):
-        coefficients[Q1, i] *= 2
-        coefficients[N1, i] *= 2
-    counts[ADDS] += 2 * 6 * n
-    return wide_dot(weight_gradient, scaled, counts) >> q[0]
+        quotient = min(np.int64(WORD_MAX), ((magnitude << (fraction_bits + 1)) + denominator) // (2 * denominator))
+    return -quotient if numerator < 0 else quotient
 
 
 @kernel(leaf=True)
 def probe_failed(counts, overflows_before):
-    """True when a probe begun at ``overflows_before`` saturated; its
-    overflows then count as probe overflows (:meth:`FixedALU.probe_failed`)."""
     extra = counts[OVERFLOWS] - overflows_before
     if extra:
         counts[OVERFLOWS] = overflows_before
@@ -381,150 +126,341 @@ def probe_failed(counts, overflows_before):
     return extra > 0
 
 
+# --- recursion.py ------------------------------------------------------------------------------------
+
 @kernel(leaf=True)
-def derivatives(coefficients, slope, k, alpha, floor, q, counts, probe):
-    """Phi's slope and curvature along the line at alpha, scaled by 2**k and
-    2**2k; (ok, first, second), ok False where some a or q is at most
-    ``floor`` or the probe saturated. probe: (4, N) scratch."""
-    n = coefficients.shape[1]
-    before = counts[OVERFLOWS]
-    c = coefficients
-    for i in range(n):
-        probe[0, i] = add(c[A0, i], mul(alpha, c[DA, i], k, q, counts), q, counts)
-        probe[1, i] = add(c[Q0, i], mul(alpha, add(c[Q1, i], mul(alpha, c[Q2, i], k, q, counts), q, counts), k, q, counts),
-                          q, counts)
-    if probe_failed(counts, before):
-        return False, 0, 0
-    for i in range(n):
-        if probe[0, i] <= floor or probe[1, i] <= floor:
-            return False, 0, 0
-    one = 1 << q[0]
-    first_sum, second_sum = 0, 0
-    for i in range(n):
-        a, qa = probe[0, i], probe[1, i]
-        inverse = mul(div(one, a, q, counts), div(one, qa, q, counts), 0, q, counts)
-        value = add(c[N0, i], mul(alpha, add(c[N1, i], mul(alpha, c[N2, i], k, q, counts), q, counts), k, q, counts),
-                    q, counts)
-        dn = add(c[N1, i], mul(2 * alpha, c[N2, i], k, q, counts), q, counts)
-        dq = add(c[Q1, i], mul(2 * alpha, c[Q2, i], k, q, counts), q, counts)
-        t = mul(value, inverse, 0, q, counts)
-        d_det = add(mul(c[DA, i], qa, 0, q, counts), mul(a, dq, 0, q, counts), q, counts)
-        half_dd_det = add(mul(c[DA, i], dq, 0, q, counts), mul(a, c[Q2, i], 0, q, counts), q, counts)
-        first = mul(sub(dn, mul(t, d_det, 0, q, counts), q, counts), inverse, 0, q, counts)
-        half_second = sub(mul(sub(c[N2, i], mul(t, half_dd_det, 0, q, counts), q, counts), inverse, 0, q, counts),
-                          mul(mul(d_det, inverse, 0, q, counts), first, 0, q, counts), q, counts)
-        second = add(half_second, half_second, q, counts)
-        first_sum += first
-        second_sum += second
-    counts[ADDS] += 2 * n
-    if probe_failed(counts, before):
-        return False, 0, 0
-    return True, slope + first_sum, second_sum
+def floor_a(mu, mu_bits, force, q, counts):
+    """a = mu c1 rounded down, saturated to the format."""
+    a = (mu * force) >> mu_bits
+    if a > q[2]:
+        counts[OVERFLOWS] += 1
+        return q[2]
+    if a < q[1]:
+        counts[OVERFLOWS] += 1
+        return q[1]
+    return a
 
 
 @kernel(leaf=True)
-def advance(alpha, scaled, exponent, carry, q, counts, whole, kept):
-    """``alpha d`` added to the carry at CARRY_BITS below the word: the whole
-    words to add into ``whole`` and the new carry into ``kept`` (N, 3)."""
-    shift = q[0] + exponent - CARRY_BITS
-    mask = (1 << CARRY_BITS) - 1
-    for i in range(scaled.shape[0]):
-        for j in range(3):
-            exact = alpha * scaled[i, j]
-            fine = round_shift(exact, shift, q, counts) if shift > 0 else exact << -shift
-            total = carry[i, j] + fine
-            whole[i, j], kept[i, j] = total >> CARRY_BITS, total & mask
-    counts[MULTIPLIES] += scaled.size
-    counts[ADDS] += scaled.size
-
-
-@kernel(leaf=True)
-def step(forces, carry, mu, wp, wi, adjugate_forms, weight_gradient, metric, multiplier_map, multiplier_bits,
-         constraint_t, constraint_bits, projector, projector_bits, grasp_matrix, grasp_bits, shift_matrix, shift_bits,
-         wrench, floor, max_move, q, counts, blocks, vectors, scalars, coefficients, probe, out_forces, out_carry):
-    """One step of (17) from strictly feasible, balanced forces (N, 3) and
-    their carry, as :meth:`FixedPointRecursion.step`: returns STEP (the new
-    forces and carry in ``out_forces``, ``out_carry``), CONVERGED, OVERFLOW
-    (the iterate stays) or REFERENCE (a sum left 64 bits: run the reference).
-    Scratch: blocks (4, N, 3, 3), vectors (9, N, 3), scalars (3, max(3N, 6)),
-    coefficients (8, N), probe (2, N)."""
+def inside(forces, mu, mu_bits, margin, q, counts):
+    """Every contact strictly inside its cone by more than margin: exact."""
     n = forces.shape[0]
-    size = 3 * n
-    overflows = counts[OVERFLOWS]
-    v, dv, product, gradient_ = vectors[0], vectors[1], vectors[2], vectors[3]
-    direction_, scaled, whole, kept, moved = vectors[4], vectors[5], vectors[6], vectors[7], vectors[8]
-    gradient(forces, mu, wp, wi, q, counts, v, blocks[0], blocks[1], blocks[2], blocks[3], gradient_)
-    if counts[NEEDS_REFERENCE]:
-        return REFERENCE
-    direction(gradient_, multiplier_map, multiplier_bits, constraint_t, constraint_bits, projector, projector_bits,
-              q, counts, scalars[0, :multiplier_map.shape[0]], scalars[1, :size], scalars[2, :size], direction_)
-    if counts[NEEDS_REFERENCE]:
-        return REFERENCE
-    if counts[OVERFLOWS] != overflows:
-        return OVERFLOW
-    if largest_magnitude(direction_) == 0:
-        return CONVERGED
-    exponent = scaled_direction(direction_, q, scaled)
-    slope_line = line(forces, scaled, mu, adjugate_forms, weight_gradient, q, counts, v, dv, product, coefficients)
-    if counts[NEEDS_REFERENCE]:
-        return REFERENCE
-    ok, first_zero, second_zero = derivatives(coefficients, slope_line, exponent, 0, floor, q, counts, probe)
-    if counts[OVERFLOWS] != overflows:
-        return OVERFLOW
-    if not ok or second_zero <= 0:
-        return CONVERGED
-    # the slope -d' M d, scaled by 2**k: -(d_s' M d_s) / 2**k in words
+    inside_all = True
     for i in range(n):
-        for j in range(3):
-            product[i, j] = mul(metric[i, j], scaled[i, j], 0, q, counts)
-    norm = wide_dot(scaled, product, counts)
-    if counts[NEEDS_REFERENCE]:
-        return REFERENCE
-    shift = q[0] + exponent
-    if shift < 0 and (-shift > 62 or abs(norm) > (INT64_MAX >> -shift)):
-        return REFERENCE
-    slope = -(norm >> shift if shift >= 0 else norm << -shift)
-    largest = largest_magnitude(scaled)
-    cap = scaled_quotient(max_move, shift, largest, counts)
-    newton = scaled_quotient(-slope, shift, second_zero, counts)
-    if counts[NEEDS_REFERENCE]:
-        return REFERENCE
-    low = min(cap, newton)  # Newton from 0
-    noise = 2 * abs(first_zero - slope)
-    for _ in range(NEWTON_STEPS + MAX_HALVINGS):
-        if low <= 0:
-            break
-        ok, first, second = derivatives(coefficients, slope_line, exponent, low, floor, q, counts, probe)
-        if not ok:
-            low >>= 1
-            continue
-        if first <= noise or second <= 0:  # not clearly past the minimiser
-            break
-        back = scaled_quotient(first, shift, second, counts)
-        if counts[NEEDS_REFERENCE]:
-            return REFERENCE
-        low = max(low >> 2, low - back)
-    accepted = False
-    for _ in range(MAX_HALVINGS):
-        if low == 0:
-            break
-        advance(low, scaled, exponent, carry, q, counts, whole, kept)
-        if largest_magnitude(whole) == 0 and same_words(kept, carry):
-            break  # the step vanishes even below the word
-        for i in range(n):
-            for j in range(3):
-                whole[i, j] = add(forces[i, j], whole[i, j], q, counts)
-        rebalance(whole, grasp_matrix, grasp_bits, shift_matrix, shift_bits, wrench, q, counts, scalars[0, :6],
-                  scalars[1, :size], moved)
-        if counts[NEEDS_REFERENCE]:
-            return REFERENCE
-        if inside(moved, mu, 0, q, counts, v):
-            for i in range(n):
-                for j in range(3):
-                    out_forces[i, j], out_carry[i, j] = moved[i, j], kept[i, j]
-            accepted = True
-            break
-        low >>= 1
+        reduced = floor_a(mu[i], mu_bits, forces[i, 0], q, counts) - margin
+        radial = forces[i, 1] * forces[i, 1] + forces[i, 2] * forces[i, 2]
+        if not (reduced > 0 and reduced * reduced > radial):
+            inside_all = False
+    counts[MULTIPLIES] += 4 * n
+    counts[ADDS] += 3 * n
+    return inside_all
+
+
+@kernel(leaf=True)
+def residual(forces, grasp_matrix, grasp_bits, wrench, q, counts, out):
+    """W c + f_ext (6,) into out."""
+    size = grasp_matrix.shape[1]
+    for row in range(6):
+        exact = np.int64(0)
+        for j in range(size):
+            exact += grasp_matrix[row, j] * forces[j // 3, j % 3]
+        out[row] = extract(exact, grasp_bits, q[1], q[2], counts)
+    counts[MULTIPLIES] += 6 * size
+    counts[ADDS] += 6 * size
+    for row in range(6):
+        out[row] = add_words(out[row], wrench[row], q[1], q[2], counts)
+
+
+@kernel(leaf=True)
+def rebalance(forces, grasp_matrix, grasp_bits, shift, shift_bits, wrench, q, counts, residual_words, out):
+    """c + S (W c + f_ext) into out (N, 3)."""
+    residual(forces, grasp_matrix, grasp_bits, wrench, q, counts, residual_words)
+    size = shift.shape[0]
+    for j in range(size):
+        exact = np.int64(0)
+        for k in range(6):
+            exact += shift[j, k] * residual_words[k]
+        out[j // 3, j % 3] = extract(exact, shift_bits, q[1], q[2], counts)
+    counts[MULTIPLIES] += 6 * size
+    counts[ADDS] += 6 * size - size
+    for j in range(size):
+        out[j // 3, j % 3] = add_words(forces[j // 3, j % 3], out[j // 3, j % 3], q[1], q[2], counts)
+
+
+@kernel(leaf=True)
+def times_forms(forms, vectors, i, counts, out):
+    """K_i v_i into out[i] (K's format) for Q4.28 vectors."""
+    for r in range(3):
+        exact = forms[i, r, 0] * vectors[i, 0] + forms[i, r, 1] * vectors[i, 1] + forms[i, r, 2] * vectors[i, 2]
+        out[i, r] = word(exact, LINE_BITS, counts)
+
+
+@kernel(leaf=True)
+def gradient(forces, mu, mu_bits, weight_gradient, forms, forms_bits, q, counts, s, v):
+    """Phi's force gradient into v[GRADIENT] and the per-contact quantities
+    into s and v; False when some a <= 0."""
+    n, f, lb = forces.shape[0], q[0], LINE_BITS
+    counts[MULTIPLIES] += n
+    for i in range(n):
+        a = floor_a(mu[i], mu_bits, forces[i, 0], q, counts)
+        v[VH, i, 0] = a
+    for i in range(n):
+        if v[VH, i, 0] <= 0:
+            counts[ZERO_DIVIDES] += 1
+            counts[OVERFLOWS] += 1
+            return False
+    for i in range(n):
+        length = bit_length(v[VH, i, 0])
+        s[LENGTH, i] = length
+        v[VH, i, 0] = word(v[VH, i, 0], length - lb, counts)
+        v[VH, i, 1] = word(forces[i, 1], length - lb, counts)
+        v[VH, i, 2] = word(forces[i, 2], length - lb, counts)
+    for i in range(n):
+        a_, x_, y_ = v[VH, i, 0], v[VH, i, 1], v[VH, i, 2]
+        square = a_ * a_
+        aa, ax, ay = word(square, lb, counts), word(a_ * x_, lb, counts), word(a_ * y_, lb, counts)
+        q0 = word(square - x_ * x_ - y_ * y_, lb, counts)
+        d0 = word(a_ * q0, lb, counts)
+        s[Q0, i], s[D0, i] = q0, d0
+        times_forms(forms, v[VH], i, counts, v[KV])
+        kv0, kv1, kv2 = v[KV, i, 0], v[KV, i, 1], v[KV, i, 2]
+        n0 = word(a_ * kv0 + x_ * kv1 + y_ * kv2, lb, counts)
+        s[N0, i] = n0
+        weight, exponent = reciprocal(d0, counts)
+        s[WEIGHT, i], s[EXPONENT, i] = weight, exponent
+        h0 = word(2 * d0 * kv0 - n0 * (q0 + 2 * aa), lb, counts)
+        h1 = word(d0 * kv1 + n0 * ax, lb - 1, counts)
+        h2 = word(d0 * kv2 + n0 * ay, lb - 1, counts)
+        r0, r1, r2 = word(h0 * weight, 30, counts), word(h1 * weight, 30, counts), word(h2 * weight, 30, counts)
+        r0 = word(r0 * mu[i], mu_bits, counts)
+        shift = forms_bits - 2 * exponent - 3 * f + 2 * s[LENGTH, i] - 86
+        v[GRADIENT, i, 0] = extract(r0 * weight, shift, q[1], q[2], counts)
+        v[GRADIENT, i, 1] = extract(r1 * weight, shift, q[1], q[2], counts)
+        v[GRADIENT, i, 2] = extract(r2 * weight, shift, q[1], q[2], counts)
+    counts[MULTIPLIES] += (9 + GRADIENT_MULTIPLIES) * n
+    counts[ADDS] += (6 + GRADIENT_ADDS) * n
+    for i in range(n):
+        for r in range(3):
+            v[GRADIENT, i, r] = add_words(weight_gradient[i, r], v[GRADIENT, i, r], q[1], q[2], counts)
+    return True
+
+
+@kernel(leaf=True)
+def direction(gradient_words, upper, diagonal, projector_bits, q, counts, exact, out):
+    """-Q-bar g as block-floating words into out (N, 3); returns (nonzero, exponent)."""
+    size = exact.shape[0]
+    for i in range(size):
+        exact[i] = diagonal[i] * gradient_words[i // 3, i % 3]
+    index = 0
+    for i in range(size):
+        gi = gradient_words[i // 3, i % 3]
+        for j in range(i + 1, size):
+            product = upper[index] * add_words(gi, gradient_words[j // 3, j % 3], WORD_MIN, WORD_MAX, counts)
+            exact[i] += product
+            exact[j] += product
+            index += 1
+    counts[MULTIPLIES] += size + index
+    counts[ADDS] += 2 * index
+    largest = np.int64(0)
+    for i in range(size):
+        magnitude = -exact[i] if exact[i] < 0 else exact[i]
+        largest = max(largest, magnitude)
+    if largest == 0:
+        return False, 0
+    drop = bit_length(largest) - 30
+    for i in range(size):
+        out[i // 3, i % 3] = word(-exact[i], drop, counts)
+    return True, drop - projector_bits - q[0]
+
+
+@kernel(leaf=True)
+def slope(direction_words, metric, metric_bits, exponent, counts):
+    """-d' M d exact over the rounded squares, and its exponent."""
+    n = direction_words.shape[0]
+    total = np.int64(0)
+    for i in range(n):
+        for r in range(3):
+            value = direction_words[i, r]
+            total += metric[3 * i + r] * word(value * value, 30, counts)
+    counts[MULTIPLIES] += 6 * n
+    counts[ADDS] += 3 * n
+    return -total, 30 - metric_bits + 2 * exponent
+
+
+@kernel(leaf=True)
+def line(mu, mu_bits, forms, counts, s, v):
+    """The line's coefficients into s and v[DH], v[KD]; returns the step exponent E."""
+    n, lb = mu.shape[0], LINE_BITS
+    step_exponent = np.int64(-(1 << 30))
+    for i in range(n):
+        v[DH, i, 0] = word(mu[i] * v[DIRECTION, i, 0], mu_bits, counts)
+        v[DH, i, 1], v[DH, i, 2] = v[DIRECTION, i, 1], v[DIRECTION, i, 2]
+        largest = np.int64(0)
+        for r in range(3):
+            largest = max(largest, -v[DH, i, r] if v[DH, i, r] < 0 else v[DH, i, r])
+        if largest > 0:
+            step_exponent = max(step_exponent, bit_length(largest) - s[LENGTH, i])
+    for i in range(n):
+        shift = s[LENGTH, i] + step_exponent - 27
+        for r in range(3):
+            v[DH, i, r] = word(v[DH, i, r], shift, counts)
+    for i in range(n):
+        a_, x_, y_ = v[VH, i, 0], v[VH, i, 1], v[VH, i, 2]
+        da, dx, dy = v[DH, i, 0], v[DH, i, 1], v[DH, i, 2]
+        s[DA, i] = da
+        s[Q1, i] = word(a_ * da - x_ * dx - y_ * dy, lb - 1, counts)
+        s[Q2, i] = word(da * da - dx * dx - dy * dy, lb, counts)
+        s[N1, i] = word(da * v[KV, i, 0] + dx * v[KV, i, 1] + dy * v[KV, i, 2], lb - 1, counts)
+        times_forms(forms, v[DH], i, counts, v[KD])
+        s[N2, i] = word(da * v[KD, i, 0] + dx * v[KD, i, 1] + dy * v[KD, i, 2], lb, counts)
+    counts[MULTIPLIES] += (9 + LINE_MULTIPLIES) * n
+    counts[ADDS] += (6 + LINE_ADDS) * n
+    return step_exponent
+
+
+@kernel(leaf=True)
+def terms(s, a_row, q_row, dq_row, n_row, dn_row, d_row, weight_row, exponent_row, term_shift, counts):
+    """Sums over contacts of T'/sigma and T''/sigma in the common format, from the rows of s at one beta."""
+    lb = LINE_BITS
+    n = s.shape[1]
+    first_sum, second_sum = np.int64(0), np.int64(0)
+    for i in range(n):
+        a, q_, dq, nn, dn, d = s[a_row, i], s[q_row, i], s[dq_row, i], s[n_row, i], s[dn_row, i], s[d_row, i]
+        weight, exponent = s[weight_row, i], s[exponent_row, i]
+        da, q2, n2 = s[DA, i], s[Q2, i], s[N2, i]
+        d1 = word(da * q_ + a * dq, lb, counts)
+        d2 = word(da * dq + a * q2, lb - 1, counts)
+        first = word(dn * d - nn * d1, lb, counts)
+        inner = word(2 * n2 * d - nn * d2, lb, counts)
+        second = word(inner * d - 2 * d1 * first, lb, counts)
+        shift = term_shift + s[LENGTH, i]
+        first_sum += wide(word(first * weight, 30, counts) * weight, shift - 86 - 2 * exponent, counts)
+        curvature = word(word(second * weight, 30, counts) * weight, 30, counts)
+        second_sum += wide(curvature * weight, shift - 144 - 3 * exponent, counts)
+    counts[MULTIPLIES] += TERMS_MULTIPLIES * n
+    counts[ADDS] += TERMS_ADDS * n
+    return first_sum, second_sum
+
+
+@kernel(leaf=True)
+def probe(s, v, beta, term_shift, counts):
+    """terms at beta > 0: (inside, slope sum, curvature sum)."""
+    lb = LINE_BITS
+    n = s.shape[1]
+    outside = False
+    for i in range(n):
+        a = word((v[VH, i, 0] << lb) + beta * s[DA, i], lb, counts)
+        curve = beta * s[Q2, i]
+        partial = word((s[Q1, i] << lb) + curve, lb, counts)
+        dq = word((s[Q1, i] << lb) + 2 * curve, lb, counts)
+        q_ = word((s[Q0, i] << lb) + beta * partial, lb, counts)
+        curve = beta * s[N2, i]
+        partial = word((s[N1, i] << lb) + curve, lb, counts)
+        dn = word((s[N1, i] << lb) + 2 * curve, lb, counts)
+        nn = word((s[N0, i] << lb) + beta * partial, lb, counts)
+        s[PROBE_A, i], s[PROBE_Q, i], s[PROBE_DQ, i], s[PROBE_N, i], s[PROBE_DN, i] = a, q_, dq, nn, dn
+        if a <= 0 or q_ <= 0:
+            outside = True
+    counts[MULTIPLIES] += 5 * n
+    counts[ADDS] += 8 * n
+    if outside:
+        return False, np.int64(0), np.int64(0)
+    for i in range(n):
+        s[PROBE_D, i] = word(s[PROBE_A, i] * s[PROBE_Q, i], lb, counts)
+        if s[PROBE_D, i] <= 0:
+            outside = True
+    if outside:
+        return False, np.int64(0), np.int64(0)
+    counts[MULTIPLIES] += n
+    for i in range(n):
+        s[PROBE_WEIGHT, i], s[PROBE_EXPONENT, i] = reciprocal(s[PROBE_D, i], counts)
+    first, second = terms(s, PROBE_A, PROBE_Q, PROBE_DQ, PROBE_N, PROBE_DN, PROBE_D, PROBE_WEIGHT, PROBE_EXPONENT,
+                          term_shift, counts)
+    return True, first, second
+
+
+@kernel(leaf=True)
+def advance(beta, direction_words, step_exponent, carry, counts, whole, kept):
+    """alpha d added to the carry: the whole words into whole, the new carry into kept."""
+    n = direction_words.shape[0]
+    mask = (np.int64(1) << CARRY_BITS) - 1
+    for i in range(n):
+        for r in range(3):
+            total = carry[i, r] + wide(beta * direction_words[i, r], 29 + step_exponent - CARRY_BITS, counts)
+            whole[i, r] = total >> CARRY_BITS
+            kept[i, r] = total & mask
+    counts[MULTIPLIES] += 3 * n
+    counts[ADDS] += 3 * n
+
+
+@kernel(leaf=True)
+def step(forces, carry, mu, mu_bits, weight_gradient, forms, forms_bits, upper, diagonal, projector_bits, metric,
+         metric_bits, q, counts, exact, s, v, out_forces, out_carry):
+    """One step of (17); on STEP the new iterate and carry are in out_forces, out_carry."""
+    n = forces.shape[0]
+    overflows = counts[OVERFLOWS]
+    if not gradient(forces, mu, mu_bits, weight_gradient, forms, forms_bits, q, counts, s, v):
+        return OVERFLOW
+    nonzero, exponent = direction(v[GRADIENT], upper, diagonal, projector_bits, q, counts, exact, v[DIRECTION])
     if counts[OVERFLOWS] != overflows:
         return OVERFLOW
-    return STEP if accepted else CONVERGED
+    if not nonzero:
+        return CONVERGED
+    slope0, slope_exponent = slope(v[DIRECTION], metric, metric_bits, exponent, counts)
+    if slope0 >= 0:
+        return CONVERGED
+    step_exponent = line(mu, mu_bits, forms, counts, s, v)
+    common = 31 - bit_length(-slope0)
+    slope_word = wide(slope0, -common, counts)
+    term_shift = forms_bits - q[0] - (common - slope_exponent + 1 + step_exponent + exponent + q[0])
+    for i in range(n):
+        s[PROBE_A, i], s[PROBE_Q, i], s[PROBE_DQ, i] = v[VH, i, 0], s[Q0, i], s[Q1, i]
+        s[PROBE_N, i], s[PROBE_DN, i] = s[N0, i], s[N1, i]
+    first0, second0 = terms(s, PROBE_A, PROBE_Q, PROBE_DQ, PROBE_N, PROBE_DN, D0, WEIGHT, EXPONENT, term_shift,
+                            counts)
+    if counts[OVERFLOWS] != overflows:
+        return OVERFLOW
+    if second0 <= 0:
+        beta = np.int64(BETA_CAP)
+    else:
+        beta = min(np.int64(BETA_CAP), -newton_quotient(slope_word, second0, LINE_BITS))
+    for _ in range(MAX_PROBES - 1):
+        if beta <= 0:
+            break
+        before = counts[OVERFLOWS]
+        ok, first, second = probe(s, v, beta, term_shift, counts)
+        if probe_failed(counts, before) or not ok:
+            beta >>= 1
+            continue
+        if second <= 0:
+            break
+        change = newton_quotient(slope_word + first - first0, second, LINE_BITS)
+        beta = min(np.int64(BETA_CAP), max(beta >> 2, beta - change))
+        if (-change if change < 0 else change) <= beta >> NEWTON_SETTLED:
+            break
+    for _ in range(MAX_HALVINGS):
+        if beta <= 0:
+            break
+        advance(beta, v[DIRECTION], step_exponent, carry, counts, v[WHOLE], v[KEPT])
+        vanishes = True
+        for i in range(n):
+            for r in range(3):
+                if v[WHOLE, i, r] != 0 or v[KEPT, i, r] != carry[i, r]:
+                    vanishes = False
+        if vanishes:
+            break
+        for i in range(n):
+            for r in range(3):
+                v[MOVED, i, r] = add_words(forces[i, r], v[WHOLE, i, r], q[1], q[2], counts)
+        if counts[OVERFLOWS] != overflows:
+            break
+        if inside(v[MOVED], mu, mu_bits, 0, q, counts):
+            for i in range(n):
+                for r in range(3):
+                    out_forces[i, r] = v[MOVED, i, r]
+                    out_carry[i, r] = v[KEPT, i, r]
+            return STEP
+        beta >>= 1
+    if counts[OVERFLOWS] != overflows:
+        return OVERFLOW
+    return CONVERGED

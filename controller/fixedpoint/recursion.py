@@ -1,58 +1,55 @@
-# Recursion (17) with the precomputed projector in integer arithmetic: gradient, projection, line search.
-"""One step of (17) on Phi in Q-format words, no float anywhere:
+# Recursion (17) with the precomputed projector in 32-bit integer words: gradient, projection, line search.
+"""One step of (17) on Phi in 32-bit words, no float anywhere, designed for
+the 68040's MULS.L (32x32 -> 64) and DIVS.L (64/32): every product is exact
+in 64 bits, a sum of products is exact in 64 bits (the constants carry guard
+bits for it) and is rounded once, and a result that leaves its word is an
+overflow (saturated, counted, and the step refused). docs/fixed_point.md
+gives the formats; in short:
 
-* per contact, with a = mu c1 rounded down (so the integer cone test never
-  accepts a point outside the real cone), x = c2, y = c3:
-  s = a^2 - x^2 - y^2, the adjugate of P (3), and P^-1 = (adj(P) / s) / a
-  (quotients of order one keep the word's relative precision, which a
-  reciprocal 1/s of a large s would not, and a^3 never has to fit a word);
-* the gradient ``Wp - P^-1 Wi P^-1`` (3x3 products, one rounding per
-  entry) and its adjoint to force coordinates;
-* the direction ``d = -Q-bar r`` with the precomputed (3N, 3N) projector,
-  applied not to g but to ``r = g - C' (L g)``: C (rank W, 3N) spans the
-  constraint rows and ``L = (C M^-1 C')^-1 C M^-1`` gives the multiplier
-  estimate, so in exact arithmetic ``Q-bar r = Q-bar g``. Near the optimum
-  g is dominated by its multiplier part (tens of N), and the projector's
-  rounding would leak it into d at 1e-5 of |g|; r is the size of d, so the
-  leak shrinks with it;
-* the line search on the closed form of :mod:`controller.optim.line_search`:
-  along the line each block has ``a(alpha)`` (linear), ``q(alpha)`` and
-  ``n(alpha) = Tr(Wi adj P(alpha))`` (quadratics), which give Phi's second
-  derivative along the line, and its first away from 0, in 19
-  multiplies and 2 divides per contact and probe (counted in
-  tests/controller/test_bench.py). The first step is Newton's from
-  alpha = 0 with the model slope ``-d' M d`` (below; a 64-bit dot product: near the
-  optimum the closed-form slope is a difference of nearly equal words,
-  while ``g . d`` is not); if that overshoots the minimiser (the slope there
-  is positive by more than twice the closed form's error at 0, where the
-  exact slope is known) up to NEWTON_STEPS Newton steps bring it back, and
-  a point where ``a`` or ``q`` is not positive halves alpha. The new point must pass
-  the exact cone test, else alpha halves. The direction carries a block
-  exponent: it is shifted by k bits until its largest entry is in [1/2, 1),
-  so that its squares in q and n neither underflow near the optimum nor
-  overflow far from it; every product with alpha is shifted back by k, and
-  the slope and curvature are kept scaled by 2**k and 2**2k;
-* the cone test: ``a > margin`` and ``(a - margin)^2 > x^2 + y^2``, exact in
-  64 bits;
-* the balance: rounding leaves ``W c + f_ext`` a few words off after each
-  step, so the step ends with ``c += S (f_ext + W c)`` (S the least-change
-  map of :meth:`AffineSet.shift_matrix`), which keeps the residual at
-  rounding level instead of letting it drift.
+* forces, gradient: the grasp's Q format (Q16.16 by default); the
+  direction d: a block-floating word (its largest entry in [2**29, 2**30))
+  with the step's exponent;
+* per contact, v = (a, x, y), a = mu c1 rounded down (so the integer cone
+  test never accepts a point outside the real cone), is normalised by the
+  power of two sigma = 2**(L - F) (L the bit length of a's word), exactly:
+  v^ = v / sigma in Q4.28, a^ in [1/2, 1);
+* the gradient of Tr(Wi P^-1) = n / (a q) (n = v' K v, K the adjugate
+  form of Wi, q = a^2 - x^2 - y^2) in closed form: with D = a^ q^,
+  ``grad = (2 D K v^ - n^ (q^ e_a + 2 a^ J v^)) / (D^2 sigma^2)``, its
+  numerator in K's format and the reciprocal of D as a 30-bit mantissa and
+  an exponent (one division per contact);
+* the direction ``d = -Q-bar g`` with the symmetric projector: each pair
+  i < j takes one product ``Q_ij (g_i + g_j)`` for both rows, the diagonal
+  ``Q_ii - sum_(j != i) Q_ij`` one more (exact: the rows' sums of products
+  are Q-bar g's);
+* the line: ``a(beta)``, ``q(beta)``, ``n(beta)`` per contact (linear,
+  quadratic, quadratic in the normalised step beta, Q4.28, beta < 1.5), and
+  Phi's slope and curvature along it in closed form, ``T' = A / D^2`` and
+  ``T'' = B / D^3`` with A, B polynomials of the coefficients (no cancelling
+  quotient), one division per contact and probe, summed in 64 bits in a
+  common format set by the exact slope at 0, ``g . d`` (a 64-bit dot
+  product: near the optimum the closed-form slope is a difference of
+  nearly equal terms, while ``g . d`` is not; the closed form is used for
+  the change of the slope from 0). Newton from 0, at most MAX_PROBES
+  probes counting the one at 0; a probe outside the cones or one that
+  saturates (counted as probe overflows) halves beta;
+* the new point must pass the exact cone test, else beta halves.
 
 The iterate carries CARRY_BITS more fraction bits in a second word: on a
 flat (ill-conditioned) cost, steepest descent's steps shrink below one word
-long before the optimum, and without the carry they would round away.
+long before the optimum, and without the carry they would round away. The
+direction's block exponent keeps it balanced (W d = 0) to 2**-29 of itself,
+so the iterate's residual ``W c + f_ext`` stays at the rounding of the
+carry: the step needs no rebalance (:meth:`rebalance` is for a new wrench).
 
-The slope along d is taken as ``-d' M d`` (M the metric of the projector,
-diag(3 mu^2, 2, 2) per contact), which the exact slope equals in exact
-arithmetic and which, unlike a rounded ``g . d``, keeps its sign at the
-noise floor. The step stops ("converged") when d is zero or no alpha > 0
-keeps the point inside the cones. A step during which the ALU saturated is refused
-("overflow"): the iterate stays where it was.
+The step stops ("converged") when d or the slope vanish, or no beta > 0
+moves the point, even below the word, inside the cones. A step during which
+the ALU saturated is refused ("overflow"): the iterate stays where it was.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,14 +58,27 @@ from ..optim import GraspProblem
 from ..optim.cone import force_gradient, frobenius_metric
 from ..optim.line_search import quadratic_forms
 from ..optim.projection import AffineSet
-from .alu import FixedALU, constant_words
+from .alu import FixedALU, bit_length, constant_words
 from .qformat import QFormat
 
-NEWTON_STEPS = 4
+#: Fraction bits of the per-contact normalised quantities and of beta (Q4.28).
+LINE_BITS = 28
+#: The largest normalised step (1.5 in Q4.28): a^, q^ and D stay below 8 along it.
+BETA_CAP = 3 << (LINE_BITS - 2)
+#: Line-search probes, counting the one at 0.
+MAX_PROBES = 3
 MAX_HALVINGS = 8
 #: Fraction bits the iterate carries beyond its word (a second word), so that
 #: steps smaller than one word accumulate instead of rounding away.
 CARRY_BITS = 16
+#: The adjugate forms' words: 27 bits and sign, so that n^ = v^' K v^ (|v^|^2 < 2) fits a word.
+ADJUGATE_WORD_BITS = 28
+#: Per contact, besides a and K v^: the products and adds of the gradient, the line's set-up and a probe.
+GRADIENT_MULTIPLIES, GRADIENT_ADDS = 22, 8
+LINE_MULTIPLIES, LINE_ADDS = 13, 8
+TERMS_MULTIPLIES, TERMS_ADDS = 15, 7
+#: Newton has settled when its last change of beta is below beta / 2**NEWTON_SETTLED: no further probe.
+NEWTON_SETTLED = 8
 
 
 @dataclass(frozen=True)
@@ -82,233 +92,293 @@ class FixedStep:
     carry: np.ndarray
 
 
-def _scaled_quotient(numerator: int, bits: int, denominator: int) -> int:
-    """``floor(numerator * 2**bits / denominator)`` of Python ints, exactly,
-    for either sign of ``bits`` (a block exponent below -fraction bits makes it negative)."""
-    return (numerator << bits) // denominator if bits >= 0 else numerator // (denominator << -bits)
+def guarded_words(matrix, terms: int) -> tuple[np.ndarray, int]:
+    """Set-up only: a constant matrix as words (and their fraction bits)
+    short enough that ``terms`` products with 32-bit values sum in 64 bits."""
+    return constant_words(matrix, 32 - (terms + 1).bit_length())
+
+
+def floor_words(values, word_bits: int = 32) -> tuple[np.ndarray, int]:
+    """Set-up only: nonnegative constants rounded down to words of their own format."""
+    array = np.asarray(values, float)
+    bits = word_bits - 1 - max(1, math.frexp(float(np.max(array, initial=0.0)))[1])
+    return np.floor(array * (1 << bits)).astype(np.int64), bits
+
+
+def packed_projector(projector: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Set-up only: the symmetric projector's words above the diagonal (row by
+    row), ``Q_ii - sum_(j != i) Q_ij`` per row, and their fraction bits."""
+    size = projector.shape[0]
+    symmetric = (projector + projector.T) / 2
+    words, bits = guarded_words(symmetric, 2 * size)
+    upper = words[np.triu_indices(size, 1)]
+    off_diagonal = words - np.diag(np.diag(words))
+    return upper, np.diag(words) - off_diagonal.sum(axis=1), bits
 
 
 class FixedPointRecursion:
     """The fixed-point tick recursion for one grasp.
 
     Set-up (once per grasp, float allowed): mu rounded down, the weight
-    blocks, the line-search forms, W, the least-change map S and the
-    projector rounded to the format. Everything after takes and returns raw
-    words (int64 arrays); the wrench comes in raw words too
+    gradient, the adjugate forms, W, the least-change map S and the
+    projector as words of their own formats. Everything after takes and
+    returns raw words (int64 arrays); the wrench comes in raw words too
     (:meth:`set_wrench`).
     """
 
     def __init__(self, problem: GraspProblem, projector: np.ndarray, q: QFormat, alu: FixedALU | None = None):
         self.q = q
         self.alu = alu or FixedALU(q)
-        self.mu = np.floor(np.asarray(problem.mu, float) * q.one).astype(np.int64)
-        self.wp = q.from_float(problem.wp)
-        self.wi = q.from_float(problem.wi)
-        self.adjugate_forms = q.from_float(quadratic_forms(problem.wi, problem.n_contacts)[:, 1])
-        self.weight_gradient = q.from_float(force_gradient(problem.wp, problem.mu))
+        n = problem.n_contacts
+        self.mu, self.mu_bits = floor_words(problem.mu)
+        self.weight_gradient = q.from_float(force_gradient(problem.wp, problem.mu)).reshape(-1, 3)
+        self.adjugate_forms, self.adjugate_bits = constant_words(
+            quadratic_forms(problem.wi, n)[:, 1], ADJUGATE_WORD_BITS)
+        self.projector_upper, self.projector_diagonal, self.projector_bits = packed_projector(projector)
         affine = AffineSet(problem)
-        metric = frobenius_metric(problem.mu)
-        scaled = affine.constraint / metric
-        self.metric = q.from_float(metric).reshape(-1, 3)
-        # the grasp's constant matrices, each in its own finer Q format
-        self.projector = constant_words(projector)
-        self.multiplier_map = constant_words(np.linalg.solve(scaled @ affine.constraint.T, scaled))
-        self.constraint_t = constant_words(affine.constraint.T)
-        self.grasp_matrix = constant_words(problem.grasp_matrix)
-        self.shift = constant_words(affine.shift_matrix())
+        self.grasp_matrix = guarded_words(problem.grasp_matrix, 3 * n)
+        self.shift = guarded_words(affine.shift_matrix(), 6)
+        self.metric = guarded_words(frobenius_metric(problem.mu), 3 * n)
         self.wrench = q.from_float(problem.external_wrench)
-        # a probe's a and q above this have reciprocals that fit a word
-        self.floor = 1 << max(0, q.fraction_bits - (q.integer_bits - 2))
-        # the largest move of one step (N): its square still fits a word
-        self.max_move = q.one << max(0, (q.integer_bits - 1) // 2 - 1)
 
     def set_wrench(self, wrench: np.ndarray) -> None:
         """The external wrench (6,) in raw words (N, N m), saturated to the word (counted)."""
         self.wrench = self.alu.saturate(np.asarray(wrench, np.int64))
 
-    def _coordinates(self, forces: np.ndarray) -> np.ndarray:
-        """v = (a, x, y) per contact (N, 3), a = mu c1 rounded down."""
-        v = forces.copy()
-        v[:, 0] = self.alu.mul_floor(self.mu, forces[:, 0])
-        return v
-
-    def gradient(self, forces: np.ndarray) -> np.ndarray:
-        """The force gradient (N, 3) of Phi at strictly feasible forces (N, 3)."""
-        alu = self.alu
-        v = self._coordinates(forces)
-        a, x, y = v[:, 0], v[:, 1], v[:, 2]
-        a2, x2, y2 = alu.mul(a, a), alu.mul(x, x), alu.mul(y, y)
-        xy, ax, ay = alu.mul(x, y), alu.mul(a, x), alu.mul(a, y)
-        adjugate = np.empty((forces.shape[0], 3, 3), np.int64)
-        adjugate[:, 0, 0] = alu.sub(a2, y2)
-        adjugate[:, 1, 1] = alu.sub(a2, x2)
-        adjugate[:, 2, 2] = a2
-        adjugate[:, 0, 1] = adjugate[:, 1, 0] = xy
-        adjugate[:, 0, 2] = adjugate[:, 2, 0] = -ax
-        adjugate[:, 1, 2] = adjugate[:, 2, 1] = -ay
-        s = alu.sub(adjugate[:, 0, 0], x2)
-        # adj / s / a: quotients of order one keep the word's relative precision (a reciprocal 1/s of a
-        # large s would not), and a^3 never has to fit a word
-        inverse = alu.div(alu.div(adjugate, s[:, None, None]), a[:, None, None])
-        blocks = alu.sub(self.wp, alu.matmul(alu.matmul(inverse, self.wi), inverse))
-        gradient = np.empty_like(forces)
-        gradient[:, 0] = alu.mul(self.mu, alu.add(alu.add(blocks[:, 0, 0], blocks[:, 1, 1]), blocks[:, 2, 2]))
-        gradient[:, 1] = alu.add(blocks[:, 0, 2], blocks[:, 2, 0])
-        gradient[:, 2] = alu.add(blocks[:, 1, 2], blocks[:, 2, 1])
-        return gradient
-
-    def direction(self, gradient: np.ndarray) -> np.ndarray:
-        """``-Q-bar (g - C' L g)`` (N, 3): -Q-bar g with the multiplier part taken out first."""
-        alu = self.alu
-        flat = gradient.ravel()
-        reduced = alu.sub(flat, self._times(self.constraint_t, self._times(self.multiplier_map, flat)))
-        return -self._times(self.projector, reduced).reshape(-1, 3)
-
-    def _times(self, constant: tuple[np.ndarray, int], vector: np.ndarray) -> np.ndarray:
-        """A constant matrix (words, fraction bits) times a vector of words."""
-        matrix, bits = constant
-        return self.alu.matmul(matrix, vector, bits - self.q.fraction_bits)
+    def _a(self, forces: np.ndarray) -> np.ndarray:
+        """a = mu c1 rounded down (N,), raw words of the format."""
+        self.alu.flags.multiplies += forces.shape[0]
+        return self.alu._clip((self.mu * forces[:, 0]) >> self.mu_bits, self.q.min_raw, self.q.max_raw)
 
     def inside(self, forces: np.ndarray, margin: int = 0) -> bool:
         """Every contact strictly inside its cone by more than ``margin`` (raw
-        word, N): exact, and conservative against the real mu."""
-        v = self._coordinates(forces)
-        reduced = v[:, 0] - margin
-        self.alu.flags.adds += int(reduced.size)
-        if np.any(reduced <= 0):
-            return False
-        # (a - m)^2 - x^2 - y^2 > 0 exactly: each square is below 2**62, the sum of two below 2**63
-        self.alu.flags.multiplies += 3 * int(reduced.size)
-        self.alu.flags.adds += 2 * int(reduced.size)
-        return bool(np.all(reduced * reduced - (v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2]) > 0))
+        word, N, >= 0): ``a - margin > 0`` and ``(a - margin)^2 > x^2 + y^2``,
+        exact in 64 bits, and conservative against the real mu."""
+        reduced = self._a(forces) - margin
+        self.alu.flags.multiplies += 3 * forces.shape[0]
+        self.alu.flags.adds += 3 * forces.shape[0]
+        radial = forces[:, 1] * forces[:, 1] + forces[:, 2] * forces[:, 2]
+        return bool(np.all(reduced > 0) and np.all(reduced * reduced > radial))
 
     def residual(self, forces: np.ndarray) -> np.ndarray:
         """``W c + f_ext`` (6,) in raw words."""
-        return self.alu.add(self._times(self.grasp_matrix, forces.ravel()), self.wrench)
+        alu, (matrix, bits) = self.alu, self.grasp_matrix
+        alu.flags.multiplies += matrix.size
+        alu.flags.adds += matrix.size
+        exact = alu.extract(matrix @ forces.ravel(), bits, self.q.min_raw, self.q.max_raw)
+        return alu.add_words(exact, self.wrench, self.q.min_raw, self.q.max_raw)
 
     def rebalance(self, forces: np.ndarray) -> np.ndarray:
-        """``c - S (W c + f_ext)``: the least change that restores the balance."""
-        change = self._times(self.shift, self.residual(forces)).reshape(-1, 3)
-        return self.alu.add(forces, change)
+        """``c + S (W c + f_ext)``: the least change that restores the balance."""
+        alu, (matrix, bits), low, high = self.alu, self.shift, self.q.min_raw, self.q.max_raw
+        residual = self.residual(forces)
+        alu.flags.multiplies += matrix.size
+        alu.flags.adds += matrix.size - forces.size
+        change = alu.extract(matrix @ residual, bits, low, high).reshape(-1, 3)
+        return alu.add_words(forces, change, low, high)
 
-    def scaled_direction(self, direction: np.ndarray) -> tuple[np.ndarray, int]:
-        """``(direction * 2**k, k)`` with the largest |entry| in [1/2, 1): a left
-        shift (exact) for a small direction, a rounded right shift for a large one."""
-        largest = int(np.max(np.abs(direction), initial=0))
+    def _normalised(self, forces: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """v^ = v / sigma (N, 3) in Q4.28 and L (N,): sigma = 2**(L - F)."""
+        length = bit_length(a)
+        v = forces.copy()
+        v[:, 0] = a
+        return self.alu.extract(v, (length - LINE_BITS)[:, None]), length
+
+    def _times_forms(self, vectors: np.ndarray) -> np.ndarray:
+        """K_i v_i (N, 3) in K's format for Q4.28 vectors v (N, 3)."""
+        self.alu.flags.multiplies += 9 * vectors.shape[0]
+        self.alu.flags.adds += 6 * vectors.shape[0]
+        return self.alu.extract(np.einsum("nrc,nc->nr", self.adjugate_forms, vectors), LINE_BITS)
+
+    def gradient(self, forces: np.ndarray) -> dict | None:
+        """Phi's force gradient (N, 3) at strictly feasible forces (N, 3) and
+        the per-contact quantities the line reuses; None when some a <= 0."""
+        alu, f, lb = self.alu, self.q.fraction_bits, LINE_BITS
+        a = self._a(forces)
+        if np.any(a <= 0):
+            alu.flags.zero_divides += 1
+            alu.flags.overflows += 1
+            return None
+        vh, length = self._normalised(forces, a)
+        a_, x_, y_ = vh[:, 0], vh[:, 1], vh[:, 2]
+        square = a_ * a_
+        aa, ax, ay = alu.extract(square, lb), alu.extract(a_ * x_, lb), alu.extract(a_ * y_, lb)
+        q0 = alu.extract(square - x_ * x_ - y_ * y_, lb)
+        d0 = alu.extract(a_ * q0, lb)
+        kv = self._times_forms(vh)
+        n0 = alu.extract(np.sum(vh * kv, axis=1), lb)
+        weight, exponent = alu.reciprocal(d0)
+        numerator = np.empty_like(vh)
+        numerator[:, 0] = alu.extract(2 * d0 * kv[:, 0] - n0 * (q0 + 2 * aa), lb)
+        numerator[:, 1] = alu.extract(d0 * kv[:, 1] + n0 * ax, lb - 1)
+        numerator[:, 2] = alu.extract(d0 * kv[:, 2] + n0 * ay, lb - 1)
+        scaled = alu.extract(numerator * weight[:, None], 30)
+        scaled[:, 0] = alu.extract(scaled[:, 0] * self.mu, self.mu_bits)
+        # 1/D^2 = w^2 2**(2e + 56), 1/sigma^2 = 2**(2F - 2L): one rounding into the format
+        shift = self.adjugate_bits - 2 * exponent - 3 * f + 2 * length - 86
+        barrier = alu.extract(scaled * weight[:, None], shift[:, None], self.q.min_raw, self.q.max_raw)
+        alu.flags.multiplies += GRADIENT_MULTIPLIES * vh.shape[0]
+        alu.flags.adds += GRADIENT_ADDS * vh.shape[0]
+        gradient = alu.add_words(self.weight_gradient, barrier, self.q.min_raw, self.q.max_raw)
+        return {"gradient": gradient, "vh": vh, "length": length, "q0": q0, "d0": d0, "kv": kv, "n0": n0,
+                "weight": weight, "exponent": exponent}
+
+    def direction(self, gradient: np.ndarray) -> tuple[np.ndarray, int] | None:
+        """``-Q-bar g`` (N, 3) as block-floating words, the largest in
+        [2**29, 2**30], and their exponent: d = words * 2**exponent (N);
+        None when it is zero."""
+        alu, flat = self.alu, gradient.ravel()
+        rows, columns = np.triu_indices(flat.size, 1)
+        products = self.projector_upper * alu.add_words(flat[rows], flat[columns])
+        exact = self.projector_diagonal * flat
+        np.add.at(exact, rows, products)
+        np.add.at(exact, columns, products)
+        alu.flags.multiplies += flat.size + rows.size
+        alu.flags.adds += 2 * rows.size
+        largest = int(np.max(np.abs(exact)))
         if largest == 0:
-            return direction, 0
-        exponent = self.q.fraction_bits - largest.bit_length()
-        if exponent >= 0:
-            return direction << exponent, exponent
-        magnitude = (np.abs(direction) + (1 << (-exponent - 1))) >> -exponent
-        return np.where(direction < 0, -magnitude, magnitude), exponent
-
-    def _line(self, forces: np.ndarray, direction: np.ndarray, exponent: int) -> dict:
-        """Per-contact coefficients of a, q and n along the line, and Tr(Wp D),
-        for the scaled direction (its true value times 2**exponent)."""
-        alu = self.alu
-        v, dv = self._coordinates(forces), direction.copy()
-        dv[:, 0] = alu.mul(self.mu, direction[:, 0])
-        signs = np.array([1, -1, -1], np.int64)
-
-        def form(left, right, matrix=None):
-            """left' F right per contact: F = J = diag(1, -1, -1) by default."""
-            product = right * signs if matrix is None else alu.matmul(matrix, right[:, :, None])[:, :, 0]
-            return alu.mul(left, product).sum(axis=1)  # three products, two adds
-
-        alu.flags.adds += 2 * 6 * v.shape[0]
-        return {"k": exponent, "a0": v[:, 0], "da": dv[:, 0],
-                "q0": form(v, v), "q1": 2 * form(v, dv), "q2": form(dv, dv),
-                "n0": form(v, v, self.adjugate_forms), "n1": 2 * form(v, dv, self.adjugate_forms),
-                "n2": form(dv, dv, self.adjugate_forms),
-                "slope": self.alu.wide_dot(self.weight_gradient, direction) >> self.q.fraction_bits}
-
-    def _derivatives(self, line: dict, alpha: int) -> tuple[int, int] | None:
-        """Phi's slope and curvature along the line at alpha, scaled by 2**k
-        and 2**2k (raw words); None where some a or q is at most ``floor``
-        (their reciprocals would not fit) or the probe saturated."""
-        alu, k = self.alu, line["k"]
-        before = alu.flags.overflows
-        a = alu.add(line["a0"], alu.mul(alpha, line["da"], k))
-        q = alu.add(line["q0"], alu.mul(alpha, alu.add(line["q1"], alu.mul(alpha, line["q2"], k)), k))
-        if alu.probe_failed(before) or np.any(a <= self.floor) or np.any(q <= self.floor):
             return None
-        one = np.full_like(a, self.q.one)
-        inverse = alu.mul(alu.div(one, a), alu.div(one, q))  # 1 / det along the line
-        n = alu.add(line["n0"], alu.mul(alpha, alu.add(line["n1"], alu.mul(alpha, line["n2"], k)), k))
-        dn = alu.add(line["n1"], alu.mul(2 * alpha, line["n2"], k))
-        dq = alu.add(line["q1"], alu.mul(2 * alpha, line["q2"], k))
-        t = alu.mul(n, inverse)
-        d_det = alu.add(alu.mul(line["da"], q), alu.mul(a, dq))
-        half_dd_det = alu.add(alu.mul(line["da"], dq), alu.mul(a, line["q2"]))
-        first = alu.mul(alu.sub(dn, alu.mul(t, d_det)), inverse)
-        half_second = alu.sub(alu.mul(alu.sub(line["n2"], alu.mul(t, half_dd_det)), inverse),
-                              alu.mul(alu.mul(d_det, inverse), first))
-        second = alu.add(half_second, half_second)
-        alu.flags.adds += 2 * int(first.size)
-        if alu.probe_failed(before):
+        drop = largest.bit_length() - 30
+        return alu.extract(-exact, drop).reshape(-1, 3), drop - self.projector_bits - self.q.fraction_bits
+
+    def _slope(self, direction: np.ndarray, exponent: int) -> tuple[int, int]:
+        """The slope along d, ``-d' M d`` (M the projector's metric, under
+        which it equals ``g . d`` in exact arithmetic, and keeps its sign at
+        the noise floor where a rounded ``g . d`` would not), exact in 64 bits
+        over the squares rounded to words, and its exponent (value * 2**exponent)."""
+        (metric, bits), flat = self.metric, direction.ravel()
+        squares = self.alu.extract(flat * flat, 30)
+        self.alu.flags.multiplies += 2 * flat.size
+        self.alu.flags.adds += flat.size
+        return -int(np.sum(metric * squares)), 30 - bits + 2 * exponent
+
+    def _line(self, point: dict, direction: np.ndarray, exponent: int, slope: tuple[int, int]) -> dict:
+        """The per-contact coefficients along ``v^ + beta D^`` (D^ the
+        normalised direction, its largest entry in [1/4, 1/2)), the exponent
+        E of the step (alpha = beta 2**(-1 - E) in the direction's words) and
+        the common format of the slope and curvature sums (the slope at 0 a
+        31-bit value)."""
+        alu, lb, f = self.alu, LINE_BITS, self.q.fraction_bits
+        dv = direction.copy()
+        dv[:, 0] = alu.extract(self.mu * direction[:, 0], self.mu_bits)
+        largest = np.max(np.abs(dv), axis=1)
+        moving = largest > 0
+        step_exponent = int(np.max((bit_length(largest) - point["length"])[moving]))
+        dh = alu.extract(dv, (point["length"] + step_exponent - 27)[:, None])
+        vh, kv = point["vh"], point["kv"]
+        line = {"a0": vh[:, 0], "da": dh[:, 0], "q0": point["q0"], "n0": point["n0"],
+                "exponent": step_exponent}
+        line["q1"] = alu.extract(np.sum(vh * dh * [1, -1, -1], axis=1), lb - 1)
+        line["q2"] = alu.extract(np.sum(dh * dh * [1, -1, -1], axis=1), lb)
+        line["n1"] = alu.extract(np.sum(dh * kv, axis=1), lb - 1)
+        line["n2"] = alu.extract(np.sum(dh * self._times_forms(dh), axis=1), lb)
+        alu.flags.multiplies += LINE_MULTIPLIES * dh.shape[0]
+        alu.flags.adds += LINE_ADDS * dh.shape[0]
+        # the slope along beta: (slope) 2**(slope exponent) times alpha / beta = 2**(-1 - E - exponent - F)
+        common = 31 - abs(slope[0]).bit_length()
+        line["slope"] = int(alu.extract_wide(slope[0], -common))
+        fmt = common - slope[1] + 1 + step_exponent + exponent + f  # the common format's fraction bits
+        line["term_shift"] = self.adjugate_bits - f + point["length"] - fmt
+        return line
+
+    def _terms(self, line: dict, a, q, dq, n, dn, d, weight, exponent) -> tuple[int, int]:
+        """Sum over contacts of ``T' / sigma`` and ``T'' / sigma`` (T = n / D
+        along the line) in the common format, from the values at one beta."""
+        alu, lb, da, q2, n2 = self.alu, LINE_BITS, line["da"], line["q2"], line["n2"]
+        d1 = alu.extract(da * q + a * dq, lb)
+        d2 = alu.extract(da * dq + a * q2, lb - 1)
+        first = alu.extract(dn * d - n * d1, lb)
+        inner = alu.extract(2 * n2 * d - n * d2, lb)
+        second = alu.extract(inner * d - 2 * d1 * first, lb)
+        slope = alu.extract_wide(alu.extract(first * weight, 30) * weight, line["term_shift"] - 86 - 2 * exponent)
+        curvature = alu.extract(alu.extract(second * weight, 30) * weight, 30)
+        curvature = alu.extract_wide(curvature * weight, line["term_shift"] - 144 - 3 * exponent)
+        alu.flags.multiplies += TERMS_MULTIPLIES * a.size
+        alu.flags.adds += TERMS_ADDS * a.size
+        return int(np.sum(slope)), int(np.sum(curvature))
+
+    def _probe(self, line: dict, beta: int) -> tuple[int, int] | None:
+        """The sums of :meth:`_terms` at beta > 0 (Q4.28); None outside the cones."""
+        alu, lb = self.alu, LINE_BITS
+        a = alu.extract((line["a0"] << lb) + beta * line["da"], lb)
+        curve = beta * line["q2"]
+        partial = alu.extract((line["q1"] << lb) + curve, lb)
+        dq = alu.extract((line["q1"] << lb) + 2 * curve, lb)
+        q = alu.extract((line["q0"] << lb) + beta * partial, lb)
+        curve = beta * line["n2"]
+        partial = alu.extract((line["n1"] << lb) + curve, lb)
+        dn = alu.extract((line["n1"] << lb) + 2 * curve, lb)
+        n = alu.extract((line["n0"] << lb) + beta * partial, lb)
+        alu.flags.multiplies += 5 * a.size
+        alu.flags.adds += 8 * a.size
+        if np.any(a <= 0) or np.any(q <= 0):
             return None
-        return line["slope"] + int(first.sum()), int(second.sum())
+        d = alu.extract(a * q, lb)
+        if np.any(d <= 0):
+            return None
+        alu.flags.multiplies += a.size
+        weight, exponent = alu.reciprocal(d)
+        return self._terms(line, a, q, dq, n, dn, d, weight, exponent)
 
     def step(self, forces: np.ndarray, carry: np.ndarray | None = None) -> FixedStep:
         """One step of (17) from strictly feasible, balanced forces (N, 3) raw
         words and their carry (default zero)."""
+        alu, flags = self.alu, self.alu.flags
         carry = np.zeros_like(forces) if carry is None else carry
-        overflows = self.alu.flags.overflows
-        direction = self.direction(self.gradient(forces))
-        if self.alu.flags.overflows != overflows:
+        overflows = flags.overflows
+        point = self.gradient(forces)
+        if point is None:
             return FixedStep(forces, "overflow", carry)
-        if not np.any(direction):
-            return FixedStep(forces, "converged", carry)
-        scaled, exponent = self.scaled_direction(direction)
-        line = self._line(forces, scaled, exponent)
-        at_zero = self._derivatives(line, 0)
-        if self.alu.flags.overflows != overflows:
+        direction = self.direction(point["gradient"])
+        if flags.overflows != overflows:
             return FixedStep(forces, "overflow", carry)
-        if at_zero is None or at_zero[1] <= 0:
+        if direction is None:
             return FixedStep(forces, "converged", carry)
-        # the slope -d' M d, scaled by 2**k: -(d_s' M d_s) / 2**k in words
-        norm = self.alu.wide_dot(scaled, self.alu.mul(self.metric, scaled))
-        shift = self.q.fraction_bits + exponent
-        slope = -(norm >> shift if shift >= 0 else norm << -shift)
-        largest = int(np.max(np.abs(scaled)))
-        cap = _scaled_quotient(self.max_move, shift, largest)  # alpha |d| <= max_move
-        low = min(cap, _scaled_quotient(-slope, shift, at_zero[1]))  # Newton from 0
-        # the closed-form slope's rounding, seen where the exact one is known
-        noise = 2 * abs(at_zero[0] - slope)
-        for _ in range(NEWTON_STEPS + MAX_HALVINGS):
-            if low <= 0:
+        direction, exponent = direction
+        slope = self._slope(direction, exponent)
+        if slope[0] >= 0:
+            return FixedStep(forces, "converged", carry)
+        line = self._line(point, direction, exponent, slope)
+        first0, second0 = self._terms(line, line["a0"], line["q0"], line["q1"], line["n0"], line["n1"],
+                                      point["d0"], point["weight"], point["exponent"])
+        if flags.overflows != overflows:
+            return FixedStep(forces, "overflow", carry)
+        beta = BETA_CAP if second0 <= 0 else min(BETA_CAP, -alu.newton_quotient(line["slope"], second0, LINE_BITS))
+        for _ in range(MAX_PROBES - 1):  # Newton from 0
+            if beta <= 0:
                 break
-            there = self._derivatives(line, low)
-            if there is None:
-                low >>= 1
+            before = flags.overflows
+            there = self._probe(line, beta)
+            if alu.probe_failed(before) or there is None:
+                beta >>= 1
                 continue
-            if there[0] <= noise or there[1] <= 0:  # not clearly past the minimiser
+            if there[1] <= 0:
                 break
-            low = max(low >> 2, low - _scaled_quotient(there[0], shift, there[1]))
-        accepted = None
-        for _ in range(MAX_HALVINGS):
-            if low == 0:
+            change = alu.newton_quotient(line["slope"] + there[0] - first0, there[1], LINE_BITS)
+            beta = min(BETA_CAP, max(beta >> 2, beta - change))
+            if abs(change) <= beta >> NEWTON_SETTLED:
                 break
-            whole, kept = self._advance(low, scaled, exponent, carry)
+        for _ in range(MAX_HALVINGS):  # the exact cone test
+            if beta <= 0:
+                break
+            whole, kept = self._advance(beta, direction, line["exponent"], carry)
             if not np.any(whole) and np.array_equal(kept, carry):
                 break  # the step vanishes even below the word
-            moved = self.rebalance(self.alu.add(forces, whole))
-            if self.inside(moved):
-                accepted = FixedStep(moved, "step", kept)
+            moved = alu.add_words(forces, whole, self.q.min_raw, self.q.max_raw)
+            if flags.overflows != overflows:
                 break
-            low >>= 1
-        if self.alu.flags.overflows != overflows:
+            if self.inside(moved):
+                return FixedStep(moved, "step", kept)
+            beta >>= 1
+        if flags.overflows != overflows:
             return FixedStep(forces, "overflow", carry)
-        return accepted or FixedStep(forces, "converged", carry)
+        return FixedStep(forces, "converged", carry)
 
-    def _advance(self, alpha: int, scaled: np.ndarray, exponent: int, carry: np.ndarray):
+    def _advance(self, beta: int, direction: np.ndarray, exponent: int, carry: np.ndarray):
         """``alpha d`` added to the carry at CARRY_BITS below the word: the
         whole words to add to the iterate and the new carry."""
-        exact = np.int64(alpha) * scaled  # below 2**47
-        shift = self.q.fraction_bits + exponent - CARRY_BITS
-        fine = self.alu._round_shift(exact, shift) if shift > 0 else exact << -shift
-        self.alu.flags.multiplies += int(exact.size)
-        self.alu.flags.adds += int(exact.size)
+        fine = self.alu.extract_wide(beta * direction, 29 + exponent - CARRY_BITS)
+        self.alu.flags.multiplies += direction.size
+        self.alu.flags.adds += direction.size
         total = carry + fine
         return total >> CARRY_BITS, total & ((1 << CARRY_BITS) - 1)
