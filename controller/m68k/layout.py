@@ -18,12 +18,10 @@ STACK_TOP = 0x1FFF0
 IO_BASE = 0x20000
 
 HEADER_FIELDS = (
-    "n", "rank", "fraction_bits", "min_raw", "max_raw", "floor", "max_move",
-    "multiplier_bits", "constraint_bits", "projector_bits", "grasp_bits", "shift_bits",
-    "multiplier_largest", "constraint_largest", "projector_largest", "grasp_largest", "shift_largest",
-    "mu", "wp", "wi", "adjugate_forms", "weight_gradient", "metric",
-    "multiplier_map", "constraint_t", "projector", "grasp_matrix", "shift",
-    "setpoint_numerators", "setpoint_denominators",
+    "n", "fraction_bits", "min_raw", "max_raw",
+    "mu_bits", "adjugate_bits", "projector_bits", "metric_bits", "grasp_bits", "shift_bits",
+    "mu", "weight_gradient", "adjugate_forms", "projector_upper", "projector_diagonal", "metric",
+    "grasp_matrix", "shift", "setpoint_numerators", "setpoint_denominators",
     "iterations", "wrench", "forces", "carry", "wire", "counts",
     "done", "status", "overflow_steps",
 )
@@ -31,5 +29,5 @@ FIELD = {name: index for index, name in enumerate(HEADER_FIELDS)}
 HEADER_BYTES = 4 * len(HEADER_FIELDS)
 #: tick.c's MAX_CONTACTS: the largest grasp its scratch holds.
 MAX_CONTACTS = 16
-#: The counters tick.c writes: FixedALU's flags in order, then NEEDS_REFERENCE.
-COUNTERS = 8
+#: The counters tick.c writes: FixedALU's flags in order.
+COUNTERS = 7

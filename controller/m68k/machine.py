@@ -37,11 +37,11 @@ RUNAWAY_CYCLES = 1 << 25
 #: Exception vectors sent to the fault address (all but reset's two and the A-line trap's 10).
 FAULT_VECTORS = [vector for vector in range(2, 64) if vector != 10]
 FAULT_ADDRESS = RETURN_ADDRESS + 0x10
-STATUS = ("step", "converged", "overflow", "reference")
+STATUS = ("step", "converged", "overflow")
 INT32 = np.dtype(">i4")
-#: The grasp's constant matrices (FixedPointRecursion's names) and their header prefixes.
-CONSTANT_MATRICES = {"multiplier_map": "multiplier", "constraint_t": "constraint", "projector": "projector",
-                     "grasp_matrix": "grasp", "shift": "shift"}
+#: The grasp's constants in words of their own formats (FixedPointRecursion's (words, bits) pairs) and the
+#: header fields of their fraction bits.
+CONSTANT_MATRICES = {"metric": "metric_bits", "grasp_matrix": "grasp_bits", "shift": "shift_bits"}
 
 
 class M68kFault(RuntimeError):
@@ -75,9 +75,8 @@ def kernel_image() -> tuple[bytes, dict[str, int]]:
 @dataclass(frozen=True)
 class TickResult:
     """What one call of the kernel wrote: forces and carry (N, 3) raw words,
-    wire (N, 3) the setpoints' wire integers, counts (8,) the ALU counter
-    deltas (FixedALU's flags in order, then NEEDS_REFERENCE), done: steps
-    run (fewer than asked when one needs the reference), status of the last,
+    wire (N, 3) the setpoints' wire integers, counts (7,) the ALU counter
+    deltas (FixedALU's flags in order), done: steps run, status of the last,
     overflow_steps among them, cycles: emulated CPU cycles of the call."""
 
     forces: np.ndarray
@@ -190,21 +189,18 @@ class M68kTick:
         n, q = self.n, recursion.q
         header = np.zeros(len(HEADER_FIELDS), np.int64)
         scales = wire_scales(ForceSetpoint)
-        constants = {"mu": recursion.mu, "wp": recursion.wp, "wi": recursion.wi,
-                     "adjugate_forms": recursion.adjugate_forms, "weight_gradient": recursion.weight_gradient,
-                     "metric": recursion.metric}
-        for name, prefix in CONSTANT_MATRICES.items():
-            words, bits = getattr(recursion, name)
-            constants[name] = words
-            header[FIELD[prefix + "_bits"]] = bits
-            header[FIELD[prefix + "_largest"]] = int(np.max(np.abs(words), initial=0))
+        constants = {"mu": recursion.mu, "weight_gradient": recursion.weight_gradient,
+                     "adjugate_forms": recursion.adjugate_forms, "projector_upper": recursion.projector_upper,
+                     "projector_diagonal": recursion.projector_diagonal}
+        for name, field in CONSTANT_MATRICES.items():
+            constants[name], header[FIELD[field]] = getattr(recursion, name)
+        for name in ("mu_bits", "adjugate_bits", "projector_bits"):
+            header[FIELD[name]] = getattr(recursion, name)
         constants["setpoint_numerators"] = [scale.numerator for scale in scales]
         constants["setpoint_denominators"] = [scale.denominator for scale in scales]
         sizes = {"wrench": 6, "forces": 3 * n, "carry": 3 * n, "wire": 3 * n, "counts": COUNTERS}
-        header[FIELD["n"]], header[FIELD["rank"]] = n, recursion.multiplier_map[0].shape[0]
-        header[FIELD["fraction_bits"]], header[FIELD["min_raw"]] = q.fraction_bits, q.min_raw
-        header[FIELD["max_raw"]], header[FIELD["floor"]] = q.max_raw, recursion.floor
-        header[FIELD["max_move"]] = recursion.max_move
+        header[FIELD["n"]], header[FIELD["fraction_bits"]] = n, q.fraction_bits
+        header[FIELD["min_raw"]], header[FIELD["max_raw"]] = q.min_raw, q.max_raw
         self.offsets, offset = {}, HEADER_BYTES
         for name, size in [(name, np.size(value)) for name, value in constants.items()] + list(sizes.items()):
             header[FIELD[name]] = self.offsets[name] = offset

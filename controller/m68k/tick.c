@@ -1,12 +1,10 @@
 /* The fixed-point tick of (17) for the MC68040, freestanding C: controller/fixedpoint/kernels.py, operation for operation. */
 /*
- * Integer only (a 68LC040 has no FPU). Words are the raw Q values of
- * controller/fixedpoint (at most 32 bits, held here in 64-bit integers as the
- * numpy ALU and the numba kernel hold them); every operation rounds (to
- * nearest, halves up), saturates and counts as FixedALU does, and the step
- * takes the path of FixedPointRecursion.step. Products and shifts wrap as
- * int64 does in numpy and numba (unsigned arithmetic), and quotients floor
- * as Python's // does.
+ * Integer only (a 68LC040 has no FPU). Words are 32-bit (i32); the only
+ * 64-bit arithmetic is a product (one MULS.L 32x32->64), an exact sum of
+ * products, and the line search's slope and curvature sums. Every result
+ * rounds (to nearest, halves up), saturates and counts as FixedALU does, and
+ * the step takes the path of FixedPointRecursion.step (docs/fixed_point.md).
  *
  * Memory: a header of 32-bit words at IO_BASE (enum header, in the order of
  * controller/m68k/layout.py's HEADER_FIELDS), then the arrays it points to,
@@ -14,6 +12,10 @@
  * reads them), the wrench, the iterate and its carry and K every tick. tick() runs K steps
  * and writes back the iterate, its carry, the setpoints' wire integers, the
  * counters (deltas of FixedALU's flags), the steps done and the last status.
+ *
+ * For other kernels on this CPU: a word is an i32; rebalance(forces, out)
+ * and inside(forces, margin) take (N, 3) arrays of words of the grasp's
+ * format and use the wrench of the last tick (g.wrench).
  */
 
 typedef long long i64;
@@ -21,487 +23,174 @@ typedef unsigned long long u64;
 typedef int i32;
 typedef unsigned int u32;
 
-/* the ALU's one-line operations, inlined: a call would cost more than the operation */
-#define INLINE inline __attribute__((always_inline))
+/* the ALU's operations, inlined: a call would cost more than the operation */
+#define INLINE static inline __attribute__((always_inline))
 
 #define IO_BASE 0x00020000UL
 #define MAX_CONTACTS 16
 #define MAX_SIZE (3 * MAX_CONTACTS)
-#define INT64_MAX_ 0x7fffffffffffffffLL
-#define CARRY_BITS 16
-#define NEWTON_STEPS 4
+#define WORD_MAX 0x7fffffff
+#define WORD_MIN (-WORD_MAX - 1)
+#define WIDE_LIMIT (1LL << 57)
+#define LINE_BITS 28
+#define BETA_CAP (3 << (LINE_BITS - 2))
+#define MAX_PROBES 3
 #define MAX_HALVINGS 8
+#define NEWTON_SETTLED 8
+#define CARRY_BITS 16
+#define GRADIENT_MULTIPLIES 22
+#define GRADIENT_ADDS 8
+#define LINE_MULTIPLIES 13
+#define LINE_ADDS 8
+#define TERMS_MULTIPLIES 15
+#define TERMS_ADDS 7
 
 enum header {
-    H_N, H_RANK, H_FRACTION_BITS, H_MIN_RAW, H_MAX_RAW, H_FLOOR, H_MAX_MOVE,
-    H_MULTIPLIER_BITS, H_CONSTRAINT_BITS, H_PROJECTOR_BITS, H_GRASP_BITS, H_SHIFT_BITS,
-    H_MULTIPLIER_LARGEST, H_CONSTRAINT_LARGEST, H_PROJECTOR_LARGEST, H_GRASP_LARGEST, H_SHIFT_LARGEST,
-    H_MU, H_WP, H_WI, H_ADJUGATE_FORMS, H_WEIGHT_GRADIENT, H_METRIC,
-    H_MULTIPLIER_MAP, H_CONSTRAINT_T, H_PROJECTOR, H_GRASP_MATRIX, H_SHIFT,
-    H_SETPOINT_NUMERATORS, H_SETPOINT_DENOMINATORS,
+    H_N, H_FRACTION_BITS, H_MIN_RAW, H_MAX_RAW,
+    H_MU_BITS, H_ADJUGATE_BITS, H_PROJECTOR_BITS, H_METRIC_BITS, H_GRASP_BITS, H_SHIFT_BITS,
+    H_MU, H_WEIGHT_GRADIENT, H_ADJUGATE_FORMS, H_PROJECTOR_UPPER, H_PROJECTOR_DIAGONAL, H_METRIC,
+    H_GRASP_MATRIX, H_SHIFT, H_SETPOINT_NUMERATORS, H_SETPOINT_DENOMINATORS,
     H_ITERATIONS, H_WRENCH, H_FORCES, H_CARRY, H_WIRE, H_COUNTS,
     H_DONE, H_STATUS, H_OVERFLOW_STEPS,
     H_FIELDS
 };
 
-/* the counters, as kernels.py's: FixedALU's flags in order, then NEEDS_REFERENCE */
-enum counter { MULTIPLIES, DIVIDES, ADDS, OVERFLOWS, UNDERFLOWS, ZERO_DIVIDES, PROBE_OVERFLOWS, NEEDS_REFERENCE,
-               COUNTERS };
+/* the counters, as kernels.py's: FixedALU's flags in order */
+enum counter { MULTIPLIES, DIVIDES, ADDS, OVERFLOWS, UNDERFLOWS, ZERO_DIVIDES, PROBE_OVERFLOWS, COUNTERS };
 /* a step's status, as kernels.py's */
-enum status { STEP, CONVERGED, OVERFLOW, REFERENCE };
+enum status { STEP, CONVERGED, OVERFLOW };
 
 static u32 counts[COUNTERS];
-static i64 fraction_bits, min_raw, max_raw;
-/* set by start(): max_raw - min_raw, and the exact values whose rounding by the format's own shift fits the word */
-static u64 word_span, round_half;
-static i64 round_low, round_high;
 
 /* --- alu.py, elementwise ------------------------------------------------------------------------- */
 
-static INLINE int fits_word(i64 a) { return a == (i32)a; }
+/* the exact product of two words: one MULS.L 32x32->64 */
+INLINE i64 product(i32 a, i32 b) { return (i64)a * b; }
 
-/* a * b as int64 wraps: one 32x32->64 MULS.L when both fit 32 bits (the words almost always do) */
-static INLINE i64 wrapping_mul(i64 a, i64 b)
+INLINE int bit_length(u32 value) { return value ? 32 - __builtin_clz(value) : 0; }
+
+INLINE int bit_length64(u64 value)
 {
-    if (fits_word(a) && fits_word(b))
-        return (i64)(i32)a * (i32)b;
-    return (i64)((u64)a * (u64)b);
+    u32 high = (u32)(value >> 32);
+    return high ? 64 - __builtin_clz(high) : bit_length((u32)value);
 }
 
-/* the exact product of two words (each saturated to at most 32 bits): one MULS.L. The sums of
-   products below (matrix products, forms, dot products) only ever take words. */
-static INLINE i64 word_product(i64 a, i64 b) { return (i64)(i32)a * (i32)b; }
-
-/* floor(n / s + 1/2) of n >= 0, s > 0 (Python's (2n + s) // (2s)): one 64/32 DIVU.L when s and the
-   quotient fit 32 bits, else libgcc's 64-bit division */
-static INLINE u64 rounded_division(u64 n, u64 s)
+/* FixedALU.extract into [low, high] (an i64: a word, the format's range or the wide limit) */
+INLINE i64 extract(i64 exact, int shift, i64 low, i64 high)
 {
-    u32 high = (u32)(n >> 32), quotient = (u32)n, remainder;
-    if (s <= 0xffffffffULL && high < (u32)s) {
-        __asm__("divu.l %3,%1:%0" : "=d"(quotient), "=d"(remainder) : "0"(quotient), "d"((u32)s), "1"(high));
-        return (u64)quotient + (remainder >= (u32)s - remainder);
+    i64 result;
+    if (shift > 62)
+        return 0;
+    if (shift > 0) {
+        result = (exact + (1LL << (shift - 1))) >> shift;
+    } else {
+        if (exact == 0)
+            return 0;
+        if (-shift >= 31 || exact > (high >> -shift) || exact < (low >> -shift)) {
+            counts[OVERFLOWS]++;
+            return exact > 0 ? high : low;
+        }
+        result = exact << -shift;
     }
-    return (2 * n + s) / (2 * s);
-}
-static INLINE i64 wrapping_shl(i64 a, i64 bits) { return (i64)((u64)a << bits); }
-static INLINE i64 magnitude_of(i64 a) { return a < 0 ? -a : a; }
-
-/* Python's a // b */
-static i64 floor_div(i64 a, i64 b)
-{
-    i64 quotient = a / b;
-    if ((a % b != 0) && ((a < 0) != (b < 0)))
-        quotient -= 1;
-    return quotient;
-}
-
-static INLINE i64 saturate(i64 value)
-{
-    if ((u64)value - (u64)min_raw <= word_span) /* min_raw <= value <= max_raw, one unsigned compare */
-        return value;
-    if (value > max_raw) {
+    if (result > high) {
         counts[OVERFLOWS]++;
-        return max_raw;
+        return high;
     }
-    if (value < min_raw) {
+    if (result < low) {
         counts[OVERFLOWS]++;
-        return min_raw;
+        return low;
     }
-    return value;
+    return result;
 }
 
-static INLINE i64 round_shift(i64 exact, i64 shift)
+/* extract into a 32-bit word by a constant right shift: the rounded sum's high word must be its sign */
+INLINE i32 word(i64 exact, int shift)
 {
-    i64 rounded, low, high;
-    if (shift <= 0) {
-        low = (min_raw >> -shift) - 1;
-        high = (max_raw >> -shift) + 1;
-        exact = exact < low ? low : exact;
-        exact = exact > high ? high : exact;
-        return wrapping_shl(exact, -shift);
+    i64 result = (exact + (1LL << (shift - 1))) >> shift;
+    if (result != (i32)result) {
+        counts[OVERFLOWS]++;
+        return result > 0 ? WORD_MAX : WORD_MIN;
     }
-    rounded = (i64)((u64)exact + (1ULL << (shift - 1))) >> shift;
-    if (rounded == 0 && exact != 0)
-        counts[UNDERFLOWS]++;
-    return rounded;
+    return (i32)result;
 }
 
-/* saturate(round_shift(exact, shift)), fused for the format's own shift (most products): by the bounds
-   start() set, the rounded value fits the word, so the low 32 bits of the shifted sum are all of it */
-static INLINE i64 rounded_word(i64 exact, i64 shift)
+/* extract into a word by any shift */
+static i32 word_by(i64 exact, int shift) { return (i32)extract(exact, shift, WORD_MIN, WORD_MAX); }
+static i64 wide(i64 exact, int shift) { return extract(exact, shift, -WIDE_LIMIT, WIDE_LIMIT); }
+
+static i32 min_raw, max_raw;
+static int fraction_bits;
+
+/* extract into the format's range by any shift */
+static i32 format_word(i64 exact, int shift) { return (i32)extract(exact, shift, min_raw, max_raw); }
+
+INLINE i32 add_words(i64 a, i64 b, i64 low, i64 high)
 {
-    if (shift == fraction_bits && exact >= round_low && exact < round_high) {
-        u64 sum = (u64)exact + round_half;
-        i32 rounded = (i32)(((u32)(sum >> 32) << (32 - fraction_bits)) | ((u32)sum >> fraction_bits));
-        if (rounded == 0 && exact != 0)
-            counts[UNDERFLOWS]++;
-        return rounded;
+    i64 result = a + b;
+    counts[ADDS]++;
+    if (result > high) {
+        counts[OVERFLOWS]++;
+        return (i32)high;
     }
-    return saturate(round_shift(exact, shift));
+    if (result < low) {
+        counts[OVERFLOWS]++;
+        return (i32)low;
+    }
+    return (i32)result;
 }
 
-static INLINE i64 add(i64 a, i64 b) { counts[ADDS]++; return saturate(a + b); }
-static INLINE i64 sub(i64 a, i64 b) { counts[ADDS]++; return saturate(a - b); }
+INLINE i32 add_format(i32 a, i32 b) { return add_words(a, b, min_raw, max_raw); }
 
-static INLINE i64 mul(i64 a, i64 b, i64 extra_shift)
+/* floor((numerator + 2**32 high) / divisor) and the remainder: one 64/32 DIVU.L (the quotient fits 32 bits) */
+INLINE u32 divide(u32 high, u32 low, u32 divisor, u32 *remainder)
 {
-    counts[MULTIPLIES]++;
-    return rounded_word(wrapping_mul(a, b), fraction_bits + extra_shift);
+    __asm__("divu.l %3,%1:%0" : "=d"(low), "=d"(high) : "0"(low), "d"(divisor), "1"(high));
+    *remainder = high;
+    return low;
 }
 
-static INLINE i64 mul_floor(i64 a, i64 b)
+/* FixedALU.reciprocal: 1/d ~ w 2**exponent, w = 2**59 / (d shifted to [2**29, 2**30)) rounded */
+static i32 reciprocal(i32 d, i32 *exponent)
 {
-    counts[MULTIPLIES]++;
-    return saturate(wrapping_mul(a, b) >> fraction_bits);
-}
-
-static i64 divide(i64 a, i64 b)
-{
-    i64 numerator = wrapping_shl(a, fraction_bits), safe, magnitude, quotient;
-    int zero = b == 0;
+    int length;
+    u32 normal, quotient, remainder;
     counts[DIVIDES]++;
-    if (zero) {
+    if (d <= 0) {
         counts[ZERO_DIVIDES]++;
         counts[OVERFLOWS]++;
+        d = 1 << 29;
     }
-    safe = zero ? 1 : magnitude_of(b);
-    magnitude = (i64)rounded_division((u64)magnitude_of(numerator), (u64)safe);
-    quotient = ((numerator < 0) != (b < 0)) ? -magnitude : magnitude;
-    if (quotient == 0 && numerator != 0 && !zero)
-        counts[UNDERFLOWS]++;
-    if (zero)
-        quotient = numerator < 0 ? min_raw : max_raw;
-    return saturate(quotient);
+    length = bit_length((u32)d);
+    normal = length == 31 ? ((u32)d + 1) >> 1 : (u32)d << (30 - length);
+    quotient = divide(1U << 27, 0, normal, &remainder);
+    *exponent = -29 - length;
+    return (i32)(quotient + (remainder >= normal - remainder));
 }
 
-static i64 largest_magnitude(const i64 *words, int size)
+/* FixedALU.newton_quotient with LINE_BITS fraction bits: numerator / denominator (> 0), clamped to a word */
+static i32 newton_quotient(i64 numerator, i64 denominator)
 {
-    i64 largest = 0;
-    int i;
-    for (i = 0; i < size; i++)
-        if (magnitude_of(words[i]) > largest)
-            largest = magnitude_of(words[i]);
-    return largest;
-}
-
-static int same_words(const i64 *a, const i64 *b, int size)
-{
-    int i;
-    for (i = 0; i < size; i++)
-        if (a[i] != b[i])
-            return 0;
-    return 1;
-}
-
-/* terms products of magnitudes first and second stay below 2**63; else NEEDS_REFERENCE */
-static int sums_fit(i64 terms, i64 first, i64 second)
-{
-    /* below 2**63 by bit lengths (no division) when the three fit 32 bits and their lengths add to 63 */
-    if (first == 0 || second == 0)
-        return 1;
-    if (fits_word(first) && fits_word(second) && fits_word(terms)
-        && (32 - __builtin_clz((u32)terms)) + (32 - __builtin_clz((u32)first)) + (32 - __builtin_clz((u32)second)) <= 63)
-        return 1;
-    if (second <= INT64_MAX_ / (terms * first))
-        return 1;
-    counts[NEEDS_REFERENCE] = 1;
-    return 0;
-}
-
-/* rounded a @ b per 3x3 block into out, one rounding per entry; a_largest, b_largest: max |entry| of each */
-static void block_matmul(const i64 (*a)[3][3], i64 a_largest, const i64 (*b)[3][3], i64 b_largest, int n,
-                         i64 (*out)[3][3])
-{
-    int i, r, c;
-    if (!sums_fit(3, a_largest, b_largest))
-        return;
-    for (i = 0; i < n; i++)
-        for (r = 0; r < 3; r++)
-            for (c = 0; c < 3; c++) {
-                i64 exact = word_product(a[i][r][0], b[i][0][c]) + word_product(a[i][r][1], b[i][1][c])
-                            + word_product(a[i][r][2], b[i][2][c]);
-                out[i][r][c] = rounded_word(exact, fraction_bits);
-            }
-    counts[MULTIPLIES] += 27 * n;
-    counts[ADDS] += 18 * n;
-}
-
-/* a constant matrix (rows, terms) of 32-bit words with `bits` fraction bits, whose largest
-   magnitude is `largest`, times a vector of words, rounded once per entry */
-static void times(const i32 *matrix, int rows, int terms, i64 bits, i64 largest, const i64 *vector, i64 *out)
-{
-    int row, column;
-    if (!sums_fit(terms, largest, largest_magnitude(vector, terms)))
-        return;
-    for (row = 0; row < rows; row++) {
-        i64 exact = 0;
-        const i32 *entries = matrix + row * terms;
-        for (column = 0; column < terms; column++)
-            exact += word_product(entries[column], vector[column]);
-        out[row] = rounded_word(exact, bits);
+    int drop = bit_length64((u64)denominator) - 30;
+    u64 magnitude;
+    u32 quotient = WORD_MAX, remainder;
+    if (drop > 0) {
+        denominator >>= drop;
+        numerator >>= drop;
     }
-    counts[MULTIPLIES] += rows * terms;
-    counts[ADDS] += rows * (terms - 1);
-}
-
-/* exact sum(a * b) with 2n fraction bits; NEEDS_REFERENCE when it might not fit */
-static i64 wide_dot(const i64 *a, const i64 *b, int size)
-{
-    i64 total = 0;
-    int i;
-    counts[MULTIPLIES] += size;
-    counts[ADDS] += size > 1 ? size - 1 : 0;
-    if (!sums_fit(size, largest_magnitude(a, size), largest_magnitude(b, size)))
-        return 0;
-    for (i = 0; i < size; i++)
-        total += word_product(a[i], b[i]);
-    return total;
-}
-
-/* floor(numerator * 2**bits / denominator); NEEDS_REFERENCE when the shift would leave 64 bits */
-static i64 scaled_quotient(i64 numerator, i64 bits, i64 denominator)
-{
-    if (bits >= 0) {
-        if (bits > 62 || magnitude_of(numerator) > (INT64_MAX_ >> bits)) {
-            counts[NEEDS_REFERENCE] = 1;
-            return 0;
-        }
-        return floor_div(wrapping_shl(numerator, bits), denominator);
-    }
-    if (-bits > 62 || magnitude_of(denominator) > (INT64_MAX_ >> -bits)) {
-        counts[NEEDS_REFERENCE] = 1;
-        return 0;
-    }
-    return floor_div(numerator, wrapping_shl(denominator, -bits));
-}
-
-/* --- recursion.py ------------------------------------------------------------------------------- */
-
-struct grasp {
-    int n, size, rank;
-    i64 floor, max_move;
-    i64 mu[MAX_CONTACTS], wp[MAX_CONTACTS][3][3], wi[MAX_CONTACTS][3][3], adjugate_forms[MAX_CONTACTS][3][3];
-    i64 weight_gradient[MAX_SIZE], metric[MAX_SIZE], wrench[6];
-    const i32 *multiplier_map, *constraint_t, *projector, *grasp_matrix, *shift;
-    i64 multiplier_bits, constraint_bits, projector_bits, grasp_bits, shift_bits;
-    i64 multiplier_largest, constraint_largest, projector_largest, grasp_largest, shift_largest;
-    i64 wi_largest, adjugate_largest; /* of the constant blocks, found once by start() */
-};
-
-static struct grasp g;
-
-/* scratch, as the numba kernel's buffers */
-static i64 v[MAX_CONTACTS][3], dv[MAX_CONTACTS][3], product[MAX_CONTACTS][3];
-static i64 adjugate[MAX_CONTACTS][3][3], inverse[MAX_CONTACTS][3][3], block_product[MAX_CONTACTS][3][3],
-    blocks[MAX_CONTACTS][3][3];
-static i64 multipliers[6], removed[MAX_SIZE], reduced[MAX_SIZE], residual[6], change[MAX_SIZE];
-static i64 gradient_[MAX_CONTACTS][3], direction_[MAX_CONTACTS][3], scaled[MAX_CONTACTS][3];
-static i64 whole[MAX_CONTACTS][3], kept[MAX_CONTACTS][3], moved[MAX_CONTACTS][3];
-enum { A0, DA, Q0, Q1, Q2, N0, N1, N2, COEFFICIENTS };
-static i64 coefficients[COEFFICIENTS][MAX_CONTACTS], probe_a[MAX_CONTACTS], probe_q[MAX_CONTACTS];
-
-/* v = (a, x, y) per contact, a = mu c1 rounded down */
-static void coordinates(const i64 (*forces)[3])
-{
-    int i;
-    for (i = 0; i < g.n; i++) {
-        v[i][0] = mul_floor(g.mu[i], forces[i][0]);
-        v[i][1] = forces[i][1];
-        v[i][2] = forces[i][2];
-    }
-}
-
-/* the force gradient of Phi into out */
-static void gradient(const i64 (*forces)[3], i64 (*out)[3])
-{
-    int i, r, c;
-    i64 inverse_largest;
-    coordinates(forces);
-    for (i = 0; i < g.n; i++) {
-        i64 a = v[i][0], x = v[i][1], y = v[i][2];
-        i64 a2 = mul(a, a, 0), x2 = mul(x, x, 0), y2 = mul(y, y, 0);
-        i64 xy = mul(x, y, 0), ax = mul(a, x, 0), ay = mul(a, y, 0), determinant_factor;
-        adjugate[i][0][0] = sub(a2, y2);
-        adjugate[i][1][1] = sub(a2, x2);
-        adjugate[i][2][2] = a2;
-        adjugate[i][0][1] = adjugate[i][1][0] = xy;
-        adjugate[i][0][2] = adjugate[i][2][0] = -ax;
-        adjugate[i][1][2] = adjugate[i][2][1] = -ay;
-        determinant_factor = sub(adjugate[i][0][0], x2); /* s = a^2 - x^2 - y^2 */
-        for (r = 0; r < 3; r++)
-            for (c = 0; c < 3; c++) /* adj / s / a */
-                inverse[i][r][c] = divide(divide(adjugate[i][r][c], determinant_factor), a);
-    }
-    inverse_largest = largest_magnitude(&inverse[0][0][0], 9 * g.n);
-    block_matmul((const i64 (*)[3][3])inverse, inverse_largest, (const i64 (*)[3][3])g.wi, g.wi_largest, g.n,
-                 block_product);
-    if (counts[NEEDS_REFERENCE])
-        return;
-    block_matmul((const i64 (*)[3][3])block_product, largest_magnitude(&block_product[0][0][0], 9 * g.n),
-                 (const i64 (*)[3][3])inverse, inverse_largest, g.n, blocks);
-    if (counts[NEEDS_REFERENCE])
-        return;
-    for (i = 0; i < g.n; i++) {
-        i64 trace;
-        for (r = 0; r < 3; r++)
-            for (c = 0; c < 3; c++)
-                blocks[i][r][c] = sub(g.wp[i][r][c], blocks[i][r][c]);
-        trace = add(add(blocks[i][0][0], blocks[i][1][1]), blocks[i][2][2]);
-        out[i][0] = mul(g.mu[i], trace, 0);
-        out[i][1] = add(blocks[i][0][2], blocks[i][2][0]);
-        out[i][2] = add(blocks[i][1][2], blocks[i][2][1]);
-    }
-}
-
-/* -Q-bar (g - C' L g) into out */
-static void direction(const i64 (*gradient_words)[3], i64 (*out)[3])
-{
-    const i64 *flat = &gradient_words[0][0];
-    i64 *projected = &out[0][0];
-    int j;
-    times(g.multiplier_map, g.rank, g.size, g.multiplier_bits, g.multiplier_largest, flat, multipliers);
-    if (counts[NEEDS_REFERENCE])
-        return;
-    times(g.constraint_t, g.size, g.rank, g.constraint_bits, g.constraint_largest, multipliers, removed);
-    if (counts[NEEDS_REFERENCE])
-        return;
-    for (j = 0; j < g.size; j++)
-        reduced[j] = sub(flat[j], removed[j]);
-    times(g.projector, g.size, g.size, g.projector_bits, g.projector_largest, reduced, projected);
-    for (j = 0; j < g.size; j++)
-        projected[j] = -projected[j];
-}
-
-/* every contact strictly inside its cone by more than margin (raw word): exact */
-static int inside(const i64 (*forces)[3], i64 margin)
-{
-    int i;
-    coordinates(forces);
-    counts[ADDS] += g.n;
-    for (i = 0; i < g.n; i++)
-        if (v[i][0] - margin <= 0)
-            return 0;
-    counts[MULTIPLIES] += 3 * g.n;
-    counts[ADDS] += 2 * g.n;
-    for (i = 0; i < g.n; i++) {
-        i64 reduced_a = v[i][0] - margin;
-        if (!(wrapping_mul(reduced_a, reduced_a) - (wrapping_mul(v[i][1], v[i][1]) + wrapping_mul(v[i][2], v[i][2])) > 0))
-            return 0;
-    }
-    return 1;
-}
-
-/* c - S (W c + f_ext) into out */
-static void rebalance(const i64 (*forces)[3], i64 (*out)[3])
-{
-    const i64 *flat = &forces[0][0];
-    i64 *moved_flat = &out[0][0];
-    int j;
-    times(g.grasp_matrix, 6, g.size, g.grasp_bits, g.grasp_largest, flat, residual);
-    if (counts[NEEDS_REFERENCE])
-        return;
-    for (j = 0; j < 6; j++)
-        residual[j] = add(residual[j], g.wrench[j]);
-    times(g.shift, g.size, 6, g.shift_bits, g.shift_largest, residual, change);
-    if (counts[NEEDS_REFERENCE])
-        return;
-    for (j = 0; j < g.size; j++)
-        moved_flat[j] = add(flat[j], change[j]);
-}
-
-static i64 bit_length(i64 value)
-{
-    i64 length = 0;
-    while (value) {
-        value >>= 1;
-        length++;
-    }
-    return length;
-}
-
-/* direction * 2**k into out with the largest |entry| in [1/2, 1); returns k */
-static i64 scaled_direction(const i64 *flat, i64 *out)
-{
-    i64 largest = largest_magnitude(flat, g.size), exponent;
-    int j;
-    if (largest == 0) {
-        for (j = 0; j < g.size; j++)
-            out[j] = flat[j];
-        return 0;
-    }
-    exponent = fraction_bits - bit_length(largest);
-    for (j = 0; j < g.size; j++) {
-        if (exponent >= 0) {
-            out[j] = wrapping_shl(flat[j], exponent);
-        } else {
-            i64 magnitude = (magnitude_of(flat[j]) + (1LL << (-exponent - 1))) >> -exponent;
-            out[j] = flat[j] < 0 ? -magnitude : magnitude;
+    magnitude = (u64)(numerator < 0 ? -numerator : numerator);
+    if (magnitude < (1ULL << (62 - LINE_BITS))) {
+        u64 scaled = magnitude << LINE_BITS;
+        u32 divisor = (u32)denominator;
+        if ((u32)(scaled >> 32) < divisor) {
+            u64 rounded;
+            quotient = divide((u32)(scaled >> 32), (u32)scaled, divisor, &remainder);
+            rounded = (u64)quotient + (remainder >= divisor - remainder);
+            quotient = rounded > WORD_MAX ? WORD_MAX : (u32)rounded;
         }
     }
-    return exponent;
+    return numerator < 0 ? -(i32)quotient : (i32)quotient;
 }
 
-/* left' F right per contact into out: F = J = diag(1, -1, -1), or the adjugate forms when use_matrix */
-static void form(const i64 (*left)[3], const i64 (*right)[3], int use_matrix, i64 *out)
-{
-    int i, r;
-    if (use_matrix) {
-        if (!sums_fit(3, g.adjugate_largest, largest_magnitude(&right[0][0], 3 * g.n)))
-            return;
-        for (i = 0; i < g.n; i++)
-            for (r = 0; r < 3; r++) {
-                i64 exact = word_product(g.adjugate_forms[i][r][0], right[i][0])
-                            + word_product(g.adjugate_forms[i][r][1], right[i][1])
-                            + word_product(g.adjugate_forms[i][r][2], right[i][2]);
-                product[i][r] = rounded_word(exact, fraction_bits);
-            }
-        counts[MULTIPLIES] += 9 * g.n;
-        counts[ADDS] += 6 * g.n;
-    } else {
-        for (i = 0; i < g.n; i++) {
-            product[i][0] = right[i][0];
-            product[i][1] = -right[i][1];
-            product[i][2] = -right[i][2];
-        }
-    }
-    for (i = 0; i < g.n; i++)
-        out[i] = mul(left[i][0], product[i][0], 0) + mul(left[i][1], product[i][1], 0)
-                 + mul(left[i][2], product[i][2], 0);
-}
-
-/* the line's per-contact coefficients for the scaled direction; returns the slope Tr(Wp D) */
-static i64 line(const i64 (*forces)[3], const i64 (*scaled_words)[3])
-{
-    int i;
-    coordinates(forces);
-    for (i = 0; i < g.n; i++) {
-        dv[i][0] = mul(g.mu[i], scaled_words[i][0], 0);
-        dv[i][1] = scaled_words[i][1];
-        dv[i][2] = scaled_words[i][2];
-        coefficients[A0][i] = v[i][0];
-        coefficients[DA][i] = dv[i][0];
-    }
-    form((const i64 (*)[3])v, (const i64 (*)[3])v, 0, coefficients[Q0]);
-    form((const i64 (*)[3])v, (const i64 (*)[3])dv, 0, coefficients[Q1]);
-    form((const i64 (*)[3])dv, (const i64 (*)[3])dv, 0, coefficients[Q2]);
-    form((const i64 (*)[3])v, (const i64 (*)[3])v, 1, coefficients[N0]);
-    if (counts[NEEDS_REFERENCE])
-        return 0;
-    form((const i64 (*)[3])v, (const i64 (*)[3])dv, 1, coefficients[N1]);
-    if (counts[NEEDS_REFERENCE])
-        return 0;
-    form((const i64 (*)[3])dv, (const i64 (*)[3])dv, 1, coefficients[N2]);
-    if (counts[NEEDS_REFERENCE])
-        return 0;
-    for (i = 0; i < g.n; i++) {
-        coefficients[Q1][i] *= 2;
-        coefficients[N1][i] *= 2;
-    }
-    counts[ADDS] += 2 * 6 * g.n;
-    return wide_dot(g.weight_gradient, &scaled_words[0][0], g.size) >> fraction_bits;
-}
-
-/* a probe begun at overflows_before saturated: its overflows count as probe overflows */
 static int probe_failed(u32 overflows_before)
 {
     u32 extra = counts[OVERFLOWS] - overflows_before;
@@ -512,147 +201,412 @@ static int probe_failed(u32 overflows_before)
     return extra > 0;
 }
 
-/* Phi's slope and curvature along the line at alpha, scaled by 2**k and 2**2k; 0 where some a or q
-   is at most the floor or the probe saturated */
-static int derivatives(i64 slope, i64 k, i64 alpha, i64 *first_out, i64 *second_out)
+/* --- recursion.py ------------------------------------------------------------------------------- */
+
+struct grasp {
+    int n, size, pairs;
+    int mu_bits, adjugate_bits, projector_bits, metric_bits, grasp_bits, shift_bits;
+    i32 mu[MAX_CONTACTS], weight_gradient[MAX_CONTACTS][3], adjugate_forms[MAX_CONTACTS][3][3];
+    i32 projector_diagonal[MAX_SIZE], metric[MAX_SIZE], wrench[6];
+    const i32 *projector_upper, *grasp_matrix, *shift;
+};
+
+static struct grasp g;
+
+/* per contact: the normalised point and line (kernels.py's scratch rows) */
+static int length_[MAX_CONTACTS];
+static i32 vh[MAX_CONTACTS][3], kv[MAX_CONTACTS][3], dh[MAX_CONTACTS][3], kd[MAX_CONTACTS][3];
+static i32 q0_[MAX_CONTACTS], d0_[MAX_CONTACTS], n0_[MAX_CONTACTS], weight0[MAX_CONTACTS], exponent0[MAX_CONTACTS];
+static i32 q1_[MAX_CONTACTS], q2_[MAX_CONTACTS], n1_[MAX_CONTACTS], n2_[MAX_CONTACTS];
+static i32 probe_a[MAX_CONTACTS], probe_q[MAX_CONTACTS], probe_dq[MAX_CONTACTS], probe_n[MAX_CONTACTS],
+    probe_dn[MAX_CONTACTS], probe_d[MAX_CONTACTS], probe_weight[MAX_CONTACTS], probe_exponent[MAX_CONTACTS];
+static i32 gradient_[MAX_CONTACTS][3], direction_[MAX_CONTACTS][3];
+static i64 whole[MAX_CONTACTS][3];
+static i32 kept[MAX_CONTACTS][3], moved[MAX_CONTACTS][3];
+static i64 exact_[MAX_SIZE];
+static i32 residual_words[6];
+
+/* a = mu c1 rounded down, saturated to the format */
+INLINE i32 floor_a(i32 mu, i32 force)
 {
-    u32 before = counts[OVERFLOWS];
-    i64 one = 1LL << fraction_bits, first_sum = 0, second_sum = 0;
-    i64 (*c)[MAX_CONTACTS] = coefficients;
-    int i;
-    for (i = 0; i < g.n; i++) {
-        probe_a[i] = add(c[A0][i], mul(alpha, c[DA][i], k));
-        probe_q[i] = add(c[Q0][i], mul(alpha, add(c[Q1][i], mul(alpha, c[Q2][i], k)), k));
+    i64 a = product(mu, force) >> g.mu_bits;
+    if (a > max_raw) {
+        counts[OVERFLOWS]++;
+        return max_raw;
     }
-    if (probe_failed(before))
-        return 0;
+    if (a < min_raw) {
+        counts[OVERFLOWS]++;
+        return min_raw;
+    }
+    return (i32)a;
+}
+
+/* every contact strictly inside its cone by more than margin (a word, >= 0): exact */
+int inside(const i32 (*forces)[3], i32 margin)
+{
+    int i, result = 1;
+    for (i = 0; i < g.n; i++) {
+        i64 reduced = (i64)floor_a(g.mu[i], forces[i][0]) - margin;
+        i64 radial = product(forces[i][1], forces[i][1]) + product(forces[i][2], forces[i][2]);
+        if (!(reduced > 0 && product((i32)reduced, (i32)reduced) > radial))
+            result = 0;
+    }
+    counts[MULTIPLIES] += 4 * g.n;
+    counts[ADDS] += 3 * g.n;
+    return result;
+}
+
+/* W c + f_ext into residual_words */
+static void residual(const i32 (*forces)[3])
+{
+    const i32 *flat = &forces[0][0], *row = g.grasp_matrix;
+    int k, j;
+    for (k = 0; k < 6; k++, row += g.size) {
+        i64 exact = 0;
+        for (j = 0; j < g.size; j++)
+            exact += product(row[j], flat[j]);
+        residual_words[k] = format_word(exact, g.grasp_bits);
+    }
+    counts[MULTIPLIES] += 6 * g.size;
+    counts[ADDS] += 6 * g.size;
+    for (k = 0; k < 6; k++)
+        residual_words[k] = add_format(residual_words[k], g.wrench[k]);
+}
+
+/* c + S (W c + f_ext) into out: the least change that restores the balance */
+void rebalance(const i32 (*forces)[3], i32 (*out)[3])
+{
+    const i32 *flat = &forces[0][0], *row = g.shift;
+    i32 *out_flat = &out[0][0];
+    int j, k;
+    residual(forces);
+    for (j = 0; j < g.size; j++, row += 6) {
+        i64 exact = 0;
+        for (k = 0; k < 6; k++)
+            exact += product(row[k], residual_words[k]);
+        out_flat[j] = format_word(exact, g.shift_bits);
+    }
+    counts[MULTIPLIES] += 6 * g.size;
+    counts[ADDS] += 5 * g.size;
+    for (j = 0; j < g.size; j++)
+        out_flat[j] = add_format(flat[j], out_flat[j]);
+}
+
+/* K_i v into out */
+INLINE void times_forms(int i, const i32 *v, i32 *out)
+{
+    const i32 (*form)[3] = g.adjugate_forms[i];
+    int r;
+    for (r = 0; r < 3; r++)
+        out[r] = word(product(form[r][0], v[0]) + product(form[r][1], v[1]) + product(form[r][2], v[2]), LINE_BITS);
+}
+
+/* Phi's force gradient into gradient_ and the per-contact point; 0 when some a <= 0 */
+static int gradient(const i32 (*forces)[3])
+{
+    int i, r;
     for (i = 0; i < g.n; i++)
-        if (probe_a[i] <= g.floor || probe_q[i] <= g.floor)
+        vh[i][0] = floor_a(g.mu[i], forces[i][0]);
+    counts[MULTIPLIES] += g.n;
+    for (i = 0; i < g.n; i++)
+        if (vh[i][0] <= 0) {
+            counts[ZERO_DIVIDES]++;
+            counts[OVERFLOWS]++;
             return 0;
+        }
     for (i = 0; i < g.n; i++) {
-        i64 a = probe_a[i], qa = probe_q[i];
-        i64 inverse_det = mul(divide(one, a), divide(one, qa), 0);
-        i64 value = add(c[N0][i], mul(alpha, add(c[N1][i], mul(alpha, c[N2][i], k)), k));
-        i64 dn = add(c[N1][i], mul(2 * alpha, c[N2][i], k));
-        i64 dq = add(c[Q1][i], mul(2 * alpha, c[Q2][i], k));
-        i64 t = mul(value, inverse_det, 0);
-        i64 d_det = add(mul(c[DA][i], qa, 0), mul(a, dq, 0));
-        i64 half_dd_det = add(mul(c[DA][i], dq, 0), mul(a, c[Q2][i], 0));
-        i64 first = mul(sub(dn, mul(t, d_det, 0)), inverse_det, 0);
-        i64 half_second = sub(mul(sub(c[N2][i], mul(t, half_dd_det, 0)), inverse_det, 0),
-                              mul(mul(d_det, inverse_det, 0), first, 0));
-        i64 second = add(half_second, half_second);
-        first_sum += first;
-        second_sum += second;
+        int length = bit_length((u32)vh[i][0]), shift;
+        i32 a, x, y, aa, ax, ay, q0, d0, n0, weight, exponent, h0, h1, h2, r0, r1, r2;
+        i64 square;
+        length_[i] = length;
+        vh[i][0] = word_by(vh[i][0], length - LINE_BITS);
+        vh[i][1] = word_by(forces[i][1], length - LINE_BITS);
+        vh[i][2] = word_by(forces[i][2], length - LINE_BITS);
+        a = vh[i][0], x = vh[i][1], y = vh[i][2];
+        square = product(a, a);
+        aa = word(square, LINE_BITS);
+        ax = word(product(a, x), LINE_BITS);
+        ay = word(product(a, y), LINE_BITS);
+        q0 = word(square - product(x, x) - product(y, y), LINE_BITS);
+        d0 = word(product(a, q0), LINE_BITS);
+        q0_[i] = q0;
+        d0_[i] = d0;
+        times_forms(i, vh[i], kv[i]);
+        n0 = word(product(a, kv[i][0]) + product(x, kv[i][1]) + product(y, kv[i][2]), LINE_BITS);
+        n0_[i] = n0;
+        weight = reciprocal(d0, &exponent);
+        weight0[i] = weight;
+        exponent0[i] = exponent;
+        h0 = word(2 * product(d0, kv[i][0]) - product(n0, q0 + 2 * aa), LINE_BITS);
+        h1 = word(product(d0, kv[i][1]) + product(n0, ax), LINE_BITS - 1);
+        h2 = word(product(d0, kv[i][2]) + product(n0, ay), LINE_BITS - 1);
+        r0 = word(product(h0, weight), 30);
+        r1 = word(product(h1, weight), 30);
+        r2 = word(product(h2, weight), 30);
+        r0 = word_by(product(r0, g.mu[i]), g.mu_bits);
+        /* 1/D^2 = w^2 2**(2e + 56), 1/sigma^2 = 2**(2F - 2L): one rounding into the format */
+        shift = g.adjugate_bits - 2 * exponent - 3 * fraction_bits + 2 * length - 86;
+        gradient_[i][0] = format_word(product(r0, weight), shift);
+        gradient_[i][1] = format_word(product(r1, weight), shift);
+        gradient_[i][2] = format_word(product(r2, weight), shift);
     }
-    counts[ADDS] += 2 * g.n;
-    if (probe_failed(before))
-        return 0;
-    *first_out = slope + first_sum;
-    *second_out = second_sum;
+    counts[MULTIPLIES] += (9 + GRADIENT_MULTIPLIES) * g.n;
+    counts[ADDS] += (6 + GRADIENT_ADDS) * g.n;
+    for (i = 0; i < g.n; i++)
+        for (r = 0; r < 3; r++)
+            gradient_[i][r] = add_format(g.weight_gradient[i][r], gradient_[i][r]);
     return 1;
 }
 
-/* alpha d added to the carry at CARRY_BITS below the word: the whole words and the new carry */
-static void advance(i64 alpha, const i64 *scaled_flat, i64 exponent, const i64 *carry)
+/* -Q-bar g as block-floating words into direction_, the symmetric projector's pairs once each;
+   returns 0 when it is zero, else 1 with its exponent */
+static int direction(i32 *exponent)
 {
-    i64 shift = fraction_bits + exponent - CARRY_BITS, mask = (1LL << CARRY_BITS) - 1;
-    i64 *whole_flat = &whole[0][0], *kept_flat = &kept[0][0];
+    const i32 *flat = &gradient_[0][0], *upper = g.projector_upper;
+    i32 *out = &direction_[0][0];
+    int i, j, drop;
+    u64 largest = 0;
+    for (i = 0; i < g.size; i++)
+        exact_[i] = product(g.projector_diagonal[i], flat[i]);
+    for (i = 0; i < g.size; i++) {
+        i32 gi = flat[i];
+        i64 row = exact_[i];
+        for (j = i + 1; j < g.size; j++) {
+            i64 pair = product(*upper++, add_words(gi, flat[j], WORD_MIN, WORD_MAX));
+            row += pair;
+            exact_[j] += pair;
+        }
+        exact_[i] = row;
+    }
+    counts[MULTIPLIES] += g.size + g.pairs;
+    counts[ADDS] += 2 * g.pairs;
+    for (i = 0; i < g.size; i++) {
+        u64 magnitude = (u64)(exact_[i] < 0 ? -exact_[i] : exact_[i]);
+        if (magnitude > largest)
+            largest = magnitude;
+    }
+    if (largest == 0)
+        return 0;
+    drop = bit_length64(largest) - 30;
+    for (i = 0; i < g.size; i++)
+        out[i] = word_by(-exact_[i], drop);
+    *exponent = drop - g.projector_bits - fraction_bits;
+    return 1;
+}
+
+/* -d' M d exact over the rounded squares; its exponent into *exponent */
+static i64 slope(i32 direction_exponent, int *exponent)
+{
+    const i32 *flat = &direction_[0][0];
+    i64 total = 0;
     int j;
+    for (j = 0; j < g.size; j++)
+        total += product(g.metric[j], word(product(flat[j], flat[j]), 30));
+    counts[MULTIPLIES] += 2 * g.size;
+    counts[ADDS] += g.size;
+    *exponent = 30 - g.metric_bits + 2 * direction_exponent;
+    return -total;
+}
+
+/* the line's coefficients; returns the step exponent E */
+static int line(void)
+{
+    int i, r, step_exponent = -(1 << 30);
+    for (i = 0; i < g.n; i++) {
+        u32 largest = 0;
+        dh[i][0] = word_by(product(g.mu[i], direction_[i][0]), g.mu_bits);
+        dh[i][1] = direction_[i][1];
+        dh[i][2] = direction_[i][2];
+        for (r = 0; r < 3; r++) {
+            u32 magnitude = (u32)(dh[i][r] < 0 ? -dh[i][r] : dh[i][r]);
+            if (magnitude > largest)
+                largest = magnitude;
+        }
+        if (largest > 0 && bit_length(largest) - length_[i] > step_exponent)
+            step_exponent = bit_length(largest) - length_[i];
+    }
+    for (i = 0; i < g.n; i++) {
+        int shift = length_[i] + step_exponent - 27;
+        for (r = 0; r < 3; r++)
+            dh[i][r] = word_by(dh[i][r], shift);
+    }
+    for (i = 0; i < g.n; i++) {
+        i32 a = vh[i][0], x = vh[i][1], y = vh[i][2], da = dh[i][0], dx = dh[i][1], dy = dh[i][2];
+        q1_[i] = word(product(a, da) - product(x, dx) - product(y, dy), LINE_BITS - 1);
+        q2_[i] = word(product(da, da) - product(dx, dx) - product(dy, dy), LINE_BITS);
+        n1_[i] = word(product(da, kv[i][0]) + product(dx, kv[i][1]) + product(dy, kv[i][2]), LINE_BITS - 1);
+        times_forms(i, dh[i], kd[i]);
+        n2_[i] = word(product(da, kd[i][0]) + product(dx, kd[i][1]) + product(dy, kd[i][2]), LINE_BITS);
+    }
+    counts[MULTIPLIES] += (9 + LINE_MULTIPLIES) * g.n;
+    counts[ADDS] += (6 + LINE_ADDS) * g.n;
+    return step_exponent;
+}
+
+/* sums over contacts of T'/sigma and T''/sigma in the common format, from the probe_ rows and d, w, e */
+static void terms(const i32 *d_row, const i32 *weight_row, const i32 *exponent_row, int term_shift, i64 *first_out,
+                  i64 *second_out)
+{
+    i64 first_sum = 0, second_sum = 0;
+    int i;
+    for (i = 0; i < g.n; i++) {
+        i32 a = probe_a[i], q = probe_q[i], dq = probe_dq[i], n = probe_n[i], dn = probe_dn[i], d = d_row[i];
+        i32 weight = weight_row[i], exponent = exponent_row[i], da = dh[i][0], q2 = q2_[i], n2 = n2_[i];
+        i32 d1 = word(product(da, q) + product(a, dq), LINE_BITS);
+        i32 d2 = word(product(da, dq) + product(a, q2), LINE_BITS - 1);
+        i32 first = word(product(dn, d) - product(n, d1), LINE_BITS);
+        i32 inner = word(2 * product(n2, d) - product(n, d2), LINE_BITS);
+        i32 second = word(product(inner, d) - 2 * product(d1, first), LINE_BITS);
+        int shift = term_shift + length_[i];
+        first_sum += wide(product(word(product(first, weight), 30), weight), shift - 86 - 2 * exponent);
+        second_sum += wide(product(word(product(word(product(second, weight), 30), weight), 30), weight),
+                           shift - 144 - 3 * exponent);
+    }
+    counts[MULTIPLIES] += TERMS_MULTIPLIES * g.n;
+    counts[ADDS] += TERMS_ADDS * g.n;
+    *first_out = first_sum;
+    *second_out = second_sum;
+}
+
+/* terms at beta > 0; 0 outside the cones */
+static int probe(i32 beta, int term_shift, i64 *first, i64 *second)
+{
+    int i, outside = 0;
+    for (i = 0; i < g.n; i++) {
+        i64 curve = product(beta, q2_[i]), partial;
+        probe_a[i] = word(((i64)vh[i][0] << LINE_BITS) + product(beta, dh[i][0]), LINE_BITS);
+        partial = word(((i64)q1_[i] << LINE_BITS) + curve, LINE_BITS);
+        probe_dq[i] = word(((i64)q1_[i] << LINE_BITS) + 2 * curve, LINE_BITS);
+        probe_q[i] = word(((i64)q0_[i] << LINE_BITS) + product(beta, (i32)partial), LINE_BITS);
+        curve = product(beta, n2_[i]);
+        partial = word(((i64)n1_[i] << LINE_BITS) + curve, LINE_BITS);
+        probe_dn[i] = word(((i64)n1_[i] << LINE_BITS) + 2 * curve, LINE_BITS);
+        probe_n[i] = word(((i64)n0_[i] << LINE_BITS) + product(beta, (i32)partial), LINE_BITS);
+        if (probe_a[i] <= 0 || probe_q[i] <= 0)
+            outside = 1;
+    }
+    counts[MULTIPLIES] += 5 * g.n;
+    counts[ADDS] += 8 * g.n;
+    if (outside)
+        return 0;
+    for (i = 0; i < g.n; i++) {
+        probe_d[i] = word(product(probe_a[i], probe_q[i]), LINE_BITS);
+        if (probe_d[i] <= 0)
+            outside = 1;
+    }
+    if (outside)
+        return 0;
+    counts[MULTIPLIES] += g.n;
+    for (i = 0; i < g.n; i++)
+        probe_weight[i] = reciprocal(probe_d[i], &probe_exponent[i]);
+    terms(probe_d, probe_weight, probe_exponent, term_shift, first, second);
+    return 1;
+}
+
+/* alpha d added to the carry: the whole words into whole, the new carry into kept */
+static void advance(i32 beta, int step_exponent, const i32 (*carry)[3])
+{
+    const i32 *flat = &direction_[0][0], *carry_flat = &carry[0][0];
+    i64 *whole_flat = &whole[0][0];
+    i32 *kept_flat = &kept[0][0];
+    int j, shift = 29 + step_exponent - CARRY_BITS;
     for (j = 0; j < g.size; j++) {
-        i64 exact = wrapping_mul(alpha, scaled_flat[j]);
-        i64 fine = shift > 0 ? round_shift(exact, shift) : wrapping_shl(exact, -shift);
-        i64 total = carry[j] + fine;
-        whole_flat[j] = total >> CARRY_BITS;
-        kept_flat[j] = total & mask;
+        i64 total = carry_flat[j] + wide(product(beta, flat[j]), shift);
+        whole_flat[j] = total >> CARRY_BITS; /* saturated by the add that follows */
+        kept_flat[j] = (i32)(total & ((1 << CARRY_BITS) - 1));
     }
     counts[MULTIPLIES] += g.size;
     counts[ADDS] += g.size;
 }
 
 /* One step of (17) from strictly feasible, balanced forces and their carry, in place on STEP
-   (the iterate stays on CONVERGED, OVERFLOW and REFERENCE). */
-static int step(i64 (*forces)[3], i64 (*carry)[3])
+   (the iterate stays on CONVERGED and OVERFLOW). */
+int step(i32 (*forces)[3], i32 (*carry)[3])
 {
     u32 overflows = counts[OVERFLOWS];
-    i64 exponent, slope_line, first_zero, second_zero, norm, shift, slope, cap, newton, low, noise;
-    i64 first, second, back;
-    int i, j, accepted = 0, halving;
-    gradient((const i64 (*)[3])forces, gradient_);
-    if (counts[NEEDS_REFERENCE])
-        return REFERENCE;
-    direction((const i64 (*)[3])gradient_, direction_);
-    if (counts[NEEDS_REFERENCE])
-        return REFERENCE;
+    i32 direction_exponent, beta;
+    int slope_exponent, step_exponent, common, term_shift, i, j, probes, halving;
+    i64 slope0, slope_word, first0, second0, first, second;
+    if (!gradient((const i32 (*)[3])forces))
+        return OVERFLOW;
+    i = direction(&direction_exponent);
     if (counts[OVERFLOWS] != overflows)
         return OVERFLOW;
-    if (largest_magnitude(&direction_[0][0], g.size) == 0)
+    if (!i)
         return CONVERGED;
-    exponent = scaled_direction(&direction_[0][0], &scaled[0][0]);
-    slope_line = line((const i64 (*)[3])forces, (const i64 (*)[3])scaled);
-    if (counts[NEEDS_REFERENCE])
-        return REFERENCE;
-    i = derivatives(slope_line, exponent, 0, &first_zero, &second_zero);
+    slope0 = slope(direction_exponent, &slope_exponent);
+    if (slope0 >= 0)
+        return CONVERGED;
+    step_exponent = line();
+    common = 31 - bit_length64((u64)-slope0);
+    slope_word = wide(slope0, -common);
+    term_shift = g.adjugate_bits - fraction_bits
+                 - (common - slope_exponent + 1 + step_exponent + direction_exponent + fraction_bits);
+    for (i = 0; i < g.n; i++) {
+        probe_a[i] = vh[i][0];
+        probe_q[i] = q0_[i];
+        probe_dq[i] = q1_[i];
+        probe_n[i] = n0_[i];
+        probe_dn[i] = n1_[i];
+    }
+    terms(d0_, weight0, exponent0, term_shift, &first0, &second0);
     if (counts[OVERFLOWS] != overflows)
         return OVERFLOW;
-    if (!i || second_zero <= 0)
-        return CONVERGED;
-    /* the slope -d' M d, scaled by 2**k: -(d_s' M d_s) / 2**k in words */
-    for (j = 0; j < g.size; j++)
-        (&product[0][0])[j] = mul(g.metric[j], (&scaled[0][0])[j], 0);
-    norm = wide_dot(&scaled[0][0], &product[0][0], g.size);
-    if (counts[NEEDS_REFERENCE])
-        return REFERENCE;
-    shift = fraction_bits + exponent;
-    if (shift < 0 && (-shift > 62 || magnitude_of(norm) > (INT64_MAX_ >> -shift)))
-        return REFERENCE;
-    slope = -(shift >= 0 ? norm >> shift : wrapping_shl(norm, -shift));
-    cap = scaled_quotient(g.max_move, shift, largest_magnitude(&scaled[0][0], g.size));
-    newton = scaled_quotient(-slope, shift, second_zero);
-    if (counts[NEEDS_REFERENCE])
-        return REFERENCE;
-    low = cap < newton ? cap : newton; /* Newton from 0 */
-    noise = 2 * magnitude_of(first_zero - slope);
-    for (i = 0; i < NEWTON_STEPS + MAX_HALVINGS; i++) {
-        if (low <= 0)
+    if (second0 <= 0) {
+        beta = BETA_CAP;
+    } else {
+        beta = -newton_quotient(slope_word, second0);
+        if (beta > BETA_CAP)
+            beta = BETA_CAP;
+    }
+    for (probes = 1; probes < MAX_PROBES; probes++) { /* Newton from 0 */
+        u32 before = counts[OVERFLOWS];
+        int ok;
+        i32 change;
+        i64 next;
+        if (beta <= 0)
             break;
-        if (!derivatives(slope_line, exponent, low, &first, &second)) {
-            low >>= 1;
+        ok = probe(beta, term_shift, &first, &second);
+        if (probe_failed(before) || !ok) {
+            beta >>= 1;
             continue;
         }
-        if (first <= noise || second <= 0) /* not clearly past the minimiser */
+        if (second <= 0)
             break;
-        back = scaled_quotient(first, shift, second);
-        if (counts[NEEDS_REFERENCE])
-            return REFERENCE;
-        low = (low >> 2) > low - back ? (low >> 2) : low - back;
+        change = newton_quotient(slope_word + first - first0, second);
+        next = (i64)beta - change;
+        if (next < beta >> 2)
+            next = beta >> 2;
+        beta = next > BETA_CAP ? BETA_CAP : (i32)next;
+        if ((change < 0 ? -(i64)change : change) <= (beta >> NEWTON_SETTLED))
+            break;
     }
-    for (halving = 0; halving < MAX_HALVINGS; halving++) {
-        if (low == 0)
+    for (halving = 0; halving < MAX_HALVINGS; halving++) { /* the exact cone test */
+        int vanishes = 1;
+        if (beta <= 0)
             break;
-        advance(low, &scaled[0][0], exponent, &carry[0][0]);
-        if (largest_magnitude(&whole[0][0], g.size) == 0 && same_words(&kept[0][0], &carry[0][0], g.size))
+        advance(beta, step_exponent, (const i32 (*)[3])carry);
+        for (j = 0; j < g.size; j++)
+            if ((&whole[0][0])[j] != 0 || (&kept[0][0])[j] != (&carry[0][0])[j])
+                vanishes = 0;
+        if (vanishes)
             break; /* the step vanishes even below the word */
         for (j = 0; j < g.size; j++)
-            (&whole[0][0])[j] = add((&forces[0][0])[j], (&whole[0][0])[j]);
-        rebalance((const i64 (*)[3])whole, moved);
-        if (counts[NEEDS_REFERENCE])
-            return REFERENCE;
-        if (inside((const i64 (*)[3])moved, 0)) {
-            accepted = 1;
+            (&moved[0][0])[j] = add_words((&forces[0][0])[j], (&whole[0][0])[j], min_raw, max_raw);
+        if (counts[OVERFLOWS] != overflows)
             break;
+        if (inside((const i32 (*)[3])moved, 0)) {
+            for (j = 0; j < g.size; j++) {
+                (&forces[0][0])[j] = (&moved[0][0])[j];
+                (&carry[0][0])[j] = (&kept[0][0])[j];
+            }
+            return STEP;
         }
-        low >>= 1;
+        beta >>= 1;
     }
     if (counts[OVERFLOWS] != overflows)
         return OVERFLOW;
-    if (!accepted)
-        return CONVERGED;
-    for (j = 0; j < g.size; j++) {
-        (&forces[0][0])[j] = (&moved[0][0])[j];
-        (&carry[0][0])[j] = (&kept[0][0])[j];
-    }
-    return STEP;
+    return CONVERGED;
 }
 
 /* --- wire.py ------------------------------------------------------------------------------------ */
@@ -660,8 +614,15 @@ static int step(i64 (*forces)[3], i64 (*carry)[3])
 /* numerator / denominator to nearest, halves away from zero (denominator > 0) */
 static i64 rounded_quotient(i64 numerator, i64 denominator)
 {
-    i64 magnitude = (i64)rounded_division((u64)magnitude_of(numerator), (u64)denominator);
-    return numerator < 0 ? -magnitude : magnitude;
+    u64 n = (u64)(numerator < 0 ? -numerator : numerator), s = (u64)denominator, magnitude;
+    u32 high = (u32)(n >> 32), remainder;
+    if (s <= 0xffffffffULL && high < (u32)s) {
+        u32 quotient = divide(high, (u32)n, (u32)s, &remainder);
+        magnitude = (u64)quotient + (remainder >= (u32)s - remainder);
+    } else {
+        magnitude = (2 * n + s) / (2 * s);
+    }
+    return numerator < 0 ? -(i64)magnitude : (i64)magnitude;
 }
 
 /* --- the tick ----------------------------------------------------------------------------------- */
@@ -671,7 +632,7 @@ static volatile i32 *const header = (volatile i32 *)IO_BASE;
 static const i32 *array_at(int field) { return (const i32 *)(IO_BASE + (u32)header[field]); }
 static i32 *mutable_array_at(int field) { return (i32 *)(IO_BASE + (u32)header[field]); }
 
-static void load_words(int field, i64 *out, int size)
+static void load_words(int field, i32 *out, int size)
 {
     const i32 *words = array_at(field);
     int j;
@@ -684,42 +645,27 @@ void start(void)
 {
     g.n = header[H_N];
     g.size = 3 * g.n;
-    g.rank = header[H_RANK];
+    g.pairs = g.size * (g.size - 1) / 2;
     fraction_bits = header[H_FRACTION_BITS];
     min_raw = header[H_MIN_RAW];
     max_raw = header[H_MAX_RAW];
-    g.floor = header[H_FLOOR];
-    g.max_move = header[H_MAX_MOVE];
-    load_words(H_MU, g.mu, g.n);
-    load_words(H_WP, &g.wp[0][0][0], 9 * g.n);
-    load_words(H_WI, &g.wi[0][0][0], 9 * g.n);
-    load_words(H_ADJUGATE_FORMS, &g.adjugate_forms[0][0][0], 9 * g.n);
-    load_words(H_WEIGHT_GRADIENT, g.weight_gradient, g.size);
-    load_words(H_METRIC, g.metric, g.size);
-    g.multiplier_map = array_at(H_MULTIPLIER_MAP);
-    g.constraint_t = array_at(H_CONSTRAINT_T);
-    g.projector = array_at(H_PROJECTOR);
-    g.grasp_matrix = array_at(H_GRASP_MATRIX);
-    g.shift = array_at(H_SHIFT);
-    g.multiplier_bits = header[H_MULTIPLIER_BITS];
-    g.constraint_bits = header[H_CONSTRAINT_BITS];
+    g.mu_bits = header[H_MU_BITS];
+    g.adjugate_bits = header[H_ADJUGATE_BITS];
     g.projector_bits = header[H_PROJECTOR_BITS];
+    g.metric_bits = header[H_METRIC_BITS];
     g.grasp_bits = header[H_GRASP_BITS];
     g.shift_bits = header[H_SHIFT_BITS];
-    g.multiplier_largest = header[H_MULTIPLIER_LARGEST];
-    g.constraint_largest = header[H_CONSTRAINT_LARGEST];
-    g.projector_largest = header[H_PROJECTOR_LARGEST];
-    g.grasp_largest = header[H_GRASP_LARGEST];
-    g.shift_largest = header[H_SHIFT_LARGEST];
-    g.wi_largest = largest_magnitude(&g.wi[0][0][0], 9 * g.n);
-    g.adjugate_largest = largest_magnitude(&g.adjugate_forms[0][0][0], 9 * g.n);
-    word_span = (u64)max_raw - (u64)min_raw;
-    round_half = 1ULL << (fraction_bits - 1);
-    round_low = wrapping_mul(min_raw, 1LL << fraction_bits) - (i64)round_half;
-    round_high = wrapping_mul(max_raw + 1, 1LL << fraction_bits) - (i64)round_half;
+    load_words(H_MU, g.mu, g.n);
+    load_words(H_WEIGHT_GRADIENT, &g.weight_gradient[0][0], g.size);
+    load_words(H_ADJUGATE_FORMS, &g.adjugate_forms[0][0][0], 9 * g.n);
+    load_words(H_PROJECTOR_DIAGONAL, g.projector_diagonal, g.size);
+    load_words(H_METRIC, g.metric, g.size);
+    g.projector_upper = array_at(H_PROJECTOR_UPPER);
+    g.grasp_matrix = array_at(H_GRASP_MATRIX);
+    g.shift = array_at(H_SHIFT);
 }
 
-static i64 forces_words[MAX_CONTACTS][3], carry_words[MAX_CONTACTS][3];
+static i32 forces_words[MAX_CONTACTS][3], carry_words[MAX_CONTACTS][3];
 
 /* The tick: K steps of (17), then the iterate, its carry, the wire integers and the counters out. */
 void tick(void)
@@ -728,30 +674,22 @@ void tick(void)
     i32 *wire = mutable_array_at(H_WIRE), *counts_out = mutable_array_at(H_COUNTS);
     const i32 *numerators = array_at(H_SETPOINT_NUMERATORS), *denominators = array_at(H_SETPOINT_DENOMINATORS);
     int iterations = header[H_ITERATIONS], done = 0, status = CONVERGED, overflow_steps = 0, j;
-    u32 before[COUNTERS];
     for (j = 0; j < COUNTERS; j++)
         counts[j] = 0;
     load_words(H_WRENCH, g.wrench, 6);
     load_words(H_FORCES, &forces_words[0][0], g.size);
     load_words(H_CARRY, &carry_words[0][0], g.size);
-    while (done < iterations) {
-        for (j = 0; j < COUNTERS; j++)
-            before[j] = counts[j];
+    for (; done < iterations; done++) {
         status = step(forces_words, carry_words);
-        if (status == REFERENCE) { /* the controller runs this step on its reference: not counted here */
-            for (j = 0; j < COUNTERS; j++)
-                counts[j] = before[j];
-            break;
-        }
         overflow_steps += status == OVERFLOW;
-        done++;
     }
     for (j = 0; j < g.size; j++) {
-        i64 word = (&forces_words[0][0])[j];
+        i32 force = (&forces_words[0][0])[j];
         int component = j % 3;
-        forces_out[j] = (i32)word;
-        carry_out[j] = (i32)(&carry_words[0][0])[j];
-        wire[j] = (i32)rounded_quotient(word * denominators[component], (i64)numerators[component] << fraction_bits);
+        forces_out[j] = force;
+        carry_out[j] = (&carry_words[0][0])[j];
+        wire[j] = (i32)rounded_quotient((i64)force * denominators[component],
+                                        (i64)numerators[component] << fraction_bits);
     }
     for (j = 0; j < COUNTERS; j++)
         counts_out[j] = (i32)counts[j];
