@@ -25,6 +25,8 @@ typedef unsigned int u32;
 
 /* the ALU's operations, inlined: a call would cost more than the operation */
 #define INLINE static inline __attribute__((always_inline))
+/* a phase of the step: compiled on its own (inlined into step() its 64-bit temporaries would spill) */
+#define PHASE static __attribute__((noinline))
 
 #define IO_BASE 0x00020000UL
 #define MAX_CONTACTS 16
@@ -103,15 +105,86 @@ INLINE i64 extract(i64 exact, int shift, i64 low, i64 high)
     return result;
 }
 
-/* extract into a 32-bit word by a constant right shift: the rounded sum's high word must be its sign */
+/* extract into a 32-bit word by a constant right shift 0 < s < 32, in 32-bit operations: the rounded
+   sum's bits from 31 + s up must all be its sign, else it saturates by that sign */
 INLINE i32 word(i64 exact, int shift)
 {
-    i64 result = (exact + (1LL << (shift - 1))) >> shift;
-    if (result != (i32)result) {
+    u64 sum = (u64)exact + (1ULL << (shift - 1));
+    i32 high = (i32)(sum >> 32);
+    if ((u32)((high >> (shift - 1)) + 1) > 1) {
         counts[OVERFLOWS]++;
-        return result > 0 ? WORD_MAX : WORD_MIN;
+        return high < 0 ? WORD_MIN : WORD_MAX;
     }
-    return (i32)result;
+    return (i32)(((u32)sum >> shift) | ((u32)high << (32 - shift)));
+}
+
+/* Exact sums of products in two 32-bit halves (high, low), so that gcc keeps them in data registers:
+   one MULS.L to a register pair per product, ADD.L/ADDX.L (or SUB.L/SUBX.L) to accumulate. */
+INLINE void mul_set(i32 *high, u32 *low, i32 a, i32 b)
+{
+    u32 product_low = (u32)a;
+    i32 product_high;
+    __asm__("muls.l %2,%1:%0" : "+d"(product_low), "=d"(product_high) : "d"(b));
+    *high = product_high;
+    *low = product_low;
+}
+
+INLINE void mul_add(i32 *high, u32 *low, i32 a, i32 b)
+{
+    u32 product_low = (u32)a;
+    i32 product_high;
+    __asm__("muls.l %4,%1:%0\n\tadd.l %0,%2\n\taddx.l %1,%3"
+            : "+&d"(product_low), "=&d"(product_high), "+d"(*low), "+d"(*high) : "d"(b) : "cc");
+}
+
+INLINE void mul_sub(i32 *high, u32 *low, i32 a, i32 b)
+{
+    u32 product_low = (u32)a;
+    i32 product_high;
+    __asm__("muls.l %4,%1:%0\n\tsub.l %0,%2\n\tsubx.l %1,%3"
+            : "+&d"(product_low), "=&d"(product_high), "+d"(*low), "+d"(*high) : "d"(b) : "cc");
+}
+
+INLINE void double_sum(i32 *high, u32 *low)
+{
+    __asm__("add.l %0,%0\n\taddx.l %1,%1" : "+d"(*low), "+d"(*high) : : "cc");
+}
+
+INLINE i64 as_i64(i32 high, u32 low) { return (i64)(((u64)(u32)high << 32) | low); }
+
+/* word(): the sum (high, low) rounded by 0 < shift < 32 bits */
+INLINE i32 round_word(i32 high, u32 low, int shift)
+{
+    u32 half = 1U << (shift - 1), zero = 0;
+    __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "d"(half), "d"(zero) : "cc");
+    if ((u32)((high >> (shift - 1)) + 1) > 1) {
+        counts[OVERFLOWS]++;
+        return high < 0 ? WORD_MIN : WORD_MAX;
+    }
+    return (i32)((low >> shift) | ((u32)high << (32 - shift)));
+}
+
+/* the product a b rounded by 0 < shift < 32 bits */
+INLINE i32 mul_word(i32 a, i32 b, int shift)
+{
+    i32 high;
+    u32 low;
+    mul_set(&high, &low, a, b);
+    return round_word(high, low, shift);
+}
+
+/* extract(value, shift) of a word: a left shift by -shift (saturating) or a rounded right shift */
+static i32 shift_word(i32 value, int shift)
+{
+    if (shift > 0)
+        return shift > 31 ? 0 : round_word(value >> 31, (u32)value, shift);
+    if (shift == 0 || value == 0)
+        return value;
+    if (-shift >= 31 || value > (WORD_MAX >> -shift) || value < (WORD_MIN >> -shift)) {
+        counts[OVERFLOWS]++;
+        return value > 0 ? WORD_MAX : WORD_MIN;
+    }
+    return value << -shift;
 }
 
 /* extract into a word by any shift */
@@ -223,7 +296,6 @@ static i32 probe_a[MAX_CONTACTS], probe_q[MAX_CONTACTS], probe_dq[MAX_CONTACTS],
 static i32 gradient_[MAX_CONTACTS][3], direction_[MAX_CONTACTS][3];
 static i64 whole[MAX_CONTACTS][3];
 static i32 kept[MAX_CONTACTS][3], moved[MAX_CONTACTS][3];
-static i64 exact_[MAX_SIZE];
 static i32 residual_words[6];
 
 /* a = mu c1 rounded down, saturated to the format */
@@ -297,12 +369,40 @@ INLINE void times_forms(int i, const i32 *v, i32 *out)
 {
     const i32 (*form)[3] = g.adjugate_forms[i];
     int r;
-    for (r = 0; r < 3; r++)
-        out[r] = word(product(form[r][0], v[0]) + product(form[r][1], v[1]) + product(form[r][2], v[2]), LINE_BITS);
+    for (r = 0; r < 3; r++) {
+        i32 high;
+        u32 low;
+        mul_set(&high, &low, form[r][0], v[0]);
+        mul_add(&high, &low, form[r][1], v[1]);
+        mul_add(&high, &low, form[r][2], v[2]);
+        out[r] = round_word(high, low, LINE_BITS);
+    }
+}
+
+/* a . b of two 3-vectors of words, rounded by shift */
+INLINE i32 dot3(const i32 *a, const i32 *b, int shift)
+{
+    i32 high;
+    u32 low;
+    mul_set(&high, &low, a[0], b[0]);
+    mul_add(&high, &low, a[1], b[1]);
+    mul_add(&high, &low, a[2], b[2]);
+    return round_word(high, low, shift);
+}
+
+/* a' J b (J = diag(1, -1, -1)) rounded by shift */
+INLINE i32 radial3(const i32 *a, const i32 *b, int shift)
+{
+    i32 high;
+    u32 low;
+    mul_set(&high, &low, a[0], b[0]);
+    mul_sub(&high, &low, a[1], b[1]);
+    mul_sub(&high, &low, a[2], b[2]);
+    return round_word(high, low, shift);
 }
 
 /* Phi's force gradient into gradient_ and the per-contact point; 0 when some a <= 0 */
-static int gradient(const i32 (*forces)[3])
+PHASE int gradient(const i32 (*forces)[3])
 {
     int i, r;
     for (i = 0; i < g.n; i++)
@@ -316,34 +416,42 @@ static int gradient(const i32 (*forces)[3])
         }
     for (i = 0; i < g.n; i++) {
         int length = bit_length((u32)vh[i][0]), shift;
-        i32 a, x, y, aa, ax, ay, q0, d0, n0, weight, exponent, h0, h1, h2, r0, r1, r2;
-        i64 square;
+        i32 a, x, y, aa, ax, ay, q0, d0, n0, weight, exponent, h0, h1, h2, r0, r1, r2, high;
+        u32 low;
         length_[i] = length;
-        vh[i][0] = word_by(vh[i][0], length - LINE_BITS);
-        vh[i][1] = word_by(forces[i][1], length - LINE_BITS);
-        vh[i][2] = word_by(forces[i][2], length - LINE_BITS);
+        vh[i][0] = shift_word(vh[i][0], length - LINE_BITS);
+        vh[i][1] = shift_word(forces[i][1], length - LINE_BITS);
+        vh[i][2] = shift_word(forces[i][2], length - LINE_BITS);
         a = vh[i][0], x = vh[i][1], y = vh[i][2];
-        square = product(a, a);
-        aa = word(square, LINE_BITS);
-        ax = word(product(a, x), LINE_BITS);
-        ay = word(product(a, y), LINE_BITS);
-        q0 = word(square - product(x, x) - product(y, y), LINE_BITS);
-        d0 = word(product(a, q0), LINE_BITS);
+        mul_set(&high, &low, a, a);
+        aa = round_word(high, low, LINE_BITS);
+        mul_sub(&high, &low, x, x);
+        mul_sub(&high, &low, y, y);
+        q0 = round_word(high, low, LINE_BITS);
+        ax = mul_word(a, x, LINE_BITS);
+        ay = mul_word(a, y, LINE_BITS);
+        d0 = mul_word(a, q0, LINE_BITS);
         q0_[i] = q0;
         d0_[i] = d0;
         times_forms(i, vh[i], kv[i]);
-        n0 = word(product(a, kv[i][0]) + product(x, kv[i][1]) + product(y, kv[i][2]), LINE_BITS);
+        n0 = dot3(vh[i], kv[i], LINE_BITS);
         n0_[i] = n0;
         weight = reciprocal(d0, &exponent);
         weight0[i] = weight;
         exponent0[i] = exponent;
-        h0 = word(2 * product(d0, kv[i][0]) - product(n0, q0 + 2 * aa), LINE_BITS);
-        h1 = word(product(d0, kv[i][1]) + product(n0, ax), LINE_BITS - 1);
-        h2 = word(product(d0, kv[i][2]) + product(n0, ay), LINE_BITS - 1);
-        r0 = word(product(h0, weight), 30);
-        r1 = word(product(h1, weight), 30);
-        r2 = word(product(h2, weight), 30);
-        r0 = word_by(product(r0, g.mu[i]), g.mu_bits);
+        mul_set(&high, &low, d0, kv[i][0]);
+        double_sum(&high, &low);
+        mul_sub(&high, &low, n0, q0 + 2 * aa);
+        h0 = round_word(high, low, LINE_BITS);
+        mul_set(&high, &low, d0, kv[i][1]);
+        mul_add(&high, &low, n0, ax);
+        h1 = round_word(high, low, LINE_BITS - 1);
+        mul_set(&high, &low, d0, kv[i][2]);
+        mul_add(&high, &low, n0, ay);
+        h2 = round_word(high, low, LINE_BITS - 1);
+        r0 = mul_word(mul_word(h0, weight, 30), g.mu[i], g.mu_bits);
+        r1 = mul_word(h1, weight, 30);
+        r2 = mul_word(h2, weight, 30);
         /* 1/D^2 = w^2 2**(2e + 56), 1/sigma^2 = 2**(2F - 2L): one rounding into the format */
         shift = g.adjugate_bits - 2 * exponent - 3 * fraction_bits + 2 * length - 86;
         gradient_[i][0] = format_word(product(r0, weight), shift);
@@ -358,30 +466,50 @@ static int gradient(const i32 (*forces)[3])
     return 1;
 }
 
+/* a + b of words, saturating (an overflow counted): ADD.L and the V flag */
+INLINE i32 add_word(i32 a, i32 b)
+{
+    i32 sum;
+    counts[ADDS]++;
+    if (__builtin_add_overflow(a, b, &sum)) {
+        counts[OVERFLOWS]++;
+        return a < 0 ? WORD_MIN : WORD_MAX;
+    }
+    return sum;
+}
+
+static i32 exact_high[MAX_SIZE];
+static u32 exact_low[MAX_SIZE];
+
 /* -Q-bar g as block-floating words into direction_, the symmetric projector's pairs once each;
    returns 0 when it is zero, else 1 with its exponent */
-static int direction(i32 *exponent)
+PHASE int direction(i32 *exponent)
 {
     const i32 *flat = &gradient_[0][0], *upper = g.projector_upper;
     i32 *out = &direction_[0][0];
     int i, j, drop;
     u64 largest = 0;
     for (i = 0; i < g.size; i++)
-        exact_[i] = product(g.projector_diagonal[i], flat[i]);
+        mul_set(&exact_high[i], &exact_low[i], g.projector_diagonal[i], flat[i]);
     for (i = 0; i < g.size; i++) {
-        i32 gi = flat[i];
-        i64 row = exact_[i];
+        i32 gi = flat[i], high = exact_high[i];
+        u32 low = exact_low[i];
         for (j = i + 1; j < g.size; j++) {
-            i64 pair = product(*upper++, add_words(gi, flat[j], WORD_MIN, WORD_MAX));
-            row += pair;
-            exact_[j] += pair;
+            i32 pair_high;
+            u32 pair_low;
+            mul_set(&pair_high, &pair_low, *upper++, add_word(gi, flat[j]));
+            __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "d"(pair_low), "d"(pair_high) : "cc");
+            exact_low[j] += pair_low;
+            exact_high[j] += pair_high + (exact_low[j] < pair_low);
         }
-        exact_[i] = row;
+        exact_high[i] = high;
+        exact_low[i] = low;
     }
     counts[MULTIPLIES] += g.size + g.pairs;
     counts[ADDS] += 2 * g.pairs;
     for (i = 0; i < g.size; i++) {
-        u64 magnitude = (u64)(exact_[i] < 0 ? -exact_[i] : exact_[i]);
+        i64 value = as_i64(exact_high[i], exact_low[i]);
+        u64 magnitude = (u64)(value < 0 ? -value : value);
         if (magnitude > largest)
             largest = magnitude;
     }
@@ -389,32 +517,33 @@ static int direction(i32 *exponent)
         return 0;
     drop = bit_length64(largest) - 30;
     for (i = 0; i < g.size; i++)
-        out[i] = word_by(-exact_[i], drop);
+        out[i] = word_by(-as_i64(exact_high[i], exact_low[i]), drop);
     *exponent = drop - g.projector_bits - fraction_bits;
     return 1;
 }
 
 /* -d' M d exact over the rounded squares; its exponent into *exponent */
-static i64 slope(i32 direction_exponent, int *exponent)
+PHASE i64 slope(i32 direction_exponent, int *exponent)
 {
     const i32 *flat = &direction_[0][0];
-    i64 total = 0;
+    i32 high = 0;
+    u32 low = 0;
     int j;
     for (j = 0; j < g.size; j++)
-        total += product(g.metric[j], word(product(flat[j], flat[j]), 30));
+        mul_sub(&high, &low, g.metric[j], mul_word(flat[j], flat[j], 30));
     counts[MULTIPLIES] += 2 * g.size;
     counts[ADDS] += g.size;
     *exponent = 30 - g.metric_bits + 2 * direction_exponent;
-    return -total;
+    return as_i64(high, low);
 }
 
 /* the line's coefficients; returns the step exponent E */
-static int line(void)
+PHASE int line(void)
 {
     int i, r, step_exponent = -(1 << 30);
     for (i = 0; i < g.n; i++) {
         u32 largest = 0;
-        dh[i][0] = word_by(product(g.mu[i], direction_[i][0]), g.mu_bits);
+        dh[i][0] = mul_word(g.mu[i], direction_[i][0], g.mu_bits);
         dh[i][1] = direction_[i][1];
         dh[i][2] = direction_[i][2];
         for (r = 0; r < 3; r++) {
@@ -428,15 +557,14 @@ static int line(void)
     for (i = 0; i < g.n; i++) {
         int shift = length_[i] + step_exponent - 27;
         for (r = 0; r < 3; r++)
-            dh[i][r] = word_by(dh[i][r], shift);
+            dh[i][r] = shift_word(dh[i][r], shift);
     }
     for (i = 0; i < g.n; i++) {
-        i32 a = vh[i][0], x = vh[i][1], y = vh[i][2], da = dh[i][0], dx = dh[i][1], dy = dh[i][2];
-        q1_[i] = word(product(a, da) - product(x, dx) - product(y, dy), LINE_BITS - 1);
-        q2_[i] = word(product(da, da) - product(dx, dx) - product(dy, dy), LINE_BITS);
-        n1_[i] = word(product(da, kv[i][0]) + product(dx, kv[i][1]) + product(dy, kv[i][2]), LINE_BITS - 1);
+        q1_[i] = radial3(vh[i], dh[i], LINE_BITS - 1);
+        q2_[i] = radial3(dh[i], dh[i], LINE_BITS);
+        n1_[i] = dot3(dh[i], kv[i], LINE_BITS - 1);
         times_forms(i, dh[i], kd[i]);
-        n2_[i] = word(product(da, kd[i][0]) + product(dx, kd[i][1]) + product(dy, kd[i][2]), LINE_BITS);
+        n2_[i] = dot3(dh[i], kd[i], LINE_BITS);
     }
     counts[MULTIPLIES] += (9 + LINE_MULTIPLIES) * g.n;
     counts[ADDS] += (6 + LINE_ADDS) * g.n;
@@ -444,22 +572,40 @@ static int line(void)
 }
 
 /* sums over contacts of T'/sigma and T''/sigma in the common format, from the probe_ rows and d, w, e */
-static void terms(const i32 *d_row, const i32 *weight_row, const i32 *exponent_row, int term_shift, i64 *first_out,
-                  i64 *second_out)
+PHASE void terms(const i32 *d_row, const i32 *weight_row, const i32 *exponent_row, int term_shift, i64 *first_out,
+                 i64 *second_out)
 {
     i64 first_sum = 0, second_sum = 0;
     int i;
     for (i = 0; i < g.n; i++) {
         i32 a = probe_a[i], q = probe_q[i], dq = probe_dq[i], n = probe_n[i], dn = probe_dn[i], d = d_row[i];
-        i32 weight = weight_row[i], exponent = exponent_row[i], da = dh[i][0], q2 = q2_[i], n2 = n2_[i];
-        i32 d1 = word(product(da, q) + product(a, dq), LINE_BITS);
-        i32 d2 = word(product(da, dq) + product(a, q2), LINE_BITS - 1);
-        i32 first = word(product(dn, d) - product(n, d1), LINE_BITS);
-        i32 inner = word(2 * product(n2, d) - product(n, d2), LINE_BITS);
-        i32 second = word(product(inner, d) - 2 * product(d1, first), LINE_BITS);
+        i32 weight = weight_row[i], exponent = exponent_row[i], da = dh[i][0], d1, d2, first, inner, second, high;
+        u32 low;
         int shift = term_shift + length_[i];
-        first_sum += wide(product(word(product(first, weight), 30), weight), shift - 86 - 2 * exponent);
-        second_sum += wide(product(word(product(word(product(second, weight), 30), weight), 30), weight),
+        mul_set(&high, &low, da, q);
+        mul_add(&high, &low, a, dq);
+        d1 = round_word(high, low, LINE_BITS);
+        mul_set(&high, &low, da, dq);
+        mul_add(&high, &low, a, q2_[i]);
+        d2 = round_word(high, low, LINE_BITS - 1);
+        mul_set(&high, &low, dn, d);
+        mul_sub(&high, &low, n, d1);
+        first = round_word(high, low, LINE_BITS);
+        mul_set(&high, &low, n2_[i], d);
+        double_sum(&high, &low);
+        mul_sub(&high, &low, n, d2);
+        inner = round_word(high, low, LINE_BITS);
+        {
+            i32 twice_high;
+            u32 twice_low;
+            mul_set(&twice_high, &twice_low, d1, first);
+            double_sum(&twice_high, &twice_low);
+            mul_set(&high, &low, inner, d);
+            __asm__("sub.l %2,%0\n\tsubx.l %3,%1" : "+d"(low), "+d"(high) : "d"(twice_low), "d"(twice_high) : "cc");
+        }
+        second = round_word(high, low, LINE_BITS);
+        first_sum += wide(product(mul_word(first, weight, 30), weight), shift - 86 - 2 * exponent);
+        second_sum += wide(product(mul_word(mul_word(second, weight, 30), weight, 30), weight),
                            shift - 144 - 3 * exponent);
     }
     counts[MULTIPLIES] += TERMS_MULTIPLIES * g.n;
@@ -468,20 +614,43 @@ static void terms(const i32 *d_row, const i32 *weight_row, const i32 *exponent_r
     *second_out = second_sum;
 }
 
+/* (value << LINE_BITS) + beta b, and that with 2 beta b, each rounded by LINE_BITS */
+INLINE i32 along(i32 value, i32 beta, i32 b)
+{
+    i32 high = value >> (32 - LINE_BITS);
+    u32 low = (u32)value << LINE_BITS;
+    mul_add(&high, &low, beta, b);
+    return round_word(high, low, LINE_BITS);
+}
+
 /* terms at beta > 0; 0 outside the cones */
-static int probe(i32 beta, int term_shift, i64 *first, i64 *second)
+PHASE int probe(i32 beta, int term_shift, i64 *first, i64 *second)
 {
     int i, outside = 0;
     for (i = 0; i < g.n; i++) {
-        i64 curve = product(beta, q2_[i]), partial;
-        probe_a[i] = word(((i64)vh[i][0] << LINE_BITS) + product(beta, dh[i][0]), LINE_BITS);
-        partial = word(((i64)q1_[i] << LINE_BITS) + curve, LINE_BITS);
-        probe_dq[i] = word(((i64)q1_[i] << LINE_BITS) + 2 * curve, LINE_BITS);
-        probe_q[i] = word(((i64)q0_[i] << LINE_BITS) + product(beta, (i32)partial), LINE_BITS);
-        curve = product(beta, n2_[i]);
-        partial = word(((i64)n1_[i] << LINE_BITS) + curve, LINE_BITS);
-        probe_dn[i] = word(((i64)n1_[i] << LINE_BITS) + 2 * curve, LINE_BITS);
-        probe_n[i] = word(((i64)n0_[i] << LINE_BITS) + product(beta, (i32)partial), LINE_BITS);
+        i32 curve_high, high;
+        u32 curve_low, low;
+        probe_a[i] = along(vh[i][0], beta, dh[i][0]);
+        mul_set(&curve_high, &curve_low, beta, q2_[i]);
+        high = (q1_[i] >> (32 - LINE_BITS)) + curve_high;
+        low = ((u32)q1_[i] << LINE_BITS) + curve_low;
+        high += low < curve_low;
+        probe_q[i] = along(q0_[i], beta, round_word(high, low, LINE_BITS));
+        double_sum(&curve_high, &curve_low);
+        high = (q1_[i] >> (32 - LINE_BITS)) + curve_high;
+        low = ((u32)q1_[i] << LINE_BITS) + curve_low;
+        high += low < curve_low;
+        probe_dq[i] = round_word(high, low, LINE_BITS);
+        mul_set(&curve_high, &curve_low, beta, n2_[i]);
+        high = (n1_[i] >> (32 - LINE_BITS)) + curve_high;
+        low = ((u32)n1_[i] << LINE_BITS) + curve_low;
+        high += low < curve_low;
+        probe_n[i] = along(n0_[i], beta, round_word(high, low, LINE_BITS));
+        double_sum(&curve_high, &curve_low);
+        high = (n1_[i] >> (32 - LINE_BITS)) + curve_high;
+        low = ((u32)n1_[i] << LINE_BITS) + curve_low;
+        high += low < curve_low;
+        probe_dn[i] = round_word(high, low, LINE_BITS);
         if (probe_a[i] <= 0 || probe_q[i] <= 0)
             outside = 1;
     }
@@ -490,7 +659,7 @@ static int probe(i32 beta, int term_shift, i64 *first, i64 *second)
     if (outside)
         return 0;
     for (i = 0; i < g.n; i++) {
-        probe_d[i] = word(product(probe_a[i], probe_q[i]), LINE_BITS);
+        probe_d[i] = mul_word(probe_a[i], probe_q[i], LINE_BITS);
         if (probe_d[i] <= 0)
             outside = 1;
     }
@@ -504,7 +673,7 @@ static int probe(i32 beta, int term_shift, i64 *first, i64 *second)
 }
 
 /* alpha d added to the carry: the whole words into whole, the new carry into kept */
-static void advance(i32 beta, int step_exponent, const i32 (*carry)[3])
+PHASE void advance(i32 beta, int step_exponent, const i32 (*carry)[3])
 {
     const i32 *flat = &direction_[0][0], *carry_flat = &carry[0][0];
     i64 *whole_flat = &whole[0][0];
