@@ -497,10 +497,12 @@ PHASE int direction(i32 *exponent)
         for (j = i + 1; j < g.size; j++) {
             i32 pair_high;
             u32 pair_low;
+            i32 scratch;
             mul_set(&pair_high, &pair_low, *upper++, add_word(gi, flat[j]));
             __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "d"(pair_low), "d"(pair_high) : "cc");
-            exact_low[j] += pair_low;
-            exact_high[j] += pair_high + (exact_low[j] < pair_low);
+            /* the column's sum in memory: MOVE keeps the X flag of the ADD.L */
+            __asm__("add.l %3,%1\n\tmove.l %2,%0\n\taddx.l %4,%0\n\tmove.l %0,%2"
+                    : "=&d"(scratch), "+m"(exact_low[j]), "+m"(exact_high[j]) : "d"(pair_low), "d"(pair_high) : "cc");
         }
         exact_high[i] = high;
         exact_low[i] = low;
@@ -809,9 +811,13 @@ static void load_words(int field, i32 *out, int size)
         out[j] = words[j];
 }
 
+static i32 wire_multiplier[3];
+static i64 wire_divisor[3];
+
 /* Start-up, and after every change of grasp: the grasp's constants from the header and its arrays. */
 void start(void)
 {
+    int j;
     g.n = header[H_N];
     g.size = 3 * g.n;
     g.pairs = g.size * (g.size - 1) / 2;
@@ -832,6 +838,10 @@ void start(void)
     g.projector_upper = array_at(H_PROJECTOR_UPPER);
     g.grasp_matrix = array_at(H_GRASP_MATRIX);
     g.shift = array_at(H_SHIFT);
+    for (j = 0; j < 3; j++) { /* a setpoint's wire integer: word * denominator / (numerator 2**F) */
+        wire_multiplier[j] = array_at(H_SETPOINT_DENOMINATORS)[j];
+        wire_divisor[j] = (i64)array_at(H_SETPOINT_NUMERATORS)[j] << fraction_bits;
+    }
 }
 
 static i32 forces_words[MAX_CONTACTS][3], carry_words[MAX_CONTACTS][3];
@@ -841,8 +851,7 @@ void tick(void)
 {
     i32 *forces_out = mutable_array_at(H_FORCES), *carry_out = mutable_array_at(H_CARRY);
     i32 *wire = mutable_array_at(H_WIRE), *counts_out = mutable_array_at(H_COUNTS);
-    const i32 *numerators = array_at(H_SETPOINT_NUMERATORS), *denominators = array_at(H_SETPOINT_DENOMINATORS);
-    int iterations = header[H_ITERATIONS], done = 0, status = CONVERGED, overflow_steps = 0, j;
+    int iterations = header[H_ITERATIONS], done = 0, status = CONVERGED, overflow_steps = 0, j, component;
     for (j = 0; j < COUNTERS; j++)
         counts[j] = 0;
     load_words(H_WRENCH, g.wrench, 6);
@@ -853,13 +862,13 @@ void tick(void)
         overflow_steps += status == OVERFLOW;
     }
     for (j = 0; j < g.size; j++) {
-        i32 force = (&forces_words[0][0])[j];
-        int component = j % 3;
-        forces_out[j] = force;
+        forces_out[j] = (&forces_words[0][0])[j];
         carry_out[j] = (&carry_words[0][0])[j];
-        wire[j] = (i32)rounded_quotient((i64)force * denominators[component],
-                                        (i64)numerators[component] << fraction_bits);
     }
+    for (j = 0; j < g.n; j++)
+        for (component = 0; component < 3; component++)
+            *wire++ = (i32)rounded_quotient(product(forces_words[j][component], wire_multiplier[component]),
+                                            wire_divisor[component]);
     for (j = 0; j < COUNTERS; j++)
         counts_out[j] = (i32)counts[j];
     header[H_DONE] = done;
