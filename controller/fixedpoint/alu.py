@@ -1,14 +1,16 @@
 # A counting integer ALU for Q-format words: 64-bit products, rounding, saturation and flags.
 """Every arithmetic operation of the fixed-point tick goes through
-:class:`FixedALU`. Words are int64 numpy arrays holding raw Q values of at
-most 32 bits; a product of two words is exact in 64 bits (below 2**62) and
-is rounded back to the format (to nearest, halves up); a sum of
-products accumulates in 64 bits when that provably cannot wrap, else in
-exact Python integers, and is rounded once. Results outside the word are
-saturated and counted as overflows; a nonzero exact result that rounds to
-zero is counted as an underflow; a division by zero saturates and counts as
-an overflow and a zero divide. Nothing is silent: the counters are read
-after every step. A line-search probe that saturates (a trial point too far
+:class:`FixedALU`. Words are int64 numpy arrays holding raw values of at
+most 32 bits; a product of two words is exact in 64 bits (below 2**62), a
+sum of a few products is exact in 64 bits (the tick's constants carry guard
+bits for it), and :meth:`FixedALU.extract` rounds such an exact value once
+(to nearest, halves up) into a word of its own format. Results outside the
+word are saturated and counted as overflows; a reciprocal of zero or less
+saturates and counts as an overflow and a zero divide. :meth:`FixedALU.mul`
+(the retarget's and the squeeze's products in the forces' format) also
+counts a nonzero product that rounds to zero as an underflow; the step's
+own arithmetic does not (its normalised words keep their relative
+precision). Nothing is silent: the counters are read after every step. A line-search probe that saturates (a trial point too far
 out) is not a result: :meth:`FixedALU.probe_failed` moves its overflows to
 ``probe_overflows`` and the probe counts as outside the domain.
 
@@ -26,7 +28,6 @@ import numpy as np
 
 from .qformat import QFormat
 
-INT64_LIMIT = 1 << 63
 WORD_MIN, WORD_MAX = -(1 << 31), (1 << 31) - 1
 #: The largest magnitude of the line search's wide terms: the difference of two sums of sixteen still fits 64 bits.
 WIDE_LIMIT = 1 << 57
@@ -120,74 +121,6 @@ class FixedALU:
         self.flags.multiplies += int(exact.size)
         return self.saturate(self._round_shift(exact, self.q.fraction_bits + extra_shift))
 
-    def mul_floor(self, a, b) -> np.ndarray:
-        """Product rounded toward minus infinity: never above the exact value."""
-        exact = _words(a) * _words(b)
-        self.flags.multiplies += int(exact.size)
-        return self.saturate(exact >> self.q.fraction_bits)
-
-    def div(self, a, b, extra_shift: int = 0) -> np.ndarray:
-        """Rounded quotient ``a / b`` of words, times ``2**extra_shift``; b = 0
-        saturates by the sign of a."""
-        numerator = _words(a) << (self.q.fraction_bits + extra_shift)
-        denominator = _words(b)
-        numerator, denominator = np.broadcast_arrays(numerator, denominator)
-        self.flags.divides += int(numerator.size)
-        zero = denominator == 0
-        self.flags.zero_divides += int(np.count_nonzero(zero))
-        self.flags.overflows += int(np.count_nonzero(zero))
-        safe = np.where(zero, 1, np.abs(denominator))
-        magnitude = (2 * np.abs(numerator) + safe) // (2 * safe)
-        negative = (numerator < 0) != (denominator < 0)
-        quotient = np.where(negative, -magnitude, magnitude)
-        self.flags.underflows += int(np.count_nonzero((quotient == 0) & (numerator != 0) & ~zero))
-        quotient = np.where(zero, np.where(numerator < 0, self.q.min_raw, self.q.max_raw), quotient)
-        return self.saturate(quotient)
-
-    def _exact_sum_of_products(self, a: np.ndarray, b: np.ndarray, terms: int, products) -> np.ndarray:
-        """``products(a, b)`` in int64 when ``terms`` products of the largest
-        magnitudes cannot wrap, else in Python integers (object arrays)."""
-        bound = terms * int(np.max(np.abs(a), initial=0)) * int(np.max(np.abs(b), initial=0))
-        if bound < INT64_LIMIT:
-            return products(a, b)
-        return products(a.astype(object), b.astype(object))
-
-    def matmul(self, a, b, extra_shift: int = 0) -> np.ndarray:
-        """Rounded ``a @ b`` (stacks broadcast) with one rounding per entry;
-        ``extra_shift``: the fraction bits of ``a`` beyond the format's (a
-        constant matrix held more finely, :func:`constant_words`)."""
-        a, b = _words(a), _words(b)
-        terms = a.shape[-1]
-        exact = self._exact_sum_of_products(a, b, terms, np.matmul)
-        entries = int(np.prod(np.broadcast_shapes(a.shape[:-2], b.shape[:-2]), dtype=np.int64)) * a.shape[-2] * (
-            b.shape[-1] if b.ndim > 1 else 1)
-        self.flags.multiplies += entries * terms
-        self.flags.adds += entries * (terms - 1)
-        shift = self.q.fraction_bits + extra_shift
-        if exact.dtype == object:
-            return self.saturate(self._object_round(exact, shift))
-        return self.saturate(self._round_shift(exact, shift))
-
-    def _object_round(self, exact: np.ndarray, shift: int) -> np.ndarray:
-        """Round exact Python integers down by ``shift`` bits, underflow
-        counted, clipping to int64 first (the saturation that follows counts
-        the overflow)."""
-        if shift > 0:
-            rounded = [(value + (1 << (shift - 1))) >> shift for value in exact.ravel()]
-        else:  # a negative block exponent: exact
-            rounded = [value << -shift for value in exact.ravel()]
-        self.flags.underflows += sum(1 for value, result in zip(exact.ravel(), rounded) if result == 0 and value != 0)
-        limit = INT64_LIMIT - 1
-        return np.array([max(-limit, min(limit, value)) for value in rounded], np.int64).reshape(exact.shape)
-
-    def wide_dot(self, a, b) -> int:
-        """Exact ``sum(a * b)`` with 2n fraction bits (a Python int): for
-        sign tests and squared norms, never rounded."""
-        a, b = _words(a).ravel(), _words(b).ravel()
-        self.flags.multiplies += int(a.size)
-        self.flags.adds += max(0, int(a.size) - 1)
-        return int(self._exact_sum_of_products(a, b, int(a.size), lambda x, y: np.sum(x * y)))
-
     # --- the 68040's word arithmetic (docs/fixed_point.md): 32-bit words, exact 64-bit products and sums
 
     def extract(self, exact, shift, low: int = WORD_MIN, high: int = WORD_MAX) -> np.ndarray:
@@ -269,7 +202,7 @@ def bit_length(values) -> np.ndarray:
     length = np.zeros(values.shape, np.int64)
     for step in (32, 16, 8, 4, 2, 1):
         big = values >= (np.int64(1) << step)
-        length += np.where(big, step, 0)
+        length = length + np.where(big, step, 0)
         values = np.where(big, values >> step, values)
     return length + (values > 0)
 

@@ -3,9 +3,7 @@
 :class:`~controller.arithmetic.FixedIterate` (the same words, carry, ALU
 counters, retarget and squeeze in integers) whose tick, the K iterations of
 (17) and the setpoints' wire integers, runs as machine code on the grasp's
-:class:`~controller.m68k.machine.M68kTick`. A step the kernel hands back
-(an exact sum that would leave 64 bits) and the rest of that tick run on the
-reference, counted in ``reference_steps``. A tick in which the emulated CPU
+:class:`~controller.m68k.machine.M68kTick`. A tick in which the emulated CPU
 faults (:class:`M68kFault`, a defect, never an input) runs on the reference
 too, counted in ``cpu_faults`` with the last message: the loop goes on."""
 
@@ -27,7 +25,6 @@ class M68kIterate(FixedIterate):
                  internal_force: np.ndarray | None, margin: float):
         super().__init__(recursion, forces, wrench_wire, internal_force, margin)
         self.machine = machine
-        self.reference_steps = 0
         self.cpu_faults = 0
         self.last_fault: str | None = None
         self.last_cycles = 0
@@ -53,10 +50,6 @@ class M68kIterate(FixedIterate):
         self.words, self.carry = result.forces, result.carry
         self.last_cycles = result.cycles
         self._wire = result.wire
-        for _ in range(result.done, iterations):
-            self.reference_steps += 1
-            self._wire = None
-            self.iterate()
         return iterations
 
     def cycles_per_step(self) -> int:

@@ -34,7 +34,7 @@ def _nearest(value: Fraction) -> int:
 
 @settings(max_examples=300, deadline=None)
 @given(WORDS, WORDS)
-def test_products_and_quotients_are_exactly_rounded_or_flagged(a, b):
+def test_products_are_exactly_rounded_or_flagged(a, b):
     alu = FixedALU(Q16)
     exact = Fraction(a * b, 1 << 16)
     product = int(alu.mul(np.int64(a), np.int64(b)))
@@ -44,17 +44,6 @@ def test_products_and_quotients_are_exactly_rounded_or_flagged(a, b):
     else:
         assert product in (Q16.min_raw, Q16.max_raw) and alu.flags.overflows == 1
     assert alu.flags.underflows == int(expected == 0 and a * b != 0)
-    if b != 0:
-        before = alu.flags.overflows
-        quotient = int(alu.div(np.int64(a), np.int64(b)))
-        exact_quotient = Fraction(a * (1 << 16), b)
-        nearest = round(exact_quotient)  # halves away from zero; the ALU's divide rounds so
-        if abs(exact_quotient - int(exact_quotient)) == Fraction(1, 2):
-            nearest = int(exact_quotient) + (1 if exact_quotient > 0 else -1)
-        if Q16.min_raw <= nearest <= Q16.max_raw:
-            assert quotient == nearest and alu.flags.overflows == before
-        else:
-            assert alu.flags.overflows == before + 1
 
 
 def test_property_tests_draw_the_same_examples_in_ci():
@@ -68,22 +57,43 @@ def test_property_tests_draw_the_same_examples_in_ci():
         assert settings.default.derandomize and settings(max_examples=300).max_examples == 300
 
 
-def test_division_by_zero_saturates_and_is_flagged():
+def test_a_reciprocal_of_zero_or_less_saturates_and_is_flagged():
     alu = FixedALU(Q16)
-    result = alu.div(np.array([5, -5], np.int64), np.array([0, 0], np.int64))
-    assert result.tolist() == [Q16.max_raw, Q16.min_raw]
-    assert alu.flags.zero_divides == 2 and alu.flags.overflows == 2
+    weight, exponent = alu.reciprocal(np.array([0, -5], np.int64))
+    assert weight.tolist() == [1 << 30, 1 << 30] and exponent.tolist() == [-59, -59]
+    assert alu.flags.zero_divides == 2 and alu.flags.overflows == 2 and alu.flags.divides == 2
 
 
-def test_sums_of_products_never_wrap_silently():
+@settings(max_examples=300, deadline=None)
+@given(st.integers(min_value=1, max_value=(1 << 31) - 1))
+def test_a_reciprocal_is_the_rounded_quotient_of_2_59_by_the_normalised_word(d):
+    """w 2**e within half a unit of w of 1/d, w in (2**29, 2**30]: one 64/32 division."""
     alu = FixedALU(Q16)
-    big = np.full((1, 48), Q16.max_raw, np.int64)  # 48 products of 2**62 would wrap int64
-    total = alu.matmul(big, np.full(48, Q16.max_raw, np.int64))
-    assert total.tolist() == [Q16.max_raw] and alu.flags.overflows == 1
+    weight, exponent = (int(value) for value in alu.reciprocal(np.int64(d)))
+    length = d.bit_length()
+    normal = d << (30 - length) if length <= 30 else (d + 1) >> 1
+    assert weight == _nearest(Fraction(1 << 59, normal)) and exponent == -29 - length
+    assert (1 << 29) < weight <= (1 << 30) or (normal == 1 << 30 and weight == 1 << 29)
+    relative = abs(Fraction(weight) * Fraction(2) ** exponent * d - 1)
+    assert relative <= Fraction(1, 1 << 29)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(min_value=-(1 << 61), max_value=1 << 61), st.integers(min_value=1, max_value=1 << 61))
+def test_a_newton_step_is_the_rounded_quotient_after_dropping_the_denominator_s_bits_past_30(numerator, denominator):
+    drop = max(0, denominator.bit_length() - 30)
+    exact = _away(Fraction((numerator >> drop) << 28, denominator >> drop))
+    assert FixedALU.newton_quotient(numerator, denominator, 28) == max(-Q16.max_raw, min(Q16.max_raw, exact))
+
+
+def test_exact_sums_round_once_and_saturate():
+    alu = FixedALU(Q16)
     small = np.arange(-24, 24, dtype=np.int64).reshape(6, 8) * 70_000
     vector = np.arange(8, dtype=np.int64) * 90_000 - 300_000
     exact = [_nearest(Fraction(sum(int(x) * int(y) for x, y in zip(row, vector)), 1 << 16)) for row in small]
-    assert alu.matmul(small, vector).tolist() == exact
+    assert alu.extract(small @ vector, 16, Q16.min_raw, Q16.max_raw).tolist() == exact
+    assert alu.extract(np.int64(Q16.max_raw) << 17, 16).tolist() == Q16.max_raw and alu.flags.overflows == 1
+    assert alu.extract(np.int64(1) << 40, 70).tolist() == 0  # beyond 62 bits: nothing left
 
 
 def test_integer_words_only():
@@ -112,29 +122,13 @@ def _away(value: Fraction) -> int:
     return magnitude if value >= 0 else -magnitude
 
 
-def _as_words(exact: int, q: QFormat, wide: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """A row and a column of q's words whose dot product is ``exact``
-    (|exact| up to 1.5 * 2**(2 w - 3)): digits in base 2**(w - 2). ``wide``
-    adds the pair ``max * max - max * max``, so that the product bound no longer
-    fits int64 and the sum goes through the exact Python-integer path."""
-    base = 1 << (q.word_bits - 2)
-    rest, low = divmod(exact, base)
-    top = 0 if abs(rest) <= q.max_raw else (1 if rest > 0 else -1)
-    middle = rest - top * base
-    assert abs(middle) <= q.max_raw, f"{exact} does not fit three words of {q}"
-    row, column = [low, middle, top * base], [1, base, base]
-    if wide:
-        row, column = row + [q.max_raw, -q.max_raw], column + [q.max_raw, q.max_raw]
-    assert sum(a * b for a, b in zip(row, column)) == exact
-    return np.array([row], np.int64), np.array(column, np.int64)
-
-
-def _check_matmul(q: QFormat, exact: int, shift: int, wide: bool = False):
+def _check_extract(q: QFormat, exact: int, shift: int):
+    """The exact value (a product or an exact sum of products) rounded once by
+    ``shift`` into q's range, as the tick's sums are."""
     alu = FixedALU(q)
-    row, column = _as_words(exact, q, wide)
-    word, overflows, underflows = _rounded(exact, shift, q)
-    assert alu.matmul(row, column, shift - q.fraction_bits).tolist() == [word], (str(q), exact, shift, wide)
-    assert (alu.flags.overflows, alu.flags.underflows) == (overflows, underflows), (str(q), exact, shift, wide)
+    word, overflows, _ = _rounded(exact, shift, q)
+    assert int(alu.extract(np.int64(exact), shift, q.min_raw, q.max_raw)) == word, (str(q), exact, shift)
+    assert alu.flags.overflows == overflows and alu.flags.underflows == 0, (str(q), exact, shift)
 
 
 def _tie_factors(odd: int, shift: int) -> tuple[int, int]:
@@ -156,8 +150,7 @@ def test_exact_halves_round_up_at_every_shift_of_a_product(odd):
         product = int(alu.mul(np.int64(a), np.int64(b), shift - Q16.fraction_bits))
         assert product == (odd + 1) // 2, (odd, shift)
         assert alu.flags.underflows == int(odd == -1) and alu.flags.overflows == 0, (odd, shift)
-        for wide in (False, True):  # the same exact value through a sum of products
-            _check_matmul(Q16, a * b, shift, wide)
+        _check_extract(Q16, a * b, shift)  # the same exact value, rounded once as a sum is
 
 
 @pytest.mark.parametrize("q", FORMATS, ids=str)
@@ -171,10 +164,7 @@ def test_halves_of_the_last_bit_in_each_format(q):
         assert alu.flags.underflows == int(expected == 0)
     for odd in (1, -1, 3, -3):
         for offset in (-1, 0, 1):
-            _check_matmul(q, odd * half + offset, q.fraction_bits)
-    assert int(FixedALU(q).mul_floor(np.int64(1), np.int64(half))) == 0  # floor: +1/2 -> 0, -1/2 -> -1
-    assert int(FixedALU(q).mul_floor(np.int64(-1), np.int64(half))) == -1
-    assert int(FixedALU(q).mul_floor(np.int64(-1), np.int64(1))) == -1
+            _check_extract(q, odd * half + offset, q.fraction_bits)
 
 
 @pytest.mark.parametrize("q", FORMATS, ids=str)
@@ -203,9 +193,7 @@ def test_saturation_at_the_word_limits_and_one_past(q):
     shift = q.fraction_bits
     for exact in [top << shift, (top << shift) + (1 << (shift - 1)) - 1, (top << shift) + (1 << (shift - 1)),
                   bottom << shift, (bottom << shift) - (1 << (shift - 1)), (bottom << shift) - (1 << (shift - 1)) - 1]:
-        _check_matmul(q, exact, shift)
-        if q.word_bits == 32:
-            _check_matmul(q, exact, shift, wide=True)
+        _check_extract(q, exact, shift)
 
 
 def test_products_of_two_words_that_land_half_a_bit_past_the_limits():
@@ -222,85 +210,39 @@ def test_products_of_two_words_that_land_half_a_bit_past_the_limits():
     assert int(alu.mul(np.int64(a), np.int64(b))) == Q16.min_raw and alu.flags.overflows == 0
 
 
-def test_sums_of_products_at_the_int64_boundary():
-    """Two products of -2**31: the bound is exactly 2**63, one past int64, so
-    the sum must be exact (2**63 would wrap to -2**63 and saturate the wrong way)."""
-    bottom = np.full(2, Q16.min_raw, np.int64)
+def test_reciprocal_edge_cases():
+    """The denominators at the ends of each bit length, the word's top (31
+    bits: rounded right by one before the division) and the halves of 2**59."""
     alu = FixedALU(Q16)
-    assert alu.matmul(bottom[None, :], bottom).tolist() == [Q16.max_raw] and alu.flags.overflows == 1
-    mixed = np.array([[Q16.min_raw, Q16.max_raw]], np.int64)
-    assert FixedALU(Q16).matmul(mixed, bottom).tolist() == [1 << 15]  # 2**62 - (2**31 - 1) 2**31 = 2**31, exactly
-    assert FixedALU(Q16).wide_dot(np.full(3, Q16.min_raw), np.full(3, Q16.min_raw)) == 3 << 62
-
-
-def test_division_edge_cases():
-    top, bottom, one = Q16.max_raw, Q16.min_raw, Q16.one
-    cases = [  # a, b, quotient word, overflows, underflows
-        (top, one, top, 0, 0), (bottom, one, bottom, 0, 0), (bottom, -one, top, 1, 0),  # -(-2**31) does not fit
-        (top, -one, -top, 0, 0), (top, one - 1, top, 1, 0), (1, top, 0, 0, 1), (-1, top, 0, 0, 1),
-        (1, 1 << 17, 1, 0, 0), (-1, 1 << 17, -1, 0, 0), (1, -(1 << 17), -1, 0, 0), (-1, -(1 << 17), 1, 0, 0),
-        (3, 1 << 17, 2, 0, 0), (-3, 1 << 17, -2, 0, 0), (5, 1 << 17, 3, 0, 0),  # exact halves: away from zero
-        (1, (1 << 17) + 1, 0, 0, 1), (1, (1 << 17) - 1, 1, 0, 0), (-1, (1 << 17) + 1, 0, 0, 1),
-        (0, 7, 0, 0, 0), (0, -7, 0, 0, 0),
-    ]
-    for a, b, expected, overflows, underflows in cases:
-        alu = FixedALU(Q16)
-        assert int(alu.div(np.int64(a), np.int64(b))) == expected, (a, b)
-        assert (alu.flags.overflows, alu.flags.underflows, alu.flags.zero_divides) == (overflows, underflows, 0), (a, b)
-    alu = FixedALU(Q16)  # by zero: saturated by the sign of a (0 / 0 counts as positive), flagged every time
-    assert alu.div(np.array([5, -5, 0, top, bottom], np.int64), np.int64(0)).tolist() == [top, bottom, top, top, bottom]
-    assert alu.flags.zero_divides == 5 and alu.flags.overflows == 5 and alu.flags.underflows == 0
-    alu = FixedALU(Q16)  # a block exponent on the quotient: 1 / 2**18 * 2**1 = 1/2 of the last bit -> 1
-    assert int(alu.div(np.int64(1), np.int64(1 << 18), 1)) == 1
+    cases = [(1, 1 << 30, -30), (2, 1 << 30, -31), (3, _nearest(Fraction(1 << 59, 3 << 28)), -31),
+             ((1 << 29), 1 << 30, -59), ((1 << 30) - 1, _nearest(Fraction(1 << 59, (1 << 30) - 1)), -59),
+             (1 << 30, 1 << 30, -60), (Q16.max_raw, 1 << 29, -60), (Q16.max_raw - 1, _nearest(Fraction(1 << 59, (1 << 30) - 1)), -60)]
+    for d, weight, exponent in cases:
+        assert [int(value) for value in alu.reciprocal(np.int64(d))] == [weight, exponent], d
+    assert alu.flags.overflows == 0 and alu.flags.divides == len(cases)
 
 
 # The same, drawn: values k 2**s + 2**(s - 1) (+-1) for the shifts the ALU does, near zero and near the limits.
 
 @st.composite
 def rounding_cases(draw):
-    """(q, exact, shift, wide): ``exact = R 2**s - 2**(s - 1) + offset``, whose
+    """(q, exact, shift): ``exact = R 2**s - 2**(s - 1) + offset``, whose
     value ``R - 1/2 + offset / 2**s`` is an exact half (offset 0) or one unit
     either side, for a result R near zero, near either limit or anywhere."""
     q = draw(st.sampled_from(FORMATS))
     target = draw(st.one_of(st.integers(q.max_raw - 2, q.max_raw + 2), st.integers(q.min_raw - 2, q.min_raw + 2),
                             st.integers(-3, 3), st.integers(q.min_raw, q.max_raw)))
-    # every shift up to what three words hold (mul's 1 to 2n - 1, matmul's, the carry's)
+    # every shift up to what three words hold (mul's 1 to 2n - 1, the sums', the carry's)
     shift = draw(st.integers(1, max(1, 2 * q.word_bits - 5 - abs(target).bit_length())))
     exact = (target << shift) - (1 << (shift - 1)) + draw(st.sampled_from([0, 0, -1, 1]))
     assume(abs(exact) < 1 << (2 * q.word_bits - 3))
-    return q, exact, shift, draw(st.booleans()) and q.word_bits == 32
+    return q, exact, shift
 
 
 @settings(max_examples=400, deadline=None)
 @given(rounding_cases())
 def test_drawn_halves_round_up_and_saturate(case):
-    _check_matmul(*case)
-
-
-@st.composite
-def quotient_cases(draw):
-    """(a, b, shift): ``a 2**t / b`` an exact half ``odd / 2`` (b a multiple of
-    2**(t + 1)), or b one off it, for the shifts t of the formats."""
-    q = draw(st.sampled_from(FORMATS))
-    total = draw(st.integers(1, min(30, q.word_bits - 3)))  # the numerator's shift, fraction bits + extra
-    extra = total - q.fraction_bits
-    factor = draw(st.integers(1, max(1, q.max_raw >> (total + 1))))
-    odd = 2 * draw(st.integers(-(q.max_raw // (2 * factor)), q.max_raw // (2 * factor) - 1)) + 1
-    sign = draw(st.sampled_from([1, -1]))
-    b = sign * (factor << (total + 1)) + draw(st.sampled_from([0, 0, -1, 1]))
-    assume(b != 0 and abs(b) <= q.max_raw)
-    return q, odd * factor, b, extra
-
-
-@settings(max_examples=300, deadline=None)
-@given(quotient_cases())
-def test_drawn_quotient_halves_round_away_from_zero(case):
-    q, a, b, extra = case
-    alu = FixedALU(q)
-    nearest = _away(Fraction(a << (q.fraction_bits + extra), b))
-    word = min(max(nearest, q.min_raw), q.max_raw)
-    assert int(alu.div(np.int64(a), np.int64(b), extra)) == word, case
-    assert alu.flags.overflows == int(word != nearest) and alu.flags.underflows == int(nearest == 0 and a != 0), case
+    _check_extract(*case[:3])
 
 
 # Few fraction bits: a direction larger than 2**fraction_bits N gives a block
@@ -321,23 +263,25 @@ def test_a_shift_below_zero_is_an_exact_left_shift_that_saturates(q):
     alu = FixedALU(q)  # far past the word: saturated, not wrapped around int64
     assert int(alu.mul(np.int64(top), np.int64(top), -n - 30)) == top and alu.flags.overflows == 1
     assert int(FixedALU(q).mul(np.int64(top), np.int64(bottom), -n - 30)) == bottom
-    for wide in (False, True):  # a sum of products too (wide: through Python integers for 32-bit words)
-        row, column = _as_words(3 * 5 + 4 * 6, q, wide)
-        assert FixedALU(q).matmul(row, column, -n - 1).tolist() == [78]
+    assert int(FixedALU(q).extract(np.int64(3 * 5 + 4 * 6), -1, bottom, top)) == 78  # a sum's exact left shift
 
 
 @pytest.mark.parametrize("q_format", ["Q18.6", "Q16.2", "Q20.4"])
 def test_formats_with_few_fraction_bits_run_the_tick(paper, q_format, recursion_class):
-    """The paper's first direction is tens of N, beyond 2**n for these formats:
-    the steps run (or stop as converged), never raise, never leave the cones."""
+    """Forces of few fraction bits: their words are normalised per contact like
+    any other, the steps run, never raise, never leave the cones. In Q16.2
+    (0.25 N) the balanced start has a contact outside its cone with a = mu c1
+    rounded down (x^2 + y^2 = 65 > a^2 = 64 words): q <= 0, a zero divide,
+    the step refused and the iterate kept."""
     q = parse_q_format(q_format)
     fixed, start = _fixed(paper, q, recursion_class)
     words = fixed.rebalance(q.from_float(start))
-    _, exponent = fixed.scaled_direction(fixed.direction(fixed.gradient(words)))
-    assert q.fraction_bits + exponent < 0  # the case that raised
     iterates = _run(fixed, words, 20)
     assert all(_strictly_feasible_exactly(w, paper.mu, q) for w in iterates)
-    assert fixed.alu.flags.overflows == 0
+    if q_format == "Q16.2":
+        assert not fixed.inside(words) and len(iterates) == 1 and fixed.alu.flags.zero_divides == 1
+    else:
+        assert len(iterates) == 21 and fixed.alu.flags.overflows == 0
 
 
 class IntegerOnly(np.ndarray):
@@ -402,12 +346,12 @@ def test_no_float_operation_anywhere_in_a_step(paper):
 
 
 TICK_PATH = [
-    (alu_module.FixedALU, ["saturate", "_round_shift", "add", "sub", "mul", "mul_floor", "div", "matmul",
-                           "_exact_sum_of_products", "_object_round", "wide_dot", "probe_failed"]),
-    (recursion_module.FixedPointRecursion, ["_coordinates", "gradient", "direction", "_times", "inside",
-                                            "residual", "rebalance", "scaled_direction", "_line", "_derivatives",
+    (alu_module.FixedALU, ["saturate", "_round_shift", "add", "sub", "mul", "probe_failed", "extract",
+                           "extract_wide", "_clip", "add_words", "reciprocal", "newton_quotient"]),
+    (alu_module, ["bit_length"]),
+    (recursion_module.FixedPointRecursion, ["_a", "inside", "residual", "rebalance", "_normalised", "_times_forms",
+                                            "gradient", "direction", "_slope", "_line", "_terms", "_probe",
                                             "step", "_advance"]),
-    (recursion_module, ["_scaled_quotient"]),
     (FixedIterate, ["iterate", "retarget"]),
     (wire_module.WireWords, ["to_words", "to_wire"]),
 ]
@@ -463,8 +407,9 @@ def test_paper_example_within_1e3_n_of_float_and_every_iterate_strictly_feasible
     assert np.max(np.abs(paper.grasp_matrix @ final + paper.external_wrench)) <= 2e-4  # balanced to rounding
 
 
-# measured after 1500 iterations: at most 4.4e-4 N (Q16.16) and 3.3e-5 N (Q12.20); seed 8 is the worst
-@pytest.mark.parametrize("q_format, tolerance", [("Q16.16", 1e-3), ("Q12.20", 1e-4)])
+# measured after 1500 iterations: at most 4.1e-4 N (Q16.16) and 2.7e-4 N (Q12.20; the step's own words
+# have the same precision in every format, the forces' finer words alone change little); seed 4 is the worst
+@pytest.mark.parametrize("q_format, tolerance", [("Q16.16", 1e-3), ("Q12.20", 1e-3)])
 def test_random_grasps_within_the_stated_tolerance(q_format, tolerance, recursion_class):
     q = parse_q_format(q_format)
     errors = []
@@ -480,17 +425,49 @@ def test_random_grasps_within_the_stated_tolerance(q_format, tolerance, recursio
     assert max(errors) <= tolerance, errors
 
 
+# measured: at most 4.5e-4 N (N = 3, index 1), median 7.1e-5 N; the paper example 4.3e-5 N
+def test_twenty_random_grasps_within_1e3_n_of_float64_after_3000_steps():
+    """The 68040 tests' twenty grasps (2 to 8 contacts), compiled kernel
+    (bit-identical to the reference, tests/controller/test_kernels_fixed.py):
+    3000 steps from phase I's point, against float64 (17) solved to 1e-9."""
+    errors = []
+    for index in range(20):
+        problem = random_grasp(np.random.default_rng(9100 + index), 2 + index % 7)
+        fixed, start = _fixed(problem, Q16, CompiledFixedPointRecursion)
+        iterates = _run(fixed, fixed.rebalance(Q16.from_float(start)), 3000)
+        reference = solve(problem, "phi", "rec17", tolerance=1e-9)
+        errors.append(np.max(np.abs(Q16.to_float(iterates[-1]).ravel() - reference.forces)))
+        assert fixed.alu.flags.overflows == 0
+    assert max(errors) <= 1e-3, errors
+
+
+def _near_the_edge(fixed, words, inside_by):
+    """``words`` with contact 0 at (1 N, a - inside_by raw words, 0): on the cone's edge for inside_by = 0."""
+    edge = words.copy()
+    edge[0] = [Q16.one, 0, 0]
+    edge[0, 1] = ((fixed.mu[0] * edge[0, 0]) >> fixed.mu_bits) - inside_by
+    return edge
+
+
 def test_an_overflowing_step_is_refused_and_flagged(paper, recursion_class):
+    """Two words inside the cone's edge the barrier's gradient leaves Q16.16: refused, the iterate kept."""
     fixed, start = _fixed(paper, Q16, recursion_class)
-    words = fixed.rebalance(Q16.from_float(start))
-    huge = words.copy()
-    huge[:, 0] = 1000 * Q16.one  # a = mu c1 >= 400 N: a^2 does not fit Q16.16
-    huge[:, 1:] = 0
-    step = fixed.step(huge)
-    assert step.status == "overflow" and np.array_equal(step.forces, huge)
-    assert fixed.alu.flags.overflows > 0
+    near = _near_the_edge(fixed, fixed.rebalance(Q16.from_float(start)), 2)
+    step = fixed.step(near)
+    assert step.status == "overflow" and np.array_equal(step.forces, near)
+    assert fixed.alu.flags.overflows > 0 and fixed.alu.flags.zero_divides == 0
     with pytest.raises(OverflowError):
         Q16.from_float([40000.0])
+
+
+def test_forces_whose_squares_leave_the_word_still_step(paper, recursion_class):
+    """a = mu c1 = 8000 N: a^2 is far beyond Q16.16, but no square of a force is
+    a word here (each contact is normalised by a power of two first)."""
+    fixed, start = _fixed(paper, Q16, recursion_class)
+    huge = np.zeros((4, 3), np.int64)
+    huge[:, 0] = 20000 * Q16.one
+    step = fixed.step(huge)
+    assert step.status == "step" and fixed.alu.flags.overflows == 0
 
 
 def test_the_wrench_enters_as_wire_integers_and_setpoints_leave_as_them(paper):

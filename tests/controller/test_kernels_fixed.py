@@ -10,6 +10,7 @@ from controller.optim.costs import make_cost
 from controller.optim.projection import AffineSet
 from controller.optim.random_grasp import random_grasp
 from controller.optim.recursion import ProjectedGradientRecursion
+from tests.controller.test_fixed_point import _near_the_edge
 
 Q16 = parse_q_format("Q16.16")
 RANDOM = [random_grasp(np.random.default_rng(7000 + index), 2 + index % 7) for index in range(12)]
@@ -55,9 +56,8 @@ def test_paper_example_bit_identical_with_every_counter(paper):
     statuses and counts of multiplies, divides, adds, overflows, underflows
     and zero divides after every step (the same operations on the same
     path), all of it in the compiled kernel."""
-    compiled, trace = _assert_same_path(paper, Q16, 400)
-    assert compiled.reference_steps == 0
-    assert trace[-1][3]["multiplies"] > 0 and trace[-1][3]["underflows"] > 0  # counted, not trivially zero
+    _, trace = _assert_same_path(paper, Q16, 400)
+    assert trace[-1][3]["multiplies"] > 0 and trace[-1][3]["divides"] > 0  # counted, not trivially zero
 
 
 @pytest.mark.parametrize("q_format", ["Q16.16", "Q12.20", "Q20.12"])
@@ -67,15 +67,18 @@ def test_random_grasps_bit_identical(q_format):
         _assert_same_path(problem, q, 150)
 
 
-def test_a_sum_beyond_64_bits_hands_the_step_to_the_reference():
-    """Q12.20's products of an inverse block and Wi can pass 2**63 in a sum:
-    the ALU sums those exactly in Python integers; the kernel hands such a
-    step to the reference, and the path is still the same."""
-    fallbacks = 0
-    for problem in RANDOM:
-        compiled, _ = _assert_same_path(problem, parse_q_format("Q12.20"), 150)
-        fallbacks += compiled.reference_steps
-    assert fallbacks > 0
+def test_the_constants_guard_bits_keep_every_exact_sum_within_64_bits():
+    """The largest words of the projector (its pair sums take 33-bit factors),
+    and of W, S and the metric (32-bit factors), times as many terms as their
+    sums have: below 2**63 for every grasp up to 16 contacts, so no sum needs
+    more than 64 bits (the old kernel handed such steps to the reference)."""
+    for problem in RANDOM + [random_grasp(np.random.default_rng(1), 16)]:
+        reference, _, _ = _pair(problem, parse_q_format("Q12.20"))
+        size = reference.mu.size * 3
+        largest = max(np.max(np.abs(reference.projector_upper)), np.max(np.abs(reference.projector_diagonal)))
+        assert largest * (1 << 32) * size < 1 << 63
+        for (words, _), terms in ((reference.grasp_matrix, size), (reference.shift, 6), (reference.metric, size)):
+            assert np.max(np.abs(words)) * (1 << 31) * terms < 1 << 63
 
 
 @pytest.mark.parametrize("q_format", ["Q18.6", "Q16.2", "Q20.4"])
@@ -86,25 +89,23 @@ def test_formats_with_few_fraction_bits_take_the_same_path(paper, q_format):
 
 def test_an_overflowing_step_is_refused_the_same_way(paper):
     reference, compiled, words = _pair(paper, Q16)
-    huge = words.copy()
-    huge[:, 0] = 1000 * Q16.one  # a^2 does not fit Q16.16
-    huge[:, 1:] = 0
+    near = _near_the_edge(reference, words, 2)  # the barrier's gradient leaves Q16.16
     for recursion in (reference, compiled):
-        step = recursion.step(huge)
-        assert step.status == "overflow" and np.array_equal(step.forces, huge)
+        step = recursion.step(near)
+        assert step.status == "overflow" and np.array_equal(step.forces, near)
     assert vars(compiled.alu.flags) == vars(reference.alu.flags) and compiled.alu.flags.overflows > 0
 
 
 def test_a_zero_divide_is_counted_the_same_way(paper):
-    """A contact on the cone's edge (s = a^2 - |t|^2 = 0): nine zero divides per
-    such contact, saturated quotients, the step refused as an overflow."""
+    """A contact on the cone's edge (q = a^2 - x^2 - y^2 = 0, so D = a q = 0)
+    and one with a = 0: a zero divide each, the step refused as an overflow."""
     reference, compiled, words = _pair(paper, Q16)
-    edge = words.copy()
-    edge[0] = [Q16.one, 0, 0]
-    edge[0, 1] = (compiled.mu[0] * edge[0, 0]) >> Q16.fraction_bits  # |c2| = a exactly
-    statuses = [recursion.step(edge).status for recursion in (reference, compiled)]
-    assert statuses[0] == statuses[1]
-    assert vars(compiled.alu.flags) == vars(reference.alu.flags) and compiled.alu.flags.zero_divides >= 9
+    flat = words.copy()
+    flat[0] = [1, 0, 0]  # a = mu * 1 raw word, rounded down: 0
+    for case in (_near_the_edge(reference, words, 0), flat):
+        statuses = [recursion.step(case).status for recursion in (reference, compiled)]
+        assert statuses == ["overflow", "overflow"]
+    assert vars(compiled.alu.flags) == vars(reference.alu.flags) and compiled.alu.flags.zero_divides == 2
 
 
 def test_the_step_returns_buffers_that_the_next_step_does_not_overwrite(paper):

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, parse_q_format
+from controller.fixedpoint import FixedPointRecursion, parse_q_format
 from controller.fixedpoint.alu import ArithmeticFlags
 from controller.fixedpoint.wire import WireWords
 from controller.m68k import M68kTick
@@ -19,6 +19,7 @@ from controller.optim.projection import AffineSet
 from controller.optim.random_grasp import random_grasp
 from controller.optim.recursion import ProjectedGradientRecursion
 from hand_protocol import ForceSetpoint, wire_scales
+from tests.controller.test_fixed_point import _near_the_edge
 from tests.controller.test_kernels_fixed import RETARGET_OUTCOMES, retarget_alike, start_alike
 
 Q16 = parse_q_format("Q16.16")
@@ -50,13 +51,13 @@ def _reference_tick(reference, words, carry, iterations):
 def _assert_same_ticks(problem, q, ticks, words=None, wrench_steps=False):
     """``ticks`` ticks of K = 1, 2, 4, ... on both, with the wrench stepped
     between ticks when asked: the same words, carry, counters, overflow steps
-    and wire integers after the steps the 68040 ran in every tick. Returns
-    the 68040 cycles per tick and the steps run on each."""
+    and wire integers after every tick. Returns the 68040 cycles per tick and
+    the steps run."""
     reference, machine, start = _grasp(problem, q)
     words = start if words is None else words
     carry = np.zeros_like(words)
     wrench = reference.wrench.copy()
-    cycles, steps = [], {"machine": 0, "reference": 0}
+    cycles, steps = [], 0
     for tick in range(ticks):
         iterations = (1, 2, 4)[tick % 3]
         if wrench_steps and tick % 4 == 3:  # a wrench step of -20 .. +20 %, by the retarget's shift
@@ -66,18 +67,14 @@ def _assert_same_ticks(problem, q, ticks, words=None, wrench_steps=False):
                 words, carry = moved, np.zeros_like(words)
         before = reference.alu.flags.snapshot()
         result = machine.tick(words, carry, reference.wrench, iterations)
-        # the steps the 68040 ran (all but one it handed back: a sum beyond 64 bits), then the rest as M68kIterate
-        words, carry, overflow_steps = _reference_tick(reference, words, carry, result.done)
+        words, carry, overflow_steps = _reference_tick(reference, words, carry, iterations)
         counts = reference.alu.flags.since(before)
         assert np.array_equal(result.forces, words) and np.array_equal(result.carry, carry), f"tick {tick}"
-        assert result.counts[:-1].tolist() == list(vars(counts).values()), f"tick {tick}"
-        assert result.overflow_steps == overflow_steps and result.counts[-1] == 0
-        assert result.status == ("reference" if result.done < iterations else result.status)
+        assert result.counts.tolist() == list(vars(counts).values()), f"tick {tick}"
+        assert result.overflow_steps == overflow_steps and result.done == iterations
         if q == Q16:
             assert np.array_equal(result.wire, SETPOINT_WORDS.to_wire(words)), f"tick {tick}"
-        words, carry, _ = _reference_tick(reference, words, carry, iterations - result.done)
-        steps["machine"] += result.done
-        steps["reference"] += iterations - result.done
+        steps += result.done
         cycles.append(result.cycles)
     return cycles, steps
 
@@ -90,7 +87,7 @@ def test_the_header_is_the_kernel_s_enum_in_order():
     assert int(re.search(r"#define IO_BASE (0x[0-9a-fA-F]+)", source).group(1), 16) == layout.IO_BASE
     assert int(re.search(r"#define MAX_CONTACTS (\d+)", source).group(1)) == layout.MAX_CONTACTS
     counters = re.search(r"enum counter \{(.*?)\};", source, re.S).group(1)
-    assert counters.count(",") == layout.COUNTERS  # eight counters, then COUNTERS
+    assert counters.count(",") == layout.COUNTERS  # seven counters, then COUNTERS
     assert layout.CODE_BASE == int(re.search(r"\. = (0x[0-9a-f]+);", KERNEL_SOURCE.with_name("tick.ld").read_text())
                                    .group(1), 16)
 
@@ -100,56 +97,41 @@ def test_the_paper_example_bit_identical_tick_by_tick(paper):
     carry, counter (multiplies, divides, adds, overflows, underflows, zero
     divides, probe overflows) and wire integer as the Python fixed point's."""
     cycles, steps = _assert_same_ticks(paper, Q16, 120)
-    assert min(cycles) > 0 and steps["reference"] == 0
+    assert min(cycles) > 0 and steps == 280
 
 
 def test_twenty_random_grasps_with_wrench_steps_bit_identical():
-    steps = {"machine": 0, "reference": 0}
     for problem in RANDOM:
-        for kind, count in _assert_same_ticks(problem, Q16, 12, wrench_steps=True)[1].items():
-            steps[kind] += count
-    assert steps["reference"] <= 0.05 * steps["machine"], steps  # near a cone's edge a sum can pass 2**63
+        _assert_same_ticks(problem, Q16, 12, wrench_steps=True)
 
 
 @pytest.mark.parametrize("q_format", ["Q20.12", "Q18.6", "Q16.2", "Q6.26"])
 def test_other_formats_and_saturating_left_shifts_take_the_same_path(paper, q_format):
     """Few fraction bits: directions beyond 2**n, left shifts that saturate;
     Q6.26: a range of +-32 whose products saturate near the optimum."""
-    _, steps = _assert_same_ticks(paper, parse_q_format(q_format), 15, wrench_steps=True)
-    assert steps["machine"] > 0
+    _assert_same_ticks(paper, parse_q_format(q_format), 15, wrench_steps=True)
 
 
-def test_an_overflowing_iterate_is_refused_and_a_zero_dividing_one_handed_back_as_by_numba(paper):
+def test_an_overflowing_and_a_zero_dividing_iterate_are_refused_as_in_python(paper):
     reference, machine, words = _grasp(paper, Q16)
-    huge = words.copy()
-    huge[:, 0], huge[:, 1:] = 1000 * Q16.one, 0  # a^2 does not fit Q16.16
-    edge = words.copy()
-    edge[0] = [Q16.one, 0, 0]
-    edge[0, 1] = (reference.mu[0] * edge[0, 0]) >> Q16.fraction_bits  # on the cone's edge: s = 0
-    before = reference.alu.flags.snapshot()
-    result = machine.tick(huge, np.zeros_like(huge), reference.wrench, 2)
-    expected, _, overflow_steps = _reference_tick(reference, huge, np.zeros_like(huge), 2)
-    counts = reference.alu.flags.since(before)
-    assert result.done == 2 and result.status == "overflow" and counts.overflows > 0
-    assert result.counts[:-1].tolist() == list(vars(counts).values())
-    assert result.overflow_steps == overflow_steps == 2 and np.array_equal(result.forces, huge)
-    assert np.array_equal(expected, huge)
-    # on the edge the saturated inverse times Wi passes 2**63 in a sum: handed back, as by the numba kernel
-    compiled = CompiledFixedPointRecursion.of(reference)
-    assert compiled.step(edge).status == reference.step(edge).status == "overflow"
-    assert compiled.reference_steps == 1 and compiled.alu.flags.zero_divides >= 9
-    assert machine.tick(edge, np.zeros_like(edge), reference.wrench, 2).status == "reference"
+    for inside_by in (2, 0):  # the barrier's gradient leaves Q16.16; on the edge D = a q = 0
+        case = _near_the_edge(reference, words, inside_by)
+        before = reference.alu.flags.snapshot()
+        result = machine.tick(case, np.zeros_like(case), reference.wrench, 2)
+        expected, _, overflow_steps = _reference_tick(reference, case, np.zeros_like(case), 2)
+        counts = reference.alu.flags.since(before)
+        assert result.done == 2 and result.status == "overflow" and counts.overflows > 0
+        assert result.counts.tolist() == list(vars(counts).values())
+        assert counts.zero_divides == (2 if inside_by == 0 else 0)
+        assert result.overflow_steps == overflow_steps == 2 and np.array_equal(result.forces, case)
+        assert np.array_equal(expected, case)
 
 
-def test_a_sum_beyond_64_bits_goes_to_the_reference_and_the_path_is_still_the_same():
-    """Q12.20's sums of products can pass 2**63 (the ALU then sums in Python
-    integers): the kernel hands such a step back, as the numba kernel does,
-    and the tick goes on on the reference with the same words."""
-    steps = {"machine": 0, "reference": 0}
+def test_finer_formats_run_every_step_on_the_68040():
+    """Q12.20, whose sums of products once passed 2**63 and went to the
+    reference: every step on the 68040, the same words and counters."""
     for problem in RANDOM[:8]:
-        for kind, count in _assert_same_ticks(problem, parse_q_format("Q12.20"), 30)[1].items():
-            steps[kind] += count
-    assert steps["reference"] > 0 and steps["machine"] > steps["reference"]
+        _assert_same_ticks(problem, parse_q_format("Q12.20"), 30)
 
 
 def test_a_held_grasp_takes_the_same_ticks_through_wrench_changes_and_refusals(paper, paper_geometries):
@@ -168,8 +150,7 @@ def test_a_held_grasp_takes_the_same_ticks_through_wrench_changes_and_refusals(p
         assert np.array_equal(grasps[0].setpoints(), grasps[1].setpoints()), tick
     assert grasps[0].overflow_steps == grasps[1].overflow_steps == 2
     assert seen == RETARGET_OUTCOMES
-    # Q6.26's sums pass 2**63 in a few steps near its range's end: those ran on the reference
-    assert grasps[0].state.reference_steps <= 15 and grasps[0].state.last_cycles > 0
+    assert grasps[0].state.last_cycles > 0
 
 
 def test_two_grasps_share_the_one_cpu_each_with_its_own_constants():
