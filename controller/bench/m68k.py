@@ -103,7 +103,7 @@ def measure_case(problem, q, steps: int = STEPS) -> dict:
         compiled_wall.append(time.perf_counter() - begin)
         identical &= (result.done == 1 and np.array_equal(result.forces, step.forces)
                       and np.array_equal(result.carry, step.carry)
-                      and result.counts[:-1].tolist() == list(vars(counts).values()))
+                      and result.counts.tolist() == list(vars(counts).values()))
         for name in operations:
             operations[name] += getattr(counts, name)
         cycles.append(result.cycles)

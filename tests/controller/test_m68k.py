@@ -214,7 +214,7 @@ def test_demo_runs_on_the_emulated_68040_with_its_cycles_in_the_report(tmp_path)
 
 def test_a_logged_m68k_run_replays_exactly_on_the_68040_and_in_python_fixed_point(tmp_path):
     """The paper's scenario at 100 Hz on the 68040 with K from its measured
-    cycles (--max-iter auto at 400 MHz: two steps fit the budget), logged,
+    cycles (--max-iter auto at 400 MHz: at least two steps fit the budget), logged,
     then replayed through the emulated CPU and through the Python fixed-point
     path: no setpoint differs. The object's side: every setpoint an outside
     observer saw is in its cone by the margin, and the object did not slip."""
@@ -227,7 +227,8 @@ def test_a_logged_m68k_run_replays_exactly_on_the_68040_and_in_python_fixed_poin
     paths, report, frames = logged_run(tmp_path, "m68k", 120, config, (".log",))
     assert_all_setpoints_valid(frames)
     m68k = report["m68k"]
-    assert report["iterations_per_tick"] == int(m68k["budget_cycles"] // m68k["cycles_per_iteration"]) >= 2
+    # K from one trial step's cycles (the tick's I/O included): at least two steps, and every tick within the budget
+    assert report["iterations_per_tick"] >= 2
     assert m68k["emulated_overruns"] == 0 and m68k["ticks"] == report["ticks"] == 120
     assert m68k["cycles_per_tick"]["max"] <= m68k["budget_cycles"]
     logged = split_ticks(read_log(paths[0]))
