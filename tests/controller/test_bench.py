@@ -77,58 +77,48 @@ def test_bench_codec_baselines_do_the_codecs_work():
 
 # Integer operations of the fixed-point recursion (17) on Phi, counted by hand
 # from controller/fixedpoint/recursion.py with the ALU's rules (a 32x32->64
-# product is a multiply, a 64/32 quotient a divide, an add, subtract or compare
-# of words an add; rounding shifts and saturation are free). N contacts, r =
-# rank W constraint rows. Each entry is (multiplies, divides, adds) of one event.
-def stage_counts(n: int, r: int) -> dict[str, tuple[int, int, int]]:
-    m = 3 * n  # force coordinates
+# product is a multiply, a 64/32 division a divide, an add or subtract of words
+# or of an exact sum's terms an add; rounding shifts and saturation are free).
+# N contacts, m = 3N force coordinates. Each entry is (multiplies, divides, adds) of one event.
+def stage_counts(n: int) -> dict[str, tuple[int, int, int]]:
+    m = 3 * n
+    pairs = m * (m - 1) // 2
     return {
-        # every step: the gradient Wp - P^-1 Wi P^-1 and the direction -Q-bar (g - C' L g)
+        # every step: the gradient and the direction -Q-bar g
         "steps": (
-            # per contact: a = mu c1 rounded down (1 multiply); a^2, x^2, y^2, xy, ax, ay (6);
-            # adj_00 = a^2 - y^2, adj_11 = a^2 - x^2, s = adj_00 - x^2 (3 adds); P^-1 = (adj / s) / a
-            # (9 + 9 divides); P^-1 Wi P^-1, two 3x3 products (2 x 27 multiplies, 2 x 18 adds);
-            # Wp - that (9 adds); to forces mu (g00 + g11 + g22) (1 multiply, 2 adds), g02 + g20 and
-            # g12 + g21 (2 adds): 62 N multiplies, 18 N divides, 52 N adds
-            62 * n + (
-                # L g, (r x 3N) by 3N: 3N r; C' (L g), (3N x r) by r: 3N r; Q-bar (...): (3N)^2
-                m * r + m * r + m * m),
-            18 * n,
-            52 * n + (
-                # r (3N - 1) + 3N (r - 1), then g - C' L g (3N), then Q-bar's 3N (3N - 1)
-                r * (m - 1) + m * (r - 1) + m + m * (m - 1))),
-        # the line's coefficients, once per step with a nonzero direction: v and dv (mu c1
-        # rounded down, mu dc1: 2 N multiplies); q0, q1, q2 with J = diag(1, -1, -1) (3 products
-        # each: 9 N); n0, n1, n2 with K_i (K_i times a vector, 9 multiplies and 6 adds, then 3
-        # products: 36 N multiplies, 18 N adds); 2 adds in each of the 6 forms (12 N); the slope
-        # Tr(Wp D), a 3N dot product (3N multiplies, 3N - 1 adds)
-        "lines": (2 * n + 9 * n + 36 * n + m, 0, 18 * n + 12 * n + m - 1),
-        # a probe of phi', phi'' at alpha: a(alpha) (1 multiply, 1 add), q(alpha) (2, 2); then
-        # 1/det = (1/a)(1/q) (2 divides, 1 multiply), n(alpha) (2, 2), n' and q' (1 multiply and
-        # 1 add each), t = n / det (1), det' = da q + a q' (2, 1), det''/2 = da q' + a q2 (2, 1),
-        # phi' term (n' - t det') / det (2, 1), phi''/2 term (n2 - t det''/2) / det - (det' / det)
-        # phi' (4, 2), phi'' = 2 x (1 add), the sums over contacts (2 adds):
-        "probes full": (19 * n, 2 * n, 15 * n),
-        # ... one that stops after a(alpha) and q(alpha) (too small, or saturated)
-        "probes early": (3 * n, 0, 3 * n),
-        # the model slope -d' M d: M d (3N multiplies), d' (M d) (3N multiplies, 3N - 1 adds)
-        "norms": (2 * m, 0, m - 1),
-        # alpha d into the carry (3N multiplies, 3N adds)
+            # per contact: a = mu c1 rounded down (1); a^2, x^2, y^2, ax, ay (5), D = a q (1), K v (9 and
+            # 6 adds), n = v . K v (3), the numerators (2 + 2 + 2), times w (3), mu (1), times w (3);
+            # adds: q (2), n (2), the numerators (2 + 1 + 1) and the weight gradient (3): 32 N, 17 N
+            32 * n + (
+                # Q-bar g by pairs: one product per pair i < j and one per row (its diagonal word)
+                m + pairs),
+            n,  # the reciprocal of D
+            17 * n + 3 * pairs),  # per pair g_i + g_j and the two rows' sums
+        # the model slope -d' M d: d^2 rounded, times M (2 m multiplies, m adds)
+        "slopes": (2 * m, 0, m),
+        # the line's coefficients: mu dc1 (1), q1, q2, n1 (3 each), K D (9 and 6 adds), n2 (3): 22 N
+        # multiplies; adds q1, q2, n1, n2 (2 each): 14 N
+        "lines": (22 * n, 0, 14 * n),
+        # T'/sigma and T''/sigma per contact: D', D'' (2 each), A (2), the inner term (2), B (2), A w w (2),
+        # B w w w (3): 15 N multiplies; adds: D', D'', A, inner, B (1 each), the two sums (2): 7 N
+        "terms": (15 * n, 0, 7 * n),
+        # a probe at beta > 0: a, q (2), n (2), dq and dn from the same products (1 more for a): 5 N
+        # multiplies, 8 N adds; inside the cones also D = a q (N) and its reciprocal (N divides),
+        # then the terms (counted as such)
+        "probes": (6 * n, n, 8 * n),
+        "probes outside": (5 * n, 0, 8 * n),
+        # beta d into the carry (m multiplies, m adds)
         "advances": (m, 0, m),
-        # c + alpha d (3N adds), then the balance: W c, 6 x 3N (18 N multiplies, 6 (3N - 1) adds),
-        # + f_ext (6 adds), S (W c + f_ext), 3N x 6 (18 N multiplies, 3N x 5 adds), c + that (3N adds)
-        "moves": (6 * m + m * 6, 0, m + 6 * (m - 1) + 6 + m * 5 + m),
-        # the cone test: a = mu c1 rounded down (N multiplies), a - margin (N adds) ...
-        "insides": (n, 0, n),
-        # ... and when every a - margin > 0: (a - m)^2, x^2, y^2 (3 N multiplies), 2 N adds
-        "insides full": (3 * n, 0, 2 * n),
+        # c + beta d (m adds) and the cone test: a = mu c1 rounded down, (a - m)^2, x^2, y^2 (4 N
+        # multiplies), a - margin and the two adds (3 N)
+        "insides": (4 * n, 0, 3 * n + m),
     }
 
 
-def hand_counts(n: int, r: int, path: Counter) -> dict[str, int]:
+def hand_counts(n: int, path: Counter) -> dict[str, int]:
     """Multiplies, divides and adds of the events in ``path``."""
     totals = np.zeros(3, np.int64)
-    for event, counts in stage_counts(n, r).items():
+    for event, counts in stage_counts(n).items():
         totals += path[event] * np.array(counts, np.int64)
     return dict(zip(("multiplies", "divides", "adds"), totals.tolist()))
 
@@ -140,13 +130,12 @@ def recorded_paths(monkeypatch):
     its methods. The counts themselves are never read from the ALU."""
     made = []
     original = {name: getattr(FixedPointRecursion, name)
-                for name in ("__init__", "step", "_line", "_derivatives", "_advance", "rebalance", "inside")}
-    probe_failed = FixedALU.probe_failed
+                for name in ("__init__", "step", "_slope", "_line", "_terms", "_probe", "_advance", "inside")}
 
     def init(self, problem, *args, **kwargs):
         original["__init__"](self, problem, *args, **kwargs)
         self.path, self.in_step = Counter(), False
-        self.n_contacts, self.rank = problem.n_contacts, int(np.linalg.matrix_rank(problem.grasp_matrix))
+        self.n_contacts = problem.n_contacts
         made.append(self)
 
     def step(self, *args, **kwargs):
@@ -164,35 +153,17 @@ def recorded_paths(monkeypatch):
             return original[name](self, *args, **kwargs)
         return wrapper
 
-    def checked(self, overflows_before):
-        self.checks = getattr(self, "checks", 0) + 1
-        return probe_failed(self, overflows_before)
-
-    def derivatives(self, line, alpha):
-        checks = getattr(self.alu, "checks", 0)
-        result = original["_derivatives"](self, line, alpha)
-        # a probe checks for saturation once after a(alpha), q(alpha) and once at its end
-        full = result is not None or self.alu.checks - checks == 2
-        self.path["probes full" if full else "probes early"] += 1
-        if alpha == 0 and result is not None and result[1] > 0:
-            self.path["norms"] += 1  # the step goes on to the model slope
+    def probe(self, line, beta):
+        result = original["_probe"](self, line, beta)
+        self.path["probes" if result is not None else "probes outside"] += 1
         return result
-
-    def inside(self, forces, margin=0):
-        if self.in_step:
-            a = (self.mu * forces[:, 0]) >> self.q.fraction_bits  # mu c1 rounded down, as the test forms it
-            self.path["insides"] += 1
-            self.path["insides full"] += int(np.all(a - margin > 0))
-        return original["inside"](self, forces, margin)
 
     monkeypatch.setattr(FixedPointRecursion, "__init__", init)
     monkeypatch.setattr(FixedPointRecursion, "step", step)
-    monkeypatch.setattr(FixedPointRecursion, "_line", counted("_line", "lines"))
-    monkeypatch.setattr(FixedPointRecursion, "_derivatives", derivatives)
-    monkeypatch.setattr(FixedPointRecursion, "_advance", counted("_advance", "advances"))
-    monkeypatch.setattr(FixedPointRecursion, "rebalance", counted("rebalance", "moves"))
-    monkeypatch.setattr(FixedPointRecursion, "inside", inside)
-    monkeypatch.setattr(FixedALU, "probe_failed", checked)
+    for name, event in (("_slope", "slopes"), ("_line", "lines"), ("_terms", "terms"), ("_advance", "advances"),
+                        ("inside", "insides")):
+        monkeypatch.setattr(FixedPointRecursion, name, counted(name, event))
+    monkeypatch.setattr(FixedPointRecursion, "_probe", probe)
     return made
 
 
@@ -207,39 +178,38 @@ def _one_fixed_iteration(problem):
 def test_one_contact_iteration_counts_by_hand(recorded_paths):
     """N = 1: W (6 x 3) has rank 3, the affine set is one point, Q-bar = 0, so
     the step ends after the direction (zero) with the gradient and projection:
-    multiplies 62 + (9 + 9 + 9) = 89, divides 18, adds 52 + (6 + 6 + 3 + 6) = 73."""
+    multiplies 32 + (3 + 3) = 38, divides 1, adds 17 + 3 x 3 = 26."""
     from controller.optim.random_grasp import random_grasp
 
     run = _one_fixed_iteration(random_grasp(np.random.default_rng(0), 1))
     (fixed,) = recorded_paths
-    assert (fixed.n_contacts, fixed.rank) == (1, 3)
+    assert fixed.n_contacts == 1
     assert run["status"] == "converged" and fixed.path == Counter(steps=1)
     counts = run["counts"]
-    assert (counts.multiplies, counts.divides, counts.adds) == (89, 18, 73)
-    assert hand_counts(1, 3, fixed.path) == {"multiplies": 89, "divides": 18, "adds": 73}
+    assert (counts.multiplies, counts.divides, counts.adds) == (38, 1, 26)
+    assert hand_counts(1, fixed.path) == {"multiplies": 38, "divides": 1, "adds": 26}
 
 
 def test_two_contact_iteration_counts_by_hand(recorded_paths):
     """N = 2: rank W = 5 (no torque about the line through the contacts), one
-    free direction (the squeeze). This first step probes at 0, at Newton's step
-    from 0 (outside the domain: an early return, then half of it), then 7 more,
-    and is taken at the first try:
-    multiplies  62 N + (3N r + 3N r + 9 N^2) = 124 + 96, line 50 N = 100, model slope 12,
-                8 x 19 N = 304, early probe 6, advance 6, balance 72, cone test 8: 728;
-    divides     18 N = 36, 8 x 2 N = 32: 68;
-    adds        52 N + (25 + 24 + 6 + 30) = 104 + 85, line 33 N - 1 = 65, model slope 5,
-                8 x 15 N = 240, early probe 6, advance 6, balance 78, cone test 6: 595."""
+    free direction (the squeeze). This first step takes the terms at 0, probes
+    twice (Newton from 0, then once more), and is taken at the first cone test:
+    multiplies  32 N + (3N + 15 pairs) = 64 + 21, model slope 12, line 22 N = 44,
+                3 x 15 N = 90 of terms, 2 x 6 N = 24 of probes, advance 6, cone test 8: 269;
+    divides     N = 2, 2 x N = 4: 6;
+    adds        17 N + 3 x 15 = 34 + 45, model slope 6, line 14 N = 28, 3 x 7 N = 42 of terms,
+                2 x 8 N = 32 of probes, advance 6, the move and the cone test 6 + 6: 205."""
     from controller.optim.random_grasp import random_grasp
 
     run = _one_fixed_iteration(random_grasp(np.random.default_rng(2), 2))
     (fixed,) = recorded_paths
-    assert (fixed.n_contacts, fixed.rank) == (2, 5)
+    assert fixed.n_contacts == 2
     assert run["status"] == "max_iterations"  # the one step was taken
-    assert fixed.path == Counter({"steps": 1, "lines": 1, "probes full": 8, "probes early": 1, "norms": 1,
-                                  "advances": 1, "moves": 1, "insides": 1, "insides full": 1})
+    assert fixed.path == Counter({"steps": 1, "slopes": 1, "lines": 1, "terms": 3, "probes": 2, "advances": 1,
+                                  "insides": 1})
     counts = run["counts"]
-    assert (counts.multiplies, counts.divides, counts.adds) == (728, 68, 595)
-    assert hand_counts(2, 5, fixed.path) == {"multiplies": 728, "divides": 68, "adds": 595}
+    assert (counts.multiplies, counts.divides, counts.adds) == (269, 6, 205)
+    assert hand_counts(2, fixed.path) == {"multiplies": 269, "divides": 6, "adds": 205}
 
 
 def test_bench_arith_counts_what_the_fixed_path_does(tmp_path, capsys, paper, recorded_paths):
@@ -258,8 +228,8 @@ def test_bench_arith_counts_what_the_fixed_path_does(tmp_path, capsys, paper, re
         assert fixed.n_contacts == case["n_contacts"], label
         steps = fixed.path["steps"]
         assert steps == case["fixed"]["iterations_until_stop"] + (case["fixed"]["stop"] != "max_iterations"), label
-        assert fixed.path["probes full"] >= fixed.path["lines"] and case["fixed"]["overflows"] == 0, label
-        expected = {kind: value / steps for kind, value in hand_counts(fixed.n_contacts, fixed.rank, fixed.path).items()}
+        assert fixed.path["terms"] >= fixed.path["lines"] and case["fixed"]["overflows"] == 0, label
+        expected = {kind: value / steps for kind, value in hand_counts(fixed.n_contacts, fixed.path).items()}
         assert case["fixed"]["operations"] == expected, label
         modelled = (20 * expected["multiplies"] + 44 * expected["divides"] + expected["adds"]) / 25e6
         assert case["fixed"]["modelled_s"][MC68040.name] == pytest.approx(modelled, rel=1e-12), label
