@@ -154,6 +154,7 @@ class FixedIterate:
         self.words = q.from_float(forces)
         self.internal = None if internal_force is None else q.from_float(internal_force)
         self.margin = int(np.ceil(margin * q.one))
+        recursion.step_margin = self.margin  # the steps keep the setpoints' margin too
         self.overflow_steps = 0
         self.q_format = str(q)
         if isinstance(recursion, CompiledFixedPointRecursion):

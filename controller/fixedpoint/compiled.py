@@ -90,8 +90,8 @@ class CompiledFixedPointRecursion(FixedPointRecursion):
         return bool(result)
 
     def _arguments(self, forces, carry, out_forces, out_carry) -> tuple:
-        return (forces, carry, *self._constants, self._q, self._counts, self._exact, self._scalars, self._vectors,
-                out_forces, out_carry)
+        return (forces, carry, *self._constants, int(self.step_margin), self._q, self._counts, self._exact,
+                self._scalars, self._vectors, out_forces, out_carry)
 
     def step(self, forces: np.ndarray, carry: np.ndarray | None = None) -> FixedStep:
         """One step of (17) as the reference's (same words, status and counters).

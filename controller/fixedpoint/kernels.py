@@ -395,7 +395,7 @@ def advance(beta, direction_words, step_exponent, carry, counts, whole, kept):
 
 @kernel(leaf=True)
 def step(forces, carry, mu, mu_bits, weight_gradient, forms, forms_bits, upper, diagonal, projector_bits, metric,
-         metric_bits, q, counts, exact, s, v, out_forces, out_carry):
+         metric_bits, margin, q, counts, exact, s, v, out_forces, out_carry):
     """One step of (17); on STEP the new iterate and carry are in out_forces, out_carry."""
     n = forces.shape[0]
     overflows = counts[OVERFLOWS]
@@ -454,7 +454,7 @@ def step(forces, carry, mu, mu_bits, weight_gradient, forms, forms_bits, upper, 
                 v[MOVED, i, r] = add_words(forces[i, r], v[WHOLE, i, r], q[1], q[2], counts)
         if counts[OVERFLOWS] != overflows:
             break
-        if inside(v[MOVED], mu, mu_bits, 0, q, counts):
+        if inside(v[MOVED], mu, mu_bits, margin, q, counts):
             for i in range(n):
                 for r in range(3):
                     out_forces[i, r] = v[MOVED, i, r]

@@ -140,6 +140,10 @@ class FixedPointRecursion:
         self.shift = guarded_words(affine.shift_matrix(), 6)
         self.metric = guarded_words(frobenius_metric(problem.mu), 3 * n)
         self.wrench = q.from_float(problem.external_wrench)
+        #: The margin (raw word, N) by which a step's new point must be inside every cone: 0, or the
+        #: setpoints' margin (FixedIterate sets it), so that the iterate never nears an edge the
+        #: setpoint check would refuse.
+        self.step_margin = 0
 
     def set_wrench(self, wrench: np.ndarray) -> None:
         """The external wrench (6,) in raw words (N, N m), saturated to the word (counted)."""
@@ -367,7 +371,7 @@ class FixedPointRecursion:
             moved = alu.add_words(forces, whole, self.q.min_raw, self.q.max_raw)
             if flags.overflows != overflows:
                 break
-            if self.inside(moved):
+            if self.inside(moved, self.step_margin):
                 return FixedStep(moved, "step", kept)
             beta >>= 1
         if flags.overflows != overflows:

@@ -22,7 +22,7 @@ HEADER_FIELDS = (
     "mu_bits", "adjugate_bits", "projector_bits", "metric_bits", "grasp_bits", "shift_bits",
     "mu", "weight_gradient", "adjugate_forms", "projector_upper", "projector_diagonal", "metric",
     "grasp_matrix", "shift", "setpoint_numerators", "setpoint_denominators",
-    "iterations", "wrench", "forces", "carry", "wire", "counts",
+    "iterations", "step_margin", "wrench", "forces", "carry", "wire", "counts",
     "done", "status", "overflow_steps",
 )
 FIELD = {name: index for index, name in enumerate(HEADER_FIELDS)}

@@ -181,6 +181,7 @@ class M68kTick:
             raise ValueError(f"m68k tick: {n} contacts, the kernel holds at most {MAX_CONTACTS}")
         self.n = n
         self.computer = hand_computer()
+        self.recursion = recursion
         self.start_cycles = 0
         self.image = self._image(recursion)
 
@@ -233,6 +234,7 @@ class M68kTick:
             self._write("forces", forces)
             self._write("carry", carry)
             self.computer.memory.w32(IO_BASE + 4 * FIELD["iterations"], int(iterations))
+            self.computer.memory.w32(IO_BASE + 4 * FIELD["step_margin"], int(self.recursion.step_margin))
             cycles = self.computer.call("tick", iterations)
             size = 3 * self.n
             return TickResult(forces=self._read("forces", size).reshape(-1, 3),

@@ -52,7 +52,7 @@ enum header {
     H_MU_BITS, H_ADJUGATE_BITS, H_PROJECTOR_BITS, H_METRIC_BITS, H_GRASP_BITS, H_SHIFT_BITS,
     H_MU, H_WEIGHT_GRADIENT, H_ADJUGATE_FORMS, H_PROJECTOR_UPPER, H_PROJECTOR_DIAGONAL, H_METRIC,
     H_GRASP_MATRIX, H_SHIFT, H_SETPOINT_NUMERATORS, H_SETPOINT_DENOMINATORS,
-    H_ITERATIONS, H_WRENCH, H_FORCES, H_CARRY, H_WIRE, H_COUNTS,
+    H_ITERATIONS, H_STEP_MARGIN, H_WRENCH, H_FORCES, H_CARRY, H_WIRE, H_COUNTS,
     H_DONE, H_STATUS, H_OVERFLOW_STEPS,
     H_FIELDS
 };
@@ -157,7 +157,7 @@ INLINE i32 round_word(i32 high, u32 low, int shift)
 {
     u32 half = 1U << (shift - 1), zero = 0;
     __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "d"(half), "d"(zero) : "cc");
-    if ((u32)((high >> (shift - 1)) + 1) > 1) {
+    if ((u32)high + half >= 2 * half) { /* high outside [-2**(shift-1), 2**(shift-1)) */
         counts[OVERFLOWS]++;
         return high < 0 ? WORD_MIN : WORD_MAX;
     }
@@ -185,6 +185,38 @@ static i32 shift_word(i32 value, int shift)
         return value > 0 ? WORD_MAX : WORD_MIN;
     }
     return value << -shift;
+}
+
+/* extract(a b, shift) into [low, high] with the product in a register pair: a right shift of fewer
+   than 32 bits, or of the high word alone (32 to 62), else the general case */
+static i64 extract_product(i32 a, i32 b, int shift, i64 low, i64 high)
+{
+    i32 top;
+    u32 bottom;
+    i64 result;
+    if (shift <= 0 || shift > 62)
+        return extract(product(a, b), shift, low, high);
+    mul_set(&top, &bottom, a, b);
+    if (shift < 32) {
+        u32 half = 1U << (shift - 1), zero = 0;
+        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+        result = as_i64(top >> shift, (bottom >> shift) | ((u32)top << (32 - shift)));
+    } else {
+        u32 half = shift == 32 ? 1U << 31 : 0, zero = 0;
+        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+        if (shift > 32)
+            top += 1 << (shift - 33); /* no carry out: the product is below 2**62 */
+        result = top >> (shift - 32);
+    }
+    if (result > high) {
+        counts[OVERFLOWS]++;
+        return high;
+    }
+    if (result < low) {
+        counts[OVERFLOWS]++;
+        return low;
+    }
+    return result;
 }
 
 /* extract into a word by any shift */
@@ -280,7 +312,7 @@ struct grasp {
     int n, size, pairs;
     int mu_bits, adjugate_bits, projector_bits, metric_bits, grasp_bits, shift_bits;
     i32 mu[MAX_CONTACTS], weight_gradient[MAX_CONTACTS][3], adjugate_forms[MAX_CONTACTS][3][3];
-    i32 projector_diagonal[MAX_SIZE], metric[MAX_SIZE], wrench[6];
+    i32 projector_diagonal[MAX_SIZE], metric[MAX_SIZE], wrench[6], step_margin;
     const i32 *projector_upper, *grasp_matrix, *shift;
 };
 
@@ -454,9 +486,9 @@ PHASE int gradient(const i32 (*forces)[3])
         r2 = mul_word(h2, weight, 30);
         /* 1/D^2 = w^2 2**(2e + 56), 1/sigma^2 = 2**(2F - 2L): one rounding into the format */
         shift = g.adjugate_bits - 2 * exponent - 3 * fraction_bits + 2 * length - 86;
-        gradient_[i][0] = format_word(product(r0, weight), shift);
-        gradient_[i][1] = format_word(product(r1, weight), shift);
-        gradient_[i][2] = format_word(product(r2, weight), shift);
+        gradient_[i][0] = (i32)extract_product(r0, weight, shift, min_raw, max_raw);
+        gradient_[i][1] = (i32)extract_product(r1, weight, shift, min_raw, max_raw);
+        gradient_[i][2] = (i32)extract_product(r2, weight, shift, min_raw, max_raw);
     }
     counts[MULTIPLIES] += (9 + GRADIENT_MULTIPLIES) * g.n;
     counts[ADDS] += (6 + GRADIENT_ADDS) * g.n;
@@ -606,9 +638,10 @@ PHASE void terms(const i32 *d_row, const i32 *weight_row, const i32 *exponent_ro
             __asm__("sub.l %2,%0\n\tsubx.l %3,%1" : "+d"(low), "+d"(high) : "d"(twice_low), "d"(twice_high) : "cc");
         }
         second = round_word(high, low, LINE_BITS);
-        first_sum += wide(product(mul_word(first, weight, 30), weight), shift - 86 - 2 * exponent);
-        second_sum += wide(product(mul_word(mul_word(second, weight, 30), weight, 30), weight),
-                           shift - 144 - 3 * exponent);
+        first_sum += extract_product(mul_word(first, weight, 30), weight, shift - 86 - 2 * exponent, -WIDE_LIMIT,
+                                     WIDE_LIMIT);
+        second_sum += extract_product(mul_word(mul_word(second, weight, 30), weight, 30), weight,
+                                      shift - 144 - 3 * exponent, -WIDE_LIMIT, WIDE_LIMIT);
     }
     counts[MULTIPLIES] += TERMS_MULTIPLIES * g.n;
     counts[ADDS] += TERMS_ADDS * g.n;
@@ -682,7 +715,7 @@ PHASE void advance(i32 beta, int step_exponent, const i32 (*carry)[3])
     i32 *kept_flat = &kept[0][0];
     int j, shift = 29 + step_exponent - CARRY_BITS;
     for (j = 0; j < g.size; j++) {
-        i64 total = carry_flat[j] + wide(product(beta, flat[j]), shift);
+        i64 total = carry_flat[j] + extract_product(beta, flat[j], shift, -WIDE_LIMIT, WIDE_LIMIT);
         whole_flat[j] = total >> CARRY_BITS; /* saturated by the add that follows */
         kept_flat[j] = (i32)(total & ((1 << CARRY_BITS) - 1));
     }
@@ -766,7 +799,7 @@ int step(i32 (*forces)[3], i32 (*carry)[3])
             (&moved[0][0])[j] = add_words((&forces[0][0])[j], (&whole[0][0])[j], min_raw, max_raw);
         if (counts[OVERFLOWS] != overflows)
             break;
-        if (inside((const i32 (*)[3])moved, 0)) {
+        if (inside((const i32 (*)[3])moved, g.step_margin)) {
             for (j = 0; j < g.size; j++) {
                 (&forces[0][0])[j] = (&moved[0][0])[j];
                 (&carry[0][0])[j] = (&kept[0][0])[j];
@@ -855,6 +888,7 @@ void tick(void)
     for (j = 0; j < COUNTERS; j++)
         counts[j] = 0;
     load_words(H_WRENCH, g.wrench, 6);
+    g.step_margin = header[H_STEP_MARGIN];
     load_words(H_FORCES, &forces_words[0][0], g.size);
     load_words(H_CARRY, &carry_words[0][0], g.size);
     for (; done < iterations; done++) {
