@@ -174,7 +174,7 @@ INLINE i32 mul_word(i32 a, i32 b, int shift)
 }
 
 /* extract(value, shift) of a word: a left shift by -shift (saturating) or a rounded right shift */
-static i32 shift_word(i32 value, int shift)
+INLINE i32 shift_word(i32 value, int shift)
 {
     if (shift > 0)
         return shift > 31 ? 0 : round_word(value >> 31, (u32)value, shift);
@@ -189,7 +189,7 @@ static i32 shift_word(i32 value, int shift)
 
 /* extract(a b, shift) into [low, high] with the product in a register pair: a right shift of fewer
    than 32 bits, or of the high word alone (32 to 62), else the general case */
-static i64 extract_product(i32 a, i32 b, int shift, i64 low, i64 high)
+INLINE i64 extract_product(i32 a, i32 b, int shift, i64 low, i64 high)
 {
     i32 top;
     u32 bottom;
@@ -498,11 +498,10 @@ PHASE int gradient(const i32 (*forces)[3])
     return 1;
 }
 
-/* a + b of words, saturating (an overflow counted): ADD.L and the V flag */
+/* a + b of words, saturating (an overflow counted): ADD.L and the V flag; the caller counts the add */
 INLINE i32 add_word(i32 a, i32 b)
 {
     i32 sum;
-    counts[ADDS]++;
     if (__builtin_add_overflow(a, b, &sum)) {
         counts[OVERFLOWS]++;
         return a < 0 ? WORD_MIN : WORD_MAX;
@@ -540,7 +539,7 @@ PHASE int direction(i32 *exponent)
         exact_low[i] = low;
     }
     counts[MULTIPLIES] += g.size + g.pairs;
-    counts[ADDS] += 2 * g.pairs;
+    counts[ADDS] += 3 * g.pairs; /* the pair's sum and the two rows' */
     for (i = 0; i < g.size; i++) {
         i64 value = as_i64(exact_high[i], exact_low[i]);
         u64 magnitude = (u64)(value < 0 ? -value : value);
