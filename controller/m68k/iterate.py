@@ -7,13 +7,12 @@ counters and refusals) whose stages run as machine code on the grasp's
 squeeze of the safe grip, and after each of them the setpoints' wire
 integers and their integer check (:mod:`controller.fixedpoint.check`,
 ``verdicts``: the codes of the setpoints last handed out, None when the
-host computed them). A step or a retarget the kernel hands back (an exact
-sum that would leave 64 bits) runs on the reference, counted in
-``reference_steps`` and ``reference_retargets``. A call in which the
-emulated CPU faults (:class:`M68kFault`, a defect, never an input) runs on
-the reference too, counted in ``cpu_faults`` with the last message: the
-loop goes on. The CPU calls since the last :meth:`M68kIterate.take_calls`
-are kept for the tick's cycle count."""
+host computed them). Every sum of the 32-bit kernel is exact in 64 bits, so
+nothing is handed back to the host. A call in which the emulated CPU faults
+(:class:`M68kFault`, a defect, never an input) runs on the reference,
+counted in ``cpu_faults`` with the last message: the loop goes on. The CPU
+calls since the last :meth:`M68kIterate.take_calls` are kept for the tick's
+cycle count."""
 
 from __future__ import annotations
 
@@ -39,8 +38,6 @@ class M68kIterate(FixedIterate):
                  internal_force: np.ndarray | None, margin: float):
         super().__init__(recursion, forces, wrench_wire, internal_force, margin)
         self.machine = machine
-        self.reference_steps = 0
-        self.reference_retargets = 0
         self.cpu_faults = 0
         self.last_fault: str | None = None
         self.last_cycles: int | None = 0
@@ -86,10 +83,6 @@ class M68kIterate(FixedIterate):
         self.last_cycles = result.cycles
         self._calls.append((("iterate", "check"), result.cycles, self.machine.last_um))
         self._wire, self._codes = result.wire, result.verdicts
-        for _ in range(result.done, iterations):
-            self.reference_steps += 1
-            self._wire = self._codes = None
-            self.iterate()
         return iterations
 
     def retarget(self, old_wrench: np.ndarray, new_wrench: np.ndarray, wire) -> None:
@@ -101,12 +94,6 @@ class M68kIterate(FixedIterate):
             result = self.machine.retarget(self.words, wire)
         except M68kFault as error:
             self._faulted(error, ("retarget", "check"))
-            super().retarget(old_wrench, new_wrench, wire)
-            return
-        if result.refusal == "reference":
-            self.reference_retargets += 1
-            self._calls.append(((), result.cycles, self.machine.last_um))  # handed back: the cycles ran, the stage did not
-            self._wire = self._codes = None
             super().retarget(old_wrench, new_wrench, wire)
             return
         self._add_counts(result.counts)

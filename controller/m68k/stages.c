@@ -1,31 +1,38 @@
 /* The tick's stages after (17) on the 68040: the retarget to a new wrench, the squeeze, the setpoints' wire integers and their check. */
 /*
- * #included by tick.c after its ALU, rebalance(), inside() and header access:
- * controller/arithmetic.py's FixedIterate.retarget and FixedIterate.squeezed
- * operation for operation (the same words and counters), and
- * controller/fixedpoint/check.py's IntegerSetpointCheck.codes, which counts
- * nothing (it is not an ALU operation of the reference). Entry points:
- * retarget() and squeeze(); tick() ends with setpoints_out() too, so every
- * call leaves the wire integers of its words and their check codes.
+ * #included by tick.c after its ALU, rebalance(), inside(), header access
+ * and wire divisors: controller/arithmetic.py's FixedIterate.retarget and
+ * FixedIterate.squeezed operation for operation (the same words and
+ * counters), and controller/fixedpoint/check.py's IntegerSetpointCheck.codes,
+ * which counts nothing (it is not an ALU operation of the reference). Entry
+ * points: retarget() and squeeze(); tick() ends with setpoints_out() too, so
+ * every call leaves the wire integers of its words and their check codes.
+ *
+ * Words are i32 (tick.c's); every sum here is exact in 64 bits, so nothing is
+ * handed back to the host: a product of two words is below 2**62 in
+ * magnitude, rebalance() keeps its sums in 64 bits by its constants' guard
+ * bits, and the one product of a factor beyond a word (the squeeze past the
+ * margin, up to 2 (2**31 - 1) grid steps) is summed from two word products
+ * (see past_margin_product()).
  */
 
-#define MU_BITS 24
-#define MARGIN_BITS 6
+#define CHECK_MU_BITS 24
+#define CHECK_MARGIN_BITS 6
 
 /* a contact's failed tests, as check.py's */
 enum check_code { CONE = 1, NORMAL = 2, TANGENTIAL = 4 };
 /* retarget()'s outcome, as controller/m68k/iterate.py reads it */
-enum refusal { TAKEN, NO_INTERNAL_FORCE, SATURATED, NO_SQUEEZE, HANDED_BACK };
+enum refusal { TAKEN, NO_INTERNAL_FORCE, SATURATED, NO_SQUEEZE };
 
 static struct stages {
-    i64 internal[MAX_SIZE]; /* the internal force W e = 0 in words (has_internal) */
+    i32 internal[MAX_SIZE]; /* the internal force W e = 0 in words (has_internal) */
     int has_internal;
-    i64 margin; /* the iterate's cone margin, a raw word */
+    i32 margin; /* the iterate's cone margin, a raw word */
     const i32 *check_mu; /* check.py's constants */
-    i64 check_margin, max_normal, max_tangential;
+    i32 check_margin, max_normal, max_tangential;
 } s;
 
-static i64 moved_words[MAX_CONTACTS][3], trial_words[MAX_CONTACTS][3];
+static i32 iterate_words[MAX_CONTACTS][3], moved_words[MAX_CONTACTS][3], trial_words[MAX_CONTACTS][3];
 
 /* start(): the stages' constants */
 static void start_stages(void)
@@ -39,13 +46,13 @@ static void start_stages(void)
     s.max_tangential = header[H_CHECK_MAX_TANGENTIAL];
 }
 
-/* every call begins with its counters at zero and the iterate's words read */
-static void begin_call(void)
+/* a stage's call begins with its counters at zero and the iterate's words read */
+static void begin_stage(void)
 {
     int j;
     for (j = 0; j < COUNTERS; j++)
         counts[j] = 0;
-    load_words(H_FORCES, &forces_words[0][0], g.size);
+    load_words(H_FORCES, &iterate_words[0][0], g.size);
 }
 
 static void write_counts(void)
@@ -56,35 +63,60 @@ static void write_counts(void)
         counts_out[j] = (i32)counts[j];
 }
 
+/* --- alu.py in the forces' format: FixedALU.saturate and FixedALU.mul ------------------------- */
+
+/* FixedALU.saturate: clipped to the format, an overflow counted */
+INLINE i32 saturate(i64 value)
+{
+    if (value > max_raw) {
+        counts[OVERFLOWS]++;
+        return max_raw;
+    }
+    if (value < min_raw) {
+        counts[OVERFLOWS]++;
+        return min_raw;
+    }
+    return (i32)value;
+}
+
+/* FixedALU.mul of an exact product (|exact| < 2**63 - 2**30): rounded by the fraction bits (halves
+   up), a nonzero product that rounds to 0 counted as an underflow, saturated */
+static i32 format_product(i64 exact)
+{
+    i64 rounded = (exact + (1LL << (fraction_bits - 1))) >> fraction_bits;
+    counts[MULTIPLIES]++;
+    if (rounded == 0 && exact != 0)
+        counts[UNDERFLOWS]++;
+    return saturate(rounded);
+}
+
 /* --- check.py ----------------------------------------------------------------------------------- */
 
-/* the check code of one contact's wire integers k (normal, tangent 1, tangent 2), mu' its rounded-down mu */
-static int check_code(const i32 *k, i64 mu)
+INLINE i64 magnitude(i32 value) { return value < 0 ? -(i64)value : value; }
+
+/* the check code of one contact's wire integers k (normal, tangent 1, tangent 2), mu its rounded-down mu */
+static int check_code(const i32 *k, i32 mu)
 {
-    i64 normal = k[0], first = k[1], second = k[2], reduced, squares;
-    int code = (normal > s.max_normal ? NORMAL : 0)
-               | (magnitude_of(first) > s.max_tangential || magnitude_of(second) > s.max_tangential ? TANGENTIAL : 0);
+    i64 reduced, squares;
+    int code = (k[0] > s.max_normal ? NORMAL : 0)
+               | (magnitude(k[1]) > s.max_tangential || magnitude(k[2]) > s.max_tangential ? TANGENTIAL : 0);
     if (code)
         return code;
-    /* |k| below 2**24 here: the squares fit 64 bits */
-    reduced = (word_product(mu, normal) >> (MU_BITS - MARGIN_BITS)) - s.check_margin;
-    squares = (word_product(first, first) + word_product(second, second)) << (2 * MARGIN_BITS);
-    if (reduced < 0 || (reduced < (1LL << 31) && reduced * reduced < squares))
+    /* |k| at most the limits, below 2**24 here: the squares' sum shifted stays below 2**61 */
+    reduced = (product(mu, k[0]) >> (CHECK_MU_BITS - CHECK_MARGIN_BITS)) - s.check_margin;
+    squares = (product(k[1], k[1]) + product(k[2], k[2])) << (2 * CHECK_MARGIN_BITS);
+    if (reduced < 0 || (reduced < (1LL << 31) && product((i32)reduced, (i32)reduced) < squares))
         return CONE;
     return 0;
 }
 
 /* the wire integers of words (the iterate's layout, wire.py's to_wire) and every contact's check code */
-static void setpoints_out(const i64 *words)
+static void setpoints_out(const i32 *words)
 {
     i32 *wire = mutable_array_at(H_WIRE), *codes = mutable_array_at(H_VERDICTS);
-    const i32 *numerators = array_at(H_SETPOINT_NUMERATORS), *denominators = array_at(H_SETPOINT_DENOMINATORS);
     int i, j;
-    for (j = 0; j < g.size; j++) {
-        int component = j % 3;
-        wire[j] = (i32)rounded_quotient(words[j] * denominators[component],
-                                        (i64)numerators[component] << fraction_bits);
-    }
+    for (j = 0; j < g.size; j++)
+        wire[j] = (i32)rounded_quotient(product(words[j], wire_multiplier[j % 3]), wire_divisor[j % 3]);
     for (i = 0; i < g.n; i++)
         codes[i] = check_code(wire + 3 * i, s.check_mu[i]);
 }
@@ -93,35 +125,35 @@ static void setpoints_out(const i64 *words)
 
 /* moved + steps internal into trial_words: -1 when the ALU saturated since the retarget began, else
    whether the trial is inside the cones by the margin */
-static int squeeze_passes(i64 steps)
+static int squeeze_passes(i32 steps)
 {
-    const i64 *moved = &moved_words[0][0];
-    i64 *trial = &trial_words[0][0];
+    const i32 *moved = &moved_words[0][0];
+    i32 *trial = &trial_words[0][0];
     int j;
     for (j = 0; j < g.size; j++)
-        trial[j] = add(moved[j], mul(steps, s.internal[j], 0));
+        trial[j] = add_format(moved[j], format_product(product(steps, s.internal[j])));
     if (counts[OVERFLOWS])
         return -1;
-    return inside((const i64 (*)[3])trial_words, s.margin);
+    return inside((const i32 (*)[3])trial_words, s.margin);
 }
 
 /* the least squeeze j >= 1 (grid steps) that passes, by doubling then bisection (smallest_passing);
-   0 when none up to limit passes, -1 when a trial saturated */
-static i64 smallest_squeeze(i64 limit)
+   0 when none up to max_raw passes, -1 when a trial saturated */
+static i32 smallest_squeeze(void)
 {
     i64 high = 1, low, middle;
     int passes;
-    while ((passes = squeeze_passes(high)) != 1) {
+    while ((passes = squeeze_passes((i32)high)) != 1) {
         if (passes < 0)
             return -1;
         high *= 2;
-        if (high > limit)
+        if (high > max_raw)
             return 0;
     }
     low = high / 2;
     while (high - low > 1) {
         middle = (low + high) / 2;
-        passes = squeeze_passes(middle);
+        passes = squeeze_passes((i32)middle);
         if (passes < 0)
             return -1;
         if (passes)
@@ -129,7 +161,17 @@ static i64 smallest_squeeze(i64 limit)
         else
             low = middle;
     }
-    return high;
+    return (i32)high;
+}
+
+/* _past_margin(steps, one) times a word e, exact: min(2 steps, steps + one) = steps + min(steps, one)
+   can leave a word (the search's steps reach 2**30, one = 2**F <= 2**30), so the 64-bit product is the
+   sum of two word products: |steps e| < 2**62 and |min(steps, one) e| <= 2**61, and the sum and its
+   rounding half stay below 2**63 for any steps of a word */
+INLINE i64 past_margin_product(i32 steps, i32 e)
+{
+    i32 one = 1 << fraction_bits;
+    return product(steps, e) + product(steps < one ? steps : one, e);
 }
 
 /* the iterate onto the affine set of the wrench whose wire integers are in H_WRENCH_WIRE, or a refusal */
@@ -137,26 +179,23 @@ static int retarget_words(void)
 {
     const i32 *wire = array_at(H_WRENCH_WIRE), *numerators = array_at(H_WRENCH_NUMERATORS),
               *denominators = array_at(H_WRENCH_DENOMINATORS);
-    i64 *moved = &moved_words[0][0], steps, past;
+    i32 *moved = &moved_words[0][0], steps;
     int j;
-    for (j = 0; j < 6; j++) /* wire.py's to_words, then set_wrench's saturation (counted) */
-        g.wrench[j] = saturate(rounded_quotient(wrapping_mul((i64)wire[j] * numerators[j], 1LL << fraction_bits),
+    for (j = 0; j < 6; j++) /* wire.py's to_words (its int64 product wraps as numpy's), then set_wrench's saturation */
+        g.wrench[j] = saturate(rounded_quotient((i64)((u64)product(wire[j], numerators[j]) << fraction_bits),
                                                 denominators[j]));
-    rebalance((const i64 (*)[3])forces_words, moved_words);
-    if (counts[NEEDS_REFERENCE])
-        return HANDED_BACK;
+    rebalance((const i32 (*)[3])iterate_words, moved_words);
     if (counts[OVERFLOWS])
         return SATURATED;
-    if (inside((const i64 (*)[3])moved_words, s.margin))
+    if (inside((const i32 (*)[3])moved_words, s.margin))
         return TAKEN;
     if (!s.has_internal)
         return NO_INTERNAL_FORCE;
-    steps = smallest_squeeze(max_raw);
+    steps = smallest_squeeze();
     if (steps <= 0)
         return steps < 0 ? SATURATED : NO_SQUEEZE;
-    past = 2 * steps < steps + (1LL << fraction_bits) ? 2 * steps : steps + (1LL << fraction_bits); /* _past_margin */
     for (j = 0; j < g.size; j++)
-        moved[j] = add(moved[j], mul(past, s.internal[j], 0));
+        moved[j] = add_format(moved[j], format_product(past_margin_product(steps, s.internal[j])));
     return counts[OVERFLOWS] ? SATURATED : TAKEN;
 }
 
@@ -166,13 +205,13 @@ void retarget(void)
 {
     i32 *forces_out = mutable_array_at(H_FORCES), *wrench_out = mutable_array_at(H_WRENCH);
     int refusal, j;
-    begin_call();
+    begin_stage();
     refusal = retarget_words();
     if (refusal == TAKEN) {
         for (j = 0; j < g.size; j++)
-            forces_out[j] = (i32)(&moved_words[0][0])[j];
+            forces_out[j] = (&moved_words[0][0])[j];
         for (j = 0; j < 6; j++)
-            wrench_out[j] = (i32)g.wrench[j];
+            wrench_out[j] = g.wrench[j];
         setpoints_out(&moved_words[0][0]);
     }
     write_counts();
@@ -185,11 +224,11 @@ void retarget(void)
    the internal force; the iterate stays. */
 void squeeze(void)
 {
-    i64 amount = header[H_SQUEEZE], *trial = &trial_words[0][0];
+    i32 amount = header[H_SQUEEZE], *trial = &trial_words[0][0];
     int j;
-    begin_call();
+    begin_stage();
     for (j = 0; j < g.size; j++)
-        trial[j] = add((&forces_words[0][0])[j], mul(amount, s.internal[j], 0));
+        trial[j] = add_format((&iterate_words[0][0])[j], format_product(product(amount, s.internal[j])));
     setpoints_out(trial);
     write_counts();
 }

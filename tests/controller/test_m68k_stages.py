@@ -93,10 +93,11 @@ def test_the_retarget_on_the_68040_is_the_reference_s_through_wrench_steps(paper
     (taken, or the refusal's cause), words, carry, counters, refused steps,
     wrench words and wire integers; the CPU's check codes are the
     reference check's of its wire integers, and each retarget is one call
-    with its cycles. Q16.16 takes them, some with a squeeze, and refuses a
+    on the CPU with its cycles (none handed back: its sums are exact in 64
+    bits). Q16.16 takes them, some with a squeeze, and refuses a
     large one whose squeeze search saturates; Q8.24 (+-128 N) also refuses
     one whose squeeze leaves its range."""
-    seen, calls, handed_back = set(), [], 0
+    seen, calls = set(), []
     for problem in [paper] + RANDOM:
         reference, cpu, scratch = _pair(problem, q)
         check = cpu.machine.stages.check
@@ -109,21 +110,16 @@ def test_the_retarget_on_the_68040_is_the_reference_s_through_wrench_steps(paper
             call = cpu.take_calls()
             assert len(call) == 1 and call[0][1] > 0
             calls.append(call[0][0])
-            if call[0][0]:  # on the CPU, not handed back
-                seen.add(("squeezed" if squeeze else "taken") if outcome == "taken" else outcome)
-                if outcome == "taken":  # the CPU's check of its wire integers is the reference's
-                    assert np.array_equal(cpu.verdicts, check.codes(np.rint(cpu.setpoints() / RESOLUTION)))
+            seen.add(("squeezed" if squeeze else "taken") if outcome == "taken" else outcome)
+            if outcome == "taken":  # the CPU's check of its wire integers is the reference's
+                assert np.array_equal(cpu.verdicts, check.codes(np.rint(cpu.setpoints() / RESOLUTION)))
             for _ in range(2):
                 reference.iterate()
             cpu.iterate_tick(2)
             _assert_alike(reference, cpu, (index, "iterations"))
             cpu.take_calls()
         assert cpu.cpu_faults == 0
-        handed_back += cpu.reference_retargets
-    # a retarget whose sums might pass 64 bits by the kernel's bound is handed back (no stage ran on the
-    # CPU): none in Q16.16; in Q8.24 those of forces of tens of N on many contacts
-    assert calls.count(()) == handed_back and (q != Q16 or handed_back == 0)
-    assert set(calls) <= {("retarget", "check"), ("retarget",), ()}
+    assert set(calls) == {("retarget", "check"), ("retarget",)}
     assert seen == expected
 
 
