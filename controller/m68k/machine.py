@@ -116,7 +116,7 @@ class StageConstants:
         """For a grasp that only iterates (a benchmark): no internal force,
         no margin, the check with the recursion's rounded-down mu and
         ControllerConfig's default limits."""
-        return cls(None, 0, IntegerSetpointCheck(recursion.q.to_float(recursion.mu), DEFAULT_LIMITS,
+        return cls(None, 0, IntegerSetpointCheck(recursion.mu / (1 << recursion.mu_bits), DEFAULT_LIMITS,
                                                  wire_scales(ForceSetpoint)))
 
 

@@ -119,18 +119,20 @@ def test_a_tick_that_cannot_fit_one_iteration_gets_k_1_and_says_so(tmp_path, cap
 
 
 def test_the_report_gives_each_grasp_s_cycles_and_k(tmp_path, capsys):
+    """A budget of 5e5 cycles per tick (50 Hz, 50 MHz, half of it): a few
+    iterations fit, and the host, with 20 ms per tick, runs every one of them."""
     report_path = tmp_path / "report.json"
-    assert main(["demo", "--tick-hz", "250", "--cpu-hz", "1e9", "--cpu-budget", "0.5", "--duration", "0.2",
+    assert main(["demo", "--tick-hz", "50", "--cpu-hz", "5e7", "--cpu-budget", "0.5", "--duration", "0.4",
                  "--kernel", "numpy", "--report", str(report_path)]) == 0
     captured = capsys.readouterr()
     report = json.loads(report_path.read_text())
     budget = report["cpu_budget"]
-    assert budget["cpu_budget"] == 0.5 and budget["budget_cycles"] == pytest.approx(2e6)
+    assert budget["cpu_budget"] == 0.5 and budget["budget_cycles"] == pytest.approx(5e5)
     assert budget["not_fitting"] is None and "does not fit" not in captured.err + captured.out
     full = budget["grasps"]["all"]
     assert report["iterations_per_tick"] == full["iterations"] >= 2 and full["fits"]
-    assert full["fixed_cycles"] + full["iterations"] * full["cycles_per_iteration"] <= 2e6
-    assert full["fixed_cycles"] + (full["iterations"] + 1) * full["cycles_per_iteration"] > 2e6
+    assert full["fixed_cycles"] + full["iterations"] * full["cycles_per_iteration"] <= 5e5
+    assert full["fixed_cycles"] + (full["iterations"] + 1) * full["cycles_per_iteration"] > 5e5
     line = next(line for line in captured.out.splitlines() if line.startswith("K from the emulated 68040's cycles"))
     assert f"fixed {full['fixed_cycles']} + {full['cycles_per_iteration']} cycles/iteration, K = {full['iterations']}" \
         in line
