@@ -208,6 +208,8 @@ INLINE i64 extract_product(i32 a, i32 b, int shift, i64 low, i64 high)
             top += 1 << (shift - 33); /* no carry out: the product is below 2**62 */
         result = top >> (shift - 32);
     }
+    if (low == -WIDE_LIMIT && high == WIDE_LIMIT && shift >= 5)
+        return result; /* |a b| <= 2**62, so (a b + 2**(shift-1)) >> shift <= 2**57: no saturation */
     if (result > high) {
         counts[OVERFLOWS]++;
         return high;
@@ -217,6 +219,34 @@ INLINE i64 extract_product(i32 a, i32 b, int shift, i64 low, i64 high)
         return low;
     }
     return result;
+}
+
+/* (high, low) += extract(a b, shift) into the wide range, in registers where it cannot saturate (5 <= shift <= 62) */
+INLINE void add_wide_product(i32 *high, u32 *low, i32 a, i32 b, int shift)
+{
+    i32 top;
+    u32 bottom;
+    if (shift < 5 || shift > 62) {
+        i64 value = extract_product(a, b, shift, -WIDE_LIMIT, WIDE_LIMIT);
+        top = (i32)(value >> 32);
+        bottom = (u32)value;
+    } else {
+        mul_set(&top, &bottom, a, b);
+        if (shift < 32) {
+            u32 half = 1U << (shift - 1), zero = 0;
+            __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+            bottom = (bottom >> shift) | ((u32)top << (32 - shift));
+            top >>= shift;
+        } else {
+            if (shift == 32)
+                top += bottom >= 1U << 31;
+            else
+                top += 1 << (shift - 33); /* no carry out: the product is below 2**62 */
+            bottom = (u32)(top >> (shift - 32));
+            top >>= 31;
+        }
+    }
+    __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(*low), "+d"(*high) : "d"(bottom), "d"(top) : "cc");
 }
 
 /* extract into a word by any shift */
@@ -608,7 +638,8 @@ PHASE int line(void)
 PHASE void terms(const i32 *d_row, const i32 *weight_row, const i32 *exponent_row, int term_shift, i64 *first_out,
                  i64 *second_out)
 {
-    i64 first_sum = 0, second_sum = 0;
+    i32 first_high = 0, second_high = 0;
+    u32 first_low = 0, second_low = 0;
     int i;
     for (i = 0; i < g.n; i++) {
         i32 a = probe_a[i], q = probe_q[i], dq = probe_dq[i], n = probe_n[i], dn = probe_dn[i], d = d_row[i];
@@ -637,15 +668,14 @@ PHASE void terms(const i32 *d_row, const i32 *weight_row, const i32 *exponent_ro
             __asm__("sub.l %2,%0\n\tsubx.l %3,%1" : "+d"(low), "+d"(high) : "d"(twice_low), "d"(twice_high) : "cc");
         }
         second = round_word(high, low, LINE_BITS);
-        first_sum += extract_product(mul_word(first, weight, 30), weight, shift - 86 - 2 * exponent, -WIDE_LIMIT,
-                                     WIDE_LIMIT);
-        second_sum += extract_product(mul_word(mul_word(second, weight, 30), weight, 30), weight,
-                                      shift - 144 - 3 * exponent, -WIDE_LIMIT, WIDE_LIMIT);
+        add_wide_product(&first_high, &first_low, mul_word(first, weight, 30), weight, shift - 86 - 2 * exponent);
+        add_wide_product(&second_high, &second_low, mul_word(mul_word(second, weight, 30), weight, 30), weight,
+                         shift - 144 - 3 * exponent);
     }
     counts[MULTIPLIES] += TERMS_MULTIPLIES * g.n;
     counts[ADDS] += TERMS_ADDS * g.n;
-    *first_out = first_sum;
-    *second_out = second_sum;
+    *first_out = as_i64(first_high, first_low);
+    *second_out = as_i64(second_high, second_low);
 }
 
 /* (value << LINE_BITS) + beta b, and that with 2 beta b, each rounded by LINE_BITS */
