@@ -150,6 +150,13 @@ INLINE void double_sum(i32 *high, u32 *low)
     __asm__("add.l %0,%0\n\taddx.l %1,%1" : "+d"(*low), "+d"(*high) : : "cc");
 }
 
+/* (high, low) += value << LINE_BITS */
+INLINE void add_lifted(i32 *high, u32 *low, i32 value)
+{
+    __asm__("add.l %2,%0\n\taddx.l %3,%1"
+            : "+d"(*low), "+d"(*high) : "d"((u32)value << LINE_BITS), "d"(value >> (32 - LINE_BITS)) : "cc");
+}
+
 INLINE i64 as_i64(i32 high, u32 low) { return (i64)(((u64)(u32)high << 32) | low); }
 
 /* word(): the sum (high, low) rounded by 0 < shift < 32 bits */
@@ -531,16 +538,18 @@ PHASE int gradient(const i32 (*forces)[3])
 /* a + b of words, saturating (an overflow counted): ADD.L and the V flag; the caller counts the add */
 INLINE i32 add_word(i32 a, i32 b)
 {
-    i32 sum;
-    if (__builtin_add_overflow(a, b, &sum)) {
+    i32 sum = a;
+    char overflow;
+    __asm__("add.l %2,%0\n\tsvs %1" : "+d"(sum), "=d"(overflow) : "d"(b) : "cc");
+    if (overflow) {
         counts[OVERFLOWS]++;
         return a < 0 ? WORD_MIN : WORD_MAX;
     }
     return sum;
 }
 
-static i32 exact_high[MAX_SIZE];
-static u32 exact_low[MAX_SIZE];
+/* Q-bar g's exact rows, each a (high, low) pair: one address register reaches both words */
+static struct { i32 high; u32 low; } exact[MAX_SIZE];
 
 /* -Q-bar g as block-floating words into direction_, the symmetric projector's pairs once each;
    returns 0 when it is zero, else 1 with its exponent */
@@ -551,10 +560,10 @@ PHASE int direction(i32 *exponent)
     int i, j, drop;
     u64 largest = 0;
     for (i = 0; i < g.size; i++)
-        mul_set(&exact_high[i], &exact_low[i], g.projector_diagonal[i], flat[i]);
+        mul_set(&exact[i].high, &exact[i].low, g.projector_diagonal[i], flat[i]);
     for (i = 0; i < g.size; i++) {
-        i32 gi = flat[i], high = exact_high[i];
-        u32 low = exact_low[i];
+        i32 gi = flat[i], high = exact[i].high;
+        u32 low = exact[i].low;
         for (j = i + 1; j < g.size; j++) {
             i32 pair_high;
             u32 pair_low;
@@ -563,15 +572,15 @@ PHASE int direction(i32 *exponent)
             __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "d"(pair_low), "d"(pair_high) : "cc");
             /* the column's sum in memory: MOVE keeps the X flag of the ADD.L */
             __asm__("add.l %3,%1\n\tmove.l %2,%0\n\taddx.l %4,%0\n\tmove.l %0,%2"
-                    : "=&d"(scratch), "+m"(exact_low[j]), "+m"(exact_high[j]) : "d"(pair_low), "d"(pair_high) : "cc");
+                    : "=&d"(scratch), "+m"(exact[j].low), "+m"(exact[j].high) : "d"(pair_low), "d"(pair_high) : "cc");
         }
-        exact_high[i] = high;
-        exact_low[i] = low;
+        exact[i].high = high;
+        exact[i].low = low;
     }
     counts[MULTIPLIES] += g.size + g.pairs;
     counts[ADDS] += 3 * g.pairs; /* the pair's sum and the two rows' */
     for (i = 0; i < g.size; i++) {
-        i64 value = as_i64(exact_high[i], exact_low[i]);
+        i64 value = as_i64(exact[i].high, exact[i].low);
         u64 magnitude = (u64)(value < 0 ? -value : value);
         if (magnitude > largest)
             largest = magnitude;
@@ -580,7 +589,7 @@ PHASE int direction(i32 *exponent)
         return 0;
     drop = bit_length64(largest) - 30;
     for (i = 0; i < g.size; i++)
-        out[i] = word_by(-as_i64(exact_high[i], exact_low[i]), drop);
+        out[i] = word_by(-as_i64(exact[i].high, exact[i].low), drop);
     *exponent = drop - g.projector_bits - fraction_bits;
     return 1;
 }
@@ -681,9 +690,10 @@ PHASE void terms(const i32 *d_row, const i32 *weight_row, const i32 *exponent_ro
 /* (value << LINE_BITS) + beta b, and that with 2 beta b, each rounded by LINE_BITS */
 INLINE i32 along(i32 value, i32 beta, i32 b)
 {
-    i32 high = value >> (32 - LINE_BITS);
-    u32 low = (u32)value << LINE_BITS;
-    mul_add(&high, &low, beta, b);
+    i32 high;
+    u32 low;
+    mul_set(&high, &low, beta, b);
+    add_lifted(&high, &low, value);
     return round_word(high, low, LINE_BITS);
 }
 
@@ -696,25 +706,21 @@ PHASE int probe(i32 beta, int term_shift, i64 *first, i64 *second)
         u32 curve_low, low;
         probe_a[i] = along(vh[i][0], beta, dh[i][0]);
         mul_set(&curve_high, &curve_low, beta, q2_[i]);
-        high = (q1_[i] >> (32 - LINE_BITS)) + curve_high;
-        low = ((u32)q1_[i] << LINE_BITS) + curve_low;
-        high += low < curve_low;
+        high = curve_high;
+        low = curve_low;
+        add_lifted(&high, &low, q1_[i]);
         probe_q[i] = along(q0_[i], beta, round_word(high, low, LINE_BITS));
         double_sum(&curve_high, &curve_low);
-        high = (q1_[i] >> (32 - LINE_BITS)) + curve_high;
-        low = ((u32)q1_[i] << LINE_BITS) + curve_low;
-        high += low < curve_low;
-        probe_dq[i] = round_word(high, low, LINE_BITS);
+        add_lifted(&curve_high, &curve_low, q1_[i]);
+        probe_dq[i] = round_word(curve_high, curve_low, LINE_BITS);
         mul_set(&curve_high, &curve_low, beta, n2_[i]);
-        high = (n1_[i] >> (32 - LINE_BITS)) + curve_high;
-        low = ((u32)n1_[i] << LINE_BITS) + curve_low;
-        high += low < curve_low;
+        high = curve_high;
+        low = curve_low;
+        add_lifted(&high, &low, n1_[i]);
         probe_n[i] = along(n0_[i], beta, round_word(high, low, LINE_BITS));
         double_sum(&curve_high, &curve_low);
-        high = (n1_[i] >> (32 - LINE_BITS)) + curve_high;
-        low = ((u32)n1_[i] << LINE_BITS) + curve_low;
-        high += low < curve_low;
-        probe_dn[i] = round_word(high, low, LINE_BITS);
+        add_lifted(&curve_high, &curve_low, n1_[i]);
+        probe_dn[i] = round_word(curve_high, curve_low, LINE_BITS);
         if (probe_a[i] <= 0 || probe_q[i] <= 0)
             outside = 1;
     }
@@ -744,9 +750,12 @@ PHASE void advance(i32 beta, int step_exponent, const i32 (*carry)[3])
     i32 *kept_flat = &kept[0][0];
     int j, shift = 29 + step_exponent - CARRY_BITS;
     for (j = 0; j < g.size; j++) {
-        i64 total = carry_flat[j] + extract_product(beta, flat[j], shift, -WIDE_LIMIT, WIDE_LIMIT);
-        whole_flat[j] = total >> CARRY_BITS; /* saturated by the add that follows */
-        kept_flat[j] = (i32)(total & ((1 << CARRY_BITS) - 1));
+        i32 high = carry_flat[j] >> 31;
+        u32 low = (u32)carry_flat[j];
+        add_wide_product(&high, &low, beta, flat[j], shift);
+        /* the total >> CARRY_BITS, saturated by the add that follows */
+        whole_flat[j] = as_i64(high >> CARRY_BITS, (low >> CARRY_BITS) | ((u32)high << (32 - CARRY_BITS)));
+        kept_flat[j] = (i32)(low & ((1 << CARRY_BITS) - 1));
     }
     counts[MULTIPLIES] += g.size;
     counts[ADDS] += g.size;
