@@ -157,6 +157,8 @@ INLINE void add_lifted(i32 *high, u32 *low, i32 value)
             : "+d"(*low), "+d"(*high) : "d"((u32)value << LINE_BITS), "d"(value >> (32 - LINE_BITS)) : "cc");
 }
 
+INLINE u64 as_u64(u32 high, u32 low) { return ((u64)high << 32) | low; }
+
 INLINE i64 as_i64(i32 high, u32 low) { return (i64)(((u64)(u32)high << 32) | low); }
 
 /* word(): the sum (high, low) rounded by 0 < shift < 32 bits */
@@ -859,8 +861,9 @@ static i64 rounded_quotient(i64 numerator, i64 denominator)
     u64 n = (u64)(numerator < 0 ? -numerator : numerator), s = (u64)denominator, magnitude;
     u32 high = (u32)(n >> 32), remainder;
     if (s <= 0xffffffffULL && high < (u32)s) {
-        u32 quotient = divide(high, (u32)n, (u32)s, &remainder);
-        magnitude = (u64)quotient + (remainder >= (u32)s - remainder);
+        u32 quotient = divide(high, (u32)n, (u32)s, &remainder), rounded;
+        rounded = quotient + (remainder >= (u32)s - remainder);
+        magnitude = as_u64(rounded < quotient, rounded); /* the round-up's carry in the high word */
     } else {
         magnitude = (2 * n + s) / (2 * s);
     }
