@@ -154,6 +154,15 @@ INLINE void double_sum(i32 *high, u32 *low)
     __asm__("add.l %0,%0\n\taddx.l %1,%1" : "+d"(*low), "+d"(*high) : : "cc");
 }
 
+/* (high, low) += value << LINE_BITS */
+INLINE void add_lifted(i32 *high, u32 *low, i32 value)
+{
+    __asm__("add.l %2,%0\n\taddx.l %3,%1"
+            : "+d"(*low), "+d"(*high) : "d"((u32)value << LINE_BITS), "d"(value >> (32 - LINE_BITS)) : "cc");
+}
+
+INLINE u64 as_u64(u32 high, u32 low) { return ((u64)high << 32) | low; }
+
 INLINE i64 as_i64(i32 high, u32 low) { return (i64)(((u64)(u32)high << 32) | low); }
 
 /* word(): the sum (high, low) rounded by 0 < shift < 32 bits */
@@ -212,6 +221,8 @@ INLINE i64 extract_product(i32 a, i32 b, int shift, i64 low, i64 high)
             top += 1 << (shift - 33); /* no carry out: the product is below 2**62 */
         result = top >> (shift - 32);
     }
+    if (low == -WIDE_LIMIT && high == WIDE_LIMIT && shift >= 5)
+        return result; /* |a b| <= 2**62, so (a b + 2**(shift-1)) >> shift <= 2**57: no saturation */
     if (result > high) {
         counts[OVERFLOWS]++;
         return high;
@@ -221,6 +232,34 @@ INLINE i64 extract_product(i32 a, i32 b, int shift, i64 low, i64 high)
         return low;
     }
     return result;
+}
+
+/* (high, low) += extract(a b, shift) into the wide range, in registers where it cannot saturate (5 <= shift <= 62) */
+INLINE void add_wide_product(i32 *high, u32 *low, i32 a, i32 b, int shift)
+{
+    i32 top;
+    u32 bottom;
+    if (shift < 5 || shift > 62) {
+        i64 value = extract_product(a, b, shift, -WIDE_LIMIT, WIDE_LIMIT);
+        top = (i32)(value >> 32);
+        bottom = (u32)value;
+    } else {
+        mul_set(&top, &bottom, a, b);
+        if (shift < 32) {
+            u32 half = 1U << (shift - 1), zero = 0;
+            __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+            bottom = (bottom >> shift) | ((u32)top << (32 - shift));
+            top >>= shift;
+        } else {
+            if (shift == 32)
+                top += bottom >= 1U << 31;
+            else
+                top += 1 << (shift - 33); /* no carry out: the product is below 2**62 */
+            bottom = (u32)(top >> (shift - 32));
+            top >>= 31;
+        }
+    }
+    __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(*low), "+d"(*high) : "d"(bottom), "d"(top) : "cc");
 }
 
 /* extract into a word by any shift */
@@ -505,16 +544,18 @@ PHASE int gradient(const i32 (*forces)[3])
 /* a + b of words, saturating (an overflow counted): ADD.L and the V flag; the caller counts the add */
 INLINE i32 add_word(i32 a, i32 b)
 {
-    i32 sum;
-    if (__builtin_add_overflow(a, b, &sum)) {
+    i32 sum = a;
+    char overflow;
+    __asm__("add.l %2,%0\n\tsvs %1" : "+d"(sum), "=d"(overflow) : "d"(b) : "cc");
+    if (overflow) {
         counts[OVERFLOWS]++;
         return a < 0 ? WORD_MIN : WORD_MAX;
     }
     return sum;
 }
 
-static i32 exact_high[MAX_SIZE];
-static u32 exact_low[MAX_SIZE];
+/* Q-bar g's exact rows, each a (high, low) pair: one address register reaches both words */
+static struct { i32 high; u32 low; } exact[MAX_SIZE];
 
 /* -Q-bar g as block-floating words into direction_, the symmetric projector's pairs once each;
    returns 0 when it is zero, else 1 with its exponent */
@@ -525,10 +566,10 @@ PHASE int direction(i32 *exponent)
     int i, j, drop;
     u64 largest = 0;
     for (i = 0; i < g.size; i++)
-        mul_set(&exact_high[i], &exact_low[i], g.projector_diagonal[i], flat[i]);
+        mul_set(&exact[i].high, &exact[i].low, g.projector_diagonal[i], flat[i]);
     for (i = 0; i < g.size; i++) {
-        i32 gi = flat[i], high = exact_high[i];
-        u32 low = exact_low[i];
+        i32 gi = flat[i], high = exact[i].high;
+        u32 low = exact[i].low;
         for (j = i + 1; j < g.size; j++) {
             i32 pair_high;
             u32 pair_low;
@@ -537,15 +578,15 @@ PHASE int direction(i32 *exponent)
             __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "d"(pair_low), "d"(pair_high) : "cc");
             /* the column's sum in memory: MOVE keeps the X flag of the ADD.L */
             __asm__("add.l %3,%1\n\tmove.l %2,%0\n\taddx.l %4,%0\n\tmove.l %0,%2"
-                    : "=&d"(scratch), "+m"(exact_low[j]), "+m"(exact_high[j]) : "d"(pair_low), "d"(pair_high) : "cc");
+                    : "=&d"(scratch), "+m"(exact[j].low), "+m"(exact[j].high) : "d"(pair_low), "d"(pair_high) : "cc");
         }
-        exact_high[i] = high;
-        exact_low[i] = low;
+        exact[i].high = high;
+        exact[i].low = low;
     }
     counts[MULTIPLIES] += g.size + g.pairs;
     counts[ADDS] += 3 * g.pairs; /* the pair's sum and the two rows' */
     for (i = 0; i < g.size; i++) {
-        i64 value = as_i64(exact_high[i], exact_low[i]);
+        i64 value = as_i64(exact[i].high, exact[i].low);
         u64 magnitude = (u64)(value < 0 ? -value : value);
         if (magnitude > largest)
             largest = magnitude;
@@ -554,7 +595,7 @@ PHASE int direction(i32 *exponent)
         return 0;
     drop = bit_length64(largest) - 30;
     for (i = 0; i < g.size; i++)
-        out[i] = word_by(-as_i64(exact_high[i], exact_low[i]), drop);
+        out[i] = word_by(-as_i64(exact[i].high, exact[i].low), drop);
     *exponent = drop - g.projector_bits - fraction_bits;
     return 1;
 }
@@ -612,7 +653,8 @@ PHASE int line(void)
 PHASE void terms(const i32 *d_row, const i32 *weight_row, const i32 *exponent_row, int term_shift, i64 *first_out,
                  i64 *second_out)
 {
-    i64 first_sum = 0, second_sum = 0;
+    i32 first_high = 0, second_high = 0;
+    u32 first_low = 0, second_low = 0;
     int i;
     for (i = 0; i < g.n; i++) {
         i32 a = probe_a[i], q = probe_q[i], dq = probe_dq[i], n = probe_n[i], dn = probe_dn[i], d = d_row[i];
@@ -641,23 +683,23 @@ PHASE void terms(const i32 *d_row, const i32 *weight_row, const i32 *exponent_ro
             __asm__("sub.l %2,%0\n\tsubx.l %3,%1" : "+d"(low), "+d"(high) : "d"(twice_low), "d"(twice_high) : "cc");
         }
         second = round_word(high, low, LINE_BITS);
-        first_sum += extract_product(mul_word(first, weight, 30), weight, shift - 86 - 2 * exponent, -WIDE_LIMIT,
-                                     WIDE_LIMIT);
-        second_sum += extract_product(mul_word(mul_word(second, weight, 30), weight, 30), weight,
-                                      shift - 144 - 3 * exponent, -WIDE_LIMIT, WIDE_LIMIT);
+        add_wide_product(&first_high, &first_low, mul_word(first, weight, 30), weight, shift - 86 - 2 * exponent);
+        add_wide_product(&second_high, &second_low, mul_word(mul_word(second, weight, 30), weight, 30), weight,
+                         shift - 144 - 3 * exponent);
     }
     counts[MULTIPLIES] += TERMS_MULTIPLIES * g.n;
     counts[ADDS] += TERMS_ADDS * g.n;
-    *first_out = first_sum;
-    *second_out = second_sum;
+    *first_out = as_i64(first_high, first_low);
+    *second_out = as_i64(second_high, second_low);
 }
 
 /* (value << LINE_BITS) + beta b, and that with 2 beta b, each rounded by LINE_BITS */
 INLINE i32 along(i32 value, i32 beta, i32 b)
 {
-    i32 high = value >> (32 - LINE_BITS);
-    u32 low = (u32)value << LINE_BITS;
-    mul_add(&high, &low, beta, b);
+    i32 high;
+    u32 low;
+    mul_set(&high, &low, beta, b);
+    add_lifted(&high, &low, value);
     return round_word(high, low, LINE_BITS);
 }
 
@@ -670,25 +712,21 @@ PHASE int probe(i32 beta, int term_shift, i64 *first, i64 *second)
         u32 curve_low, low;
         probe_a[i] = along(vh[i][0], beta, dh[i][0]);
         mul_set(&curve_high, &curve_low, beta, q2_[i]);
-        high = (q1_[i] >> (32 - LINE_BITS)) + curve_high;
-        low = ((u32)q1_[i] << LINE_BITS) + curve_low;
-        high += low < curve_low;
+        high = curve_high;
+        low = curve_low;
+        add_lifted(&high, &low, q1_[i]);
         probe_q[i] = along(q0_[i], beta, round_word(high, low, LINE_BITS));
         double_sum(&curve_high, &curve_low);
-        high = (q1_[i] >> (32 - LINE_BITS)) + curve_high;
-        low = ((u32)q1_[i] << LINE_BITS) + curve_low;
-        high += low < curve_low;
-        probe_dq[i] = round_word(high, low, LINE_BITS);
+        add_lifted(&curve_high, &curve_low, q1_[i]);
+        probe_dq[i] = round_word(curve_high, curve_low, LINE_BITS);
         mul_set(&curve_high, &curve_low, beta, n2_[i]);
-        high = (n1_[i] >> (32 - LINE_BITS)) + curve_high;
-        low = ((u32)n1_[i] << LINE_BITS) + curve_low;
-        high += low < curve_low;
+        high = curve_high;
+        low = curve_low;
+        add_lifted(&high, &low, n1_[i]);
         probe_n[i] = along(n0_[i], beta, round_word(high, low, LINE_BITS));
         double_sum(&curve_high, &curve_low);
-        high = (n1_[i] >> (32 - LINE_BITS)) + curve_high;
-        low = ((u32)n1_[i] << LINE_BITS) + curve_low;
-        high += low < curve_low;
-        probe_dn[i] = round_word(high, low, LINE_BITS);
+        add_lifted(&curve_high, &curve_low, n1_[i]);
+        probe_dn[i] = round_word(curve_high, curve_low, LINE_BITS);
         if (probe_a[i] <= 0 || probe_q[i] <= 0)
             outside = 1;
     }
@@ -718,9 +756,12 @@ PHASE void advance(i32 beta, int step_exponent, const i32 (*carry)[3])
     i32 *kept_flat = &kept[0][0];
     int j, shift = 29 + step_exponent - CARRY_BITS;
     for (j = 0; j < g.size; j++) {
-        i64 total = carry_flat[j] + extract_product(beta, flat[j], shift, -WIDE_LIMIT, WIDE_LIMIT);
-        whole_flat[j] = total >> CARRY_BITS; /* saturated by the add that follows */
-        kept_flat[j] = (i32)(total & ((1 << CARRY_BITS) - 1));
+        i32 high = carry_flat[j] >> 31;
+        u32 low = (u32)carry_flat[j];
+        add_wide_product(&high, &low, beta, flat[j], shift);
+        /* the total >> CARRY_BITS, saturated by the add that follows */
+        whole_flat[j] = as_i64(high >> CARRY_BITS, (low >> CARRY_BITS) | ((u32)high << (32 - CARRY_BITS)));
+        kept_flat[j] = (i32)(low & ((1 << CARRY_BITS) - 1));
     }
     counts[MULTIPLIES] += g.size;
     counts[ADDS] += g.size;
@@ -824,8 +865,9 @@ static i64 rounded_quotient(i64 numerator, i64 denominator)
     u64 n = (u64)(numerator < 0 ? -numerator : numerator), s = (u64)denominator, magnitude;
     u32 high = (u32)(n >> 32), remainder;
     if (s <= 0xffffffffULL && high < (u32)s) {
-        u32 quotient = divide(high, (u32)n, (u32)s, &remainder);
-        magnitude = (u64)quotient + (remainder >= (u32)s - remainder);
+        u32 quotient = divide(high, (u32)n, (u32)s, &remainder), rounded;
+        rounded = quotient + (remainder >= (u32)s - remainder);
+        magnitude = as_u64(rounded < quotient, rounded); /* the round-up's carry in the high word */
     } else {
         magnitude = (2 * n + s) / (2 * s);
     }
