@@ -181,6 +181,8 @@ def _summary(q, cases: dict, measured: dict, ticks: dict) -> dict:
                   "instructions_per_iteration": paper["instructions"],
                   "ms_per_iteration_at_25mhz": seconds * 1e3,
                   "iterations_in_5_ms": math.floor(PAPER_OPTIMIZATION_S / seconds),
+                  "um_ms_per_iteration_at_25mhz": paper["um_cycles"] / CPU_HZ * 1e3,
+                  "um_iterations_in_5_ms": math.floor(PAPER_OPTIMIZATION_S * CPU_HZ / paper["um_cycles"]),
                   "operations": paper["operations"]},
         "tick_cycles": {str(k): cycles for k, cycles in ticks.items()},
         "tick_ms_at_25mhz": {str(k): cycles / CPU_HZ * 1e3 for k, cycles in ticks.items()},

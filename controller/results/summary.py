@@ -88,10 +88,13 @@ def _m68k_rows(results: dict) -> list[str]:
     m68k = results["m68k"]
     paper = m68k["paper"]
     ticks = ", ".join(f"K = {tick['iterations']}: {tick['ms_at_25mhz']:.1f} ms" for tick in m68k["ticks"])
-    return [f"| emulated MC68040 at 25 MHz (Musashi's count), one (17) iteration, paper example | "
-            f"{paper['cycles_per_iteration']:.0f} cycles = {paper['ms_per_iteration_at_25mhz']:.1f} ms "
+    return [f"| emulated MC68040 at 25 MHz, one (17) iteration, paper example, Musashi's count "
+            f"(User's Manual times) | {paper['cycles_per_iteration']:.0f} cycles = "
+            f"{paper['ms_per_iteration_at_25mhz']:.2f} ms ({paper['um_cycles_per_iteration']:.0f} cycles = "
+            f"{paper['um_ms_per_iteration_at_25mhz']:.2f} ms) "
             f"({'bit-identical' if m68k['identical_to_fixed'] else 'NOT identical'} to the Python fixed point); "
-            f"ticks {ticks}; {paper['iterations_in_5_ms']} iteration(s) fit {_ms(m68k['paper_optimization_s'])} | "
+            f"ticks {ticks}; {paper['iterations_in_5_ms']} ({paper['um_iterations_in_5_ms']}) iteration(s) fit "
+            f"{_ms(m68k['paper_optimization_s'])} | "
             f"paper: {_ms(m68k['paper_optimization_s'])} per optimization "
             f"| `python -m controller bench m68k` |"]
 
@@ -160,10 +163,11 @@ def _short_target_rows(results: dict) -> list[str]:
     """The emulated 68040's iteration of (17) on the paper example, in counted cycles."""
     m68k = results["m68k"]
     paper = m68k["paper"]
-    return [f"| emulated MC68040 at 25 MHz (Musashi's count), one (17) iteration | "
-            f"{paper['cycles_per_iteration']:.0f} cycles = {paper['ms_per_iteration_at_25mhz']:.1f} ms: "
-            f"{paper['iterations_in_5_ms']} in {_ms(m68k['paper_optimization_s'])} | paper: "
-            f"{_ms(m68k['paper_optimization_s'])} per optimization |"]
+    return [f"| emulated MC68040 at 25 MHz, one (17) iteration, Musashi's count / User's Manual times | "
+            f"{paper['cycles_per_iteration']:.0f} / {paper['um_cycles_per_iteration']:.0f} cycles = "
+            f"{paper['ms_per_iteration_at_25mhz']:.2f} / {paper['um_ms_per_iteration_at_25mhz']:.2f} ms: "
+            f"{paper['iterations_in_5_ms']} / {paper['um_iterations_in_5_ms']} in {_ms(m68k['paper_optimization_s'])} "
+            f"| paper: {_ms(m68k['paper_optimization_s'])} per optimization |"]
 
 
 def short_table(results: dict) -> str:

@@ -276,6 +276,7 @@ def test_bench_m68k_json_gives_cycles_by_n_and_k_bit_identical_to_fixed_point(tm
     assert 0 < ticks["1"] < ticks["2"] < ticks["4"]
     paper = summary["paper"]
     assert paper["iterations_in_5_ms"] == int(5e-3 * 25e6 // paper["cycles_per_iteration"])
+    assert paper["um_iterations_in_5_ms"] == int(5e-3 * 25e6 // paper["um_cycles_per_iteration"])
     assert "calibration" not in summary  # the MFLOPS model is gone: the cycles are counted
     written = json.loads(out.read_text())
     assert written["cycles_per_iteration"] == cycles and all(case["identical"] for case in written["cases"].values())
