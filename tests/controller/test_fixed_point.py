@@ -410,13 +410,15 @@ def test_paper_example_within_1e3_n_of_float_and_every_iterate_strictly_feasible
 # measured after 1500 iterations: at most 4.1e-4 N (Q16.16) and 2.7e-4 N (Q12.20; the step's own words
 # have the same precision in every format, the forces' finer words alone change little); seed 4 is the worst
 @pytest.mark.parametrize("q_format, tolerance", [("Q16.16", 1e-3), ("Q12.20", 1e-3)])
-def test_random_grasps_within_the_stated_tolerance(q_format, tolerance, recursion_class):
+def test_random_grasps_within_the_stated_tolerance(q_format, tolerance):
+    """On the compiled kernel: the numpy reference takes the same path step for step
+    (tests/controller/test_kernels_fixed.py), at about a hundredth of the speed."""
     q = parse_q_format(q_format)
     errors = []
     for seed in (0, 1, 2, 3, 4, 5, 8):
         rng = np.random.default_rng(500 + seed)
         problem = random_grasp(rng, int(rng.integers(3, 9)))
-        fixed, start = _fixed(problem, q, recursion_class)
+        fixed, start = _fixed(problem, q, CompiledFixedPointRecursion)
         iterates = _run(fixed, fixed.rebalance(q.from_float(start)), 1500)
         assert all(_strictly_feasible_exactly(words, problem.mu, q) for words in iterates[::25] + iterates[-1:])
         reference = solve(problem, "phi", "rec17", tolerance=1e-9)
