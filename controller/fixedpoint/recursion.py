@@ -66,7 +66,7 @@ LINE_BITS = 28
 #: The largest normalised step (1.5 in Q4.28): a^, q^ and D stay below 8 along it.
 BETA_CAP = 3 << (LINE_BITS - 2)
 #: Line-search probes, counting the one at 0.
-MAX_PROBES = 3
+MAX_PROBES = 2
 MAX_HALVINGS = 8
 #: Fraction bits the iterate carries beyond its word (a second word), so that
 #: steps smaller than one word accumulate instead of rounding away.

@@ -36,7 +36,7 @@ typedef unsigned int u32;
 #define WIDE_LIMIT (1LL << 57)
 #define LINE_BITS 28
 #define BETA_CAP (3 << (LINE_BITS - 2))
-#define MAX_PROBES 3
+#define MAX_PROBES 2
 #define MAX_HALVINGS 8
 #define NEWTON_SETTLED 8
 #define CARRY_BITS 16

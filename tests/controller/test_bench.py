@@ -193,23 +193,23 @@ def test_one_contact_iteration_counts_by_hand(recorded_paths):
 def test_two_contact_iteration_counts_by_hand(recorded_paths):
     """N = 2: rank W = 5 (no torque about the line through the contacts), one
     free direction (the squeeze). This first step takes the terms at 0, probes
-    twice (Newton from 0, then once more), and is taken at the first cone test:
+    once (Newton from 0, then one correction), and is taken at the first cone test:
     multiplies  32 N + (3N + 15 pairs) = 64 + 21, model slope 12, line 22 N = 44,
-                3 x 15 N = 90 of terms, 2 x 6 N = 24 of probes, advance 6, cone test 8: 269;
-    divides     N = 2, 2 x N = 4: 6;
-    adds        17 N + 3 x 15 = 34 + 45, model slope 6, line 14 N = 28, 3 x 7 N = 42 of terms,
-                2 x 8 N = 32 of probes, advance 6, the move and the cone test 6 + 6: 205."""
+                2 x 15 N = 60 of terms, 6 N = 12 of the probe, advance 6, cone test 8: 227;
+    divides     N = 2, N = 2: 4;
+    adds        17 N + 3 x 15 = 34 + 45, model slope 6, line 14 N = 28, 2 x 7 N = 28 of terms,
+                8 N = 16 of the probe, advance 6, the move and the cone test 6 + 6: 175."""
     from controller.optim.random_grasp import random_grasp
 
     run = _one_fixed_iteration(random_grasp(np.random.default_rng(2), 2))
     (fixed,) = recorded_paths
     assert fixed.n_contacts == 2
     assert run["status"] == "max_iterations"  # the one step was taken
-    assert fixed.path == Counter({"steps": 1, "slopes": 1, "lines": 1, "terms": 3, "probes": 2, "advances": 1,
+    assert fixed.path == Counter({"steps": 1, "slopes": 1, "lines": 1, "terms": 2, "probes": 1, "advances": 1,
                                   "insides": 1})
     counts = run["counts"]
-    assert (counts.multiplies, counts.divides, counts.adds) == (269, 6, 205)
-    assert hand_counts(2, fixed.path) == {"multiplies": 269, "divides": 6, "adds": 205}
+    assert (counts.multiplies, counts.divides, counts.adds) == (227, 4, 175)
+    assert hand_counts(2, fixed.path) == {"multiplies": 227, "divides": 4, "adds": 175}
 
 
 def test_bench_arith_counts_what_the_fixed_path_does(tmp_path, capsys, paper, recorded_paths):
