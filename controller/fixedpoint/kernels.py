@@ -20,7 +20,8 @@ import numpy as np
 from ..optim.jit import kernel
 from .alu import WIDE_LIMIT, WORD_MAX, WORD_MIN
 from .recursion import (BETA_CAP, CARRY_BITS, GRADIENT_ADDS, GRADIENT_MULTIPLIES, LINE_ADDS, LINE_BITS,
-                        LINE_MULTIPLIES, MAX_HALVINGS, MAX_PROBES, NEWTON_SETTLED, TERMS_ADDS, TERMS_MULTIPLIES)
+                        LINE_MULTIPLIES, MAX_HALVINGS, SLOPE_TERMS_ADDS, SLOPE_TERMS_MULTIPLIES, TERMS_ADDS,
+                        TERMS_MULTIPLIES)
 
 MULTIPLIES, DIVIDES, ADDS, OVERFLOWS, UNDERFLOWS, ZERO_DIVIDES, PROBE_OVERFLOWS = range(7)
 #: Status of a step, as :class:`FixedStep`'s strings.
@@ -28,7 +29,7 @@ STEP, CONVERGED, OVERFLOW = range(3)
 STATUS = ("step", "converged", "overflow")
 #: Rows of the scratch: per contact (N,) and per component (N, 3).
 (LENGTH, Q0, D0, N0, WEIGHT, EXPONENT, DA, Q1, Q2, N1, N2, PROBE_A, PROBE_Q, PROBE_DQ, PROBE_N, PROBE_DN,
- PROBE_D, PROBE_WEIGHT, PROBE_EXPONENT, SCALARS) = range(20)
+ PROBE_D, PROBE_WEIGHT, PROBE_EXPONENT, D1, FIRST, SCALARS) = range(22)
 VH, KV, GRADIENT, DIRECTION, DH, KD, WHOLE, KEPT, MOVED, VECTORS = range(10)
 
 
@@ -231,12 +232,12 @@ def gradient(forces, mu, mu_bits, weight_gradient, forms, forms_bits, q, counts,
         h0 = word(2 * d0 * kv0 - n0 * (q0 + 2 * aa), lb, counts)
         h1 = word(d0 * kv1 + n0 * ax, lb - 1, counts)
         h2 = word(d0 * kv2 + n0 * ay, lb - 1, counts)
-        r0, r1, r2 = word(h0 * weight, 30, counts), word(h1 * weight, 30, counts), word(h2 * weight, 30, counts)
-        r0 = word(r0 * mu[i], mu_bits, counts)
+        h0 = word(h0 * mu[i], mu_bits, counts)
         shift = forms_bits - 2 * exponent - 3 * f + 2 * s[LENGTH, i] - 86
-        v[GRADIENT, i, 0] = extract(r0 * weight, shift, q[1], q[2], counts)
-        v[GRADIENT, i, 1] = extract(r1 * weight, shift, q[1], q[2], counts)
-        v[GRADIENT, i, 2] = extract(r2 * weight, shift, q[1], q[2], counts)
+        weight_square = word(weight * weight, 30, counts)
+        v[GRADIENT, i, 0] = extract(h0 * weight_square, shift, q[1], q[2], counts)
+        v[GRADIENT, i, 1] = extract(h1 * weight_square, shift, q[1], q[2], counts)
+        v[GRADIENT, i, 2] = extract(h2 * weight_square, shift, q[1], q[2], counts)
     counts[MULTIPLIES] += (9 + GRADIENT_MULTIPLIES) * n
     counts[ADDS] += (6 + GRADIENT_ADDS) * n
     for i in range(n):
@@ -319,32 +320,47 @@ def line(mu, mu_bits, forms, counts, s, v):
 
 
 @kernel(leaf=True)
-def terms(s, a_row, q_row, dq_row, n_row, dn_row, d_row, weight_row, exponent_row, term_shift, counts):
-    """Sums over contacts of T'/sigma and T''/sigma in the common format, from the rows of s at one beta."""
+def slope_terms(s, a_row, q_row, dq_row, n_row, dn_row, d_row, weight_row, exponent_row, term_shift, counts):
+    """The slope sum of terms (T'/sigma over contacts, the common format) from the rows of s at one beta; D' and
+    A per contact into the rows D1 and FIRST for curvature_terms."""
     lb = LINE_BITS
     n = s.shape[1]
-    first_sum, second_sum = np.int64(0), np.int64(0)
+    first_sum = np.int64(0)
     for i in range(n):
-        a, q_, dq, nn, dn, d = s[a_row, i], s[q_row, i], s[dq_row, i], s[n_row, i], s[dn_row, i], s[d_row, i]
+        a, dq, nn, d = s[a_row, i], s[dq_row, i], s[n_row, i], s[d_row, i]
         weight, exponent = s[weight_row, i], s[exponent_row, i]
-        da, q2, n2 = s[DA, i], s[Q2, i], s[N2, i]
-        d1 = word(da * q_ + a * dq, lb, counts)
-        d2 = word(da * dq + a * q2, lb - 1, counts)
-        first = word(dn * d - nn * d1, lb, counts)
-        inner = word(2 * n2 * d - nn * d2, lb, counts)
-        second = word(inner * d - 2 * d1 * first, lb, counts)
-        shift = term_shift + s[LENGTH, i]
-        first_sum += wide(word(first * weight, 30, counts) * weight, shift - 86 - 2 * exponent, counts)
+        d1 = word(s[DA, i] * s[q_row, i] + a * dq, lb, counts)
+        first = word(s[dn_row, i] * d - nn * d1, lb, counts)
+        s[D1, i], s[FIRST, i] = d1, first
+        first_sum += wide(word(first * weight, 30, counts) * weight, term_shift + s[LENGTH, i] - 86 - 2 * exponent,
+                          counts)
+    counts[MULTIPLIES] += SLOPE_TERMS_MULTIPLIES * n
+    counts[ADDS] += SLOPE_TERMS_ADDS * n
+    return first_sum
+
+
+@kernel(leaf=True)
+def curvature_terms(s, a_row, dq_row, n_row, d_row, weight_row, exponent_row, term_shift, counts):
+    """The curvature sum of terms (T''/sigma over contacts), after slope_terms at the same beta."""
+    lb = LINE_BITS
+    n = s.shape[1]
+    second_sum = np.int64(0)
+    for i in range(n):
+        a, dq, nn, d = s[a_row, i], s[dq_row, i], s[n_row, i], s[d_row, i]
+        weight, exponent, d1 = s[weight_row, i], s[exponent_row, i], s[D1, i]
+        d2 = word(s[DA, i] * dq + a * s[Q2, i], lb - 1, counts)
+        inner = word(2 * s[N2, i] * d - nn * d2, lb, counts)
+        second = word(inner * d - 2 * d1 * s[FIRST, i], lb, counts)
         curvature = word(word(second * weight, 30, counts) * weight, 30, counts)
-        second_sum += wide(curvature * weight, shift - 144 - 3 * exponent, counts)
-    counts[MULTIPLIES] += TERMS_MULTIPLIES * n
-    counts[ADDS] += TERMS_ADDS * n
-    return first_sum, second_sum
+        second_sum += wide(curvature * weight, term_shift + s[LENGTH, i] - 144 - 3 * exponent, counts)
+    counts[MULTIPLIES] += (TERMS_MULTIPLIES - SLOPE_TERMS_MULTIPLIES) * n
+    counts[ADDS] += (TERMS_ADDS - SLOPE_TERMS_ADDS) * n
+    return second_sum
 
 
 @kernel(leaf=True)
 def probe(s, v, beta, term_shift, counts):
-    """terms at beta > 0: (inside, slope sum, curvature sum)."""
+    """slope_terms at beta > 0: (inside, slope sum)."""
     lb = LINE_BITS
     n = s.shape[1]
     outside = False
@@ -364,19 +380,18 @@ def probe(s, v, beta, term_shift, counts):
     counts[MULTIPLIES] += 5 * n
     counts[ADDS] += 8 * n
     if outside:
-        return False, np.int64(0), np.int64(0)
+        return False, np.int64(0)
     for i in range(n):
         s[PROBE_D, i] = word(s[PROBE_A, i] * s[PROBE_Q, i], lb, counts)
         if s[PROBE_D, i] <= 0:
             outside = True
     if outside:
-        return False, np.int64(0), np.int64(0)
+        return False, np.int64(0)
     counts[MULTIPLIES] += n
     for i in range(n):
         s[PROBE_WEIGHT, i], s[PROBE_EXPONENT, i] = reciprocal(s[PROBE_D, i], counts)
-    first, second = terms(s, PROBE_A, PROBE_Q, PROBE_DQ, PROBE_N, PROBE_DN, PROBE_D, PROBE_WEIGHT, PROBE_EXPONENT,
-                          term_shift, counts)
-    return True, first, second
+    return True, slope_terms(s, PROBE_A, PROBE_Q, PROBE_DQ, PROBE_N, PROBE_DN, PROBE_D, PROBE_WEIGHT,
+                             PROBE_EXPONENT, term_shift, counts)
 
 
 @kernel(leaf=True)
@@ -416,28 +431,27 @@ def step(forces, carry, mu, mu_bits, weight_gradient, forms, forms_bits, upper, 
     for i in range(n):
         s[PROBE_A, i], s[PROBE_Q, i], s[PROBE_DQ, i] = v[VH, i, 0], s[Q0, i], s[Q1, i]
         s[PROBE_N, i], s[PROBE_DN, i] = s[N0, i], s[N1, i]
-    first0, second0 = terms(s, PROBE_A, PROBE_Q, PROBE_DQ, PROBE_N, PROBE_DN, D0, WEIGHT, EXPONENT, term_shift,
-                            counts)
+    first0 = slope_terms(s, PROBE_A, PROBE_Q, PROBE_DQ, PROBE_N, PROBE_DN, D0, WEIGHT, EXPONENT, term_shift, counts)
+    second0 = curvature_terms(s, PROBE_A, PROBE_DQ, PROBE_N, D0, WEIGHT, EXPONENT, term_shift, counts)
     if counts[OVERFLOWS] != overflows:
         return OVERFLOW
     if second0 <= 0:
         beta = np.int64(BETA_CAP)
     else:
         beta = min(np.int64(BETA_CAP), -newton_quotient(slope_word, second0, LINE_BITS))
-    for _ in range(MAX_PROBES - 1):
-        if beta <= 0:
-            break
+    if beta > 0:  # one probe: Newton's point kept short of the minimum, else one Newton step back
         before = counts[OVERFLOWS]
-        ok, first, second = probe(s, v, beta, term_shift, counts)
+        ok, first = probe(s, v, beta, term_shift, counts)
         if probe_failed(counts, before) or not ok:
             beta >>= 1
-            continue
-        if second <= 0:
-            break
-        change = newton_quotient(slope_word + first - first0, second, LINE_BITS)
-        beta = min(np.int64(BETA_CAP), max(beta >> 2, beta - change))
-        if (-change if change < 0 else change) <= beta >> NEWTON_SETTLED:
-            break
+        elif slope_word + first - first0 > 0:
+            second = curvature_terms(s, PROBE_A, PROBE_DQ, PROBE_N, PROBE_D, PROBE_WEIGHT, PROBE_EXPONENT, term_shift,
+                                     counts)
+            if probe_failed(counts, before):
+                beta >>= 1
+            elif second > 0:
+                change = newton_quotient(slope_word + first - first0, second, LINE_BITS)
+                beta = max(beta >> 2, beta - change)
     for _ in range(MAX_HALVINGS):
         if beta <= 0:
             break

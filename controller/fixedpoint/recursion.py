@@ -16,8 +16,8 @@ gives the formats; in short:
 * the gradient of Tr(Wi P^-1) = n / (a q) (n = v' K v, K the adjugate
   form of Wi, q = a^2 - x^2 - y^2) in closed form: with D = a^ q^,
   ``grad = (2 D K v^ - n^ (q^ e_a + 2 a^ J v^)) / (D^2 sigma^2)``, its
-  numerator in K's format and the reciprocal of D as a 30-bit mantissa and
-  an exponent (one division per contact);
+  numerator in K's format and the reciprocal of D as a 30-bit mantissa w and
+  an exponent (one division per contact), the numerator times w^2 rounded once;
 * the direction ``d = -Q-bar g`` with the symmetric projector: each pair
   i < j takes one product ``Q_ij (g_i + g_j)`` for both rows, the diagonal
   ``Q_ii - sum_(j != i) Q_ij`` one more (exact: the rows' sums of products
@@ -30,9 +30,11 @@ gives the formats; in short:
   common format set by the exact slope at 0, ``g . d`` (a 64-bit dot
   product: near the optimum the closed-form slope is a difference of
   nearly equal terms, while ``g . d`` is not; the closed form is used for
-  the change of the slope from 0). Newton from 0, at most MAX_PROBES
-  probes counting the one at 0; a probe outside the cones or one that
-  saturates (counted as probe overflows) halves beta;
+  the change of the slope from 0). Newton from 0, then one probe of the
+  slope there: short of the minimum (slope <= 0, so Phi fell) beta stays;
+  past it the probe's curvature too and one Newton step back (to at least
+  beta / 4); a probe outside the cones or one that saturates (counted as
+  probe overflows) halves beta;
 * the new point must pass the exact cone test, else beta halves.
 
 The iterate carries CARRY_BITS more fraction bits in a second word: on a
@@ -66,7 +68,6 @@ LINE_BITS = 28
 #: The largest normalised step (1.5 in Q4.28): a^, q^ and D stay below 8 along it.
 BETA_CAP = 3 << (LINE_BITS - 2)
 #: Line-search probes, counting the one at 0.
-MAX_PROBES = 2
 MAX_HALVINGS = 8
 #: Fraction bits the iterate carries beyond its word (a second word), so that
 #: steps smaller than one word accumulate instead of rounding away.
@@ -74,11 +75,11 @@ CARRY_BITS = 16
 #: The adjugate forms' words: 27 bits and sign, so that n^ = v^' K v^ (|v^|^2 < 2) fits a word.
 ADJUGATE_WORD_BITS = 28
 #: Per contact, besides a and K v^: the products and adds of the gradient, the line's set-up and a probe.
-GRADIENT_MULTIPLIES, GRADIENT_ADDS = 22, 8
+GRADIENT_MULTIPLIES, GRADIENT_ADDS = 20, 8
 LINE_MULTIPLIES, LINE_ADDS = 13, 8
 TERMS_MULTIPLIES, TERMS_ADDS = 15, 7
-#: Newton has settled when its last change of beta is below beta / 2**NEWTON_SETTLED: no further probe.
-NEWTON_SETTLED = 8
+#: Of those, the slope's alone (a probe at beta > 0 takes no curvature).
+SLOPE_TERMS_MULTIPLIES, SLOPE_TERMS_ADDS = 6, 3
 
 
 @dataclass(frozen=True)
@@ -216,11 +217,11 @@ class FixedPointRecursion:
         numerator[:, 0] = alu.extract(2 * d0 * kv[:, 0] - n0 * (q0 + 2 * aa), lb)
         numerator[:, 1] = alu.extract(d0 * kv[:, 1] + n0 * ax, lb - 1)
         numerator[:, 2] = alu.extract(d0 * kv[:, 2] + n0 * ay, lb - 1)
-        scaled = alu.extract(numerator * weight[:, None], 30)
-        scaled[:, 0] = alu.extract(scaled[:, 0] * self.mu, self.mu_bits)
-        # 1/D^2 = w^2 2**(2e + 56), 1/sigma^2 = 2**(2F - 2L): one rounding into the format
+        numerator[:, 0] = alu.extract(numerator[:, 0] * self.mu, self.mu_bits)
+        # 1/D^2 = w^2 2**(2e + 56) (w^2 rounded to 2**30 of its value), 1/sigma^2 = 2**(2F - 2L): one rounding
         shift = self.adjugate_bits - 2 * exponent - 3 * f + 2 * length - 86
-        barrier = alu.extract(scaled * weight[:, None], shift[:, None], self.q.min_raw, self.q.max_raw)
+        weight_square = alu.extract(weight * weight, 30)
+        barrier = alu.extract(numerator * weight_square[:, None], shift[:, None], self.q.min_raw, self.q.max_raw)
         alu.flags.multiplies += GRADIENT_MULTIPLIES * vh.shape[0]
         alu.flags.adds += GRADIENT_ADDS * vh.shape[0]
         gradient = alu.add_words(self.weight_gradient, barrier, self.q.min_raw, self.q.max_raw)
@@ -288,21 +289,33 @@ class FixedPointRecursion:
     def _terms(self, line: dict, a, q, dq, n, dn, d, weight, exponent) -> tuple[int, int]:
         """Sum over contacts of ``T' / sigma`` and ``T'' / sigma`` (T = n / D
         along the line) in the common format, from the values at one beta."""
-        alu, lb, da, q2, n2 = self.alu, LINE_BITS, line["da"], line["q2"], line["n2"]
-        d1 = alu.extract(da * q + a * dq, lb)
-        d2 = alu.extract(da * dq + a * q2, lb - 1)
+        slope, parts = self._slope_terms(line, a, q, dq, n, dn, d, weight, exponent)
+        return slope, self._curvature_terms(line, *parts)
+
+    def _slope_terms(self, line: dict, a, q, dq, n, dn, d, weight, exponent) -> tuple[int, tuple]:
+        """The slope sum of :meth:`_terms` and what its curvature sum takes further."""
+        alu, lb = self.alu, LINE_BITS
+        d1 = alu.extract(line["da"] * q + a * dq, lb)
         first = alu.extract(dn * d - n * d1, lb)
+        slope = alu.extract_wide(alu.extract(first * weight, 30) * weight, line["term_shift"] - 86 - 2 * exponent)
+        alu.flags.multiplies += SLOPE_TERMS_MULTIPLIES * a.size
+        alu.flags.adds += SLOPE_TERMS_ADDS * a.size
+        return int(np.sum(slope)), (a, dq, n, d, weight, exponent, d1, first)
+
+    def _curvature_terms(self, line: dict, a, dq, n, d, weight, exponent, d1, first) -> int:
+        """The curvature sum of :meth:`_terms`, after :meth:`_slope_terms` at the same beta."""
+        alu, lb, da, q2, n2 = self.alu, LINE_BITS, line["da"], line["q2"], line["n2"]
+        d2 = alu.extract(da * dq + a * q2, lb - 1)
         inner = alu.extract(2 * n2 * d - n * d2, lb)
         second = alu.extract(inner * d - 2 * d1 * first, lb)
-        slope = alu.extract_wide(alu.extract(first * weight, 30) * weight, line["term_shift"] - 86 - 2 * exponent)
         curvature = alu.extract(alu.extract(second * weight, 30) * weight, 30)
         curvature = alu.extract_wide(curvature * weight, line["term_shift"] - 144 - 3 * exponent)
-        alu.flags.multiplies += TERMS_MULTIPLIES * a.size
-        alu.flags.adds += TERMS_ADDS * a.size
-        return int(np.sum(slope)), int(np.sum(curvature))
+        alu.flags.multiplies += (TERMS_MULTIPLIES - SLOPE_TERMS_MULTIPLIES) * a.size
+        alu.flags.adds += (TERMS_ADDS - SLOPE_TERMS_ADDS) * a.size
+        return int(np.sum(curvature))
 
-    def _probe(self, line: dict, beta: int) -> tuple[int, int] | None:
-        """The sums of :meth:`_terms` at beta > 0 (Q4.28); None outside the cones."""
+    def _probe(self, line: dict, beta: int) -> tuple[int, tuple] | None:
+        """:meth:`_slope_terms` at beta > 0 (Q4.28); None outside the cones."""
         alu, lb = self.alu, LINE_BITS
         a = alu.extract((line["a0"] << lb) + beta * line["da"], lb)
         curve = beta * line["q2"]
@@ -322,7 +335,7 @@ class FixedPointRecursion:
             return None
         alu.flags.multiplies += a.size
         weight, exponent = alu.reciprocal(d)
-        return self._terms(line, a, q, dq, n, dn, d, weight, exponent)
+        return self._slope_terms(line, a, q, dq, n, dn, d, weight, exponent)
 
     def step(self, forces: np.ndarray, carry: np.ndarray | None = None) -> FixedStep:
         """One step of (17) from strictly feasible, balanced forces (N, 3) raw
@@ -348,20 +361,18 @@ class FixedPointRecursion:
         if flags.overflows != overflows:
             return FixedStep(forces, "overflow", carry)
         beta = BETA_CAP if second0 <= 0 else min(BETA_CAP, -alu.newton_quotient(line["slope"], second0, LINE_BITS))
-        for _ in range(MAX_PROBES - 1):  # Newton from 0
-            if beta <= 0:
-                break
+        if beta > 0:  # one probe: Newton's point kept short of the minimum, else one Newton step back
             before = flags.overflows
             there = self._probe(line, beta)
             if alu.probe_failed(before) or there is None:
                 beta >>= 1
-                continue
-            if there[1] <= 0:
-                break
-            change = alu.newton_quotient(line["slope"] + there[0] - first0, there[1], LINE_BITS)
-            beta = min(BETA_CAP, max(beta >> 2, beta - change))
-            if abs(change) <= beta >> NEWTON_SETTLED:
-                break
+            elif line["slope"] + there[0] - first0 > 0:
+                second = self._curvature_terms(line, *there[1])
+                if alu.probe_failed(before):
+                    beta >>= 1
+                elif second > 0:
+                    change = alu.newton_quotient(line["slope"] + there[0] - first0, second, LINE_BITS)
+                    beta = max(beta >> 2, beta - change)
         for _ in range(MAX_HALVINGS):  # the exact cone test
             if beta <= 0:
                 break

@@ -36,16 +36,16 @@ typedef unsigned int u32;
 #define WIDE_LIMIT (1LL << 57)
 #define LINE_BITS 28
 #define BETA_CAP (3 << (LINE_BITS - 2))
-#define MAX_PROBES 2
 #define MAX_HALVINGS 8
-#define NEWTON_SETTLED 8
 #define CARRY_BITS 16
-#define GRADIENT_MULTIPLIES 22
+#define GRADIENT_MULTIPLIES 20
 #define GRADIENT_ADDS 8
 #define LINE_MULTIPLIES 13
 #define LINE_ADDS 8
 #define TERMS_MULTIPLIES 15
 #define TERMS_ADDS 7
+#define SLOPE_TERMS_MULTIPLIES 6
+#define SLOPE_TERMS_ADDS 3
 
 enum header {
     H_N, H_FRACTION_BITS, H_MIN_RAW, H_MAX_RAW,
@@ -361,7 +361,8 @@ static struct grasp g;
 static int length_[MAX_CONTACTS];
 static i32 vh[MAX_CONTACTS][3], kv[MAX_CONTACTS][3], dh[MAX_CONTACTS][3], kd[MAX_CONTACTS][3];
 static i32 q0_[MAX_CONTACTS], d0_[MAX_CONTACTS], n0_[MAX_CONTACTS], weight0[MAX_CONTACTS], exponent0[MAX_CONTACTS];
-static i32 q1_[MAX_CONTACTS], q2_[MAX_CONTACTS], n1_[MAX_CONTACTS], n2_[MAX_CONTACTS];
+static i32 q1_[MAX_CONTACTS], q2_[MAX_CONTACTS], n1_[MAX_CONTACTS], n2_[MAX_CONTACTS], d1_[MAX_CONTACTS],
+    first_[MAX_CONTACTS];
 static i32 probe_a[MAX_CONTACTS], probe_q[MAX_CONTACTS], probe_dq[MAX_CONTACTS], probe_n[MAX_CONTACTS],
     probe_dn[MAX_CONTACTS], probe_d[MAX_CONTACTS], probe_weight[MAX_CONTACTS], probe_exponent[MAX_CONTACTS];
 static i32 gradient_[MAX_CONTACTS][3], direction_[MAX_CONTACTS][3];
@@ -487,7 +488,7 @@ PHASE int gradient(const i32 (*forces)[3])
         }
     for (i = 0; i < g.n; i++) {
         int length = bit_length((u32)vh[i][0]), shift;
-        i32 a, x, y, aa, ax, ay, q0, d0, n0, weight, exponent, h0, h1, h2, r0, r1, r2, high;
+        i32 a, x, y, aa, ax, ay, q0, d0, n0, weight, exponent, h0, h1, h2, weight_square, high;
         u32 low;
         length_[i] = length;
         vh[i][0] = shift_word(vh[i][0], length - LINE_BITS);
@@ -520,14 +521,13 @@ PHASE int gradient(const i32 (*forces)[3])
         mul_set(&high, &low, d0, kv[i][2]);
         mul_add(&high, &low, n0, ay);
         h2 = round_word(high, low, LINE_BITS - 1);
-        r0 = mul_word(mul_word(h0, weight, 30), g.mu[i], g.mu_bits);
-        r1 = mul_word(h1, weight, 30);
-        r2 = mul_word(h2, weight, 30);
-        /* 1/D^2 = w^2 2**(2e + 56), 1/sigma^2 = 2**(2F - 2L): one rounding into the format */
+        h0 = mul_word(h0, g.mu[i], g.mu_bits);
+        /* 1/D^2 = w^2 2**(2e + 56) (w^2 rounded to 2**30 of its value), 1/sigma^2 = 2**(2F - 2L): one rounding */
         shift = g.adjugate_bits - 2 * exponent - 3 * fraction_bits + 2 * length - 86;
-        gradient_[i][0] = (i32)extract_product(r0, weight, shift, min_raw, max_raw);
-        gradient_[i][1] = (i32)extract_product(r1, weight, shift, min_raw, max_raw);
-        gradient_[i][2] = (i32)extract_product(r2, weight, shift, min_raw, max_raw);
+        weight_square = mul_word(weight, weight, 30);
+        gradient_[i][0] = (i32)extract_product(h0, weight_square, shift, min_raw, max_raw);
+        gradient_[i][1] = (i32)extract_product(h1, weight_square, shift, min_raw, max_raw);
+        gradient_[i][2] = (i32)extract_product(h2, weight_square, shift, min_raw, max_raw);
     }
     counts[MULTIPLIES] += (9 + GRADIENT_MULTIPLIES) * g.n;
     counts[ADDS] += (6 + GRADIENT_ADDS) * g.n;
@@ -590,8 +590,10 @@ PHASE int direction(i32 *exponent)
     if (largest == 0)
         return 0;
     drop = bit_length64(largest) - 30;
-    for (i = 0; i < g.size; i++)
-        out[i] = word_by(-as_i64(exact[i].high, exact[i].low), drop);
+    for (i = 0; i < g.size; i++) {
+        i64 negated = -as_i64(exact[i].high, exact[i].low);
+        out[i] = drop > 0 && drop < 32 ? round_word((i32)(negated >> 32), (u32)negated, drop) : word_by(negated, drop);
+    }
     *exponent = drop - g.projector_bits - fraction_bits;
     return 1;
 }
@@ -645,48 +647,60 @@ PHASE int line(void)
     return step_exponent;
 }
 
-/* sums over contacts of T'/sigma and T''/sigma in the common format, from the probe_ rows and d, w, e */
-PHASE void terms(const i32 *d_row, const i32 *weight_row, const i32 *exponent_row, int term_shift, i64 *first_out,
-                 i64 *second_out)
+/* the slope sum over contacts of T'/sigma in the common format, from the probe_ rows and d, w, e; D' and A
+   per contact into d1_ and first_ for curvature_terms */
+PHASE i64 slope_terms(const i32 *d_row, const i32 *weight_row, const i32 *exponent_row, int term_shift)
 {
-    i32 first_high = 0, second_high = 0;
-    u32 first_low = 0, second_low = 0;
+    i32 sum_high = 0;
+    u32 sum_low = 0;
     int i;
     for (i = 0; i < g.n; i++) {
-        i32 a = probe_a[i], q = probe_q[i], dq = probe_dq[i], n = probe_n[i], dn = probe_dn[i], d = d_row[i];
-        i32 weight = weight_row[i], exponent = exponent_row[i], da = dh[i][0], d1, d2, first, inner, second, high;
+        i32 d = d_row[i], weight = weight_row[i], d1, first, high;
         u32 low;
-        int shift = term_shift + length_[i];
-        mul_set(&high, &low, da, q);
-        mul_add(&high, &low, a, dq);
+        mul_set(&high, &low, dh[i][0], probe_q[i]);
+        mul_add(&high, &low, probe_a[i], probe_dq[i]);
         d1 = round_word(high, low, LINE_BITS);
-        mul_set(&high, &low, da, dq);
+        mul_set(&high, &low, probe_dn[i], d);
+        mul_sub(&high, &low, probe_n[i], d1);
+        first = round_word(high, low, LINE_BITS);
+        d1_[i] = d1;
+        first_[i] = first;
+        add_wide_product(&sum_high, &sum_low, mul_word(first, weight, 30), weight,
+                         term_shift + length_[i] - 86 - 2 * exponent_row[i]);
+    }
+    counts[MULTIPLIES] += SLOPE_TERMS_MULTIPLIES * g.n;
+    counts[ADDS] += SLOPE_TERMS_ADDS * g.n;
+    return as_i64(sum_high, sum_low);
+}
+
+/* the curvature sum over contacts of T''/sigma, after slope_terms at the same beta */
+PHASE i64 curvature_terms(const i32 *d_row, const i32 *weight_row, const i32 *exponent_row, int term_shift)
+{
+    i32 sum_high = 0;
+    u32 sum_low = 0;
+    int i;
+    for (i = 0; i < g.n; i++) {
+        i32 a = probe_a[i], n = probe_n[i], d = d_row[i], weight = weight_row[i], d1 = d1_[i], d2, inner, second;
+        i32 high, twice_high;
+        u32 low, twice_low;
+        mul_set(&high, &low, dh[i][0], probe_dq[i]);
         mul_add(&high, &low, a, q2_[i]);
         d2 = round_word(high, low, LINE_BITS - 1);
-        mul_set(&high, &low, dn, d);
-        mul_sub(&high, &low, n, d1);
-        first = round_word(high, low, LINE_BITS);
         mul_set(&high, &low, n2_[i], d);
         double_sum(&high, &low);
         mul_sub(&high, &low, n, d2);
         inner = round_word(high, low, LINE_BITS);
-        {
-            i32 twice_high;
-            u32 twice_low;
-            mul_set(&twice_high, &twice_low, d1, first);
-            double_sum(&twice_high, &twice_low);
-            mul_set(&high, &low, inner, d);
-            __asm__("sub.l %2,%0\n\tsubx.l %3,%1" : "+d"(low), "+d"(high) : "d"(twice_low), "d"(twice_high) : "cc");
-        }
+        mul_set(&twice_high, &twice_low, d1, first_[i]);
+        double_sum(&twice_high, &twice_low);
+        mul_set(&high, &low, inner, d);
+        __asm__("sub.l %2,%0\n\tsubx.l %3,%1" : "+d"(low), "+d"(high) : "d"(twice_low), "d"(twice_high) : "cc");
         second = round_word(high, low, LINE_BITS);
-        add_wide_product(&first_high, &first_low, mul_word(first, weight, 30), weight, shift - 86 - 2 * exponent);
-        add_wide_product(&second_high, &second_low, mul_word(mul_word(second, weight, 30), weight, 30), weight,
-                         shift - 144 - 3 * exponent);
+        add_wide_product(&sum_high, &sum_low, mul_word(mul_word(second, weight, 30), weight, 30), weight,
+                         term_shift + length_[i] - 144 - 3 * exponent_row[i]);
     }
-    counts[MULTIPLIES] += TERMS_MULTIPLIES * g.n;
-    counts[ADDS] += TERMS_ADDS * g.n;
-    *first_out = as_i64(first_high, first_low);
-    *second_out = as_i64(second_high, second_low);
+    counts[MULTIPLIES] += (TERMS_MULTIPLIES - SLOPE_TERMS_MULTIPLIES) * g.n;
+    counts[ADDS] += (TERMS_ADDS - SLOPE_TERMS_ADDS) * g.n;
+    return as_i64(sum_high, sum_low);
 }
 
 /* (value << LINE_BITS) + beta b, and that with 2 beta b, each rounded by LINE_BITS */
@@ -699,8 +713,8 @@ INLINE i32 along(i32 value, i32 beta, i32 b)
     return round_word(high, low, LINE_BITS);
 }
 
-/* terms at beta > 0; 0 outside the cones */
-PHASE int probe(i32 beta, int term_shift, i64 *first, i64 *second)
+/* slope_terms at beta > 0; 0 outside the cones */
+PHASE int probe(i32 beta, int term_shift, i64 *first)
 {
     int i, outside = 0;
     for (i = 0; i < g.n; i++) {
@@ -740,7 +754,7 @@ PHASE int probe(i32 beta, int term_shift, i64 *first, i64 *second)
     counts[MULTIPLIES] += g.n;
     for (i = 0; i < g.n; i++)
         probe_weight[i] = reciprocal(probe_d[i], &probe_exponent[i]);
-    terms(probe_d, probe_weight, probe_exponent, term_shift, first, second);
+    *first = slope_terms(probe_d, probe_weight, probe_exponent, term_shift);
     return 1;
 }
 
@@ -769,8 +783,8 @@ int step(i32 (*forces)[3], i32 (*carry)[3])
 {
     u32 overflows = counts[OVERFLOWS];
     i32 direction_exponent, beta;
-    int slope_exponent, step_exponent, common, term_shift, i, j, probes, halving;
-    i64 slope0, slope_word, first0, second0, first, second;
+    int slope_exponent, step_exponent, common, term_shift, i, j, halving;
+    i64 slope0, slope_word, first0, second0, first;
     if (!gradient((const i32 (*)[3])forces))
         return OVERFLOW;
     i = direction(&direction_exponent);
@@ -793,7 +807,8 @@ int step(i32 (*forces)[3], i32 (*carry)[3])
         probe_n[i] = n0_[i];
         probe_dn[i] = n1_[i];
     }
-    terms(d0_, weight0, exponent0, term_shift, &first0, &second0);
+    first0 = slope_terms(d0_, weight0, exponent0, term_shift);
+    second0 = curvature_terms(d0_, weight0, exponent0, term_shift);
     if (counts[OVERFLOWS] != overflows)
         return OVERFLOW;
     if (second0 <= 0) {
@@ -803,27 +818,21 @@ int step(i32 (*forces)[3], i32 (*carry)[3])
         if (beta > BETA_CAP)
             beta = BETA_CAP;
     }
-    for (probes = 1; probes < MAX_PROBES; probes++) { /* Newton from 0 */
+    if (beta > 0) { /* one probe: Newton's point kept short of the minimum, else one Newton step back */
         u32 before = counts[OVERFLOWS];
-        int ok;
-        i32 change;
-        i64 next;
-        if (beta <= 0)
-            break;
-        ok = probe(beta, term_shift, &first, &second);
+        int ok = probe(beta, term_shift, &first);
         if (probe_failed(before) || !ok) {
             beta >>= 1;
-            continue;
+        } else if (slope_word + first - first0 > 0) {
+            i64 second = curvature_terms(probe_d, probe_weight, probe_exponent, term_shift);
+            if (probe_failed(before)) {
+                beta >>= 1;
+            } else if (second > 0) {
+                i32 change = newton_quotient(slope_word + first - first0, second);
+                i64 next = (i64)beta - change;
+                beta = next < beta >> 2 ? beta >> 2 : (i32)next;
+            }
         }
-        if (second <= 0)
-            break;
-        change = newton_quotient(slope_word + first - first0, second);
-        next = (i64)beta - change;
-        if (next < beta >> 2)
-            next = beta >> 2;
-        beta = next > BETA_CAP ? BETA_CAP : (i32)next;
-        if ((change < 0 ? -(i64)change : change) <= (beta >> NEWTON_SETTLED))
-            break;
     }
     for (halving = 0; halving < MAX_HALVINGS; halving++) { /* the exact cone test */
         int vanishes = 1;

@@ -87,9 +87,9 @@ def stage_counts(n: int) -> dict[str, tuple[int, int, int]]:
         # every step: the gradient and the direction -Q-bar g
         "steps": (
             # per contact: a = mu c1 rounded down (1); a^2, x^2, y^2, ax, ay (5), D = a q (1), K v (9 and
-            # 6 adds), n = v . K v (3), the numerators (2 + 2 + 2), times w (3), mu (1), times w (3);
-            # adds: q (2), n (2), the numerators (2 + 1 + 1) and the weight gradient (3): 32 N, 17 N
-            32 * n + (
+            # 6 adds), n = v . K v (3), the numerators (2 + 2 + 2), mu (1), w^2 (1), times w^2 (3);
+            # adds: q (2), n (2), the numerators (2 + 1 + 1) and the weight gradient (3): 30 N, 17 N
+            30 * n + (
                 # Q-bar g by pairs: one product per pair i < j and one per row (its diagonal word)
                 m + pairs),
             n,  # the reciprocal of D
@@ -99,12 +99,14 @@ def stage_counts(n: int) -> dict[str, tuple[int, int, int]]:
         # the line's coefficients: mu dc1 (1), q1, q2, n1 (3 each), K D (9 and 6 adds), n2 (3): 22 N
         # multiplies; adds q1, q2, n1, n2 (2 each): 14 N
         "lines": (22 * n, 0, 14 * n),
-        # T'/sigma and T''/sigma per contact: D', D'' (2 each), A (2), the inner term (2), B (2), A w w (2),
-        # B w w w (3): 15 N multiplies; adds: D', D'', A, inner, B (1 each), the two sums (2): 7 N
-        "terms": (15 * n, 0, 7 * n),
+        # T'/sigma per contact: D' (2), A (2), A w w (2): 6 N multiplies; adds: D', A, the sum: 3 N
+        "slope terms": (6 * n, 0, 3 * n),
+        # T''/sigma per contact: D'' (2), the inner term (2), B (2), B w w w (3): 9 N multiplies; adds: D'',
+        # inner, B, the sum: 4 N
+        "curvature terms": (9 * n, 0, 4 * n),
         # a probe at beta > 0: a, q (2), n (2), dq and dn from the same products (1 more for a): 5 N
         # multiplies, 8 N adds; inside the cones also D = a q (N) and its reciprocal (N divides),
-        # then the terms (counted as such)
+        # then the slope terms, and the curvature terms past the minimum (counted as such)
         "probes": (6 * n, n, 8 * n),
         "probes outside": (5 * n, 0, 8 * n),
         # beta d into the carry (m multiplies, m adds)
@@ -130,7 +132,8 @@ def recorded_paths(monkeypatch):
     its methods. The counts themselves are never read from the ALU."""
     made = []
     original = {name: getattr(FixedPointRecursion, name)
-                for name in ("__init__", "step", "_slope", "_line", "_terms", "_probe", "_advance", "inside")}
+                for name in ("__init__", "step", "_slope", "_line", "_slope_terms", "_curvature_terms", "_probe",
+                             "_advance", "inside")}
 
     def init(self, problem, *args, **kwargs):
         original["__init__"](self, problem, *args, **kwargs)
@@ -160,8 +163,8 @@ def recorded_paths(monkeypatch):
 
     monkeypatch.setattr(FixedPointRecursion, "__init__", init)
     monkeypatch.setattr(FixedPointRecursion, "step", step)
-    for name, event in (("_slope", "slopes"), ("_line", "lines"), ("_terms", "terms"), ("_advance", "advances"),
-                        ("inside", "insides")):
+    for name, event in (("_slope", "slopes"), ("_line", "lines"), ("_slope_terms", "slope terms"),
+                        ("_curvature_terms", "curvature terms"), ("_advance", "advances"), ("inside", "insides")):
         monkeypatch.setattr(FixedPointRecursion, name, counted(name, event))
     monkeypatch.setattr(FixedPointRecursion, "_probe", probe)
     return made
@@ -178,7 +181,7 @@ def _one_fixed_iteration(problem):
 def test_one_contact_iteration_counts_by_hand(recorded_paths):
     """N = 1: W (6 x 3) has rank 3, the affine set is one point, Q-bar = 0, so
     the step ends after the direction (zero) with the gradient and projection:
-    multiplies 32 + (3 + 3) = 38, divides 1, adds 17 + 3 x 3 = 26."""
+    multiplies 30 + (3 + 3) = 36, divides 1, adds 17 + 3 x 3 = 26."""
     from controller.optim.random_grasp import random_grasp
 
     run = _one_fixed_iteration(random_grasp(np.random.default_rng(0), 1))
@@ -186,30 +189,33 @@ def test_one_contact_iteration_counts_by_hand(recorded_paths):
     assert fixed.n_contacts == 1
     assert run["status"] == "converged" and fixed.path == Counter(steps=1)
     counts = run["counts"]
-    assert (counts.multiplies, counts.divides, counts.adds) == (38, 1, 26)
-    assert hand_counts(1, fixed.path) == {"multiplies": 38, "divides": 1, "adds": 26}
+    assert (counts.multiplies, counts.divides, counts.adds) == (36, 1, 26)
+    assert hand_counts(1, fixed.path) == {"multiplies": 36, "divides": 1, "adds": 26}
 
 
 def test_two_contact_iteration_counts_by_hand(recorded_paths):
     """N = 2: rank W = 5 (no torque about the line through the contacts), one
-    free direction (the squeeze). This first step takes the terms at 0, probes
-    once (Newton from 0, then one correction), and is taken at the first cone test:
-    multiplies  32 N + (3N + 15 pairs) = 64 + 21, model slope 12, line 22 N = 44,
-                2 x 15 N = 60 of terms, 6 N = 12 of the probe, advance 6, cone test 8: 227;
+    free direction (the squeeze). This first step takes the slope and curvature
+    terms at 0, probes once at Newton's beta, lands short of the minimum there
+    (so no curvature terms at the probe), and is taken at the first cone test:
+    multiplies  30 N + (3N + 15 pairs) = 60 + 21, model slope 12, line 22 N = 44,
+                2 x 6 N = 24 of slope terms, 9 N = 18 of curvature terms, 6 N = 12 of the probe,
+                advance 6, cone test 8: 205;
     divides     N = 2, N = 2: 4;
-    adds        17 N + 3 x 15 = 34 + 45, model slope 6, line 14 N = 28, 2 x 7 N = 28 of terms,
-                8 N = 16 of the probe, advance 6, the move and the cone test 6 + 6: 175."""
+    adds        17 N + 3 x 15 = 34 + 45, model slope 6, line 14 N = 28, 2 x 3 N = 12 of slope terms,
+                4 N = 8 of curvature terms, 8 N = 16 of the probe, advance 6, the move and the cone
+                test 6 + 6: 167."""
     from controller.optim.random_grasp import random_grasp
 
     run = _one_fixed_iteration(random_grasp(np.random.default_rng(2), 2))
     (fixed,) = recorded_paths
     assert fixed.n_contacts == 2
     assert run["status"] == "max_iterations"  # the one step was taken
-    assert fixed.path == Counter({"steps": 1, "slopes": 1, "lines": 1, "terms": 2, "probes": 1, "advances": 1,
-                                  "insides": 1})
+    assert fixed.path == Counter({"steps": 1, "slopes": 1, "lines": 1, "slope terms": 2, "curvature terms": 1,
+                                  "probes": 1, "advances": 1, "insides": 1})
     counts = run["counts"]
-    assert (counts.multiplies, counts.divides, counts.adds) == (227, 4, 175)
-    assert hand_counts(2, fixed.path) == {"multiplies": 227, "divides": 4, "adds": 175}
+    assert (counts.multiplies, counts.divides, counts.adds) == (205, 4, 167)
+    assert hand_counts(2, fixed.path) == {"multiplies": 205, "divides": 4, "adds": 167}
 
 
 def test_bench_arith_counts_what_the_fixed_path_does(tmp_path, capsys, paper, recorded_paths):
@@ -228,7 +234,7 @@ def test_bench_arith_counts_what_the_fixed_path_does(tmp_path, capsys, paper, re
         assert fixed.n_contacts == case["n_contacts"], label
         steps = fixed.path["steps"]
         assert steps == case["fixed"]["iterations_until_stop"] + (case["fixed"]["stop"] != "max_iterations"), label
-        assert fixed.path["terms"] >= fixed.path["lines"] and case["fixed"]["overflows"] == 0, label
+        assert fixed.path["slope terms"] >= fixed.path["lines"] and case["fixed"]["overflows"] == 0, label
         expected = {kind: value / steps for kind, value in hand_counts(fixed.n_contacts, fixed.path).items()}
         assert case["fixed"]["operations"] == expected, label
         modelled = (20 * expected["multiplies"] + 44 * expected["divides"] + expected["adds"]) / 25e6

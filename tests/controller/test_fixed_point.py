@@ -350,8 +350,8 @@ TICK_PATH = [
                            "extract_wide", "_clip", "add_words", "reciprocal", "newton_quotient"]),
     (alu_module, ["bit_length"]),
     (recursion_module.FixedPointRecursion, ["_a", "inside", "residual", "rebalance", "_normalised", "_times_forms",
-                                            "gradient", "direction", "_slope", "_line", "_terms", "_probe",
-                                            "step", "_advance"]),
+                                            "gradient", "direction", "_slope", "_line", "_terms", "_slope_terms",
+                                            "_curvature_terms", "_probe", "step", "_advance"]),
     (FixedIterate, ["iterate", "retarget"]),
     (wire_module.WireWords, ["to_words", "to_wire"]),
 ]
@@ -407,7 +407,7 @@ def test_paper_example_within_1e3_n_of_float_and_every_iterate_strictly_feasible
     assert np.max(np.abs(paper.grasp_matrix @ final + paper.external_wrench)) <= 2e-4  # balanced to rounding
 
 
-# measured after 1500 iterations: at most 4.1e-4 N (Q16.16) and 2.7e-4 N (Q12.20; the step's own words
+# measured after 1500 iterations: at most 3.6e-4 N (Q16.16) and 2.5e-4 N (Q12.20; the step's own words
 # have the same precision in every format, the forces' finer words alone change little); seed 4 is the worst
 @pytest.mark.parametrize("q_format, tolerance", [("Q16.16", 1e-3), ("Q12.20", 1e-3)])
 def test_random_grasps_within_the_stated_tolerance(q_format, tolerance, recursion_class):
@@ -425,7 +425,7 @@ def test_random_grasps_within_the_stated_tolerance(q_format, tolerance, recursio
     assert max(errors) <= tolerance, errors
 
 
-# measured: at most 4.5e-4 N (N = 3, index 1), median 7.1e-5 N; the paper example 4.3e-5 N
+# measured: at most 4.5e-4 N (N = 3, index 1), median 6.9e-5 N; the paper example 4.1e-5 N (400 steps)
 def test_twenty_random_grasps_within_1e3_n_of_float64_after_3000_steps():
     """The 68040 tests' twenty grasps (2 to 8 contacts), compiled kernel
     (bit-identical to the reference, tests/controller/test_kernels_fixed.py):
