@@ -425,6 +425,8 @@ def step(forces, carry, mu, mu_bits, weight_gradient, forms, forms_bits, upper, 
     if slope0 >= 0:
         return CONVERGED
     step_exponent = line(mu, mu_bits, forms, counts, s, v)
+    if counts[OVERFLOWS] != overflows:
+        return OVERFLOW
     common = 31 - bit_length(-slope0)
     slope_word = wide(slope0, -common, counts)
     term_shift = forms_bits - q[0] - (common - slope_exponent + 1 + step_exponent + exponent + q[0])
@@ -433,8 +435,8 @@ def step(forces, carry, mu, mu_bits, weight_gradient, forms, forms_bits, upper, 
         s[PROBE_N, i], s[PROBE_DN, i] = s[N0, i], s[N1, i]
     first0 = slope_terms(s, PROBE_A, PROBE_Q, PROBE_DQ, PROBE_N, PROBE_DN, D0, WEIGHT, EXPONENT, term_shift, counts)
     second0 = curvature_terms(s, PROBE_A, PROBE_DQ, PROBE_N, D0, WEIGHT, EXPONENT, term_shift, counts)
-    if counts[OVERFLOWS] != overflows:
-        return OVERFLOW
+    if probe_failed(counts, overflows):  # terms 2**26 past the slope at 0: Newton's step is below beta's word
+        return CONVERGED
     if second0 <= 0:
         beta = np.int64(BETA_CAP)
     else:
@@ -455,6 +457,7 @@ def step(forces, carry, mu, mu_bits, weight_gradient, forms, forms_bits, upper, 
     for _ in range(MAX_HALVINGS):
         if beta <= 0:
             break
+        before = counts[OVERFLOWS]
         advance(beta, v[DIRECTION], step_exponent, carry, counts, v[WHOLE], v[KEPT])
         vanishes = True
         for i in range(n):
@@ -466,8 +469,9 @@ def step(forces, carry, mu, mu_bits, weight_gradient, forms, forms_bits, upper, 
         for i in range(n):
             for r in range(3):
                 v[MOVED, i, r] = add_words(forces[i, r], v[WHOLE, i, r], q[1], q[2], counts)
-        if counts[OVERFLOWS] != overflows:
-            break
+        if probe_failed(counts, before):  # the trial point leaves the format: too far out
+            beta >>= 1
+            continue
         if inside(v[MOVED], mu, mu_bits, margin, q, counts):
             for i in range(n):
                 for r in range(3):

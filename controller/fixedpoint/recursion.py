@@ -35,7 +35,9 @@ gives the formats; in short:
   past it the probe's curvature too and one Newton step back (to at least
   beta / 4); a probe outside the cones or one that saturates (counted as
   probe overflows) halves beta;
-* the new point must pass the exact cone test, else beta halves.
+* the new point must pass the exact cone test, else beta halves; a new
+  point that leaves the format (saturates, counted as a probe overflow)
+  halves beta too.
 
 The iterate carries CARRY_BITS more fraction bits in a second word: on a
 flat (ill-conditioned) cost, steepest descent's steps shrink below one word
@@ -44,8 +46,10 @@ direction's block exponent keeps it balanced (W d = 0) to 2**-29 of itself,
 so the iterate's residual ``W c + f_ext`` stays at the rounding of the
 carry: the step needs no rebalance (:meth:`rebalance` is for a new wrench).
 
-The step stops ("converged") when d or the slope vanish, or no beta > 0
-moves the point, even below the word, inside the cones. A step during which
+The step stops ("converged") when d or the slope vanish, when the terms at
+0 leave the line's common format (a curvature 2**26 times the slope at 0:
+Newton's beta below its last bits; counted as probe overflows), or when no
+beta > 0 moves the point, even below the word, inside the cones. A step during which
 the ALU saturated is refused ("overflow"): the iterate stays where it was.
 """
 
@@ -356,10 +360,12 @@ class FixedPointRecursion:
         if slope[0] >= 0:
             return FixedStep(forces, "converged", carry)
         line = self._line(point, direction, exponent, slope)
-        first0, second0 = self._terms(line, line["a0"], line["q0"], line["q1"], line["n0"], line["n1"],
-                                      point["d0"], point["weight"], point["exponent"])
         if flags.overflows != overflows:
             return FixedStep(forces, "overflow", carry)
+        first0, second0 = self._terms(line, line["a0"], line["q0"], line["q1"], line["n0"], line["n1"],
+                                      point["d0"], point["weight"], point["exponent"])
+        if alu.probe_failed(overflows):  # terms 2**26 past the slope at 0: Newton's step is below beta's word
+            return FixedStep(forces, "converged", carry)
         beta = BETA_CAP if second0 <= 0 else min(BETA_CAP, -alu.newton_quotient(line["slope"], second0, LINE_BITS))
         if beta > 0:  # one probe: Newton's point kept short of the minimum, else one Newton step back
             before = flags.overflows
@@ -376,12 +382,14 @@ class FixedPointRecursion:
         for _ in range(MAX_HALVINGS):  # the exact cone test
             if beta <= 0:
                 break
+            before = flags.overflows
             whole, kept = self._advance(beta, direction, line["exponent"], carry)
             if not np.any(whole) and np.array_equal(kept, carry):
                 break  # the step vanishes even below the word
             moved = alu.add_words(forces, whole, self.q.min_raw, self.q.max_raw)
-            if flags.overflows != overflows:
-                break
+            if alu.probe_failed(before):  # the trial point leaves the format: too far out
+                beta >>= 1
+                continue
             if self.inside(moved, self.step_margin):
                 return FixedStep(moved, "step", kept)
             beta >>= 1

@@ -796,6 +796,8 @@ int step(i32 (*forces)[3], i32 (*carry)[3])
     if (slope0 >= 0)
         return CONVERGED;
     step_exponent = line();
+    if (counts[OVERFLOWS] != overflows)
+        return OVERFLOW;
     common = 31 - bit_length64((u64)-slope0);
     slope_word = wide(slope0, -common);
     term_shift = g.adjugate_bits - fraction_bits
@@ -809,8 +811,8 @@ int step(i32 (*forces)[3], i32 (*carry)[3])
     }
     first0 = slope_terms(d0_, weight0, exponent0, term_shift);
     second0 = curvature_terms(d0_, weight0, exponent0, term_shift);
-    if (counts[OVERFLOWS] != overflows)
-        return OVERFLOW;
+    if (probe_failed(overflows)) /* terms 2**26 past the slope at 0: Newton's step is below beta's word */
+        return CONVERGED;
     if (second0 <= 0) {
         beta = BETA_CAP;
     } else {
@@ -836,6 +838,7 @@ int step(i32 (*forces)[3], i32 (*carry)[3])
     }
     for (halving = 0; halving < MAX_HALVINGS; halving++) { /* the exact cone test */
         int vanishes = 1;
+        u32 before = counts[OVERFLOWS];
         if (beta <= 0)
             break;
         advance(beta, step_exponent, (const i32 (*)[3])carry);
@@ -846,8 +849,10 @@ int step(i32 (*forces)[3], i32 (*carry)[3])
             break; /* the step vanishes even below the word */
         for (j = 0; j < g.size; j++)
             (&moved[0][0])[j] = add_words((&forces[0][0])[j], (&whole[0][0])[j], min_raw, max_raw);
-        if (counts[OVERFLOWS] != overflows)
-            break;
+        if (probe_failed(before)) { /* the trial point leaves the format: too far out */
+            beta >>= 1;
+            continue;
+        }
         if (inside((const i32 (*)[3])moved, g.step_margin)) {
             for (j = 0; j < g.size; j++) {
                 (&forces[0][0])[j] = (&moved[0][0])[j];

@@ -20,7 +20,8 @@ def test_fixed_point_loop_tracks_wrench_steps_and_ramps_with_valid_setpoints():
     assert report["fixed_overflow_steps"] == 0
     assert report["setpoints"]["max_residual"] < 5e-3
     flags = report["fixed_point_flags"]
-    assert flags["overflows"] == 0 and flags["multiplies"] > 1000 * 150 and flags["divides"] > 0
+    # every step's gradient (30 N products) and projection (3N + 3N (3N - 1) / 2) at N = 4: 198, two steps a tick
+    assert flags["overflows"] == 0 and flags["multiplies"] > 2 * 198 * 150 and flags["divides"] > 0
     assert report["faults"]["ticks_with"].get("INFEASIBLE_WRENCH", 0) == 0
     # the wrench ends at the ramp's end: the last setpoints are near the float optimum for it
     last = {node: force for _, node, force in setpoints}
