@@ -460,6 +460,23 @@ def test_an_overflowing_step_is_refused_and_flagged(paper, recursion_class):
         Q16.from_float([40000.0])
 
 
+#: The paper example in Q6.26 near its optimum (a point of test_fixed_point_bus's Q6.26 run, the setpoints'
+#: margin 805 307): the slope at 0 is so small that the curvature's terms at 0 leave the line's common format.
+NEAR_OPTIMUM_Q6_26 = [[259840158, 8200031, 81839892], [379818966, 27822452, -115394325],
+                      [302164263, 11256825, -89063759], [270385995, 19829553, 55509326]]
+
+
+def test_terms_at_0_beyond_the_common_format_end_the_step_as_converged(paper, recursion_class):
+    """Newton's beta would be below its last bits: "converged" with the iterate
+    kept, a probe overflow counted and no overflow (so not a refused step)."""
+    fixed, _ = _fixed(paper, parse_q_format("Q6.26"), recursion_class)
+    fixed.step_margin = 805307
+    words = np.array(NEAR_OPTIMUM_Q6_26, np.int64)
+    step = fixed.step(words)
+    assert step.status == "converged" and np.array_equal(step.forces, words)
+    assert fixed.alu.flags.overflows == 0 and fixed.alu.flags.probe_overflows == 1
+
+
 def test_forces_whose_squares_leave_the_word_still_step(paper, recursion_class):
     """a = mu c1 = 8000 N: a^2 is far beyond Q16.16, but no square of a force is
     a word here (each contact is normalised by a power of two first)."""

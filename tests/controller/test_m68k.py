@@ -112,6 +112,20 @@ def test_other_formats_and_saturating_left_shifts_take_the_same_path(paper, q_fo
     _assert_same_ticks(paper, parse_q_format(q_format), 15, wrench_steps=True)
 
 
+def test_terms_at_0_beyond_the_common_format_converge_as_in_python(paper):
+    """The Q6.26 point near the optimum whose terms at 0 leave the line's common format."""
+    from .test_fixed_point import NEAR_OPTIMUM_Q6_26
+
+    q = parse_q_format("Q6.26")
+    reference, machine, _ = _grasp(paper, q)
+    words = np.array(NEAR_OPTIMUM_Q6_26, np.int64)
+    result = machine.tick(words, np.zeros_like(words), reference.wrench, 1)
+    step = reference.step(words)
+    assert step.status == result.status == "converged" and np.array_equal(result.forces, words)
+    assert result.counts.tolist() == list(vars(reference.alu.flags).values())
+    assert reference.alu.flags.probe_overflows == 1 and reference.alu.flags.overflows == 0
+
+
 def test_an_overflowing_and_a_zero_dividing_iterate_are_refused_as_in_python(paper):
     reference, machine, words = _grasp(paper, Q16)
     for inside_by in (2, 0):  # the barrier's gradient leaves Q16.16; on the edge D = a q = 0
