@@ -350,8 +350,8 @@ TICK_PATH = [
                            "extract_wide", "_clip", "add_words", "reciprocal", "newton_quotient"]),
     (alu_module, ["bit_length"]),
     (recursion_module.FixedPointRecursion, ["_a", "inside", "residual", "rebalance", "_normalised", "_times_forms",
-                                            "gradient", "direction", "_slope", "_line", "_terms", "_probe",
-                                            "step", "_advance"]),
+                                            "gradient", "direction", "_slope", "_line", "_terms", "_slope_terms",
+                                            "_curvature_terms", "_probe", "step", "_advance"]),
     (FixedIterate, ["iterate", "retarget"]),
     (wire_module.WireWords, ["to_words", "to_wire"]),
 ]
@@ -407,7 +407,7 @@ def test_paper_example_within_1e3_n_of_float_and_every_iterate_strictly_feasible
     assert np.max(np.abs(paper.grasp_matrix @ final + paper.external_wrench)) <= 2e-4  # balanced to rounding
 
 
-# measured after 1500 iterations: at most 4.1e-4 N (Q16.16) and 2.7e-4 N (Q12.20; the step's own words
+# measured after 1500 iterations: at most 3.6e-4 N (Q16.16) and 2.5e-4 N (Q12.20; the step's own words
 # have the same precision in every format, the forces' finer words alone change little); seed 4 is the worst
 @pytest.mark.parametrize("q_format, tolerance", [("Q16.16", 1e-3), ("Q12.20", 1e-3)])
 def test_random_grasps_within_the_stated_tolerance(q_format, tolerance):
@@ -427,7 +427,7 @@ def test_random_grasps_within_the_stated_tolerance(q_format, tolerance):
     assert max(errors) <= tolerance, errors
 
 
-# measured: at most 4.5e-4 N (N = 3, index 1), median 7.1e-5 N; the paper example 4.3e-5 N
+# measured: at most 4.5e-4 N (N = 3, index 1), median 6.9e-5 N; the paper example 4.1e-5 N (400 steps)
 def test_twenty_random_grasps_within_1e3_n_of_float64_after_3000_steps():
     """The 68040 tests' twenty grasps (2 to 8 contacts), compiled kernel
     (bit-identical to the reference, tests/controller/test_kernels_fixed.py):
@@ -460,6 +460,23 @@ def test_an_overflowing_step_is_refused_and_flagged(paper, recursion_class):
     assert fixed.alu.flags.overflows > 0 and fixed.alu.flags.zero_divides == 0
     with pytest.raises(OverflowError):
         Q16.from_float([40000.0])
+
+
+#: The paper example in Q6.26 near its optimum (a point of test_fixed_point_bus's Q6.26 run, the setpoints'
+#: margin 805 307): the slope at 0 is so small that the curvature's terms at 0 leave the line's common format.
+NEAR_OPTIMUM_Q6_26 = [[259840158, 8200031, 81839892], [379818966, 27822452, -115394325],
+                      [302164263, 11256825, -89063759], [270385995, 19829553, 55509326]]
+
+
+def test_terms_at_0_beyond_the_common_format_end_the_step_as_converged(paper, recursion_class):
+    """Newton's beta would be below its last bits: "converged" with the iterate
+    kept, a probe overflow counted and no overflow (so not a refused step)."""
+    fixed, _ = _fixed(paper, parse_q_format("Q6.26"), recursion_class)
+    fixed.step_margin = 805307
+    words = np.array(NEAR_OPTIMUM_Q6_26, np.int64)
+    step = fixed.step(words)
+    assert step.status == "converged" and np.array_equal(step.forces, words)
+    assert fixed.alu.flags.overflows == 0 and fixed.alu.flags.probe_overflows == 1
 
 
 def test_forces_whose_squares_leave_the_word_still_step(paper, recursion_class):
