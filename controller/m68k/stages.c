@@ -110,15 +110,34 @@ static int check_code(const i32 *k, i32 mu)
     return 0;
 }
 
+/* rounded_quotient(exact, wire_divisor[component]); by a power of two 2**k it is a shift, since
+   floor((2n + 2**k) / 2**(k+1)) = (n + 2**(k-1)) >> k for n >= 0, done on the register pair: start()
+   takes this path only where |exact| < 2**31 * multiplier <= 2**(31 + k), so the result fits 32 bits */
+INLINE i64 wire_integer(i64 exact, int component)
+{
+    int shift = wire_shift[component];
+    u64 n;
+    u32 high, low, rounded;
+    if (shift < 0)
+        return rounded_quotient(exact, wire_divisor[component]);
+    n = (u64)(exact < 0 ? -exact : exact);
+    high = (u32)(n >> 32);
+    low = (u32)n + (1U << (shift - 1));
+    high += low < (1U << (shift - 1)); /* the half's carry */
+    rounded = (high << (32 - shift)) | (low >> shift);
+    return exact < 0 ? -(i64)rounded : (i64)rounded;
+}
+
 /* the wire integers of words (the iterate's layout, wire.py's to_wire) and every contact's check code */
 static void setpoints_out(const i32 *words)
 {
     i32 *wire = mutable_array_at(H_WIRE), *codes = mutable_array_at(H_VERDICTS);
     int i, j;
-    for (j = 0; j < g.size; j++)
-        wire[j] = (i32)rounded_quotient(product(words[j], wire_multiplier[j % 3]), wire_divisor[j % 3]);
-    for (i = 0; i < g.n; i++)
+    for (i = 0; i < g.n; i++) {
+        for (j = 0; j < 3; j++)
+            wire[3 * i + j] = (i32)wire_integer(product(words[3 * i + j], wire_multiplier[j]), j);
         codes[i] = check_code(wire + 3 * i, s.check_mu[i]);
+    }
 }
 
 /* --- arithmetic.py: FixedIterate.retarget ------------------------------------------------------- */

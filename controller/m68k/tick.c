@@ -905,6 +905,8 @@ static void load_words(int field, i32 *out, int size)
 
 static i32 wire_multiplier[3];
 static i64 wire_divisor[3];
+/* log2 of wire_divisor when it is a power of two (a numerator of 1: the rounding is a shift), else -1 */
+static int wire_shift[3];
 
 #include "stages.c"
 
@@ -935,33 +937,28 @@ void start(void)
     for (j = 0; j < 3; j++) { /* a setpoint's wire integer: word * denominator / (numerator 2**F) */
         wire_multiplier[j] = array_at(H_SETPOINT_DENOMINATORS)[j];
         wire_divisor[j] = (i64)array_at(H_SETPOINT_NUMERATORS)[j] << fraction_bits;
+        wire_shift[j] = array_at(H_SETPOINT_NUMERATORS)[j] == 1 && fraction_bits > 0 && fraction_bits < 32
+                        && wire_multiplier[j] > 0 && wire_multiplier[j] <= (1LL << fraction_bits) ? (int)fraction_bits : -1;
     }
     start_stages();
 }
 
-static i32 forces_words[MAX_CONTACTS][3], carry_words[MAX_CONTACTS][3];
-
-/* The tick: K steps of (17), then the iterate, its carry, the wire integers, their check and the counters out. */
+/* The tick: K steps of (17) on the iterate and its carry where the controller wrote them (no copies),
+   then the wire integers, their check and the counters out. */
 void tick(void)
 {
-    i32 *forces_out = mutable_array_at(H_FORCES), *carry_out = mutable_array_at(H_CARRY);
+    i32 (*forces)[3] = (i32 (*)[3])mutable_array_at(H_FORCES), (*carry)[3] = (i32 (*)[3])mutable_array_at(H_CARRY);
     i32 *counts_out = mutable_array_at(H_COUNTS);
     int iterations = header[H_ITERATIONS], done = 0, status = CONVERGED, overflow_steps = 0, j;
     for (j = 0; j < COUNTERS; j++)
         counts[j] = 0;
     load_words(H_WRENCH, g.wrench, 6);
     g.step_margin = header[H_STEP_MARGIN];
-    load_words(H_FORCES, &forces_words[0][0], g.size);
-    load_words(H_CARRY, &carry_words[0][0], g.size);
     for (; done < iterations; done++) {
-        status = step(forces_words, carry_words);
+        status = step(forces, carry);
         overflow_steps += status == OVERFLOW;
     }
-    for (j = 0; j < g.size; j++) {
-        forces_out[j] = (&forces_words[0][0])[j];
-        carry_out[j] = (&carry_words[0][0])[j];
-    }
-    setpoints_out(&forces_words[0][0]);
+    setpoints_out(&forces[0][0]);
     for (j = 0; j < COUNTERS; j++)
         counts_out[j] = (i32)counts[j];
     header[H_DONE] = done;
