@@ -29,7 +29,7 @@ static struct stages {
     int has_internal;
     i32 margin; /* the iterate's cone margin, a raw word */
     const i32 *check_mu; /* check.py's constants */
-    i32 check_margin, max_normal, max_tangential;
+    i32 check_margin, max_normal, max_tangential, min_tangential;
 } s;
 
 static i32 iterate_words[MAX_CONTACTS][3], moved_words[MAX_CONTACTS][3], trial_words[MAX_CONTACTS][3];
@@ -44,6 +44,7 @@ static void start_stages(void)
     s.check_margin = header[H_CHECK_MARGIN];
     s.max_normal = header[H_CHECK_MAX_NORMAL];
     s.max_tangential = header[H_CHECK_MAX_TANGENTIAL];
+    s.min_tangential = s.max_tangential < 0 ? WORD_MAX : -s.max_tangential;
 }
 
 /* a stage's call begins with its counters at zero and the iterate's words read */
@@ -92,22 +93,33 @@ static i32 format_product(i64 exact)
 
 /* --- check.py ----------------------------------------------------------------------------------- */
 
-INLINE i64 magnitude(i32 value) { return value < 0 ? -(i64)value : value; }
-
-/* the check code of one contact's wire integers k (normal, tangent 1, tangent 2), mu its rounded-down mu */
+/* the check code of one contact's wire integers k (normal, tangent 1, tangent 2), mu its rounded-down mu:
+   the limits in 32 bits (s.min_tangential is -max_tangential, or WORD_MAX when that is negative), the
+   cone's 64-bit sums on register pairs */
 static int check_code(const i32 *k, i32 mu)
 {
-    i64 reduced, squares;
+    i32 high, square_high;
+    u32 low, square_low;
     int code = (k[0] > s.max_normal ? NORMAL : 0)
-               | (magnitude(k[1]) > s.max_tangential || magnitude(k[2]) > s.max_tangential ? TANGENTIAL : 0);
+               | (k[1] > s.max_tangential || k[1] < s.min_tangential || k[2] > s.max_tangential
+                  || k[2] < s.min_tangential ? TANGENTIAL : 0);
     if (code)
         return code;
-    /* |k| at most the limits, below 2**24 here: the squares' sum shifted stays below 2**61 */
-    reduced = (product(mu, k[0]) >> (CHECK_MU_BITS - CHECK_MARGIN_BITS)) - s.check_margin;
-    squares = (product(k[1], k[1]) + product(k[2], k[2])) << (2 * CHECK_MARGIN_BITS);
-    if (reduced < 0 || (reduced < (1LL << 31) && product((i32)reduced, (i32)reduced) < squares))
+    /* reduced = (mu k0 >> (CHECK_MU_BITS - CHECK_MARGIN_BITS)) - margin, arithmetic on the pair */
+    mul_set(&high, &low, mu, k[0]);
+    low = (low >> (CHECK_MU_BITS - CHECK_MARGIN_BITS)) | ((u32)high << (32 - CHECK_MU_BITS + CHECK_MARGIN_BITS));
+    high >>= CHECK_MU_BITS - CHECK_MARGIN_BITS;
+    __asm__("sub.l %2,%0\n\tsubx.l %3,%1" : "+d"(low), "+d"(high) : "d"((u32)s.check_margin), "d"(s.check_margin >> 31) : "cc");
+    if (high < 0)
         return CONE;
-    return 0;
+    if (high > 0 || low >= 1U << 31)
+        return 0;
+    /* |k| at most the limits, below 2**24 here: the squares' sum shifted stays below 2**61 */
+    mul_set(&square_high, &square_low, k[1], k[1]);
+    mul_add(&square_high, &square_low, k[2], k[2]);
+    square_high = (i32)(((u32)square_high << (2 * CHECK_MARGIN_BITS)) | (square_low >> (32 - 2 * CHECK_MARGIN_BITS)));
+    square_low <<= 2 * CHECK_MARGIN_BITS;
+    return (u64)low * low < as_u64((u32)square_high, square_low) ? CONE : 0;
 }
 
 /* rounded_quotient(exact, wire_divisor[component]); by a power of two 2**k it is a shift, since

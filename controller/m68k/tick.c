@@ -564,7 +564,7 @@ PHASE int direction(i32 *exponent)
     const i32 *flat = &gradient_[0][0], *upper = g.projector_upper;
     i32 *out = &direction_[0][0];
     int i, j, drop;
-    u64 largest = 0;
+    u64 bits = 0;
     for (i = 0; i < g.size; i++)
         mul_set(&exact[i].high, &exact[i].low, g.projector_diagonal[i], flat[i]);
     for (i = 0; i < g.size; i++) {
@@ -585,15 +585,13 @@ PHASE int direction(i32 *exponent)
     }
     counts[MULTIPLIES] += g.size + g.pairs;
     counts[ADDS] += 3 * g.pairs; /* the pair's sum and the two rows' */
-    for (i = 0; i < g.size; i++) {
+    for (i = 0; i < g.size; i++) { /* the largest magnitude's bit length is that of their OR */
         i64 value = as_i64(exact[i].high, exact[i].low);
-        u64 magnitude = (u64)(value < 0 ? -value : value);
-        if (magnitude > largest)
-            largest = magnitude;
+        bits |= (u64)(value < 0 ? -value : value);
     }
-    if (largest == 0)
+    if (bits == 0)
         return 0;
-    drop = bit_length64(largest) - 30;
+    drop = bit_length64(bits) - 30;
     for (i = 0; i < g.size; i++) {
         i64 negated = -as_i64(exact[i].high, exact[i].low);
         out[i] = drop > 0 && drop < 32 ? round_word((i32)(negated >> 32), (u32)negated, drop) : word_by(negated, drop);
