@@ -64,21 +64,7 @@ static void write_counts(void)
         counts_out[j] = (i32)counts[j];
 }
 
-/* --- alu.py in the forces' format: FixedALU.saturate and FixedALU.mul ------------------------- */
-
-/* FixedALU.saturate: clipped to the format, an overflow counted */
-INLINE i32 saturate(i64 value)
-{
-    if (value > max_raw) {
-        counts[OVERFLOWS]++;
-        return max_raw;
-    }
-    if (value < min_raw) {
-        counts[OVERFLOWS]++;
-        return min_raw;
-    }
-    return (i32)value;
-}
+/* --- alu.py in the forces' format: FixedALU.mul ----------------------------------------------- */
 
 /* FixedALU.mul of an exact product (|exact| < 2**63 - 2**30): rounded by the fraction bits (halves
    up), a nonzero product that rounds to 0 counted as an underflow, saturated */

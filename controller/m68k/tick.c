@@ -272,6 +272,45 @@ static int fraction_bits;
 /* extract into the format's range by any shift */
 static i32 format_word(i64 exact, int shift) { return (i32)extract(exact, shift, min_raw, max_raw); }
 
+/* FixedALU.saturate: clipped to the format, an overflow counted */
+INLINE i32 saturate(i64 value)
+{
+    if (value > max_raw) {
+        counts[OVERFLOWS]++;
+        return max_raw;
+    }
+    if (value < min_raw) {
+        counts[OVERFLOWS]++;
+        return min_raw;
+    }
+    return (i32)value;
+}
+
+/* extract_product(a, b, shift, min_raw, max_raw) in 32-bit compares: a rounded result beyond a word is
+   beyond the format too (one overflow, as extract's), else the word is clipped to the format */
+INLINE i32 format_product_word(i32 a, i32 b, int shift)
+{
+    i32 top;
+    u32 bottom;
+    if (shift <= 0 || shift > 62)
+        return format_word(product(a, b), shift);
+    mul_set(&top, &bottom, a, b);
+    if (shift < 32) {
+        u32 half = 1U << (shift - 1), zero = 0;
+        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+        if ((u32)top + half >= 2 * half) { /* the rounded result leaves the word */
+            counts[OVERFLOWS]++;
+            return top < 0 ? min_raw : max_raw;
+        }
+        return saturate((i32)((bottom >> shift) | ((u32)top << (32 - shift))));
+    }
+    if (shift == 32)
+        top += bottom >= 1U << 31;
+    else
+        top += 1 << (shift - 33); /* no carry out: the product is below 2**62 */
+    return saturate(top >> (shift - 32));
+}
+
 INLINE i32 add_words(i64 a, i64 b, i64 low, i64 high)
 {
     i64 result = a + b;
@@ -529,9 +568,9 @@ PHASE int gradient(const i32 (*forces)[3])
         /* 1/D^2 = w^2 2**(2e + 56) (w^2 rounded to 2**30 of its value), 1/sigma^2 = 2**(2F - 2L): one rounding */
         shift = g.adjugate_bits - 2 * exponent - 3 * fraction_bits + 2 * length - 86;
         weight_square = mul_word(weight, weight, 30);
-        gradient_[i][0] = (i32)extract_product(h0, weight_square, shift, min_raw, max_raw);
-        gradient_[i][1] = (i32)extract_product(h1, weight_square, shift, min_raw, max_raw);
-        gradient_[i][2] = (i32)extract_product(h2, weight_square, shift, min_raw, max_raw);
+        gradient_[i][0] = format_product_word(h0, weight_square, shift);
+        gradient_[i][1] = format_product_word(h1, weight_square, shift);
+        gradient_[i][2] = format_product_word(h2, weight_square, shift);
     }
     counts[MULTIPLIES] += (9 + GRADIENT_MULTIPLIES) * g.n;
     counts[ADDS] += (6 + GRADIENT_ADDS) * g.n;
