@@ -108,22 +108,21 @@ static int check_code(const i32 *k, i32 mu)
     return (u64)low * low < as_u64((u32)square_high, square_low) ? CONE : 0;
 }
 
-/* rounded_quotient(exact, wire_divisor[component]); by a power of two 2**k it is a shift, since
-   floor((2n + 2**k) / 2**(k+1)) = (n + 2**(k-1)) >> k for n >= 0, done on the register pair: start()
-   takes this path only where |exact| < 2**31 * multiplier <= 2**(31 + k), so the result fits 32 bits */
-INLINE i64 wire_integer(i64 exact, int component)
+/* a word's wire integer: rounded_quotient(word multiplier, wire_divisor[component]); by a power of two
+   2**k it is a shift, since to nearest with halves away from zero is floor((n + 2**(k-1) - [n < 0]) / 2**k),
+   done on the register pair: start() takes this path only where |n| < 2**31 * multiplier <= 2**(31 + k),
+   so the low 32 bits are the result's (as the cast of rounded_quotient's) */
+INLINE i32 wire_integer(i32 word, int component)
 {
     int shift = wire_shift[component];
-    u64 n;
-    u32 high, low, rounded;
+    i32 high;
+    u32 low, zero = 0;
     if (shift < 0)
-        return rounded_quotient(exact, wire_divisor[component]);
-    n = (u64)(exact < 0 ? -exact : exact);
-    high = (u32)(n >> 32);
-    low = (u32)n + (1U << (shift - 1));
-    high += low < (1U << (shift - 1)); /* the half's carry */
-    rounded = (high << (32 - shift)) | (low >> shift);
-    return exact < 0 ? -(i64)rounded : (i64)rounded;
+        return (i32)rounded_quotient(product(word, wire_multiplier[component]), wire_divisor[component]);
+    mul_set(&high, &low, word, wire_multiplier[component]);
+    __asm__("add.l %2,%0\n\taddx.l %3,%1"
+            : "+d"(low), "+d"(high) : "d"((1U << (shift - 1)) - (high < 0)), "d"(zero) : "cc");
+    return (i32)((low >> shift) | ((u32)high << (32 - shift)));
 }
 
 /* the wire integers of words (the iterate's layout, wire.py's to_wire) and every contact's check code */
@@ -133,7 +132,7 @@ static void setpoints_out(const i32 *words)
     int i, j;
     for (i = 0; i < g.n; i++) {
         for (j = 0; j < 3; j++)
-            wire[3 * i + j] = (i32)wire_integer(product(words[3 * i + j], wire_multiplier[j]), j);
+            wire[3 * i + j] = wire_integer(words[3 * i + j], j);
         codes[i] = check_code(wire + 3 * i, s.check_mu[i]);
     }
 }
