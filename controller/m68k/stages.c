@@ -131,6 +131,7 @@ static void setpoints_out(const i32 *words)
     i32 *wire = mutable_array_at(H_WIRE), *codes = mutable_array_at(H_VERDICTS);
     int i, j;
     for (i = 0; i < g.n; i++) {
+        #pragma GCC unroll 3
         for (j = 0; j < 3; j++)
             wire[3 * i + j] = wire_integer(words[3 * i + j], j);
         codes[i] = check_code(wire + 3 * i, s.check_mu[i]);

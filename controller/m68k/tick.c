@@ -575,6 +575,7 @@ PHASE int gradient(const i32 (*forces)[3])
     counts[MULTIPLIES] += (9 + GRADIENT_MULTIPLIES) * g.n;
     counts[ADDS] += (6 + GRADIENT_ADDS) * g.n;
     for (i = 0; i < g.n; i++)
+        #pragma GCC unroll 3
         for (r = 0; r < 3; r++)
             gradient_[i][r] = add_format(g.weight_gradient[i][r], gradient_[i][r]);
     return 1;
@@ -673,6 +674,7 @@ PHASE int line(void)
     }
     for (i = 0; i < g.n; i++) {
         int shift = length_[i] + step_exponent - 27;
+        #pragma GCC unroll 3
         for (r = 0; r < 3; r++)
             dh[i][r] = shift_word(dh[i][r], shift);
     }
