@@ -29,7 +29,7 @@ static struct stages {
     int has_internal;
     i32 margin; /* the iterate's cone margin, a raw word */
     const i32 *check_mu; /* check.py's constants */
-    i32 check_margin, max_normal, max_tangential;
+    i32 check_margin, max_normal, max_tangential, min_tangential;
 } s;
 
 static i32 iterate_words[MAX_CONTACTS][3], moved_words[MAX_CONTACTS][3], trial_words[MAX_CONTACTS][3];
@@ -44,6 +44,7 @@ static void start_stages(void)
     s.check_margin = header[H_CHECK_MARGIN];
     s.max_normal = header[H_CHECK_MAX_NORMAL];
     s.max_tangential = header[H_CHECK_MAX_TANGENTIAL];
+    s.min_tangential = s.max_tangential < 0 ? WORD_MAX : -s.max_tangential;
 }
 
 /* a stage's call begins with its counters at zero and the iterate's words read */
@@ -63,21 +64,7 @@ static void write_counts(void)
         counts_out[j] = (i32)counts[j];
 }
 
-/* --- alu.py in the forces' format: FixedALU.saturate and FixedALU.mul ------------------------- */
-
-/* FixedALU.saturate: clipped to the format, an overflow counted */
-INLINE i32 saturate(i64 value)
-{
-    if (value > max_raw) {
-        counts[OVERFLOWS]++;
-        return max_raw;
-    }
-    if (value < min_raw) {
-        counts[OVERFLOWS]++;
-        return min_raw;
-    }
-    return (i32)value;
-}
+/* --- alu.py in the forces' format: FixedALU.mul ----------------------------------------------- */
 
 /* FixedALU.mul of an exact product (|exact| < 2**63 - 2**30): rounded by the fraction bits (halves
    up), a nonzero product that rounds to 0 counted as an underflow, saturated */
@@ -92,40 +79,50 @@ static i32 format_product(i64 exact)
 
 /* --- check.py ----------------------------------------------------------------------------------- */
 
-INLINE i64 magnitude(i32 value) { return value < 0 ? -(i64)value : value; }
-
-/* the check code of one contact's wire integers k (normal, tangent 1, tangent 2), mu its rounded-down mu */
+/* the check code of one contact's wire integers k (normal, tangent 1, tangent 2), mu its rounded-down mu:
+   the limits in 32 bits (s.min_tangential is -max_tangential, or WORD_MAX when that is negative), the
+   cone's 64-bit sums on register pairs */
 static int check_code(const i32 *k, i32 mu)
 {
-    i64 reduced, squares;
+    i32 high, square_high;
+    u32 low, square_low;
     int code = (k[0] > s.max_normal ? NORMAL : 0)
-               | (magnitude(k[1]) > s.max_tangential || magnitude(k[2]) > s.max_tangential ? TANGENTIAL : 0);
+               | (k[1] > s.max_tangential || k[1] < s.min_tangential || k[2] > s.max_tangential
+                  || k[2] < s.min_tangential ? TANGENTIAL : 0);
     if (code)
         return code;
-    /* |k| at most the limits, below 2**24 here: the squares' sum shifted stays below 2**61 */
-    reduced = (product(mu, k[0]) >> (CHECK_MU_BITS - CHECK_MARGIN_BITS)) - s.check_margin;
-    squares = (product(k[1], k[1]) + product(k[2], k[2])) << (2 * CHECK_MARGIN_BITS);
-    if (reduced < 0 || (reduced < (1LL << 31) && product((i32)reduced, (i32)reduced) < squares))
+    /* reduced = (mu k0 >> (CHECK_MU_BITS - CHECK_MARGIN_BITS)) - margin, arithmetic on the pair */
+    mul_set(&high, &low, mu, k[0]);
+    low = (low >> (CHECK_MU_BITS - CHECK_MARGIN_BITS)) | ((u32)high << (32 - CHECK_MU_BITS + CHECK_MARGIN_BITS));
+    high >>= CHECK_MU_BITS - CHECK_MARGIN_BITS;
+    __asm__("sub.l %2,%0\n\tsubx.l %3,%1" : "+d"(low), "+d"(high) : "d"((u32)s.check_margin), "d"(s.check_margin >> 31) : "cc");
+    if (high < 0)
         return CONE;
-    return 0;
+    if (high > 0 || low >= 1U << 31)
+        return 0;
+    /* |k| at most the limits, below 2**24 here: the squares' sum shifted stays below 2**61 */
+    mul_set(&square_high, &square_low, k[1], k[1]);
+    mul_add(&square_high, &square_low, k[2], k[2]);
+    square_high = (i32)(((u32)square_high << (2 * CHECK_MARGIN_BITS)) | (square_low >> (32 - 2 * CHECK_MARGIN_BITS)));
+    square_low <<= 2 * CHECK_MARGIN_BITS;
+    return (u64)low * low < as_u64((u32)square_high, square_low) ? CONE : 0;
 }
 
-/* rounded_quotient(exact, wire_divisor[component]); by a power of two 2**k it is a shift, since
-   floor((2n + 2**k) / 2**(k+1)) = (n + 2**(k-1)) >> k for n >= 0, done on the register pair: start()
-   takes this path only where |exact| < 2**31 * multiplier <= 2**(31 + k), so the result fits 32 bits */
-INLINE i64 wire_integer(i64 exact, int component)
+/* a word's wire integer: rounded_quotient(word multiplier, wire_divisor[component]); by a power of two
+   2**k it is a shift, since to nearest with halves away from zero is floor((n + 2**(k-1) - [n < 0]) / 2**k),
+   done on the register pair: start() takes this path only where |n| < 2**31 * multiplier <= 2**(31 + k),
+   so the low 32 bits are the result's (as the cast of rounded_quotient's) */
+INLINE i32 wire_integer(i32 word, int component)
 {
     int shift = wire_shift[component];
-    u64 n;
-    u32 high, low, rounded;
+    i32 high;
+    u32 low, zero = 0;
     if (shift < 0)
-        return rounded_quotient(exact, wire_divisor[component]);
-    n = (u64)(exact < 0 ? -exact : exact);
-    high = (u32)(n >> 32);
-    low = (u32)n + (1U << (shift - 1));
-    high += low < (1U << (shift - 1)); /* the half's carry */
-    rounded = (high << (32 - shift)) | (low >> shift);
-    return exact < 0 ? -(i64)rounded : (i64)rounded;
+        return (i32)rounded_quotient(product(word, wire_multiplier[component]), wire_divisor[component]);
+    mul_set(&high, &low, word, wire_multiplier[component]);
+    __asm__("add.l %2,%0\n\taddx.l %3,%1"
+            : "+d"(low), "+d"(high) : "d"((1U << (shift - 1)) - (high < 0)), "d"(zero) : "cc");
+    return (i32)((low >> shift) | ((u32)high << (32 - shift)));
 }
 
 /* the wire integers of words (the iterate's layout, wire.py's to_wire) and every contact's check code */
@@ -134,8 +131,9 @@ static void setpoints_out(const i32 *words)
     i32 *wire = mutable_array_at(H_WIRE), *codes = mutable_array_at(H_VERDICTS);
     int i, j;
     for (i = 0; i < g.n; i++) {
+        #pragma GCC unroll 3
         for (j = 0; j < 3; j++)
-            wire[3 * i + j] = (i32)wire_integer(product(words[3 * i + j], wire_multiplier[j]), j);
+            wire[3 * i + j] = wire_integer(words[3 * i + j], j);
         codes[i] = check_code(wire + 3 * i, s.check_mu[i]);
     }
 }

@@ -272,6 +272,45 @@ static int fraction_bits;
 /* extract into the format's range by any shift */
 static i32 format_word(i64 exact, int shift) { return (i32)extract(exact, shift, min_raw, max_raw); }
 
+/* FixedALU.saturate: clipped to the format, an overflow counted */
+INLINE i32 saturate(i64 value)
+{
+    if (value > max_raw) {
+        counts[OVERFLOWS]++;
+        return max_raw;
+    }
+    if (value < min_raw) {
+        counts[OVERFLOWS]++;
+        return min_raw;
+    }
+    return (i32)value;
+}
+
+/* extract_product(a, b, shift, min_raw, max_raw) in 32-bit compares: a rounded result beyond a word is
+   beyond the format too (one overflow, as extract's), else the word is clipped to the format */
+INLINE i32 format_product_word(i32 a, i32 b, int shift)
+{
+    i32 top;
+    u32 bottom;
+    if (shift <= 0 || shift > 62)
+        return format_word(product(a, b), shift);
+    mul_set(&top, &bottom, a, b);
+    if (shift < 32) {
+        u32 half = 1U << (shift - 1), zero = 0;
+        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+        if ((u32)top + half >= 2 * half) { /* the rounded result leaves the word */
+            counts[OVERFLOWS]++;
+            return top < 0 ? min_raw : max_raw;
+        }
+        return saturate((i32)((bottom >> shift) | ((u32)top << (32 - shift))));
+    }
+    if (shift == 32)
+        top += bottom >= 1U << 31;
+    else
+        top += 1 << (shift - 33); /* no carry out: the product is below 2**62 */
+    return saturate(top >> (shift - 32));
+}
+
 INLINE i32 add_words(i64 a, i64 b, i64 low, i64 high)
 {
     i64 result = a + b;
@@ -529,13 +568,14 @@ PHASE int gradient(const i32 (*forces)[3])
         /* 1/D^2 = w^2 2**(2e + 56) (w^2 rounded to 2**30 of its value), 1/sigma^2 = 2**(2F - 2L): one rounding */
         shift = g.adjugate_bits - 2 * exponent - 3 * fraction_bits + 2 * length - 86;
         weight_square = mul_word(weight, weight, 30);
-        gradient_[i][0] = (i32)extract_product(h0, weight_square, shift, min_raw, max_raw);
-        gradient_[i][1] = (i32)extract_product(h1, weight_square, shift, min_raw, max_raw);
-        gradient_[i][2] = (i32)extract_product(h2, weight_square, shift, min_raw, max_raw);
+        gradient_[i][0] = format_product_word(h0, weight_square, shift);
+        gradient_[i][1] = format_product_word(h1, weight_square, shift);
+        gradient_[i][2] = format_product_word(h2, weight_square, shift);
     }
     counts[MULTIPLIES] += (9 + GRADIENT_MULTIPLIES) * g.n;
     counts[ADDS] += (6 + GRADIENT_ADDS) * g.n;
     for (i = 0; i < g.n; i++)
+        #pragma GCC unroll 3
         for (r = 0; r < 3; r++)
             gradient_[i][r] = add_format(g.weight_gradient[i][r], gradient_[i][r]);
     return 1;
@@ -564,7 +604,7 @@ PHASE int direction(i32 *exponent)
     const i32 *flat = &gradient_[0][0], *upper = g.projector_upper;
     i32 *out = &direction_[0][0];
     int i, j, drop;
-    u64 largest = 0;
+    u64 bits = 0;
     for (i = 0; i < g.size; i++)
         mul_set(&exact[i].high, &exact[i].low, g.projector_diagonal[i], flat[i]);
     for (i = 0; i < g.size; i++) {
@@ -585,15 +625,13 @@ PHASE int direction(i32 *exponent)
     }
     counts[MULTIPLIES] += g.size + g.pairs;
     counts[ADDS] += 3 * g.pairs; /* the pair's sum and the two rows' */
-    for (i = 0; i < g.size; i++) {
+    for (i = 0; i < g.size; i++) { /* the largest magnitude's bit length is that of their OR */
         i64 value = as_i64(exact[i].high, exact[i].low);
-        u64 magnitude = (u64)(value < 0 ? -value : value);
-        if (magnitude > largest)
-            largest = magnitude;
+        bits |= (u64)(value < 0 ? -value : value);
     }
-    if (largest == 0)
+    if (bits == 0)
         return 0;
-    drop = bit_length64(largest) - 30;
+    drop = bit_length64(bits) - 30;
     for (i = 0; i < g.size; i++) {
         i64 negated = -as_i64(exact[i].high, exact[i].low);
         out[i] = drop > 0 && drop < 32 ? round_word((i32)(negated >> 32), (u32)negated, drop) : word_by(negated, drop);
@@ -636,6 +674,7 @@ PHASE int line(void)
     }
     for (i = 0; i < g.n; i++) {
         int shift = length_[i] + step_exponent - 27;
+        #pragma GCC unroll 3
         for (r = 0; r < 3; r++)
             dh[i][r] = shift_word(dh[i][r], shift);
     }
