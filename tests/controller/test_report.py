@@ -138,8 +138,11 @@ def test_tick_loop_numbers_match_their_series(results):
         demo, rate = results["loops"][profile]["demo"], results["loops"][profile]["tick_hz"]
         assert demo["ticks"] == len(series["tick"]) == int(0.4 * rate)
         period_us = 1e6 / float(rate)
-        # an overrun is a tick whose setpoints left after due + period
-        assert demo["overruns"] == sum(value > period_us for value in series["response_us"])
+        # an overrun is a tick whose setpoints left after due + period (compared in s by the loop; the series
+        # holds (sent - due) in µs, so a tick within float rounding of the period may fall either way)
+        response = series["response_us"]
+        assert sum(value > period_us + 1e-3 for value in response) <= demo["overruns"]
+        assert demo["overruns"] <= sum(value > period_us - 1e-3 for value in response)
         assert max(series["iterations"]) <= demo["iterations_per_tick"]
 
 
