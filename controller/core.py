@@ -178,21 +178,21 @@ class ControllerCore:
 
     def _regrasped(self, geometries: dict[int, ContactGeometry], options: dict, wrench: np.ndarray,
                    replaced: dict[frozenset, GraspBudget]):
-        """The regrasp worker's job: the new full plan, the forces its budgets
-        are measured from (None when it cannot balance ``wrench``) and its budget."""
-        plan = GraspPlan(geometries, **options)
-        forces = None
+        """The regrasp worker's job: the new full plan and, until the second
+        job has measured it, the budget of the grasp it replaces: the lost
+        finger waits for the plan alone, not for the emulated CPU's measurements."""
+        return GraspPlan(geometries, **options), self._measured({frozenset(): None}, None, replaced)
+
+    def _regrasped_sub_grasps(self, plan: GraspPlan, wrench: np.ndarray, replaced: dict[frozenset, GraspBudget]):
+        """The worker's second job: the regrasped grasp's sub-grasps and the
+        budgets of all its plans, measured from its start point (those of the
+        grasps it replaces when it cannot balance ``wrench``)."""
+        sub_grasps, forces = prepare_sub_grasps(plan, self.config.max_lost, wrench), None
         if self._iterations is None:
             try:
                 forces = dict(zip(plan.nodes, start_grasp(plan, wrench).forces))
             except GraspError:
-                pass  # the K of the grasp it replaces (_measured)
-        return plan, forces, self._measured({frozenset(): plan}, forces, replaced)
-
-    def _regrasped_sub_grasps(self, plan: GraspPlan, forces: dict[int, np.ndarray] | None, wrench: np.ndarray,
-                              replaced: dict[frozenset, GraspBudget]):
-        """The worker's second job: the regrasped grasp's sub-grasps and their budgets."""
-        sub_grasps = prepare_sub_grasps(plan, self.config.max_lost, wrench)
+                pass  # the K of the grasps it replaces (_measured)
         return sub_grasps, self._measured(sub_grasps.plans, forces, replaced)
 
     @property
@@ -514,7 +514,7 @@ class ControllerCore:
         if self._regrasp is None or not self._regrasp.done():
             return
         try:
-            plan, forces, budgets = self._regrasp.result()
+            plan, budgets = self._regrasp.result()
         except Exception:  # bad geometry from the wire, no grasp: the fingers stay lost until a valid one
             self.events["regrasps_failed"] += 1
         else:
@@ -528,8 +528,8 @@ class ControllerCore:
             self.entered = False  # the iterate is on the old plan: the new one is entered this tick
             if self.lost not in self.sub_grasps.plans:
                 self.lost = frozenset()
-            self._sub_grasps_job = self._executor.submit(self._regrasped_sub_grasps, plan, forces,
-                                                         self.wrench.copy(), self._replaced_budgets)
+            self._sub_grasps_job = self._executor.submit(self._regrasped_sub_grasps, plan, self.wrench.copy(),
+                                                         self._replaced_budgets)
         self.regrasp_ticks.append(self.tick - self.regrasp_started)
         self._regrasp = None
 
