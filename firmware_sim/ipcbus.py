@@ -21,8 +21,8 @@ accepts pending connections before each send and while it waits for frames.
 So once ``__init__`` returns, every pair of members has exactly one
 connection: a frame the newcomer sends then reaches every member (queued on
 the connection until it is accepted), and a frame a member sends then reaches
-the newcomer. A member that leaves closes its connections; the others forget
-them at the next send or receive (EPIPE, end of file).
+the newcomer. A member that leaves closes its connections; the others stop sending
+to it (EPIPE) and read what it sent to the end before they forget it.
 
 Why SOCK_SEQPACKET connections, not one SOCK_DGRAM socket per member: the
 kernel queues at most net.unix.max_dgram_qlen (10 here) datagrams for an
@@ -208,6 +208,7 @@ class IpcBus(BusABC):
         self.dropped = 0
         self._lock = threading.Lock()
         self._connections: dict[int, socket.socket] = {}
+        self._departed: set[int] = set()  # connections of members that left: no longer sent to, read to their end
         self._own: list[bytes] = []  # own frames for receive_own_messages, not yet received
         self._epoll = select.epoll()
         self._name = f"\0{_root()}{self.channel}/{os.getpid()}-{secrets.token_hex(4)}"
@@ -250,6 +251,7 @@ class IpcBus(BusABC):
 
     def _forget(self, connection: socket.socket) -> None:
         self._connections.pop(connection.fileno(), None)
+        self._departed.discard(connection.fileno())
         self._epoll.unregister(connection)
         connection.close()
 
@@ -276,7 +278,9 @@ class IpcBus(BusABC):
             raise can.CanOperationError(f"ipcbus: cannot send {msg}: {error}") from None
         with self._lock:
             self._accept_pending()
-            for connection in list(self._connections.values()):
+            for fd, connection in self._connections.items():
+                if fd in self._departed:
+                    continue
                 try:
                     connection.send(datagram, SEND_FLAGS)
                 except (BlockingIOError, InterruptedError):
@@ -284,7 +288,7 @@ class IpcBus(BusABC):
                 except OSError as error:
                     if error.errno not in _DISCONNECTED:
                         raise can.CanOperationError(f"ipcbus: send failed: {error}") from error
-                    self._forget(connection)
+                    self._departed.add(fd)  # what it sent before leaving is still read
             if self.receive_own_messages:
                 self._own.append(datagram)
 
@@ -326,25 +330,36 @@ class IpcBus(BusABC):
         earliest, earliest_at = None, None
         ready = [self._connections[fd] for fd, _ in self._epoll.poll(0) if fd in self._connections]
         for connection in ready:
-            try:
-                header = connection.recv(FRAME.size, PEEK_FLAGS)
-            except (BlockingIOError, InterruptedError):
-                continue
-            except OSError as error:
-                if error.errno not in _DISCONNECTED:
-                    raise can.CanOperationError(f"ipcbus: receive failed: {error}") from error
-                self._forget(connection)
-                continue
-            if not header:  # end of file: that member left
-                self._forget(connection)
-                continue
-            if earliest is None or _sent_at(header) < earliest_at:
+            header = self._read(connection, FRAME.size, PEEK_FLAGS)
+            if header is not None and (earliest is None or _sent_at(header) < earliest_at):
                 earliest, earliest_at = connection, _sent_at(header)
         if self._own and (earliest is None or _sent_at(self._own[0]) <= earliest_at):
             return self._own.pop(0), True
         if earliest is None:
             return None
-        return earliest.recv(FRAME.size + MAX_DATA), False
+        datagram = self._read(earliest, FRAME.size + MAX_DATA, 0)
+        return None if datagram is None else (datagram, False)
+
+    def _read(self, connection: socket.socket, size: int, flags: int) -> bytes | None:
+        """The next datagram of ``connection`` (its first ``size`` bytes), or None when none waits; a member that
+        left is forgotten once its last frame was read. Its leaving with frames of ours unread makes the kernel
+        report ECONNRESET once, before the frames it sent us: those are read on."""
+        for _ in range(2):
+            try:
+                datagram = connection.recv(size, flags | socket.MSG_DONTWAIT)
+            except (BlockingIOError, InterruptedError):
+                return None
+            except OSError as error:
+                if error.errno == errno.ECONNRESET:
+                    continue
+                if error.errno not in _DISCONNECTED:
+                    raise can.CanOperationError(f"ipcbus: receive failed: {error}") from error
+                break
+            if datagram:
+                return datagram
+            break  # end of file: that member left, and everything it sent was read
+        self._forget(connection)
+        return None
 
     def fileno(self) -> int:
         """An epoll descriptor, readable when a frame (or a newcomer's connection) waits."""
@@ -363,6 +378,7 @@ class IpcBus(BusABC):
         for connection in self._connections.values():
             connection.close()
         self._connections.clear()
+        self._departed.clear()
         self._epoll.close()
 
     @staticmethod

@@ -303,3 +303,22 @@ def test_firmware_sim_bus_lists_the_members_of_a_channel_and_the_channels(channe
                              capture_output=True, text=True, timeout=WAIT_S)
     assert refused.returncode == 2 and refused.stderr.startswith("error: ipcbus channel must be")
     assert "Traceback" not in refused.stderr
+
+
+def test_a_member_that_leaves_with_frames_unread_costs_no_frame_and_no_error(channel, spawn, buses):
+    """A member that exits with frames of ours it never read makes the kernel report a reset once (ECONNRESET)
+    on our end of its connection, and a send to it fails (EPIPE): the frames it sent before leaving are still
+    received, then nothing, no error."""
+    receiver = buses(channel)
+    leaver = spawn(channel).joined()
+    for index in range(3):
+        receiver.send(can.Message(arbitration_id=0x60 + index, is_extended_id=False))
+    sent = [_frame(KINDS[0]) for _ in range(3)]
+    assert leaver.ask(send=sent)["sent"] == 3
+    leaver.close()
+    _wait_for(lambda: [member.pid for member in members(channel)] == [os.getpid()], "the member's leaving")
+    receiver.send(can.Message(arbitration_id=0x70, is_extended_id=False))
+    received = []
+    while (frame := receiver.recv(0.2)) is not None:
+        received.append(frame_to_dict(frame))
+    assert _fields(received) == _fields(sent) and receiver.dropped == 0
