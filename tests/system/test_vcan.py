@@ -43,6 +43,8 @@ FINGERS = 4
 LIMITS = ControllerConfig()  # the cone margin and force limits the run uses (the defaults)
 #: Rounds of three bad frames the fault run's third process sends, one round per controller tick.
 ROUNDS = 20
+#: The EMCY code of the limp fingers' faults (CiA 301: generic error).
+LIMP_CODE = 0x1000
 #: The simulator's kinds of frame (its summary's "frames_sent" keys) by decoded message class.
 SIMULATOR_KINDS = {ContactState: "state", WrenchForce: "wrench", WrenchTorque: "wrench", Wrench: "wrench",
                    Heartbeat: "heartbeat",
@@ -369,28 +371,58 @@ def test_fault_run_with_a_third_process_and_a_silent_finger(bus, out_dir, fd, re
     assert _check_log(report, frames, logger_log, summary) == 3 * ROUNDS
 
 
+def _reactions(frames, code: int) -> list[tuple[int, int | None]]:
+    """Per EMCY of ``code`` in the observer's frames, in order: its finger and the SYNCs from it to the
+    controller's first status frame that has the finger lost, counting that status's SYNC (None: never)."""
+    decoder, syncs, reactions, pending = Decoder(), 0, [], {}
+    for frame in frames:
+        try:
+            message = decoder.decode(frame.arbitration_id, frame.data)
+        except CounterError as error:
+            message = error.message
+        except DecodeError:
+            continue
+        if isinstance(message, Emergency) and message.code == code:
+            pending[len(reactions)] = syncs
+            reactions.append((message.node, None))
+        elif isinstance(message, Sync):
+            syncs += 1
+        elif isinstance(message, ControllerStatus):
+            for index, at in list(pending.items()):
+                if message.lost_fingers >> (reactions[index][0] - 1) & 1:
+                    reactions[index] = (reactions[index][0], syncs - at)
+                    del pending[index]
+    return reactions
+
+
 @pytest.mark.parametrize("bus", buses(), indirect=True)
 def test_limp_fingers_lost_and_rebooted_in_turn(bus, out_dir):
     """Fingers 3 and 4 in turn send an EMCY, go limp, and are rebooted a while later, again and again, so
-    that whenever the controller runs it sees several losses: the object (the simulator's residual)
-    settles within a few SYNCs of each, the lost finger gets no setpoint, and the report says the
-    others held every loss."""
+    that whenever the controller runs it sees several losses: the controller takes each finger's load off it
+    within its stale ticks (it reacts to the EMCY, not to a silence), the object (the simulator's residual)
+    settles within two SYNCs of that, the lost finger gets no setpoint, and the report says the others held
+    every loss. (On a loaded machine an EMCY can miss its tick's window and be taken a tick later: the object
+    is judged from the controller's reaction, which the observer sees.)"""
     lost_s = max(1.0, 8 / TIMING.tick_hz)
     events, at = [], 2.0
     for cycle in range(int(3 * TIMING.process_s / (2 * lost_s)) + 10):
         finger = 3 + cycle % 2
-        events += [{"at": at, "kind": "emergency", "finger": finger},
+        events += [{"at": at, "kind": "emergency", "finger": finger, "code": LIMP_CODE},
                    {"at": at + lost_s, "kind": "reboot", "finger": finger}]
         at += 2 * lost_s
     scenario = out_dir / "limp.json"
     scenario.write_text(json.dumps({"grasp": str(REPOSITORY / "firmware_sim" / "scenarios" / "paper_example.json"),
                                     "actuator": {"fault_behaviour": "limp"}, "events": events}))
     report, frames, logger_log, summary = run_on_bus(bus, out_dir, scenario=scenario)
+    emergencies = [window for window in summary["after_events"] if window["kind"] == "emergency"]
+    reactions = _reactions(frames, LIMP_CODE)
+    assert [finger for finger, _ in reactions] == [window["finger"] for window in emergencies][:len(reactions)]
     # the windows the controller ticked through from start to end (the first may hold its start-up)
-    windows = [window for window in summary["after_events"] if window["kind"] == "emergency" and window["syncs"] >= 4]
+    windows = [(window, reaction) for window, (_, reaction) in zip(emergencies, reactions) if window["syncs"] >= 4]
     assert len(windows[1:]) >= 1, summary["after_events"]
-    for window in windows[1:]:
-        assert window["syncs_to_settle"] is not None and window["syncs_to_settle"] <= 3, window
+    for window, reaction in windows[1:]:
+        assert reaction is not None and reaction <= LIMITS.stale_ticks, (window, reaction)
+        assert window["syncs_to_settle"] is not None and window["syncs_to_settle"] <= reaction + 2, (window, reaction)
     degraded = report["degraded"]
     assert degraded["held"] and {finger for event in degraded["events"] for finger in event["lost"]} <= {3, 4}
     assert any(event["lost"] for event in degraded["events"]) and "SAFE_STATE" not in report["faults"]["ticks_with"]

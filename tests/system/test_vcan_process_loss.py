@@ -194,10 +194,22 @@ def test_a_flood_from_a_third_process_does_not_starve_the_tick(bus, out_dir):
     assert _assert_setpoints_valid(observed.frames()) > 0
 
 
+def _clear_link_error(watcher: can.BusABC) -> None:
+    """Take the error the link's going down left on ``watcher``'s socket (the kernel reports ENETDOWN once)."""
+    for _ in range(3):
+        try:
+            watcher.recv(0.0)
+            return
+        except can.CanOperationError:
+            continue
+
+
 @pytest.mark.parametrize("bus", buses(vm=True, ipcbus=False), indirect=True)
 def test_vcan0_down_and_up_mid_run_is_a_bus_error_and_the_run_resumes(bus, out_dir):
+    """The run has no fixed length: the link stays down for a while however slow the machine, then the
+    controller must be seen ticking on by a new observer, and only then is it stopped (SIGINT)."""
     with Observed(bus, out_dir, scenario_file(out_dir)) as observed:
-        controller = _controller(bus, out_dir, "report", TIMING.duration_s)
+        controller = _controller(bus, out_dir, "report", TIMING.process_s)
         observed.started.append(controller)
         _statuses(observed.watcher, 5, controller, "the controller")
         subprocess.run(["ip", "link", "set", "vcan0", "down"], check=True)   # candump ends here
@@ -206,11 +218,14 @@ def test_vcan0_down_and_up_mid_run_is_a_bus_error_and_the_run_resumes(bus, out_d
         after_log = out_dir / "candump-after.log"
         candump = bus.observer(after_log)
         observed.started.append(candump)
-        assert controller.wait(timeout=TIMING.process_s) == 0, (out_dir / "report.txt").read_text()
+        _clear_link_error(observed.watcher)
+        _statuses(observed.watcher, 5, controller, "the controller after the link came back")
+        controller.send_signal(signal.SIGINT)
+        assert controller.wait(timeout=TIMING.stop_s) == 0, (out_dir / "report.txt").read_text()
         candump.send_signal(signal.SIGINT)
         candump.wait(timeout=TIMING.stop_s)
     report = json.loads((out_dir / "report.json").read_text())
-    assert report["ticks"] == TIMING.ticks and report["bus_errors"] > 0
+    assert report["stopped_by_signal"] and report["bus_errors"] > 0
     assert report["faults"]["ticks_with"].get("BUS_ERROR", 0) >= 1    # the first status out after the link
     # after the link came back the controller ticked on, its status frames clean of bus errors at the end,
     # and its setpoints valid
