@@ -49,6 +49,12 @@ def extract(exact, shift, low, high, counts):
         return high if exact > 0 else low
     else:
         result = exact << -shift
+    return clipped(result, low, high, counts)
+
+
+@kernel(leaf=True)
+def clipped(result, low, high, counts):
+    """``result`` saturated into [low, high], a saturation counted as an overflow."""
     if result > high:
         counts[OVERFLOWS] += 1
         return high
@@ -73,14 +79,7 @@ def wide(exact, shift, counts):
 @kernel(leaf=True)
 def add_words(a, b, low, high, counts):
     counts[ADDS] += 1
-    result = a + b
-    if result > high:
-        counts[OVERFLOWS] += 1
-        return high
-    if result < low:
-        counts[OVERFLOWS] += 1
-        return low
-    return result
+    return clipped(a + b, low, high, counts)
 
 
 @kernel(leaf=True)
