@@ -64,17 +64,98 @@ static void write_counts(void)
         counts_out[j] = (i32)counts[j];
 }
 
-/* --- alu.py in the forces' format: FixedALU.mul ----------------------------------------------- */
+/* --- alu.py in the forces' format: FixedALU.extract and FixedALU.mul on a register pair ----------- */
 
-/* FixedALU.mul of an exact product (|exact| < 2**63 - 2**30): rounded by the fraction bits (halves
-   up), a nonzero product that rounds to 0 counted as an underflow, saturated */
-static i32 format_product(i64 exact)
+/* extract(high:low, shift, min_raw, max_raw) of an exact sum on a register pair: for 0 < shift < 32 the
+   rounded sum in 32-bit operations (beyond a word it is beyond the format too: one overflow, as
+   extract's), else extract's general case */
+INLINE i32 format_sum(i32 high, u32 low, int shift)
 {
-    i64 rounded = (exact + (1LL << (fraction_bits - 1))) >> fraction_bits;
+    u32 half, zero = 0;
+    if (shift <= 0 || shift >= 32)
+        return format_word(as_i64(high, low), shift);
+    half = 1U << (shift - 1);
+    __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "d"(half), "d"(zero) : "cc");
+    if ((u32)high + half >= 2 * half) {
+        counts[OVERFLOWS]++;
+        return high < 0 ? min_raw : max_raw;
+    }
+    return saturate((i32)((low >> shift) | ((u32)high << (32 - shift))));
+}
+
+/* FixedALU.mul of an exact product high:low (|exact| < 2**63 - 2**30): rounded by the fraction bits
+   (halves up), a nonzero product that rounds to 0 counted as an underflow, saturated; in 32-bit
+   operations for 0 < fraction_bits < 32 */
+static i32 format_product(i32 high, u32 low)
+{
+    u32 half, zero = 0;
+    i64 rounded;
     counts[MULTIPLIES]++;
-    if (rounded == 0 && exact != 0)
+    if (fraction_bits > 0 && fraction_bits < 32) {
+        int nonzero = (high | low) != 0;
+        half = 1U << (fraction_bits - 1);
+        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "d"(half), "d"(zero) : "cc");
+        if ((u32)high + half >= 2 * half) {
+            counts[OVERFLOWS]++;
+            return high < 0 ? min_raw : max_raw;
+        }
+        low = (low >> fraction_bits) | ((u32)high << (32 - fraction_bits));
+        if (low == 0 && nonzero)
+            counts[UNDERFLOWS]++;
+        return saturate((i32)low);
+    }
+    rounded = (as_i64(high, low) + (1LL << (fraction_bits - 1))) >> fraction_bits;
+    if (rounded == 0 && (high | low) != 0)
         counts[UNDERFLOWS]++;
     return saturate(rounded);
+}
+
+/* format_product of the word product a b */
+INLINE i32 format_product_of(i32 a, i32 b)
+{
+    i32 high;
+    u32 low;
+    mul_set(&high, &low, a, b);
+    return format_product(high, low);
+}
+
+/* --- recursion.py: residual and rebalance ------------------------------------------------------- */
+
+static i32 residual_words[6];
+
+/* W c + f_ext into residual_words: each row's sum exact on a register pair */
+static void residual(const i32 (*forces)[3])
+{
+    const i32 *flat = &forces[0][0], *row = g.grasp_matrix;
+    int k, j;
+    for (k = 0; k < 6; k++, row += g.size) {
+        i32 high = 0;
+        u32 low = 0;
+        for (j = 0; j < g.size; j++)
+            mul_add(&high, &low, row[j], flat[j]);
+        residual_words[k] = add_format(format_sum(high, low, g.grasp_bits), g.wrench[k]);
+    }
+    counts[MULTIPLIES] += 6 * g.size;
+    counts[ADDS] += 6 * g.size;
+}
+
+/* c + S (W c + f_ext) into out: the least change that restores the balance */
+void rebalance(const i32 (*forces)[3], i32 (*out)[3])
+{
+    const i32 *flat = &forces[0][0], *row = g.shift;
+    i32 *out_flat = &out[0][0];
+    int j, k;
+    residual(forces);
+    for (j = 0; j < g.size; j++, row += 6) {
+        i32 high = 0;
+        u32 low = 0;
+        #pragma GCC unroll 6
+        for (k = 0; k < 6; k++)
+            mul_add(&high, &low, row[k], residual_words[k]);
+        out_flat[j] = add_format(flat[j], format_sum(high, low, g.shift_bits));
+    }
+    counts[MULTIPLIES] += 6 * g.size;
+    counts[ADDS] += 5 * g.size;
 }
 
 /* --- check.py ----------------------------------------------------------------------------------- */
@@ -148,7 +229,7 @@ static int squeeze_passes(i32 steps)
     i32 *trial = &trial_words[0][0];
     int j;
     for (j = 0; j < g.size; j++)
-        trial[j] = add_format(moved[j], format_product(product(steps, s.internal[j])));
+        trial[j] = add_format(moved[j], format_product_of(steps, s.internal[j]));
     if (counts[OVERFLOWS])
         return -1;
     return inside((const i32 (*)[3])trial_words, s.margin);
@@ -211,8 +292,10 @@ static int retarget_words(void)
     steps = smallest_squeeze();
     if (steps <= 0)
         return steps < 0 ? SATURATED : NO_SQUEEZE;
-    for (j = 0; j < g.size; j++)
-        moved[j] = add_format(moved[j], format_product(past_margin_product(steps, s.internal[j])));
+    for (j = 0; j < g.size; j++) {
+        i64 exact = past_margin_product(steps, s.internal[j]);
+        moved[j] = add_format(moved[j], format_product((i32)(exact >> 32), (u32)exact));
+    }
     return counts[OVERFLOWS] ? SATURATED : TAKEN;
 }
 
@@ -245,7 +328,7 @@ void squeeze(void)
     int j;
     begin_stage();
     for (j = 0; j < g.size; j++)
-        trial[j] = add_format((&iterate_words[0][0])[j], format_product(product(amount, s.internal[j])));
+        trial[j] = add_format((&iterate_words[0][0])[j], format_product_of(amount, s.internal[j]));
     setpoints_out(trial);
     write_counts();
 }

@@ -443,42 +443,6 @@ int inside(const i32 (*forces)[3], i32 margin)
     return result;
 }
 
-/* W c + f_ext into residual_words */
-static void residual(const i32 (*forces)[3])
-{
-    const i32 *flat = &forces[0][0], *row = g.grasp_matrix;
-    int k, j;
-    for (k = 0; k < 6; k++, row += g.size) {
-        i64 exact = 0;
-        for (j = 0; j < g.size; j++)
-            exact += product(row[j], flat[j]);
-        residual_words[k] = format_word(exact, g.grasp_bits);
-    }
-    counts[MULTIPLIES] += 6 * g.size;
-    counts[ADDS] += 6 * g.size;
-    for (k = 0; k < 6; k++)
-        residual_words[k] = add_format(residual_words[k], g.wrench[k]);
-}
-
-/* c + S (W c + f_ext) into out: the least change that restores the balance */
-void rebalance(const i32 (*forces)[3], i32 (*out)[3])
-{
-    const i32 *flat = &forces[0][0], *row = g.shift;
-    i32 *out_flat = &out[0][0];
-    int j, k;
-    residual(forces);
-    for (j = 0; j < g.size; j++, row += 6) {
-        i64 exact = 0;
-        for (k = 0; k < 6; k++)
-            exact += product(row[k], residual_words[k]);
-        out_flat[j] = format_word(exact, g.shift_bits);
-    }
-    counts[MULTIPLIES] += 6 * g.size;
-    counts[ADDS] += 5 * g.size;
-    for (j = 0; j < g.size; j++)
-        out_flat[j] = add_format(flat[j], out_flat[j]);
-}
-
 /* K_i v into out */
 INLINE void times_forms(int i, const i32 *v, i32 *out)
 {
