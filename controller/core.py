@@ -153,6 +153,7 @@ class ControllerCore:
             computer = hand_computer()
             computer.clock = computer.um_clock()
         self.slip_reports = 0
+        self._retargeted = False  # whether this tick ran a retarget (its K is then K_r)
 
     @property
     def max_iterations(self) -> int:
@@ -161,8 +162,15 @@ class ControllerCore:
 
     @max_iterations.setter
     def max_iterations(self, iterations: int) -> None:
-        """K for every grasp from now on (a replay sets each tick's logged one)."""
+        """K for every grasp and tick from now on (a replay sets each tick's logged one)."""
         self._iterations = iterations
+
+    def _tick_iterations(self, retargeted: bool) -> int:
+        """The iterations of this tick: the configured K, else its grasp's
+        budget's K, or K_r (may be 0) for a tick that ran a retarget."""
+        if self._iterations is not None or not retargeted:
+            return self.max_iterations
+        return self.budgets[self.lost].retarget_iterations
 
     def _measured(self, plans: dict[frozenset, GraspPlan], forces: dict[int, np.ndarray] | None,
                   replaced: dict[frozenset, GraspBudget]) -> dict[frozenset, GraspBudget]:
@@ -227,11 +235,12 @@ class ControllerCore:
                 self.wrench, self.wrench_wire = np.array(wrench, float), wire
         if self.tick - self.wrench_seen > self.config.stale_ticks:
             out.faults |= Fault.STALE_WRENCH
+        self._retargeted = False
         excused = _ABSORBED if self._follow_lost_fingers(out) else Fault(0)
         if not out.faults & _BLOCKING & ~excused and self.entered:
             self._retarget(out)
             if not out.faults & _BLOCKING & ~excused:
-                self._iterate_and_check(out, compute_deadline)
+                self._iterate_and_check(out, compute_deadline, self._tick_iterations(self._retargeted))
         if not self.entered:
             out.faults |= Fault.INFEASIBLE_WRENCH
         # never a setpoint computed for another geometry than the one a finger reports
@@ -252,15 +261,15 @@ class ControllerCore:
                     self.fault_ticks[flag.name] += 1
         return out
 
-    def _iterate_and_check(self, out: TickOutputs, deadline: float) -> None:
-        """Up to K iterations of (17) before ``deadline`` (clock s); the
+    def _iterate_and_check(self, out: TickOutputs, deadline: float, iterations: int) -> None:
+        """Up to ``iterations`` of (17) before ``deadline`` (clock s); the
         rounded setpoints become the last valid ones if they pass their check."""
         on_target = getattr(self.grasp.state, "iterate_tick", None)
         if on_target is not None:  # all K on the emulated hand computer, whose clock is its cycles
-            out.iterations = on_target(self.max_iterations)
+            out.iterations = on_target(iterations)
             if self.grasp.state.last_cycles is None:  # the CPU faulted: the reference ran the tick
                 self.events["m68k_cpu_faults"] += 1
-        while out.iterations < self.max_iterations and self.clock() < deadline:
+        while out.iterations < iterations and self.clock() < deadline:
             self.grasp.iterate()
             out.iterations += 1
         setpoints = self.grasp.setpoints()
@@ -373,6 +382,7 @@ class ControllerCore:
                           for node in plan.nodes])
         wrench, wire = self._shifted_wrench(lost)
         returned, newly_lost = self.lost - lost, lost - self.lost
+        self._retargeted = True  # enter_grasp's least shift and squeeze are the tick's retarget
         try:
             grasp = enter_grasp(plan, start, wrench, wire)
             setpoints = grasp.setpoints()
@@ -421,6 +431,7 @@ class ControllerCore:
         wrench, wire = self._shifted_wrench(self.lost)
         if np.array_equal(wrench, self.grasp.wrench):
             return
+        self._retargeted = True
         try:
             self.grasp.retarget(wrench, wire)
         except GraspError:

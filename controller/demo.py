@@ -35,9 +35,12 @@ from .realtime import RealtimeOptions
 from .report import plots, table
 from .session import StartupError, run, start
 from .stop_signals import StopOnSignals
-from .tick_budget import not_fitting
+from .tick_budget import not_fitting, retarget_note
 
 PEER_GROUP = "grasp_force.bus_peers"
+#: The finger bus's scenario of ``demo --arith m68k`` without --scenario: the paper's hand lifting its
+#: object, the load rising 10 % over 1 s and back (docs/m68k.md), so that the retarget runs on the CPU too.
+M68K_SCENARIO = "paper_lift"
 
 
 class ProgressLine(Progress):
@@ -121,6 +124,8 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
           + (f" (warning: {session.load_warning})" if session.load_warning else ""), file=sys.stderr)
     if (over := not_fitting(session.core.budgets)) is not None:
         print(f"controller: warning: {over}", file=sys.stderr)
+    if (note := retarget_note(session.core.budgets)) is not None:
+        print(f"controller: {note}", file=sys.stderr)
     progress = ProgressLine(ticks)
     with StopOnSignals() as stop:  # SIGINT/SIGTERM: stop at a tick boundary, safe state, report, exit 0
         # a run until stopped keeps one record per tick: its memory grows with the run's length
@@ -166,7 +171,7 @@ def demo(config: ControllerConfig, duration_s: float, report_path: str | None, p
     with can.Bus(interface="virtual", channel=channel, protocol=protocol) as peer_bus, \
             can.Bus(interface="virtual", channel=channel, protocol=protocol) as bus:
         try:
-            peer = load_peer()(peer_bus, scenario, **profile)
+            peer = load_peer()(peer_bus, scenario or (M68K_SCENARIO if config.arith == "m68k" else None), **profile)
         except StartupError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2

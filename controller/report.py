@@ -21,7 +21,8 @@ from hand_protocol.secoc import AUTH_ERRORS
 
 from .m68k.summary import m68k_summary
 from .optim import solve
-from .tick_budget import PAPER_CPU_HZ, PAPER_OPTIMIZATION_S, budgets_summary, iterations_in_paper_time, not_fitting
+from .tick_budget import (PAPER_CPU_HZ, PAPER_OPTIMIZATION_S, budgets_summary, iterations_in_paper_time, not_fitting,
+                          retarget_note)
 from .tick_stats import LATENCY_GROUPS, RELATIVE_RESOLUTION
 
 
@@ -140,7 +141,7 @@ def cpu_budget_summary(core) -> dict:
     full = core.budgets.get(frozenset())
     return {"cpu_hz": config.cpu_hz, "cpu_budget": config.cpu_budget, "budget_cycles": config.cpu_budget_cycles,
             "auto": bool(core.budgets), "grasps": budgets_summary(core.budgets),
-            "not_fitting": not_fitting(core.budgets),
+            "not_fitting": not_fitting(core.budgets), "retarget_note": retarget_note(core.budgets),
             "paper_optimization_s": PAPER_OPTIMIZATION_S, "paper_cpu_hz": PAPER_CPU_HZ,
             "iterations_in_paper_5ms": None if full is None else iterations_in_paper_time(full.cycles_per_iteration)}
 
@@ -154,11 +155,13 @@ def _cpu_budget_lines(budget: dict) -> list[str]:
     others = [entry for name, entry in grasps.items() if name != "all"]
     lines = [f"K from the emulated 68040's cycles: budget {budget['budget_cycles']:.0f} cycles/tick "
              f"({budget['cpu_budget']:g} of the period at {budget['cpu_hz'] / 1e6:g} MHz); all fingers: fixed "
-             f"{full['fixed_cycles']} + {full['cycles_per_iteration']} cycles/iteration, K = {full['iterations']}"
+             f"{full['fixed_cycles']} + {full['cycles_per_iteration']} cycles/iteration, K = {full['iterations']}; "
+             f"a retarget tick: retarget {full['retarget']['retarget_cycles']} cycles, K_r = "
+             f"{full['retarget']['iterations']} ({full['retarget']['tick_cycles']} cycles)"
              + (f"; {len(others)} sub-grasps: K {min(e['iterations'] for e in others)}.."
                 f"{max(e['iterations'] for e in others)}" if others else "")
              + f"; the paper's 5 ms at 25 MHz holds {budget['iterations_in_paper_5ms']} iteration(s)"]
-    return lines + ([budget["not_fitting"]] if budget["not_fitting"] else [])
+    return lines + [budget[note] for note in ("not_fitting", "retarget_note") if budget[note]]
 
 
 def _m68k_lines(m68k: dict | None) -> list[str]:
@@ -169,6 +172,7 @@ def _m68k_lines(m68k: dict | None) -> list[str]:
     return [f"emulated MC68040 at {m68k['cpu_hz'] / 1e6:g} MHz: {m68k['cycles_per_iteration']:.0f} cycles/iteration, "
             f"cycles/tick p50 {ticks['p50']:.0f} p99 {ticks['p99']:.0f} max {ticks['max']:.0f} "
             f"({m68k['tick_ms_p50']:.2f} ms), emulated overruns {m68k['emulated_overruns']} of {m68k['ticks']} "
+            f"({m68k['retarget_overruns']} of the {m68k['retarget_ticks']} that retargeted) "
             f"(budget {m68k['budget_cycles']:.0f} cycles); Musashi's count, not silicon",
             f"stages on the emulated MC68040: {', '.join(m68k['stages'])}; its integer setpoint check and the "
             f"host's float64 one disagreed {m68k['check_disagreements']} times of {m68k['checks']}"] + _um_lines(m68k)

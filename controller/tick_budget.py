@@ -22,10 +22,21 @@ balanced measured forces), where the trial steps ran; there the steps take
 the same paths, so the worst trial step bounds each step of such a tick and
 ``fixed + K x worst`` the tick. K is the largest K >= 1 with that within
 the budget; K = 1 when even one iteration does not fit (said in the report
-and at start-up). A retarget moves the iterate off that point, and the
-steps right after it may halve more (up to 2.3 times the cycles on the
-paper example after a 0.1 N squeeze): such a tick shows as an emulated
-overrun in the report's m68k section (arith m68k).
+and at start-up).
+
+Two kinds of tick: a steady one (the wrench unchanged) and one that first
+retargets to a new wrench (the least shift onto it, the cone test, the
+setpoints' wire integers and their check: one more call of the CPU). The
+retarget's cost is the worst of RETARGET_TRIALS retargets from the start
+point to the wrench one wire step away in each signal, either way; a
+retarget tick runs K_r iterations, the largest K_r >= 1 with ``retarget +
+fixed + K_r x worst`` within the budget, else none: it sends the
+retarget's own setpoints (balanced, inside the cones by the margin) and
+the iterations go on in the next steady tick. A retarget whose least shift
+leaves the margin runs the squeeze search too (doubling and bisection over
+multiples of the internal force, each trial a cone test: about ten times a
+plain retarget's cycles on the paper example); such a tick is not bounded
+by K_r and shows as an emulated overrun in the report's m68k section.
 
 Musashi's count, not silicon: see :data:`controller.m68k.summary.CYCLE_CAVEAT`.
 """
@@ -37,47 +48,79 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hand_protocol import WrenchForce, WrenchTorque, wire_scales
+
 from .grasp_model import GraspPlan, HeldGrasp
+
+#: The wrench's wire scales (N, N m per integer).
+WRENCH_SCALES = np.array([float(scale) for scale in wire_scales(WrenchForce) + wire_scales(WrenchTorque)])
 
 #: The paper's optimization time on its 25 MHz MC68040 (s, Hz): 125 000 cycles.
 PAPER_OPTIMIZATION_S = 5e-3
 PAPER_CPU_HZ = 25e6
 #: Trial steps per grasp (about 0.3 million cycles each at N = 4, a few ms of host time in all).
 TRIAL_STEPS = 8
+#: Trial retargets per grasp: one wire step (1 mN, 0.1 mN m) either way in each of the wrench's six signals.
+RETARGET_TRIALS = 12
 
 
 @dataclass(frozen=True)
 class GraspBudget:
     """One grasp's tick on the 68040: fixed_cycles (a tick of 0 iterations),
-    cycles_per_iteration (the worst trial step beyond it), budget_cycles
-    (per tick) and iterations K."""
+    cycles_per_iteration (the worst trial step beyond it), retarget_cycles
+    (the worst trial retarget, a plain shift), budget_cycles (per tick), and
+    the iterations of a steady tick, K, and of a retarget tick, K_r."""
 
     fixed_cycles: int
     cycles_per_iteration: int
+    retarget_cycles: int
     budget_cycles: float
-    iterations: int
+
+    @property
+    def iterations(self) -> int:
+        """K of a steady tick: the most that fit, at least 1."""
+        return max(1, self._that_fit(self.fixed_cycles))
+
+    @property
+    def retarget_iterations(self) -> int:
+        """K_r of a tick that retargets: the most that fit after the
+        retarget, 0 when not even one does (the retarget's setpoints alone)."""
+        return max(0, self._that_fit(self.retarget_cycles + self.fixed_cycles))
+
+    def _that_fit(self, before: int) -> int:
+        """The iterations that fit the budget after ``before`` cycles (may be negative)."""
+        return math.floor((self.budget_cycles - before) / max(1, self.cycles_per_iteration))
 
     @property
     def fits(self) -> bool:
-        """Whether a tick of K iterations fits the budget (False: not even one does, K = 1)."""
+        """Whether a steady tick of K iterations fits the budget (False: not even one does, K = 1)."""
         return self.fixed_cycles + self.iterations * self.cycles_per_iteration <= self.budget_cycles
 
+    @property
+    def retarget_tick_cycles(self) -> int:
+        """A retarget tick's cycles: the retarget and, for K_r >= 1, the tick of K_r iterations."""
+        iterations = self.retarget_iterations
+        return self.retarget_cycles + (self.fixed_cycles + iterations * self.cycles_per_iteration if iterations else 0)
+
+    @property
+    def retarget_fits(self) -> bool:
+        """Whether a retarget tick (a plain shift and K_r iterations) fits the budget."""
+        return self.retarget_tick_cycles <= self.budget_cycles
+
     def summary(self) -> dict:
-        """JSON-ready: the four figures and whether the tick fits."""
+        """JSON-ready: the figures, K and K_r, and whether each kind of tick fits."""
         return {"fixed_cycles": self.fixed_cycles, "cycles_per_iteration": self.cycles_per_iteration,
-                "budget_cycles": self.budget_cycles, "iterations": self.iterations, "fits": self.fits}
-
-
-def iterations_that_fit(fixed_cycles: int, cycles_per_iteration: int, budget_cycles: float) -> int:
-    """The largest K >= 1 with ``fixed + K x per iteration <= budget`` (1 when none does)."""
-    return max(1, math.floor((budget_cycles - fixed_cycles) / max(1, cycles_per_iteration)))
+                "budget_cycles": self.budget_cycles, "iterations": self.iterations, "fits": self.fits,
+                "retarget": {"retarget_cycles": self.retarget_cycles, "iterations": self.retarget_iterations,
+                             "tick_cycles": self.retarget_tick_cycles, "fits": self.retarget_fits}}
 
 
 def measure_grasp(plan: GraspPlan, forces: np.ndarray, budget_cycles: float,
                   trial_steps: int = TRIAL_STEPS) -> GraspBudget:
     """``plan``'s tick on the emulated 68040 from ``forces`` (N, 3) N, strictly
     inside its cones (they balance the wrench ``-W c`` they make): the fixed
-    cost, the worst of ``trial_steps`` steps, and the K that fits ``budget_cycles``."""
+    cost, the worst of ``trial_steps`` steps and of RETARGET_TRIALS
+    retargets, against ``budget_cycles``."""
     forces = np.asarray(forces, float).reshape(-1, 3)
     cpu = HeldGrasp(plan.on_cpu(), forces, -(plan.grasp_matrix @ forces.ravel())).state
     machine, wrench = cpu.machine, cpu.recursion.wrench
@@ -87,7 +130,15 @@ def measure_grasp(plan: GraspPlan, forces: np.ndarray, budget_cycles: float,
         result = machine.tick(words, carry, wrench, 1)
         worst = max(worst, result.cycles - fixed)
         words, carry = result.forces, result.carry
-    return GraspBudget(fixed, worst, budget_cycles, iterations_that_fit(fixed, worst, budget_cycles))
+    return GraspBudget(fixed, worst, worst_retarget(cpu, -(plan.grasp_matrix @ forces.ravel())), budget_cycles)
+
+
+def worst_retarget(cpu, wrench: np.ndarray) -> int:
+    """The most cycles of RETARGET_TRIALS retargets of ``cpu`` (an M68kIterate)
+    from its iterate onto ``wrench`` (6,) N, N m moved by one wire step."""
+    wire = np.round(np.asarray(wrench) / WRENCH_SCALES).astype(int)
+    steps = np.vstack([np.eye(6, dtype=int), -np.eye(6, dtype=int)])[:RETARGET_TRIALS]
+    return max(cpu.machine.retarget(cpu.words, tuple(int(v) for v in wire + step)).cycles for step in steps)
 
 
 def measure_grasps(plans: dict[frozenset, GraspPlan], forces: dict[int, np.ndarray],
@@ -119,3 +170,15 @@ def not_fitting(budgets: dict[frozenset, GraspBudget]) -> str | None:
     return (f"K = 1 does not fit the 68040's budget of {entry['budget_cycles']:.0f} cycles per tick on grasp "
             f"{', '.join(over)}: one iteration takes {entry['fixed_cycles'] + entry['cycles_per_iteration']} cycles "
             f"with the fixed cost (raise --cpu-hz or --cpu-budget, or lower --tick-hz)")
+
+
+def retarget_note(budgets: dict[frozenset, GraspBudget]) -> str | None:
+    """The one line for grasps whose retarget tick fits no iteration (None: each fits one or more)."""
+    none = {name: entry for name, entry in budgets_summary(budgets).items() if not entry["retarget"]["iterations"]}
+    if not none:
+        return None
+    entry = next(iter(none.values()))
+    return (f"a tick that retargets to a new wrench runs 0 iterations on grasp {', '.join(none)}: the retarget takes "
+            f"{entry['retarget']['retarget_cycles']} cycles and one iteration "
+            f"{entry['fixed_cycles'] + entry['cycles_per_iteration']} of the budget of {entry['budget_cycles']:.0f}, "
+            f"so it sends the retarget's setpoints and the next steady tick iterates")

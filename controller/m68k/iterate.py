@@ -68,7 +68,11 @@ class M68kIterate(FixedIterate):
     def iterate_tick(self, iterations: int) -> int:
         """``iterations`` steps of (17) on the 68040 (its cycles in
         ``last_cycles``, None after a CPU fault); returns the steps done (all
-        of them)."""
+        of them). None asked: no call, the setpoints stay those of the last
+        call (a retarget's)."""
+        if not iterations:
+            self.last_cycles = 0
+            return 0
         try:
             result = self.machine.tick(self.words, self.carry, self.recursion.wrench, iterations)
         except M68kFault as error:

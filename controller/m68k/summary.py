@@ -40,6 +40,8 @@ class TargetCycles:
         self.um_misses = 0
         self.um_unpriced = 0
         self.overruns = 0
+        self.retarget_ticks = 0  # ticks with a call of the retarget, and those of them over the budget
+        self.retarget_overruns = 0
         self.stage_calls: Counter = Counter()
         self.checks = 0
         self.check_disagreements = 0
@@ -70,7 +72,11 @@ class TargetCycles:
             iterating = [cycles for stages, cycles, _ in calls if "iterate" in stages]
             priced = [um for _, _, um in calls]
             um = None if None in priced else tuple(int(sum(column)) for column in zip(*priced))
-            self.add(sum(cycles for _, cycles, _ in calls), iterations if iterating else 0, sum(iterating), um)
+            cycles = sum(cycles for _, cycles, _ in calls)
+            self.add(cycles, iterations if iterating else 0, sum(iterating), um)
+            if any("retarget" in stages for stages, _, _ in calls):
+                self.retarget_ticks += 1
+                self.retarget_overruns += cycles > self.budget_cycles
 
     def add_check(self, cpu_passed: bool, host_passed: bool) -> None:
         """One setpoint check by both: the CPU's integer and the host's float64 verdict."""
@@ -89,7 +95,7 @@ def m68k_summary(cycles: TargetCycles) -> dict:
     """JSON-ready: cycles per tick (p50, p99, max; Musashi's and, when
     priced, the User's Manual's with the instruction-cache misses), per
     iteration (median), the median tick's emulated time (ms), the emulated
-    overruns, the stages that ran on the CPU (in the tick's order) with their
+    overruns (and the ticks that retargeted, with their overruns), the stages that ran on the CPU (in the tick's order) with their
     calls, and the setpoint checks with the CPU's and the host's disagreements."""
     per_tick = cycles.per_tick
     median = per_tick.percentile(50)
@@ -102,6 +108,7 @@ def m68k_summary(cycles: TargetCycles) -> dict:
             "cycles_per_iteration": cycles.per_iteration.percentile(50),
             "tick_ms_p50": None if median is None else median / cycles.cpu_hz * 1e3,
             "budget_cycles": cycles.budget_cycles, "emulated_overruns": cycles.overruns,
+            "retarget_ticks": cycles.retarget_ticks, "retarget_overruns": cycles.retarget_overruns,
             "stages": [stage for stage in STAGES if cycles.stage_calls[stage]],
             "stage_calls": {stage: cycles.stage_calls[stage] for stage in STAGES},
             "checks": cycles.checks, "check_disagreements": cycles.check_disagreements,
