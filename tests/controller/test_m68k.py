@@ -215,26 +215,32 @@ def test_the_committed_binary_is_what_the_build_script_makes(tmp_path):
 
 
 def test_demo_runs_on_the_emulated_68040_with_its_cycles_in_the_report(tmp_path):
+    """``demo --arith m68k`` without --scenario: the paper's hand lifting its
+    object (paper_lift: the load rises from 0.5 s to 1.5 s and falls from 2 s
+    to 3 s of the finger bus's clock, which starts before the controller's
+    start-up, so 2.5 s of ticks meet one of them), so the CPU retargets as
+    well as iterates and checks; a steady tick fits its K by construction, so
+    every emulated overrun is a tick that retargeted (none by a plain shift
+    on an unloaded machine; a late finger's sub-grasp may need the squeeze
+    search)."""
     report_path = tmp_path / "report.json"
-    done = subprocess.run([sys.executable, "-m", "controller", "demo", "--arith", "m68k", "--duration", "0.6",
+    done = subprocess.run([sys.executable, "-m", "controller", "demo", "--arith", "m68k", "--duration", "2.5",
                            "--report", str(report_path)], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     import json
 
     report = json.loads(report_path.read_text())
-    m68k = report["m68k"]
+    m68k, full = report["m68k"], report["cpu_budget"]["grasps"]["all"]
     assert report["arith"] == "m68k" and m68k["cpu_hz"] == 25e6 and m68k["ticks"] == report["ticks"]
     assert 0 < m68k["cycles_per_tick"]["p50"] <= m68k["cycles_per_tick"]["max"]
-    if report["cpu_budget"]["grasps"]["all"]["fits"]:
-        assert m68k["cycles_per_tick"]["p50"] <= m68k["budget_cycles"]
-    else:  # one iteration is over the 250 Hz budget at 25 MHz: every tick overruns
-        assert m68k["emulated_overruns"] == report["ticks"]
-    # a constant wrench (a retarget only when a late finger moves the load to a sub-grasp on a loaded
-    # machine): the CPU's check of every tick agreed with the host's
-    assert m68k["stages"][:1] == ["iterate"] and m68k["stages"][-1:] == ["check"]
+    assert full["fits"] and m68k["cycles_per_tick"]["p50"] <= m68k["budget_cycles"]
+    assert m68k["stages"][:2] == ["iterate", "retarget"] and m68k["stages"][-1] == "check", m68k
+    assert m68k["retarget_ticks"] > 0 and full["retarget"]["fits"]
+    assert m68k["emulated_overruns"] == m68k["retarget_overruns"], m68k
     assert m68k["checks"] >= m68k["stage_calls"]["iterate"] > 0 and m68k["check_disagreements"] == 0
     assert "emulated MC68040 at 25 MHz" in done.stdout
-    assert "stages on the emulated MC68040: iterate," in done.stdout and "disagreed 0 times" in done.stdout
+    assert "stages on the emulated MC68040: iterate, retarget," in done.stdout and "disagreed 0 times" in done.stdout
+    assert f"K_r = {full['retarget']['iterations']}" in done.stdout
     assert report["setpoints"]["min_cone_margin"] >= report["setpoints"]["cone_margin_required"]
 
 

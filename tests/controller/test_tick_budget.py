@@ -13,7 +13,7 @@ from controller.m68k import M68kTick
 from controller.optim.recursion import ProjectedGradientRecursion
 from controller.port import TickInputs
 from controller.session import prepare_core
-from controller.tick_budget import TRIAL_STEPS
+from controller.tick_budget import TRIAL_STEPS, WRENCH_SCALES
 from hand_protocol import ContactState
 from tests.controller.test_core_faults import FakeClock
 
@@ -21,9 +21,10 @@ Q16 = parse_q_format("Q16.16")
 
 
 def _counted(plan, forces):
-    """The fixed cost and the worst of TRIAL_STEPS steps of ``plan``'s tick
-    from ``forces`` (N, 3) N, on a kernel made here from the plan's problem
-    (its own recursion and memory image, not the controller's)."""
+    """The fixed cost, the worst of TRIAL_STEPS steps and the worst of the
+    retargets one wire step away of ``plan``'s tick from ``forces`` (N, 3) N,
+    on a kernel made here from the plan's problem (its own recursion and
+    memory image, not the controller's)."""
     problem = dataclasses.replace(plan.problem, external_wrench=-(plan.grasp_matrix @ forces.ravel()))
     projector = ProjectedGradientRecursion(plan.cost, plan.affine, "reduced").projector
     recursion = FixedPointRecursion(problem, projector, Q16)
@@ -35,7 +36,10 @@ def _counted(plan, forces):
         result = machine.tick(words, carry, recursion.wrench, 1)
         steps.append(result.cycles - fixed)
         words, carry = result.forces, result.carry
-    return fixed, max(steps)
+    start, wire = Q16.from_float(forces), np.round(problem.external_wrench / WRENCH_SCALES).astype(int)
+    retargets = [machine.retarget(start, tuple(int(v) for v in wire + sign * np.eye(6, dtype=int)[k])).cycles
+                 for k in range(6) for sign in (1, -1)]
+    return fixed, max(steps), max(retargets)
 
 
 @pytest.mark.parametrize("tick_hz,cpu_hz", [(250.0, 25e6), (1000.0, 25e6), (250.0, 1e9), (1000.0, 1e9)])
@@ -52,12 +56,18 @@ def test_auto_k_on_the_paper_example_is_the_most_that_fits_the_budget(paper, pap
         assert set(core.budgets) == set(core.sub_grasps.plans) and len(core.budgets) == 5
         forces = dict(zip(core.grasp.nodes, core.grasp.forces))
         for lost, plan in core.sub_grasps.plans.items():
-            fixed, per_iteration = _counted(plan, np.array([forces[node] for node in plan.nodes]))
+            fixed, per_iteration, retarget = _counted(plan, np.array([forces[node] for node in plan.nodes]))
             measured = core.budgets[lost]
-            assert (measured.fixed_cycles, measured.cycles_per_iteration) == (fixed, per_iteration), lost
+            assert (measured.fixed_cycles, measured.cycles_per_iteration, measured.retarget_cycles) == \
+                (fixed, per_iteration, retarget), lost
             assert measured.budget_cycles == pytest.approx(budget, rel=1e-12)
             assert measured.iterations == max(1, math.floor((budget - fixed) / per_iteration)), lost
             assert measured.fits == (fixed + per_iteration <= budget)
+            # a retarget tick: the retarget, then the most iterations that still fit, or none
+            k_r = max(0, math.floor((budget - retarget - fixed) / per_iteration))
+            assert measured.retarget_iterations == k_r, lost
+            tick = retarget + (fixed + k_r * per_iteration if k_r else 0)
+            assert measured.retarget_tick_cycles == tick and measured.retarget_fits == (tick <= budget), lost
         assert core.max_iterations == core.budgets[frozenset()].iterations
         if cpu_hz == 1e9:  # a 1 GHz 68040 runs more than one iteration of every grasp in a tick
             assert all(entry.iterations >= 2 and entry.fits for entry in core.budgets.values())
@@ -82,6 +92,39 @@ def test_a_lost_finger_s_grasp_ticks_with_its_own_k(paper, paper_geometries):
             out = core.update(TickInputs(states=states, wrench=paper.external_wrench.copy()), math.inf)
             applied |= out.setpoints
         assert out.lost == frozenset({2}) and core.max_iterations == out.iterations == without
+    finally:
+        core.close()
+
+
+def test_a_retarget_tick_at_250_hz_runs_the_retarget_alone_when_an_iteration_does_not_fit_after_it(
+        paper, paper_geometries):
+    """At 250 Hz and 25 MHz (80 000 cycles) a plain retarget and one step of
+    the full grasp do not fit one tick: K_r = 0, said in one line; a tick
+    whose wrench changes by one wire step then runs no iteration and sends
+    the retarget's setpoints, checked by the CPU and the host alike, and the
+    next tick, under the same wrench, runs K again."""
+    from controller.tick_budget import retarget_note
+
+    config = ControllerConfig(arith="m68k", kernel="numpy")
+    wire = tuple(int(v) for v in np.round(paper.external_wrench / WRENCH_SCALES))
+    inputs = TickInputs(wrench=paper.external_wrench.copy(), wrench_wire=wire)
+    core = prepare_core(config, paper_geometries, inputs, FakeClock())
+    try:
+        full = core.budgets[frozenset()]
+        assert full.retarget_cycles + full.fixed_cycles + full.cycles_per_iteration > 80_000
+        assert full.retarget_iterations == 0 and full.retarget_fits and full.iterations == 1
+        assert "runs 0 iterations on grasp all" in retarget_note(core.budgets)
+        moved = (wire[0] + 1, *wire[1:])
+        applied = dict(core.last_valid)
+        for wrench_wire, expected in ((moved, 0), (moved, 1)):
+            states = {node: ContactState(node, 0, *map(float, force), in_contact=True) for node, force in applied.items()}
+            out = core.update(TickInputs(states=states, wrench=np.asarray(wrench_wire) * WRENCH_SCALES,
+                                         wrench_wire=wrench_wire), math.inf)
+            assert out.iterations == expected and out.setpoints and not out.faults, out
+            applied |= out.setpoints
+        cycles = core.target_cycles
+        assert cycles.retarget_ticks == 1 and cycles.overruns == 0 and cycles.check_disagreements == 0
+        assert cycles.stage_calls["retarget"] == 1 and cycles.stage_calls["iterate"] == 1
     finally:
         core.close()
 
