@@ -594,35 +594,106 @@ INLINE i32 add_word(i32 a, i32 b)
     return sum;
 }
 
-/* Q-bar g's exact rows, each a (high, low) pair: one address register reaches both words */
-static struct { i32 high; u32 low; } exact[MAX_SIZE];
+/* Q-bar g's exact rows (low, high) after their gradient word: one address register walks all three */
+static struct { i32 gradient; u32 low; i32 high; } exact[MAX_SIZE];
 
-/* -Q-bar g as block-floating words into direction_, the symmetric projector's pairs once each;
-   returns 0 when it is zero, else 1 with its exponent */
+/* rows i and i + 1 of Q-bar g (exact[i] and exact[i + 1], at row) over the count columns after them, to
+   end (&exact[g.size]): the pair (i, i + 1) and the pairs (i, j) and (i + 1, j) one MULS.L each, from the
+   upper triangle's rows at ui and uk (uk left at the next row), the sums saturated and counted as add_word's;
+   the two rows' sums on register pairs, each column's in memory, which takes both pairs' products in one addition */
+INLINE const i32 *row_pair(void *row, const i32 *ui, const i32 *uk, void *end)
+{
+    u32 p0, p1, li, lk;
+    i32 h0, h1, hi, hk;
+    const void *gi, *gk;
+    __asm__("move.l %[col],-(%%sp)\n\t"
+            "movea.l (%[col]),%[gi]\n\t"
+            "movea.l 12(%[col]),%[gk]\n\t"
+            "move.l 4(%[col]),%[li]\n\t"
+            "move.l 8(%[col]),%[hi]\n\t"
+            "move.l 16(%[col]),%[lk]\n\t"
+            "move.l 20(%[col]),%[hk]\n\t"
+            "move.l %[gi],%[p0]\n\t"
+            "add.l %[gk],%[p0]\n\t"
+            "bvs.s 7f\n"
+            "8:\tmuls.l (%[ui])+,%[h0]:%[p0]\n\t"
+            "add.l %[p0],%[li]\n\t"
+            "addx.l %[h0],%[hi]\n\t"
+            "add.l %[p0],%[lk]\n\t"
+            "addx.l %[h0],%[hk]\n\t"
+            "lea 24(%[col]),%[col]\n\t"
+            "cmpa.l %[end],%[col]\n\t"
+            "beq.s 4f\n"
+            "1:\tmove.l (%[col])+,%[p0]\n\t"
+            "move.l %[p0],%[p1]\n\t"
+            "add.l %[gi],%[p0]\n\t"
+            "bvs.s 5f\n"
+            "2:\tadd.l %[gk],%[p1]\n\t"
+            "bvs.s 6f\n"
+            "3:\tmuls.l (%[ui])+,%[h0]:%[p0]\n\t"
+            "muls.l (%[uk])+,%[h1]:%[p1]\n\t"
+            "add.l %[p0],%[li]\n\t"
+            "addx.l %[h0],%[hi]\n\t"
+            "add.l %[p1],%[lk]\n\t"
+            "addx.l %[h1],%[hk]\n\t"
+            "add.l %[p1],%[p0]\n\t"
+            "addx.l %[h1],%[h0]\n\t"
+            "add.l %[p0],(%[col])+\n\t"
+            "move.l (%[col]),%[p1]\n\t"
+            "addx.l %[h0],%[p1]\n\t"
+            "move.l %[p1],(%[col])+\n\t"
+            "cmpa.l %[end],%[col]\n\t"
+            "bne.s 1b\n"
+            "4:\tmovea.l (%%sp)+,%[col]\n\t"
+            "move.l %[li],4(%[col])\n\t"
+            "move.l %[hi],8(%[col])\n\t"
+            "move.l %[lk],16(%[col])\n\t"
+            "move.l %[hk],20(%[col])\n\t"
+            "bra.s 9f\n"
+            /* a sum that overflowed: its wrapped sign is the opposite of the true one, which the word takes */
+            "7:\taddq.l #1,%[ovf]\n\t"
+            "move.l %[p0],%[h0]\n\t"
+            "move.l #0x7fffffff,%[p0]\n\t"
+            "tst.l %[h0]\n\t"
+            "bmi.s 8b\n\t"
+            "addq.l #1,%[p0]\n\t"
+            "bra.s 8b\n"
+            "5:\taddq.l #1,%[ovf]\n\t"
+            "move.l #0x7fffffff,%[p0]\n\t"
+            "tst.l %[p1]\n\t" /* the column's word, of the true sum's sign */
+            "bpl.s 2b\n\t"
+            "addq.l #1,%[p0]\n\t"
+            "bra.s 2b\n"
+            "6:\taddq.l #1,%[ovf]\n\t"
+            "move.l %[p1],%[h1]\n\t"
+            "move.l #0x7fffffff,%[p1]\n\t"
+            "tst.l %[h1]\n\t"
+            "bmi.s 3b\n\t"
+            "addq.l #1,%[p1]\n\t"
+            "bra.s 3b\n"
+            "9:"
+            : [col] "+a"(row), [ui] "+a"(ui), [uk] "+a"(uk), [gi] "=&a"(gi), [gk] "=&a"(gk), [p0] "=&d"(p0),
+              [p1] "=&d"(p1), [h0] "=&d"(h0), [h1] "=&d"(h1), [li] "=&d"(li), [hi] "=&d"(hi), [lk] "=&d"(lk),
+              [hk] "=&d"(hk), [ovf] "+m"(counts[OVERFLOWS])
+            : [end] "a"(end)
+            : "cc", "memory");
+    return uk;
+}
+
+/* -Q-bar g as block-floating words into direction_, the symmetric projector's pairs once each, two rows
+   at a time; returns 0 when it is zero, else 1 with its exponent */
 PHASE int direction(i32 *exponent)
 {
     const i32 *flat = &gradient_[0][0], *upper = g.projector_upper;
     i32 *out = &direction_[0][0];
-    int i, j, drop;
+    int i, drop;
     u64 bits = 0;
-    for (i = 0; i < g.size; i++)
-        mul_set(&exact[i].high, &exact[i].low, g.projector_diagonal[i], flat[i]);
     for (i = 0; i < g.size; i++) {
-        i32 gi = flat[i], high = exact[i].high;
-        u32 low = exact[i].low;
-        for (j = i + 1; j < g.size; j++) {
-            i32 pair_high;
-            u32 pair_low;
-            i32 scratch;
-            mul_set(&pair_high, &pair_low, *upper++, add_word(gi, flat[j]));
-            __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "d"(pair_low), "d"(pair_high) : "cc");
-            /* the column's sum in memory: MOVE keeps the X flag of the ADD.L */
-            __asm__("add.l %3,%1\n\tmove.l %2,%0\n\taddx.l %4,%0\n\tmove.l %0,%2"
-                    : "=&d"(scratch), "+m"(exact[j].low), "+m"(exact[j].high) : "d"(pair_low), "d"(pair_high) : "cc");
-        }
-        exact[i].high = high;
-        exact[i].low = low;
+        exact[i].gradient = flat[i];
+        mul_set(&exact[i].high, &exact[i].low, g.projector_diagonal[i], flat[i]);
     }
+    for (i = 0; i + 1 < g.size; i += 2) /* row i's upper entries, then row i + 1's */
+        upper = row_pair(&exact[i], upper, upper + g.size - 1 - i, &exact[g.size]);
     counts[MULTIPLIES] += g.size + g.pairs;
     counts[ADDS] += 3 * g.pairs; /* the pair's sum and the two rows' */
     for (i = 0; i < g.size; i++) { /* the largest magnitude's bit length is that of their OR */
