@@ -169,7 +169,7 @@ INLINE i64 as_i64(i32 high, u32 low) { return (i64)(((u64)(u32)high << 32) | low
 INLINE i32 round_word(i32 high, u32 low, int shift)
 {
     u32 half = 1U << (shift - 1), zero = 0;
-    __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "d"(half), "d"(zero) : "cc");
+    __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "di"(half), "d"(zero) : "cc");
     if ((u32)high + half >= 2 * half) { /* high outside [-2**(shift-1), 2**(shift-1)) */
         counts[OVERFLOWS]++;
         return high < 0 ? WORD_MIN : WORD_MAX;
@@ -212,11 +212,11 @@ INLINE i64 extract_product(i32 a, i32 b, int shift, i64 low, i64 high)
     mul_set(&top, &bottom, a, b);
     if (shift < 32) {
         u32 half = 1U << (shift - 1), zero = 0;
-        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "di"(half), "d"(zero) : "cc");
         result = as_i64(top >> shift, (bottom >> shift) | ((u32)top << (32 - shift)));
     } else {
         u32 half = shift == 32 ? 1U << 31 : 0, zero = 0;
-        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "di"(half), "d"(zero) : "cc");
         if (shift > 32)
             top += 1 << (shift - 33); /* no carry out: the product is below 2**62 */
         result = top >> (shift - 32);
@@ -247,7 +247,7 @@ INLINE void add_wide_product(i32 *high, u32 *low, i32 a, i32 b, int shift)
         mul_set(&top, &bottom, a, b);
         if (shift < 32) {
             u32 half = 1U << (shift - 1), zero = 0;
-            __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+            __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "di"(half), "d"(zero) : "cc");
             bottom = (bottom >> shift) | ((u32)top << (32 - shift));
             top >>= shift;
         } else {
@@ -297,7 +297,7 @@ INLINE i32 format_product_word(i32 a, i32 b, int shift)
     mul_set(&top, &bottom, a, b);
     if (shift < 32) {
         u32 half = 1U << (shift - 1), zero = 0;
-        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "di"(half), "d"(zero) : "cc");
         if ((u32)top + half >= 2 * half) { /* the rounded result leaves the word */
             counts[OVERFLOWS]++;
             return top < 0 ? min_raw : max_raw;
