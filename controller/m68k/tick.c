@@ -479,17 +479,22 @@ void rebalance(const i32 (*forces)[3], i32 (*out)[3])
         out_flat[j] = add_format(flat[j], out_flat[j]);
 }
 
-/* K_i v into out */
+/* K_i v into out: each row's three MULS.L read the form's words in order, (An)+ */
 INLINE void times_forms(int i, const i32 *v, i32 *out)
 {
-    const i32 (*form)[3] = g.adjugate_forms[i];
+    const i32 *form = &g.adjugate_forms[i][0][0];
+    i32 v0 = v[0], v1 = v[1], v2 = v[2];
     int r;
     for (r = 0; r < 3; r++) {
-        i32 high;
-        u32 low;
-        mul_set(&high, &low, form[r][0], v[0]);
-        mul_add(&high, &low, form[r][1], v[1]);
-        mul_add(&high, &low, form[r][2], v[2]);
+        i32 high, scratch_high;
+        u32 low, scratch_low;
+        __asm__("move.l %[v0],%[l]\n\tmuls.l (%[f])+,%[h]:%[l]\n\t"
+                "move.l %[v1],%[sl]\n\tmuls.l (%[f])+,%[sh]:%[sl]\n\t"
+                "add.l %[sl],%[l]\n\taddx.l %[sh],%[h]\n\t"
+                "move.l %[v2],%[sl]\n\tmuls.l (%[f])+,%[sh]:%[sl]\n\t"
+                "add.l %[sl],%[l]\n\taddx.l %[sh],%[h]"
+                : [f] "+a"(form), [h] "=&d"(high), [l] "=&d"(low), [sh] "=&d"(scratch_high), [sl] "=&d"(scratch_low)
+                : [v0] "d"(v0), [v1] "d"(v1), [v2] "d"(v2), "m"(*(const i32 (*)[3])form) : "cc");
         out[r] = round_word(high, low, LINE_BITS);
     }
 }
