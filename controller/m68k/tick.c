@@ -877,6 +877,23 @@ PHASE int probe(i32 beta, int term_shift, i64 *first)
     return 1;
 }
 
+/* add_words(a, b, min_raw, max_raw) of a word and a whole step: in 32 bits when b fits a word (an ADD.L
+   that overflows is beyond the format by the sign of b), else in 64 */
+INLINE i32 add_whole(i32 a, i64 b)
+{
+    i32 low = (i32)b, sum = a;
+    char overflow;
+    if ((i32)(b >> 32) != low >> 31)
+        return add_words(a, b, min_raw, max_raw);
+    counts[ADDS]++;
+    __asm__("add.l %2,%0\n\tsvs %1" : "+d"(sum), "=d"(overflow) : "d"(low) : "cc");
+    if (overflow || sum > max_raw || sum < min_raw) {
+        counts[OVERFLOWS]++;
+        return (overflow ? low > 0 : sum > max_raw) ? max_raw : min_raw;
+    }
+    return sum;
+}
+
 /* alpha d added to the carry: the whole words into whole, the new carry into kept */
 PHASE void advance(i32 beta, int step_exponent, const i32 (*carry)[3])
 {
@@ -967,7 +984,7 @@ int step(i32 (*forces)[3], i32 (*carry)[3])
         if (vanishes)
             break; /* the step vanishes even below the word */
         for (j = 0; j < g.size; j++)
-            (&moved[0][0])[j] = add_words((&forces[0][0])[j], (&whole[0][0])[j], min_raw, max_raw);
+            (&moved[0][0])[j] = add_whole((&forces[0][0])[j], (&whole[0][0])[j]);
         if (probe_failed(before)) { /* the trial point leaves the format: too far out */
             beta >>= 1;
             continue;
