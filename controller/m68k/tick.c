@@ -169,7 +169,7 @@ INLINE i64 as_i64(i32 high, u32 low) { return (i64)(((u64)(u32)high << 32) | low
 INLINE i32 round_word(i32 high, u32 low, int shift)
 {
     u32 half = 1U << (shift - 1), zero = 0;
-    __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "d"(half), "d"(zero) : "cc");
+    __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "di"(half), "d"(zero) : "cc");
     if ((u32)high + half >= 2 * half) { /* high outside [-2**(shift-1), 2**(shift-1)) */
         counts[OVERFLOWS]++;
         return high < 0 ? WORD_MIN : WORD_MAX;
@@ -212,11 +212,11 @@ INLINE i64 extract_product(i32 a, i32 b, int shift, i64 low, i64 high)
     mul_set(&top, &bottom, a, b);
     if (shift < 32) {
         u32 half = 1U << (shift - 1), zero = 0;
-        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "di"(half), "d"(zero) : "cc");
         result = as_i64(top >> shift, (bottom >> shift) | ((u32)top << (32 - shift)));
     } else {
         u32 half = shift == 32 ? 1U << 31 : 0, zero = 0;
-        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "di"(half), "d"(zero) : "cc");
         if (shift > 32)
             top += 1 << (shift - 33); /* no carry out: the product is below 2**62 */
         result = top >> (shift - 32);
@@ -247,7 +247,7 @@ INLINE void add_wide_product(i32 *high, u32 *low, i32 a, i32 b, int shift)
         mul_set(&top, &bottom, a, b);
         if (shift < 32) {
             u32 half = 1U << (shift - 1), zero = 0;
-            __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+            __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "di"(half), "d"(zero) : "cc");
             bottom = (bottom >> shift) | ((u32)top << (32 - shift));
             top >>= shift;
         } else {
@@ -297,7 +297,7 @@ INLINE i32 format_product_word(i32 a, i32 b, int shift)
     mul_set(&top, &bottom, a, b);
     if (shift < 32) {
         u32 half = 1U << (shift - 1), zero = 0;
-        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "d"(half), "d"(zero) : "cc");
+        __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(bottom), "+d"(top) : "di"(half), "d"(zero) : "cc");
         if ((u32)top + half >= 2 * half) { /* the rounded result leaves the word */
             counts[OVERFLOWS]++;
             return top < 0 ? min_raw : max_raw;
@@ -411,7 +411,6 @@ static i32 probe_a[MAX_CONTACTS], probe_q[MAX_CONTACTS], probe_dq[MAX_CONTACTS],
 static i32 gradient_[MAX_CONTACTS][3], direction_[MAX_CONTACTS][3];
 static i64 whole[MAX_CONTACTS][3];
 static i32 kept[MAX_CONTACTS][3], moved[MAX_CONTACTS][3];
-static i32 residual_words[6];
 
 /* a = mu c1 rounded down, saturated to the format */
 INLINE i32 floor_a(i32 mu, i32 force)
@@ -443,17 +442,22 @@ int inside(const i32 (*forces)[3], i32 margin)
     return result;
 }
 
-/* K_i v into out */
+/* K_i v into out: each row's three MULS.L read the form's words in order, (An)+ */
 INLINE void times_forms(int i, const i32 *v, i32 *out)
 {
-    const i32 (*form)[3] = g.adjugate_forms[i];
+    const i32 *form = &g.adjugate_forms[i][0][0];
+    i32 v0 = v[0], v1 = v[1], v2 = v[2];
     int r;
     for (r = 0; r < 3; r++) {
-        i32 high;
-        u32 low;
-        mul_set(&high, &low, form[r][0], v[0]);
-        mul_add(&high, &low, form[r][1], v[1]);
-        mul_add(&high, &low, form[r][2], v[2]);
+        i32 high, scratch_high;
+        u32 low, scratch_low;
+        __asm__("move.l %[v0],%[l]\n\tmuls.l (%[f])+,%[h]:%[l]\n\t"
+                "move.l %[v1],%[sl]\n\tmuls.l (%[f])+,%[sh]:%[sl]\n\t"
+                "add.l %[sl],%[l]\n\taddx.l %[sh],%[h]\n\t"
+                "move.l %[v2],%[sl]\n\tmuls.l (%[f])+,%[sh]:%[sl]\n\t"
+                "add.l %[sl],%[l]\n\taddx.l %[sh],%[h]"
+                : [f] "+a"(form), [h] "=&d"(high), [l] "=&d"(low), [sh] "=&d"(scratch_high), [sl] "=&d"(scratch_low)
+                : [v0] "d"(v0), [v1] "d"(v1), [v2] "d"(v2), "m"(*(const i32 (*)[3])form) : "cc");
         out[r] = round_word(high, low, LINE_BITS);
     }
 }
@@ -558,35 +562,106 @@ INLINE i32 add_word(i32 a, i32 b)
     return sum;
 }
 
-/* Q-bar g's exact rows, each a (high, low) pair: one address register reaches both words */
-static struct { i32 high; u32 low; } exact[MAX_SIZE];
+/* Q-bar g's exact rows (low, high) after their gradient word: one address register walks all three */
+static struct { i32 gradient; u32 low; i32 high; } exact[MAX_SIZE];
 
-/* -Q-bar g as block-floating words into direction_, the symmetric projector's pairs once each;
-   returns 0 when it is zero, else 1 with its exponent */
+/* rows i and i + 1 of Q-bar g (exact[i] and exact[i + 1], at row) over the count columns after them, to
+   end (&exact[g.size]): the pair (i, i + 1) and the pairs (i, j) and (i + 1, j) one MULS.L each, from the
+   upper triangle's rows at ui and uk (uk left at the next row), the sums saturated and counted as add_word's;
+   the two rows' sums on register pairs, each column's in memory, which takes both pairs' products in one addition */
+INLINE const i32 *row_pair(void *row, const i32 *ui, const i32 *uk, void *end)
+{
+    u32 p0, p1, li, lk;
+    i32 h0, h1, hi, hk;
+    const void *gi, *gk;
+    __asm__("move.l %[col],-(%%sp)\n\t"
+            "movea.l (%[col]),%[gi]\n\t"
+            "movea.l 12(%[col]),%[gk]\n\t"
+            "move.l 4(%[col]),%[li]\n\t"
+            "move.l 8(%[col]),%[hi]\n\t"
+            "move.l 16(%[col]),%[lk]\n\t"
+            "move.l 20(%[col]),%[hk]\n\t"
+            "move.l %[gi],%[p0]\n\t"
+            "add.l %[gk],%[p0]\n\t"
+            "bvs.s 7f\n"
+            "8:\tmuls.l (%[ui])+,%[h0]:%[p0]\n\t"
+            "add.l %[p0],%[li]\n\t"
+            "addx.l %[h0],%[hi]\n\t"
+            "add.l %[p0],%[lk]\n\t"
+            "addx.l %[h0],%[hk]\n\t"
+            "lea 24(%[col]),%[col]\n\t"
+            "cmpa.l %[end],%[col]\n\t"
+            "beq.s 4f\n"
+            "1:\tmove.l (%[col])+,%[p0]\n\t"
+            "move.l %[p0],%[p1]\n\t"
+            "add.l %[gi],%[p0]\n\t"
+            "bvs.s 5f\n"
+            "2:\tadd.l %[gk],%[p1]\n\t"
+            "bvs.s 6f\n"
+            "3:\tmuls.l (%[ui])+,%[h0]:%[p0]\n\t"
+            "muls.l (%[uk])+,%[h1]:%[p1]\n\t"
+            "add.l %[p0],%[li]\n\t"
+            "addx.l %[h0],%[hi]\n\t"
+            "add.l %[p1],%[lk]\n\t"
+            "addx.l %[h1],%[hk]\n\t"
+            "add.l %[p1],%[p0]\n\t"
+            "addx.l %[h1],%[h0]\n\t"
+            "add.l %[p0],(%[col])+\n\t"
+            "move.l (%[col]),%[p1]\n\t"
+            "addx.l %[h0],%[p1]\n\t"
+            "move.l %[p1],(%[col])+\n\t"
+            "cmpa.l %[end],%[col]\n\t"
+            "bne.s 1b\n"
+            "4:\tmovea.l (%%sp)+,%[col]\n\t"
+            "move.l %[li],4(%[col])\n\t"
+            "move.l %[hi],8(%[col])\n\t"
+            "move.l %[lk],16(%[col])\n\t"
+            "move.l %[hk],20(%[col])\n\t"
+            "bra.s 9f\n"
+            /* a sum that overflowed: its wrapped sign is the opposite of the true one, which the word takes */
+            "7:\taddq.l #1,%[ovf]\n\t"
+            "move.l %[p0],%[h0]\n\t"
+            "move.l #0x7fffffff,%[p0]\n\t"
+            "tst.l %[h0]\n\t"
+            "bmi.s 8b\n\t"
+            "addq.l #1,%[p0]\n\t"
+            "bra.s 8b\n"
+            "5:\taddq.l #1,%[ovf]\n\t"
+            "move.l #0x7fffffff,%[p0]\n\t"
+            "tst.l %[p1]\n\t" /* the column's word, of the true sum's sign */
+            "bpl.s 2b\n\t"
+            "addq.l #1,%[p0]\n\t"
+            "bra.s 2b\n"
+            "6:\taddq.l #1,%[ovf]\n\t"
+            "move.l %[p1],%[h1]\n\t"
+            "move.l #0x7fffffff,%[p1]\n\t"
+            "tst.l %[h1]\n\t"
+            "bmi.s 3b\n\t"
+            "addq.l #1,%[p1]\n\t"
+            "bra.s 3b\n"
+            "9:"
+            : [col] "+a"(row), [ui] "+a"(ui), [uk] "+a"(uk), [gi] "=&a"(gi), [gk] "=&a"(gk), [p0] "=&d"(p0),
+              [p1] "=&d"(p1), [h0] "=&d"(h0), [h1] "=&d"(h1), [li] "=&d"(li), [hi] "=&d"(hi), [lk] "=&d"(lk),
+              [hk] "=&d"(hk), [ovf] "+m"(counts[OVERFLOWS])
+            : [end] "a"(end)
+            : "cc", "memory");
+    return uk;
+}
+
+/* -Q-bar g as block-floating words into direction_, the symmetric projector's pairs once each, two rows
+   at a time; returns 0 when it is zero, else 1 with its exponent */
 PHASE int direction(i32 *exponent)
 {
     const i32 *flat = &gradient_[0][0], *upper = g.projector_upper;
     i32 *out = &direction_[0][0];
-    int i, j, drop;
+    int i, drop;
     u64 bits = 0;
-    for (i = 0; i < g.size; i++)
-        mul_set(&exact[i].high, &exact[i].low, g.projector_diagonal[i], flat[i]);
     for (i = 0; i < g.size; i++) {
-        i32 gi = flat[i], high = exact[i].high;
-        u32 low = exact[i].low;
-        for (j = i + 1; j < g.size; j++) {
-            i32 pair_high;
-            u32 pair_low;
-            i32 scratch;
-            mul_set(&pair_high, &pair_low, *upper++, add_word(gi, flat[j]));
-            __asm__("add.l %2,%0\n\taddx.l %3,%1" : "+d"(low), "+d"(high) : "d"(pair_low), "d"(pair_high) : "cc");
-            /* the column's sum in memory: MOVE keeps the X flag of the ADD.L */
-            __asm__("add.l %3,%1\n\tmove.l %2,%0\n\taddx.l %4,%0\n\tmove.l %0,%2"
-                    : "=&d"(scratch), "+m"(exact[j].low), "+m"(exact[j].high) : "d"(pair_low), "d"(pair_high) : "cc");
-        }
-        exact[i].high = high;
-        exact[i].low = low;
+        exact[i].gradient = flat[i];
+        mul_set(&exact[i].high, &exact[i].low, g.projector_diagonal[i], flat[i]);
     }
+    for (i = 0; i + 1 < g.size; i += 2) /* row i's upper entries, then row i + 1's */
+        upper = row_pair(&exact[i], upper, upper + g.size - 1 - i, &exact[g.size]);
     counts[MULTIPLIES] += g.size + g.pairs;
     counts[ADDS] += 3 * g.pairs; /* the pair's sum and the two rows' */
     for (i = 0; i < g.size; i++) { /* the largest magnitude's bit length is that of their OR */
@@ -765,6 +840,23 @@ PHASE int probe(i32 beta, int term_shift, i64 *first)
     return 1;
 }
 
+/* add_words(a, b, min_raw, max_raw) of a word and a whole step: in 32 bits when b fits a word (an ADD.L
+   that overflows is beyond the format by the sign of b), else in 64 */
+INLINE i32 add_whole(i32 a, i64 b)
+{
+    i32 low = (i32)b, sum = a;
+    char overflow;
+    if ((i32)(b >> 32) != low >> 31)
+        return add_words(a, b, min_raw, max_raw);
+    counts[ADDS]++;
+    __asm__("add.l %2,%0\n\tsvs %1" : "+d"(sum), "=d"(overflow) : "d"(low) : "cc");
+    if (overflow || sum > max_raw || sum < min_raw) {
+        counts[OVERFLOWS]++;
+        return (overflow ? low > 0 : sum > max_raw) ? max_raw : min_raw;
+    }
+    return sum;
+}
+
 /* alpha d added to the carry: the whole words into whole, the new carry into kept */
 PHASE void advance(i32 beta, int step_exponent, const i32 (*carry)[3])
 {
@@ -855,7 +947,7 @@ int step(i32 (*forces)[3], i32 (*carry)[3])
         if (vanishes)
             break; /* the step vanishes even below the word */
         for (j = 0; j < g.size; j++)
-            (&moved[0][0])[j] = add_words((&forces[0][0])[j], (&whole[0][0])[j], min_raw, max_raw);
+            (&moved[0][0])[j] = add_whole((&forces[0][0])[j], (&whole[0][0])[j]);
         if (probe_failed(before)) { /* the trial point leaves the format: too far out */
             beta >>= 1;
             continue;
