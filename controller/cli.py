@@ -3,10 +3,10 @@
 
 run [python-can bus options] [--tick-hz HZ] [--duration S] [--max-iter K|auto] [--report PATH]
     [--fd --auth --key-file KEYS.json]
-demo [--duration S] [--tick-hz HZ] [--report PATH] [--plots DIR] [--fd [--auth]]
+demo [--duration S] [--tick-hz HZ] [--report PATH] [--plots DIR] [--fd [--auth]] [--peer thread|process]
 solve GRASP.json|NAME [--cost phi|psi] [--method flow14|flow15|flow16|rec17|dikin|newton]
       [--tol T] [--max-iter K] [--time-limit S] [--json]
-bench solver|loop|arith|codec|m68k [--runs R] [--out PATH] [--json] [--arith float|fixed|m68k] [--q-format Q16.16] [-i IFACE -c CHANNEL [--fd]]
+bench solver|loop|arith|codec|m68k [--runs R] [--out PATH] [--json] [--arith float|fixed|m68k] [--q-format Q16.16] [-i IFACE -c CHANNEL [--fd]] [--peer thread|process]
 report [--out DIR] [--runs R] [--duration S] [--points P] [--max-fingers N] [--repeats K]
 replay LOG [--json] [--from-tick N] [--ticks N] [--cone-margin N] [--hold-ticks T] [--max-lost N] ...
 run and demo take --log FILE (repeatable): every frame through python-can's writers, and --fd
@@ -47,7 +47,8 @@ EXIT_STATUS = """exit status:
   0    done; also run and demo stopped by SIGINT (Ctrl-C) or SIGTERM: the run ends at the next tick
        boundary in its safe state, prints and writes its report and logs (run without --duration runs until then)
   1    solve stopped before its tolerance; replay found setpoints that differ; bench m68k not bit-identical
-  2    bad command-line input, a refused file or bus, an optional extra not installed
+  2    bad command-line input, a refused file or bus, an optional extra not installed; demo --peer process:
+       the finger bus process failed to start, died or left no summary
   130  interrupted by SIGINT (Ctrl-C) outside a run's tick loop (loading, start-up, bench, report)
   143  the same for SIGTERM"""
 
@@ -157,7 +158,7 @@ def _bench_command(arguments: argparse.Namespace) -> int:
         return run_loop_bench(duration_s=arguments.duration, out=arguments.out,
                               arith=arguments.arith, q_format=arguments.q_format, scenario=arguments.scenario,
                               bus_options=bus_options, profiles=arguments.profile,
-                              cpu_hz=arguments.cpu_hz)
+                              cpu_hz=arguments.cpu_hz, peer_kind=arguments.peer)
     if arguments.suite == "m68k":
         from .bench.m68k import run_m68k_bench
 
@@ -363,7 +364,7 @@ def _demo_command(arguments: argparse.Namespace) -> int:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     return demo(config, arguments.duration, arguments.report, arguments.plots, arguments.scenario, realtime,
-                arguments.log or [])
+                arguments.log or [], arguments.peer)
 
 
 def _run_command(arguments: argparse.Namespace) -> int:
@@ -439,10 +440,14 @@ def build_parser() -> argparse.ArgumentParser:
                             help="with --auth: JSON of node name (FINGER_1..FINGER_8, WRENCH_SOURCE) to its 128-bit "
                                  "key in hex, readable by its owner only (chmod 600)")
     run_parser.set_defaults(handler=_run_command)
-    demo_parser = commands.add_parser("demo", help="the finger bus in-process and the controller on a virtual bus")
+    demo_parser = commands.add_parser("demo", help="the finger bus and the controller on a bus of their own: in "
+                                                   "process on a virtual bus, or two processes on ipcbus")
     _loop_options(demo_parser, default_duration=5.0)
     demo_parser.add_argument("--plots", type=writable_folder, help="write PNG plots into this folder")
     demo_parser.add_argument("--scenario", help="finger bus scenario (default: the paper's)")
+    demo_parser.add_argument("--peer", choices=("thread", "process"), default="thread",
+                             help="the finger bus in a thread of this process on a virtual bus (default), or as "
+                                  "its own process, python -m firmware_sim run, both on a fresh ipcbus channel")
     _fd_options(demo_parser)
     demo_parser.set_defaults(handler=_demo_command)
     solve_parser = commands.add_parser("solve", help="optimise the contact forces of one grasp")
@@ -479,6 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
                               help="loop: seconds per rate (default 10)")
     bench_parser.add_argument("--out", type=writable_file, help="write the JSON report here (default: none, the table only)")
     bench_parser.add_argument("--scenario", help="loop: finger bus scenario (default: the paper's)")
+    bench_parser.add_argument("--peer", choices=("thread", "process"), default="thread",
+                              help="loop, in process: the demo with the finger bus in a thread on a virtual bus "
+                                   "(default), or also, beside it, as its own process on a fresh ipcbus channel")
     from .bench.loop import PROFILES as LOOP_PROFILES
 
     bench_parser.add_argument("--profile", action="append", choices=[profile.name for profile in LOOP_PROFILES],

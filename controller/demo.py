@@ -4,9 +4,11 @@
 ``run`` takes its bus as python-can's tools do
 (:mod:`hand_protocol.bus_config`); without options or a python-can
 configuration it uses SocketCAN ``vcan0``. ``demo`` starts a bus
-peer (firmware_sim, found through the ``grasp_force.bus_peers`` entry
-points, never imported by name) and the controller on python-can's
-``virtual`` bus, which needs no CAN at all.
+peer, firmware_sim, never imported by name: with ``--peer thread`` found
+through the ``grasp_force.bus_peers`` entry points and run in this
+process, the controller with it on python-can's ``virtual`` bus, which
+needs no CAN at all; with ``--peer process`` as ``python -m firmware_sim
+run`` (:mod:`controller.peer_process`), both on a fresh ipcbus channel.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from .buslog import BusLog, BusLogError
 from .config import ControllerConfig
 from .loop import TickRecord
 from .optim import GraspError
+from .peer_process import PeerProcess, PeerProcessError
 from .realtime import RealtimeOptions
 from .report import plots, table
 from .session import StartupError, run, start
@@ -131,11 +134,15 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
     if stop():
         print(f"controller: {stop.received} after {report['ticks']} ticks: safe state {config.safe_state}",
               file=sys.stderr)
+    failure = None
     if peer is not None:
         peer.shutdown()
-        report["peer"] = peer.summary()
+        try:
+            report["peer"] = peer.summary()
+        except PeerProcessError as error:  # the process peer died or left no summary: the report goes without
+            failure = str(error)
     print(table(report))
-    if peer is not None:
+    if "peer" in report:
         summary = report["peer"]
         settled = summary["after_startup"]
         print(f"finger bus: ticks served {summary['ticks_served']}, slips {summary['slip_events']}, "
@@ -149,16 +156,39 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
     if plots_dir:
         for path in plots(session, plots_dir):
             print(f"plot: {path}")
+    if failure is not None:
+        print(f"error: {failure}", file=sys.stderr)
+        return 2
     return 0
 
 
 def demo(config: ControllerConfig, duration_s: float, report_path: str | None, plots_dir: str | None,
-         scenario: str | None, realtime: RealtimeOptions, log_paths: Sequence[str] = ()) -> int:
-    """The finger bus in-process and the controller on a virtual bus (a
-    CAN FD one, with the peer in the FD profile too, for ``config.fd``;
-    with ``config.auth`` both sides share ephemeral keys, made in memory)."""
+         scenario: str | None, realtime: RealtimeOptions, log_paths: Sequence[str] = (),
+         peer_kind: str = "thread") -> int:
+    """The finger bus and the controller on a bus of their own (a CAN FD
+    one, with the peer in the FD profile too, for ``config.fd``; with
+    ``config.auth`` both sides share ephemeral keys, made in memory):
+    ``peer_kind`` "thread", in this process on a virtual bus, or "process",
+    ``firmware_sim run`` as a second process on an ipcbus channel."""
     channel = f"grasp-demo-{os.getpid()}"
     keys = Keys.ephemeral() if config.auth else None
+    interface = "virtual" if peer_kind == "thread" else "ipcbus"
+    bus_summary = BusChoice({"interface": interface, "channel": channel, "fd": config.fd, "bitrate": config.bitrate,
+                             "data_bitrate": config.data_bitrate}, "demo").summary()
+
+    def execute_with(bus: can.BusABC, peer) -> int:
+        return execute(bus, config, duration_s, report_path, plots_dir, realtime, peer, log_paths=log_paths,
+                       keys=keys, bus_summary=bus_summary)
+
+    if peer_kind == "process":
+        with can.Bus(interface="ipcbus", channel=channel, fd=config.fd) as bus, \
+                PeerProcess(["-i", "ipcbus", "-c", channel], scenario, fd=config.fd, keys=keys) as peer:
+            try:
+                peer.start(bus)
+            except PeerProcessError as error:
+                print(f"error: {error}", file=sys.stderr)
+                return 2
+            return execute_with(bus, peer)
     profile = {"fd": True} if config.fd else {}
     if keys is not None:
         profile["keys"] = keys
@@ -174,9 +204,6 @@ def demo(config: ControllerConfig, duration_s: float, report_path: str | None, p
             print(f"error: --scenario: {error}", file=sys.stderr)
             return 2
         try:
-            return execute(bus, config, duration_s, report_path, plots_dir, realtime, peer, log_paths=log_paths,
-                           keys=keys, bus_summary=BusChoice({"interface": "virtual", "channel": channel,
-                                                             "fd": config.fd, "bitrate": config.bitrate,
-                                                             "data_bitrate": config.data_bitrate}, "demo").summary())
+            return execute_with(bus, peer)
         finally:
             peer.shutdown()

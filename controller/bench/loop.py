@@ -6,9 +6,11 @@ For each profile: an empty loop on the same absolute-deadline schedule
 controller and the finger bus on a bus. By default both are in this process
 on a virtual bus, the demo run twice, at Python's GIL switch interval and
 at LOW_SWITCH_INTERVAL_S (the handover between the controller's thread and
-the simulator's). With a python-can bus (``-i socketcan -c vcan0``, a real
-adapter) the finger bus runs as a second process (``firmware_sim run`` on
-the same bus) and the controller in this one.
+the simulator's); with ``peer_kind`` "process" a third time beside them,
+the finger bus as a second process (``firmware_sim run``) on a fresh ipcbus
+channel. With a python-can bus (``-i socketcan -c vcan0``, a real adapter)
+the finger bus runs as a second process on that bus and the controller in
+this one. Every demo is measured against the same empty loop.
 
 Per profile it reports overrun rates, the per-stage latencies of the tick
 (wake-up, SYNC sent, last frame in, compute, last setpoint sent), the
@@ -21,7 +23,6 @@ under 10 % of the period.
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ from hand_protocol import BusLoadError
 from ..config import ControllerConfig
 from ..demo import load_peer, q_format_refusal
 from ..loop import ScheduleCounts, run_schedule
+from ..peer_process import PeerProcess, PeerProcessError
 from ..report import tick_series
 from ..session import StartupError, run, start
 from .output import save_report
@@ -62,9 +64,6 @@ LOW_SWITCH_INTERVAL_S = 0.0005
 OVERRUN_RATIO, OVERRUN_NOISE = 1.5, 0.002
 MISSED_FRAMES_GOAL = 0.01
 COMPUTE_SHARE_GOAL = 0.10
-#: s the finger bus process gets to start before the controller gives up on its geometry (a bound: the
-#: controller goes on once the geometry has come).
-EXTERNAL_STARTUP_S = 60.0
 #: The emulated 68040's clock of ``--arith m68k`` (Hz), the controller's default.
 DEFAULT_CPU_HZ = ControllerConfig.cpu_hz
 
@@ -143,23 +142,23 @@ def external_demo(profile: Profile, ticks: int, bus_options: dict, scenario: str
                   arith: str = "float", q_format: str = "Q16.16", cpu_hz: float = DEFAULT_CPU_HZ) -> dict:
     """The demo on a python-can bus (``bus_options``: interface, channel and
     the rest of ``can.Bus``'s arguments) with the finger bus as a second
-    process, ``python -m firmware_sim run``, on the same bus."""
-    command = [sys.executable, "-m", "firmware_sim", "run", *simulator_bus_arguments(bus_options),
-               "--duration", f"{EXTERNAL_STARTUP_S + 2 * ticks / profile.tick_hz:g}"]
-    command += ["--fd"] if profile.fd else []
-    command += ["--scenario", scenario] if scenario else []
-    options = dict(bus_options, fd=profile.fd)
-    simulator = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
-        with can.Bus(**options) as bus:
-            session = start(bus, _config(profile, arith, q_format, cpu_hz, geometry_timeout_s=EXTERNAL_STARTUP_S))
-            report = run(session, ticks)
-    finally:
-        simulator.terminate()
-        errors = simulator.communicate(timeout=30)[1]
-    if simulator.returncode not in (0, -15):
-        raise RuntimeError(f"firmware_sim run exited {simulator.returncode}: {errors.strip()[-300:]}")
+    process, ``python -m firmware_sim run``, on the same bus
+    (:class:`controller.peer_process.PeerProcess`); PeerProcessError when
+    that process fails."""
+    with can.Bus(**dict(bus_options, fd=profile.fd)) as bus, \
+            PeerProcess(simulator_bus_arguments(bus_options), scenario, fd=profile.fd) as peer:
+        peer.start(bus)
+        report = run(start(bus, _config(profile, arith, q_format, cpu_hz)), ticks)
+    peer.summary()  # a finger bus that died during the run leaves none
     return _timing(report, profile)
+
+
+def process_peer_demo(profile: Profile, ticks: int, scenario: str | None = None, arith: str = "float",
+                      q_format: str = "Q16.16", cpu_hz: float = DEFAULT_CPU_HZ) -> dict:
+    """The demo with the finger bus as a second process on a fresh ipcbus channel (:func:`external_demo`)."""
+    channel = f"bench-loop-{os.getpid()}-{profile.tick_hz:g}-{profile.fd}"
+    return external_demo(profile, ticks, {"interface": "ipcbus", "channel": channel}, scenario, arith, q_format,
+                         cpu_hz)
 
 
 def goals(empty: dict, demo: dict, profile: Profile) -> dict:
@@ -174,10 +173,13 @@ def goals(empty: dict, demo: dict, profile: Profile) -> dict:
 
 def measure_loops(duration_s: float, profiles=PROFILES, scenario: str | None = None, arith: str = "float",
                   q_format: str = "Q16.16", bus_options: dict | None = None,
-                  cpu_hz: float = DEFAULT_CPU_HZ) -> tuple[dict, dict]:
-    """Empty loop and demo in each profile for ``duration_s`` s; returns the
-    results and the demos' per-tick series (in process only), by profile name. A profile the bus-load budget or the bus refuses is
-    reported as refused, with the reason."""
+                  cpu_hz: float = DEFAULT_CPU_HZ, peer_kind: str = "thread") -> tuple[dict, dict]:
+    """Empty loop and demo in each profile for ``duration_s`` s (in process,
+    with ``peer_kind`` "process" also with the finger bus as a second process:
+    ``demo_process`` and ``goals_process``); returns the results and the
+    in-process demos' per-tick series, by profile name. A profile the
+    bus-load budget or the bus refuses is reported as refused, with the
+    reason."""
     results, series = {}, {}
     for profile in profiles:
         ticks = max(1, int(duration_s * profile.tick_hz))
@@ -195,9 +197,13 @@ def measure_loops(duration_s: float, profiles=PROFILES, scenario: str | None = N
                       file=sys.stderr)
                 entry["demo_low_switch_interval"] = demo_loop(profile, ticks, scenario, arith, q_format,
                                                               LOW_SWITCH_INTERVAL_S, cpu_hz)[0]
+                if peer_kind == "process":
+                    print(f"bench loop: {profile.name}, demo with the finger bus process", file=sys.stderr)
+                    entry["demo_process"] = process_peer_demo(profile, ticks, scenario, arith, q_format, cpu_hz)
+                    entry["goals_process"] = goals(entry["empty"], entry["demo_process"], profile)
             else:
                 entry["demo"] = external_demo(profile, ticks, bus_options, scenario, arith, q_format, cpu_hz)
-        except (BusLoadError, StartupError, can.CanError, OSError) as error:
+        except (BusLoadError, StartupError, PeerProcessError, can.CanError, OSError) as error:
             entry["refused"] = f"{type(error).__name__}: {error}"
             results[profile.name] = entry
             continue
@@ -229,27 +235,37 @@ def print_table(results: dict) -> None:
         print(_row(profile, "demo", entry["demo"]))
         if "demo_low_switch_interval" in entry:
             print(_row(profile, f"demo {LOW_SWITCH_INTERVAL_S * 1e3:g} ms GIL", entry["demo_low_switch_interval"]))
-    print("(wake: due time to the tick's start, µs; compute: µs; missed: state and wrench frames past their window)")
+        if "demo_process" in entry:
+            print(_row(profile, "demo process", entry["demo_process"]))
+    print("(wake: due time to the tick's start, µs; compute: µs; missed: state and wrench frames past their window; "
+          "demo process: the finger bus as a second process on ipcbus)")
     for profile, entry in results.items():
-        if "goals" in entry:
-            goal = entry["goals"]
-            print(f"{profile}: overruns {'met' if goal['overruns_met'] else 'NOT met'} "
-                  f"(<= {100 * goal['overrun_rate_allowed']:.2f} %), missed frames "
-                  f"{'met' if goal['missed_frames_met'] else 'NOT met'} (< {100 * MISSED_FRAMES_GOAL:g} %), "
-                  f"compute p99 {100 * goal['compute_p99_share']:.1f} % of the period "
-                  f"({'met' if goal['compute_met'] else 'NOT met'}, < {100 * COMPUTE_SHARE_GOAL:g} %)")
-        stages = entry.get("demo", {}).get("latency_us")
-        if stages:
-            print(f"{profile}: tick p50 by stage, µs: " + ", ".join(
-                f"{name} {stages[name]['p50']:.0f}" for name in ("jitter", "sync", "wait", "compute", "send")))
+        for demo, goal, label in (("demo", "goals", profile), ("demo_process", "goals_process",
+                                                                f"{profile}, demo process")):
+            if goal in entry:
+                print(_goals_line(label, entry[goal]))
+                stages = entry[demo]["latency_us"]
+                print(f"{label}: tick p50 by stage, µs: " + ", ".join(
+                    f"{name} {stages[name]['p50']:.0f}" for name in ("jitter", "sync", "wait", "compute", "send")))
+
+
+def _goals_line(label: str, goal: dict) -> str:
+    return (f"{label}: overruns {'met' if goal['overruns_met'] else 'NOT met'} "
+            f"(<= {100 * goal['overrun_rate_allowed']:.2f} %), missed frames "
+            f"{'met' if goal['missed_frames_met'] else 'NOT met'} (< {100 * MISSED_FRAMES_GOAL:g} %), "
+            f"compute p99 {100 * goal['compute_p99_share']:.1f} % of the period "
+            f"({'met' if goal['compute_met'] else 'NOT met'}, < {100 * COMPUTE_SHARE_GOAL:g} %)")
 
 
 def run_loop_bench(duration_s: float = 10.0, out: str | None = None, arith: str = "float",
                    q_format: str = "Q16.16", scenario: str | None = None, bus_options: dict | None = None,
-                   profiles: list[str] | None = None, cpu_hz: float = DEFAULT_CPU_HZ) -> int:
+                   profiles: list[str] | None = None, cpu_hz: float = DEFAULT_CPU_HZ,
+                   peer_kind: str = "thread") -> int:
     """Run the profiles named (default all of PROFILES) on the finger bus
-    ``scenario`` (in process, or with ``bus_options`` on that bus with the
-    finger bus as a second process), print the table, write the JSON report to ``out`` (None: no file)."""
+    ``scenario`` (in process, with ``peer_kind`` "process" also as a second
+    process on ipcbus; or with ``bus_options`` on that bus with the finger
+    bus as a second process), print the table, write the JSON report to
+    ``out`` (None: no file)."""
     chosen = [profile for profile in PROFILES if not profiles or profile.name in profiles]
     if bus_options is None:
         try:  # a bad scenario fails now, not after the first empty loop
@@ -260,15 +276,16 @@ def run_loop_bench(duration_s: float = 10.0, out: str | None = None, arith: str 
             return 2
     try:
         results = measure_loops(duration_s, chosen, scenario=scenario, arith=arith, q_format=q_format,
-                                bus_options=bus_options, cpu_hz=cpu_hz)[0]
+                                bus_options=bus_options, cpu_hz=cpu_hz, peer_kind=peer_kind)[0]
     except (ArithmeticError, ValueError) as error:
         if arith == "float":
             raise
         print(f"error: {q_format_refusal(q_format, error)}", file=sys.stderr)
         return 2
     report = {"profiles": results, "arith": {"arith": arith, "q_format": None if arith == "float" else q_format},
-              "bus": "virtual, in process" if bus_options is None else
-              f"{bus_options['interface']} {bus_options['channel']}, finger bus in a second process"}
+              "bus": f"{bus_options['interface']} {bus_options['channel']}, finger bus in a second process"
+              if bus_options is not None else "virtual, in process" + (
+                  "; demo process: ipcbus, finger bus in a second process" if peer_kind == "process" else "")}
     print_table(results)
     save_report(report, out)
     return 0
