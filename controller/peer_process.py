@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -24,7 +25,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import can
 
@@ -43,9 +44,18 @@ class PeerProcessError(RuntimeError):
     """The finger bus process did not start, died, or left no summary."""
 
 
-def _end_with_parent() -> None:
-    """In the child, before exec: SIGTERM when the controller dies (even by SIGKILL)."""
-    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+def _ending_with_this_process() -> Callable[[], None]:
+    """What a child runs before exec so that it gets SIGTERM when this process
+    dies, even by SIGKILL (prctl, resolved here: the child only calls it), or
+    ends at once should this process have died already."""
+    prctl, parent = ctypes.CDLL(None, use_errno=True).prctl, os.getpid()
+
+    def end_with_parent() -> None:
+        prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() != parent:
+            os._exit(1)
+
+    return end_with_parent
 
 
 class PeerProcess:
@@ -86,7 +96,7 @@ class PeerProcess:
         process exits first or is not heard within ``timeout_s`` s."""
         with open(self.errors_path, "w") as errors:
             self.process = subprocess.Popen(self.command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                            stderr=errors, process_group=0, preexec_fn=_end_with_parent)
+                                            stderr=errors, process_group=0, preexec_fn=_ending_with_this_process())
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self.process.poll() is not None:
