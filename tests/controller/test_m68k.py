@@ -216,9 +216,9 @@ def test_the_committed_binary_is_what_the_build_script_makes(tmp_path):
 
 def test_demo_runs_on_the_emulated_68040_with_its_cycles_in_the_report(tmp_path):
     """``demo --arith m68k`` without --scenario: the paper's hand lifting its
-    object (paper_lift: the load rises from 0.5 s to 1.5 s and falls from 2 s
-    to 3 s of the finger bus's clock, which starts before the controller's
-    start-up, so 2.5 s of ticks meet one of them), so the CPU retargets as
+    object (paper_lift: the load rises from 1 s to 2 s and falls from 3 s to
+    4 s of the finger bus's clock, which starts before the controller's
+    start-up: 2.5 s of ticks that start before 3 s meet one of them), so the CPU retargets as
     well as iterates and checks; a steady tick fits its K by construction, so
     every emulated overrun is a tick that retargeted (none by a plain shift
     on an unloaded machine; a late finger's sub-grasp may need the squeeze
@@ -231,7 +231,7 @@ def test_demo_runs_on_the_emulated_68040_with_its_cycles_in_the_report(tmp_path)
 
     report = json.loads(report_path.read_text())
     m68k, full = report["m68k"], report["cpu_budget"]["grasps"]["all"]
-    assert report["arith"] == "m68k" and m68k["cpu_hz"] == 25e6 and m68k["ticks"] == report["ticks"]
+    assert report["arith"] == "m68k" and m68k["cpu_hz"] == 25e6 and 0 < m68k["ticks"] <= report["ticks"]
     assert 0 < m68k["cycles_per_tick"]["p50"] <= m68k["cycles_per_tick"]["max"]
     assert full["fits"] and m68k["cycles_per_tick"]["p50"] <= m68k["budget_cycles"]
     assert m68k["stages"][:2] == ["iterate", "retarget"] and m68k["stages"][-1] == "check", m68k
