@@ -122,15 +122,15 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
     ticks = None if duration_s is None else max(1, round(duration_s * config.tick_hz))
     bus_rate = (f"CAN FD {config.bitrate} / {config.data_bitrate} bit/s" if config.fd else f"{config.bitrate} bit/s") \
         + (", frames secured" if config.auth else "")
-    print(f"controller: fingers {session.core.grasp.nodes}, {config.tick_hz:g} Hz, "
-          f"K = {session.core.max_iterations}, bus load {session.bus_load:.1%} at {bus_rate}"
-          + (f" (warning: {session.load_warning})" if session.load_warning else ""), file=sys.stderr)
-    if (over := not_fitting(session.core.budgets)) is not None:
-        print(f"controller: warning: {over}", file=sys.stderr)
-    if (note := retarget_note(session.core.budgets)) is not None:
-        print(f"controller: {note}", file=sys.stderr)
     progress = ProgressLine(ticks)
-    with StopOnSignals() as stop:  # SIGINT/SIGTERM: stop at a tick boundary, safe state, report, exit 0
+    with StopOnSignals() as stop:  # SIGINT/SIGTERM from the first line on: stop at a tick boundary, report, exit 0
+        print(f"controller: fingers {session.core.grasp.nodes}, {config.tick_hz:g} Hz, "
+              f"K = {session.core.max_iterations}, bus load {session.bus_load:.1%} at {bus_rate}"
+              + (f" (warning: {session.load_warning})" if session.load_warning else ""), file=sys.stderr)
+        if (over := not_fitting(session.core.budgets)) is not None:
+            print(f"controller: warning: {over}", file=sys.stderr)
+        if (note := retarget_note(session.core.budgets)) is not None:
+            print(f"controller: {note}", file=sys.stderr)
         # a run until stopped keeps one record per tick: its memory grows with the run's length
         report = run(session, math.inf if ticks is None else ticks, realtime=realtime, progress=progress, stop=stop)
     progress.end()

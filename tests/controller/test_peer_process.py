@@ -15,6 +15,8 @@ import can
 import pytest
 
 from controller.cli import main
+from controller.safety import Fault
+from hand_protocol import ControllerStatus, DecodeError, decode
 from firmware_sim.ipcbus import members
 from firmware_sim.peer import start_peer
 from tests.conftest import REPOSITORY
@@ -106,8 +108,9 @@ def test_a_finger_bus_process_killed_during_the_run_is_one_error_line_after_the_
     _started(demo)
     channel = f"grasp-demo-{demo.pid}"
     (finger_bus,) = [member.pid for member in members(channel) if member.pid != demo.pid]
-    os.kill(finger_bus, signal.SIGKILL)
-    _wait_until(lambda: len(members(channel)) == 1, "departure of the killed finger bus")
+    with can.Bus(interface="ipcbus", channel=channel) as watcher:
+        os.kill(finger_bus, signal.SIGKILL)
+        _wait_until(lambda: _faulted_status(watcher), "controller status frame with the silent fingers' fault")
     demo.send_signal(signal.SIGINT)
     out, err = demo.communicate(timeout=BOUND_S)
     assert demo.returncode == 2
@@ -126,6 +129,18 @@ def test_a_demo_killed_by_sigkill_takes_its_finger_bus_process_with_it():
     demo.kill()
     demo.communicate(timeout=BOUND_S)
     _wait_until(lambda: members(channel) == [] and not _running(finger_bus), "end of the orphaned finger bus process")
+
+
+def _faulted_status(watcher: can.BusABC) -> bool:
+    """Whether a controller status frame waiting on ``watcher`` flags stale fingers."""
+    while (frame := watcher.recv(0.0)) is not None:
+        try:
+            message = decode(frame.arbitration_id, frame.data)
+        except DecodeError:
+            continue
+        if isinstance(message, ControllerStatus) and message.faults & Fault.STALE_NODE:
+            return True
+    return False
 
 
 def _running(pid: int) -> bool:
