@@ -48,6 +48,8 @@ EXIT_STATUS = """exit status:
        boundary in its safe state, prints and writes its report and logs (run without --duration runs until then)
   1    solve stopped before its tolerance; replay found setpoints that differ; bench m68k not bit-identical
   2    bad command-line input, a refused file or bus, an optional extra not installed
+  3    run and demo went on to their end, but a --log file misses frames (its write failed, e.g. a full
+       disk, or the writer fell behind): a log never stops the run; stderr and the report's log say what
   130  interrupted by SIGINT (Ctrl-C) outside a run's tick loop (loading, start-up, bench, report)
   143  the same for SIGTERM"""
 
@@ -293,7 +295,9 @@ def _loop_options(parser: argparse.ArgumentParser, default_duration: float | Non
     parser.add_argument("--report", type=writable_file, help="write the JSON report here")
     parser.add_argument("--log", type=writable_file, action="append", metavar="FILE",
                         help="record every frame, both directions, through python-can's writers (format from "
-                             "the extension: .log candump, .asc, .blf, .csv, .trc); repeat for several formats")
+                             "the extension: .log candump, .asc, .blf, .csv, .trc); repeat for several formats. "
+                             "A file that cannot be written (a full disk) or frames the writer falls too far "
+                             "behind for are counted, the run goes on and exits 3 (see exit status)")
     parser.add_argument("--series-ticks", type=integer(1), default=10_000, metavar="N",
                         help="the last ticks the report's plots and series keep (default 10000); the whole run's "
                              "figures come from running aggregates, so memory stays fixed however long the run")

@@ -27,7 +27,7 @@ from hand_protocol.bus_config import BusChoice, run_identity
 from hand_protocol.progress import LOG_EVERY_S, Progress
 from hand_protocol.secoc import Keys
 
-from .buslog import BusLog, BusLogError
+from .buslog import EXIT_LOG_INCOMPLETE, BusLog, BusLogError
 from .config import ControllerConfig
 from .loop import TickRecord
 from .optim import GraspError
@@ -87,17 +87,22 @@ def execute(bus: can.BusABC, config: ControllerConfig, duration_s: float | None,
     version it ran. Returns the exit code."""
     identity = run_identity(bus_summary)
     try:
-        log = BusLog(log_paths, log_channel) if log_paths else None
+        log = BusLog(log_paths, log_channel, on_error=lambda line: print(f"warning: {line}", file=sys.stderr)) \
+            if log_paths else None
     except BusLogError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     try:
-        return _start_and_tick(bus, config, duration_s, report_path, plots_dir, realtime, peer, log, keys, identity)
+        code = _start_and_tick(bus, config, duration_s, report_path, plots_dir, realtime, peer, log, keys, identity)
     finally:
         if log is not None:
             log.close()
-            for path in log.paths:
-                print(f"log: {path} ({log.frames} frames)")
+            for file in log.files:
+                if (problem := log.problem(file)) is None:
+                    print(f"log: {file.path} ({file.written} frames)")
+                else:
+                    print(f"error: --log {file.path}: {problem}", file=sys.stderr)
+    return EXIT_LOG_INCOMPLETE if code == 0 and log is not None and not log.complete else code
 
 
 def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float | None, report_path: str | None,
@@ -123,8 +128,10 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
         print(f"controller: warning: {over}", file=sys.stderr)
     progress = ProgressLine(ticks)
     with StopOnSignals() as stop:  # SIGINT/SIGTERM: stop at a tick boundary, safe state, report, exit 0
-        # a run until stopped keeps one record per tick: its memory grows with the run's length
         report = run(session, math.inf if ticks is None else ticks, realtime=realtime, progress=progress, stop=stop)
+    if log is not None:  # written out before the report says what the files hold
+        log.close()
+        report["log"] = log.summary()
     progress.end()
     # the bus as opened (bitrate None: the adapter's own), beside the rate the bus-load budget assumed
     report |= identity | {"bus": report["bus"] | identity["bus"] | {"budget_bitrate": config.bitrate}}

@@ -78,6 +78,7 @@ def build_report(session) -> dict:
                    "node_states": {str(node): state.name for node, state in core.node_states.items()}},
         "regrasp_ticks": core.regrasp_ticks,
         "stopped_by_signal": session.stop,
+        "log": None if port.log is None else port.log.summary(),
         "takeover": takeover_summary(session),
         "degraded": core.degraded.summary(),
         "sub_grasps": core.sub_grasps.summary(),
