@@ -54,6 +54,7 @@ from .m68k.summary import TargetCycles
 from .safety import Fault, quantize, setpoint_problems, wire_resolution_n
 from .sub_grasps import KnownForce, SubGrasps, prepare_sub_grasps
 from .tick_budget import GraspBudget, measure_grasps
+from .tick_stats import EventRing
 
 _DEGRADED = Fault.STALE_NODE | Fault.STALE_WRENCH | Fault.INFEASIBLE_WRENCH | Fault.NODE_FAULT | Fault.REGRASP
 _BLOCKING = Fault.INFEASIBLE_WRENCH | Fault.NODE_FAULT | Fault.REGRASP
@@ -145,7 +146,7 @@ class ControllerCore:
         self._replaced_budgets: dict[frozenset, GraspBudget] = {}  # the budgets before the regrasp in progress
         self._sub_grasps_job: concurrent.futures.Future | None = None
         self.regrasp_started = 0
-        self.regrasp_ticks: list[int] = []
+        self.regrasp_ticks = EventRing()  # ticks each regrasp took, the last ones
         self.iterations_histogram: Counter = Counter()
         #: the emulated cycles of every tick run on the emulated 68040 (arith m68k), in fixed memory
         self.target_cycles = TargetCycles(config.cpu_hz, config.cpu_budget * config.period_s)

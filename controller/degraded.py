@@ -4,10 +4,16 @@
 The residual here is the controller's: ``|W c + f_ext|`` of the sent
 setpoints plus the lost fingers' measured forces (N, N m). What the object
 felt is the simulator's to say (its summary's residuals); the tests hold the
-two side by side.
+two side by side. The events kept are the last
+:data:`~controller.tick_stats.EVENTS_KEPT`, the older ones counted in
+``events_dropped``; ``held`` covers every loss of the run.
 """
 
 from __future__ import annotations
+
+from collections import deque
+
+from .tick_stats import EVENTS_KEPT, EventRing
 
 #: A residual (N, N m) at or below this counts as rebalanced.
 REBALANCED = 0.01
@@ -18,13 +24,15 @@ SETTLE_TICKS = 5
 class DegradedLog:
     """Switch events and per-tick residuals of one run."""
 
-    def __init__(self):
-        self.events: list[dict] = []
+    def __init__(self, events_kept: int = EVENTS_KEPT):
+        self.events = EventRing(events_kept)
         self.ticks_degraded = 0
         self.lost: frozenset = frozenset()
         self.max_residual_after_n = 0.0
+        self.losses_not_held = 0  # of the whole run
+        self._last_loss: dict | None = None
         self._last_switch: int | None = None
-        self._waiting: list[dict] = []
+        self._waiting: deque[dict] = deque(maxlen=events_kept)  # older ones have left the ring too
 
     def note_switch(self, tick: int, lost: frozenset, returned: frozenset, held: bool,
                     reasons: dict[int, str]) -> None:
@@ -36,6 +44,9 @@ class DegradedLog:
         self.events.append(event)
         self._waiting.append(event)
         self._last_switch = tick
+        if lost:
+            self._last_loss = event
+            self.losses_not_held += not held
 
     def note_tick(self, tick: int, lost: frozenset, holding: bool, residual: float | None) -> None:
         """The tick's lost fingers, whether the others held their load (the
@@ -43,10 +54,11 @@ class DegradedLog:
         (None: nothing sent). A loss whose load is dropped later is not held."""
         self.lost = lost
         self.ticks_degraded += bool(lost)
-        losses = [event for event in self.events if event["lost"]]
-        if lost and not holding and losses and losses[-1]["held"]:
-            losses[-1]["held"] = False
-            losses[-1]["load_lost_at_tick"] = tick
+        last = self._last_loss
+        if lost and not holding and last is not None and last["held"]:
+            last["held"] = False
+            last["load_lost_at_tick"] = tick
+            self.losses_not_held += 1
         if residual is None:
             return
         if residual <= REBALANCED:
@@ -57,13 +69,14 @@ class DegradedLog:
             self.max_residual_after_n = max(self.max_residual_after_n, residual)
 
     def summary(self) -> dict:
-        """JSON-ready: events, the fingers lost at the end, whether the
-        others held every loss to the end (or the finger's return), ticks to
-        rebalance per loss, the largest residual SETTLE_TICKS or more after
-        a switch, and the ticks with lost fingers."""
+        """JSON-ready: the events kept and how many older ones were dropped,
+        the fingers lost at the end, whether the others held every loss of
+        the run to the end (or the finger's return), ticks to rebalance per
+        loss kept, the largest residual SETTLE_TICKS or more after a switch,
+        and the ticks with lost fingers."""
         losses = [event for event in self.events if event["lost"]]
-        return {"events": self.events, "lost_fingers": sorted(self.lost),
-                "held": all(event["held"] for event in losses),
+        return {"events": list(self.events), "events_dropped": self.events.dropped, "lost_fingers": sorted(self.lost),
+                "held": not self.losses_not_held,
                 "ticks_to_rebalance": [event["ticks_to_rebalance"] for event in losses],
                 "max_residual_after_n": {"n": SETTLE_TICKS, "residual": self.max_residual_after_n},
                 "ticks_degraded": self.ticks_degraded}

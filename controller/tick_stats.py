@@ -1,4 +1,4 @@
-# Whole-run statistics in fixed memory: a log-spaced histogram (count, min, max, mean, percentiles).
+# Whole-run statistics in fixed memory: a log-spaced histogram (count, min, max, mean, percentiles), a ring of events.
 """LogHistogram: what a run of any length reports, in a few tens of KiB.
 
 The bins are log-spaced in ``|value|`` from ``smallest`` to ``largest``,
@@ -19,11 +19,35 @@ minimum, maximum and mean are exact (the mean up to float rounding).
 from __future__ import annotations
 
 import math
+from collections import deque
+from typing import Iterator
 
 import numpy as np
 
 #: The relative resolution (0.5 %) of the report's percentiles.
 RELATIVE_RESOLUTION = 0.005
+#: The events of one kind a run keeps (lost fingers' switches, regrasps): the last ones, the older counted.
+EVENTS_KEPT = 1_000
+
+
+class EventRing:
+    """The last ``size`` events of a run, oldest first, and how many older
+    ones were dropped: a run's faults never grow its memory."""
+
+    def __init__(self, size: int = EVENTS_KEPT):
+        self.items: deque = deque(maxlen=size)
+        self.dropped = 0
+
+    def append(self, item) -> None:
+        if len(self.items) == self.items.maxlen:
+            self.dropped += 1
+        self.items.append(item)
+
+    def __iter__(self) -> Iterator:
+        return iter(self.items)
+
+    def __len__(self) -> int:
+        return len(self.items)
 
 
 class LogHistogram:

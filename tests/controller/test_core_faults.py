@@ -439,7 +439,7 @@ def test_a_finished_regrasp_is_used_from_the_next_tick(make_core, wrench, paper_
     assert out.faults == Fault(0) and out.iterations == ITERATIONS
     assert core.grasp.versions == {1: 0, 2: 1, 3: 0, 4: 0}
     assert core.grasp.grasp_matrix[5, 3] == pytest.approx(0.12)       # finger 2's new position
-    assert core.regrasp_ticks == [2]
+    assert list(core.regrasp_ticks) == [2]
     assert_balances(core.grasp, as_array(out), newer)
 
 
@@ -829,7 +829,7 @@ def test_every_regrasp_and_every_failed_regrasp_is_counted(make_core, wrench, pa
         zero_normal = dataclasses.replace(_zero_normal(paper_geometries)[0], version=version)
         core.update(healthy(wrench, geometries=[zero_normal]), NO_DEADLINE)
     assert core.events["regrasps"] == 4 and core.events["regrasps_failed"] == 2
-    assert core.regrasp_ticks == [0, 0, 0, 0]
+    assert list(core.regrasp_ticks) == [0, 0, 0, 0]
 
 
 def test_slip_reports_count_every_state_with_the_slip_bit(make_core, wrench):
