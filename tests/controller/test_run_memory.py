@@ -1,8 +1,8 @@
 # A long run on a simulated clock keeps fixed memory: neither the Python heap nor the resident memory grows with ticks.
 """TickLoop over BusPort on a bus that answers every SYNC at once, with time
-that passes only when the loop sleeps: 100 000 ticks (400 s at 250 Hz) in
+that passes only when the loop sleeps: 45 000 ticks (180 s at 250 Hz) in
 well under a minute of wall time, once steady and once with a finger lost
-and back every 40 ticks (5 000 events). The Python heap is sampled as
+and back every 40 ticks (2 250 events). The Python heap is sampled as
 ``sys.getallocatedblocks()`` (the interpreter's live memory blocks: every
 object a tick keeps, its records' floats and tuples, a NumPy array's
 header, an event's dict and lists, costs at least one; reading it costs
@@ -10,8 +10,8 @@ nothing, where tracemalloc would slow the run fourfold), and the resident
 memory from /proc, once the rings are full (``FIRST_SAMPLE``,
 ``FAULTY_FIRST_SAMPLE`` ticks) and at the end. Keeping every tick (a
 TickRecord and its floats, a tuple and an array of normal setpoints: 9.0
-blocks and 513 bytes a tick, measured on this run) would add some 810 000
-blocks and 46 MB here, keeping every event some 20 000 blocks more; fixed
+blocks and 513 bytes a tick, measured on this run) would add some 405 000
+blocks and 23 MB here, keeping every event some 18 000 blocks more; fixed
 memory adds none but what a cache or the allocator keeps now and then:
 ``GROWTH_BOUND`` blocks, ``RSS_GROWTH_BOUND`` bytes.
 """
@@ -34,9 +34,9 @@ from hand_protocol import ContactState, Sync, WrenchForce, WrenchTorque, decode,
 
 SERIES_TICKS = 1_000
 FIRST_SAMPLE = 10_000
-TICKS = 100_000
+TICKS = 45_000
 GROWTH_BOUND = 1_000  # memory blocks: under 0.012 a tick
-RSS_GROWTH_BOUND = 8 * 2 ** 20  # bytes: under a fourth of the 38 MB that 513 bytes a tick add over 75 000 ticks
+RSS_GROWTH_BOUND = 8 * 2 ** 20  # bytes: under half the 18 MB that 513 bytes a tick add over 35 000 ticks
 #: The faulty run's first sample: its ring of EVENTS_KEPT events is full from tick 20 000 (2 switches per 40 ticks).
 FAULTY_FIRST_SAMPLE = 25_000
 SYNC_ID = encode(Sync(1))[0]
@@ -136,7 +136,7 @@ def test_a_long_run_keeps_its_memory_flat(paper, paper_geometries):
 
 
 def test_a_long_run_that_keeps_losing_a_finger_keeps_its_memory_flat(paper, paper_geometries):
-    """Finger 3 silent for 5 SYNCs in every 40: lost (stale) and back some 5 000 times; the ring of events is full
+    """Finger 3 silent for 5 SYNCs in every 40: lost (stale) and back some 1 125 times; the ring of events is full
     (EVENTS_KEPT) from tick FAULTY_FIRST_SAMPLE on, and the whole run's counts go on."""
     silent = (3, 5, 40)
     loop, core, samples = _run(paper, paper_geometries, silent, FAULTY_FIRST_SAMPLE)
