@@ -8,7 +8,7 @@ a test checks that both agree). Fields that name an array hold its offset
 
 from __future__ import annotations
 
-RAM_KIB = 256
+RAM_KIB = 512
 #: The return address of every call: an A-line trap that ends the emulator's run.
 RETURN_ADDRESS = 0x0800
 #: The kernel's load address (tick.ld).
@@ -34,3 +34,18 @@ HEADER_BYTES = 4 * len(HEADER_FIELDS)
 MAX_CONTACTS = 16
 #: The counters tick.c writes: FixedALU's flags in order.
 COUNTERS = 7
+
+#: The FPU kernel (tick_fpu.ld): its load address, and its I/O area (a header of 32-bit words,
+#: tick_fpu.c's enum header, ``F_`` + the upper-case name, then arrays of big-endian doubles).
+FPU_CODE_BASE = 0x40000
+FPU_IO_BASE = 0x60000
+FPU_HEADER_FIELDS = (
+    "n", "iterations", "done", "has_internal",
+    "mu", "wp", "wi", "scale", "linear_gradient", "forms", "projector",
+    "forces", "alpha", "change",
+    "shift_matrix", "old_wrench", "new_wrench", "unit", "internal", "margin", "limit", "one", "steps",
+    "squeeze", "squeezed",
+)
+FPU_FIELD = {name: index for index, name in enumerate(FPU_HEADER_FIELDS)}
+#: The header padded to whole doubles.
+FPU_HEADER_BYTES = 8 * ((4 * len(FPU_HEADER_FIELDS) + 7) // 8)

@@ -1,7 +1,8 @@
 # One grasp's fixed-point tick on an emulated MC68040: the kernel loaded, its constants written once, a call per tick.
 """:class:`HandComputer` is the process's one Musashi 68040 (machine68k: its
-CPU and memory are process-wide) with the tick kernel (:file:`tick.bin`, its
-entry points from :file:`tick.map`). :class:`M68kTick` is one grasp on it:
+CPU and memory are process-wide) with the tick kernels (:file:`tick.bin`, its
+entry points from :file:`tick.map`, and the FPU's :file:`tick_fpu.bin`,
+:mod:`controller.m68k.fpu_machine`). :class:`M68kTick` is one grasp on it:
 its constants are laid out once, when the plan is made, and written with a
 call of the kernel's ``start`` when the grasp is first ticked (again only
 after another grasp was). Each
@@ -31,8 +32,8 @@ from hand_protocol import ForceSetpoint, WrenchForce, WrenchTorque, wire_scales
 
 from ..fixedpoint.check import DEFAULT_LIMITS, IntegerSetpointCheck
 from ..fixedpoint.recursion import FixedPointRecursion
-from .layout import (CODE_BASE, COUNTERS, FIELD, HEADER_BYTES, HEADER_FIELDS, IO_BASE, MAX_CONTACTS, RAM_KIB,
-                     RETURN_ADDRESS, STACK_TOP)
+from .layout import (CODE_BASE, COUNTERS, FIELD, FPU_CODE_BASE, HEADER_BYTES, HEADER_FIELDS, IO_BASE, MAX_CONTACTS,
+                     RAM_KIB, RETURN_ADDRESS, STACK_TOP)
 from .um_clock import UMClock
 
 #: Cycles per slice of emulation. A call over RUNAWAY_CYCLES per step it was asked for (a step at
@@ -55,14 +56,28 @@ class M68kFault(RuntimeError):
     """The emulated CPU took an exception or ran away inside the kernel."""
 
 
-def kernel_image() -> tuple[bytes, dict[str, int]]:
-    """The committed kernel: the flat binary (loaded at CODE_BASE) and its symbols' addresses."""
+def kernel_image(name: str = "tick") -> tuple[bytes, dict[str, int]]:
+    """A committed kernel: the flat binary ``name``.bin (loaded at CODE_BASE for tick, FPU_CODE_BASE for
+    tick_fpu) and its symbols' addresses (``name``.map)."""
     files = resources.files(__package__)
     symbols = {}
-    for line in (files / "tick.map").read_text().splitlines():
-        address, _, name = line.split()
-        symbols[name] = int(address, 16)
-    return (files / "tick.bin").read_bytes(), symbols
+    for line in (files / f"{name}.map").read_text().splitlines():
+        address, _, symbol = line.split()
+        symbols[symbol] = int(address, 16)
+    return (files / f"{name}.bin").read_bytes(), symbols
+
+
+def round_to_double_precision(machine68k_module) -> None:
+    """Make Musashi honour the FPCR's rounding precision "double", which the FPU kernel sets on entry:
+    Musashi keeps the FPCR's PREC bits but rounds every operation to extended precision (its
+    softfloat's ``floatx80_rounding_precision`` stays 80), and FDADD, FDMUL, ... then round that result
+    to double a second time, which differs from one rounding in about one inexact result in 2^11.
+    On a 68040 with PREC = double every operation rounds once, to 53 bits; so does softfloat at 64.
+    The integer kernel executes no FPU instruction, so the setting is the process's."""
+    import ctypes
+
+    library = ctypes.CDLL(machine68k_module.__file__)  # the loaded extension (dlopen returns its handle)
+    ctypes.c_int8.in_dll(library, "floatx80_rounding_precision").value = 64
 
 
 @dataclass(frozen=True)
@@ -141,6 +156,10 @@ class HandComputer:
         self.cpu, self.memory = self.machine.cpu, self.machine.mem
         image, self.symbols = kernel_image()
         self.memory.w_block(CODE_BASE, image)
+        fpu_image, fpu_symbols = kernel_image("tick_fpu")  # its entry points are named fpu_*
+        self.memory.w_block(FPU_CODE_BASE, fpu_image)
+        self.symbols.update({name: address for name, address in fpu_symbols.items() if name.startswith("fpu_")})
+        round_to_double_precision(machine68k)
         self.memory.w32(0, STACK_TOP)
         self.memory.w32(4, RETURN_ADDRESS)
         for vector in FAULT_VECTORS:
@@ -195,11 +214,12 @@ class HandComputer:
             if cycles > limit:
                 raise M68kFault(f"m68k tick: {symbol} ran over {limit} cycles")
 
-    def load(self, grasp: "M68kTick") -> None:
-        """``grasp``'s header and constants into memory, read by ``start``."""
+    def load(self, grasp) -> None:
+        """``grasp``'s header and constants into memory at its ``io_base``, and
+        its ``start_symbol`` called (None: the kernel reads them in place)."""
         if self.loaded is not grasp:
-            self.memory.w_block(IO_BASE, grasp.image)
-            grasp.start_cycles = self.call("start")
+            self.memory.w_block(grasp.io_base, grasp.image)
+            grasp.start_cycles = 0 if grasp.start_symbol is None else self.call(grasp.start_symbol)
             self.loaded = grasp
             self.loads += 1
 
@@ -221,6 +241,9 @@ class M68kTick:
     """One grasp's tick on the emulated 68040: its memory image (header and
     constants, ``recursion``'s and ``stages``', default
     :meth:`StageConstants.of_iterations`) made here, loaded by the first call."""
+
+    io_base = IO_BASE
+    start_symbol = "start"
 
     def __init__(self, recursion: FixedPointRecursion, stages: StageConstants | None = None):
         n = recursion.mu.shape[0]
@@ -265,7 +288,7 @@ class M68kTick:
         for name, size in [(name, np.size(value)) for name, value in constants.items()] + list(sizes.items()):
             header[FIELD[name]] = self.offsets[name] = offset
             offset += 4 * int(size)
-        if IO_BASE + offset > RAM_KIB * 1024:
+        if IO_BASE + offset > FPU_CODE_BASE:
             raise ValueError(f"m68k tick: {offset} bytes of I/O do not fit the emulated RAM")
         image = bytearray(offset)
         image[:HEADER_BYTES] = _int32(header, "the header").tobytes()
