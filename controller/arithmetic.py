@@ -38,7 +38,7 @@ from .optim.costs import Cost
 from .optim.projection import AffineSet
 from .optim.recursion import ProjectedGradientRecursion
 
-ARITHMETICS = ("float", "fixed", "m68k")
+ARITHMETICS = ("float", "fixed", "m68k", "m68k-fpu")
 #: The float squeeze grid: multiples of 2**-16 of the internal force (mean
 #: normal 1 N); the fixed one is the Q format's resolution.
 SQUEEZE_BITS = 16

@@ -230,9 +230,10 @@ def _cpus(text: str) -> tuple[int, ...]:
 
 
 def _arith_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--arith", choices=("float", "fixed", "m68k"), default="float",
+    parser.add_argument("--arith", choices=("float", "fixed", "m68k", "m68k-fpu"), default="float",
                         help="the tick recursion in float64, in fixed-point integers, or in those integers as "
-                             "MC68040 machine code on an emulated CPU (m68k; default float)")
+                             "MC68040 machine code on an emulated CPU (m68k), or the float64 tick in doubles on "
+                             "that CPU's FPU (m68k-fpu; default float)")
     parser.add_argument("--cpu-hz", type=positive_float, default=25e6, metavar="HZ",
                         help="the emulated 68040's clock, Hz (default 25e6): its time for --arith m68k, and the "
                              "budget of --max-iter auto for every arith")

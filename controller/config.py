@@ -40,8 +40,10 @@ class ControllerConfig:
     projector: "reduced" (3N x 3N) or "literal" (the paper's n^2 x n^2 Q-bar).
     fingers: fingers to wait for at start-up (None: whoever answers).
     arith: "float" (float64), "fixed" (the tick in Q-format integers, as an
-    FPU-less hand computer runs it) or "m68k" (the same integers as MC68040
-    machine code on an emulated CPU, :mod:`controller.m68k`; cpu_hz: its
+    FPU-less hand computer runs it), "m68k" (the same integers as MC68040
+    machine code on an emulated CPU, :mod:`controller.m68k`) or "m68k-fpu"
+    (the float tick in doubles on that CPU's FPU,
+    :mod:`controller.m68k.fpu_machine`; cpu_hz: its
     clock, Hz, for the emulated time; cpu_budget: the share of each period
     the hand computer spends on the tick's computation, the rest being its
     I/O: ``period x cpu_hz x cpu_budget`` cycles per tick, whatever the
@@ -127,13 +129,16 @@ class ControllerConfig:
                   (self.fingers is None or 1 <= self.fingers <= 8, "fingers must be 1..8"),
                   (self.geometry_timeout_s > 0, "geometry_timeout_s must be > 0"),
                   (self.wrench_timeout_s > 0, "wrench_timeout_s must be > 0"),
-                  (self.arith in ("float", "fixed", "m68k"), "arith must be float, fixed or m68k"),
+                  (self.arith in ("float", "fixed", "m68k", "m68k-fpu"),
+                   f"arith must be float, fixed, m68k or m68k-fpu, got {self.arith}"),
                   (self.cpu_hz > 0, "cpu_hz must be > 0"),
                   (self.cycle_model in ("musashi", "um"), f"cycle_model must be musashi or um, got {self.cycle_model}"),
                   (self.cycle_model == "musashi" or self.arith == "m68k",
                    "cycle model um prices the emulated 68040's instructions: it needs arith m68k"),
                   (0 < self.cpu_budget <= 1, f"cpu_budget must be in (0, 1], got {self.cpu_budget}"),
                   (self.kernel in (None, "compiled", "numpy"), "kernel must be compiled or numpy"),
+                  (self.arith != "m68k-fpu" or self.kernel != "numpy",
+                   "arith m68k-fpu mirrors the compiled float tick: it needs kernel compiled"),
                   (0 <= self.max_lost <= 7, "max_lost must be 0..7"),
                   (1 <= self.max_delta_counter <= 7, "max_delta_counter must be 1..7"),
                   (self.max_drain_frames >= 16, "max_drain_frames must be >= 16"),

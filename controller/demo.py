@@ -201,7 +201,7 @@ def demo(config: ControllerConfig, duration_s: float, report_path: str | None, p
     with can.Bus(interface="virtual", channel=channel, protocol=protocol) as peer_bus, \
             can.Bus(interface="virtual", channel=channel, protocol=protocol) as bus:
         try:
-            peer = load_peer()(peer_bus, scenario or (M68K_SCENARIO if config.arith == "m68k" else None), **profile)
+            peer = load_peer()(peer_bus, scenario or (M68K_SCENARIO if config.arith.startswith("m68k") else None), **profile)
         except StartupError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2

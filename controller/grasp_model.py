@@ -25,10 +25,12 @@ import numpy as np
 
 from hand_protocol import ContactGeometry, ForceSetpoint, wire_scales
 
-from .arithmetic import ARITHMETICS, FixedIterate, FloatIterate, margin_word
+from .arithmetic import ARITHMETICS, SQUEEZE_BITS, SQUEEZE_LIMIT, FixedIterate, FloatIterate, margin_word
 from .fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, QFormat, parse_q_format
 from .fixedpoint.check import IntegerSetpointCheck, SetpointLimits
 from .fixedpoint.qformat import DEFAULT_Q_FORMAT, q_format_for
+from .m68k.fpu_iterate import M68kFpuIterate
+from .m68k.fpu_machine import FpuConstants, M68kFpuTick
 from .m68k.iterate import M68kIterate
 from .m68k.machine import M68kTick, StageConstants
 from .optim import GraspProblem, InfeasibleGraspError, solve, starting_point
@@ -62,9 +64,10 @@ class GraspPlan:
     geometries: node -> geometry of the fingers that this plan controls.
     margin: cone margin of every setpoint, N. wp, wi: weight scalars.
     projector: "reduced" or "literal" form of (17)'s precomputed Q-bar.
-    arith: "float", "fixed" or "m68k" (:mod:`controller.arithmetic`, the
+    arith: "float", "fixed", "m68k" (:mod:`controller.arithmetic`, the
     fixed-point tick on the grasp's emulated 68040: :mod:`controller.m68k`,
-    made here, at start-up); q_format: the
+    made here, at start-up) or "m68k-fpu" (the float tick on that CPU's FPU,
+    compiled kernel and reduced projector only); q_format: the
     fixed-point format, or "auto" (:func:`q_format_for` with max_force_n,
     the fingers' largest mu, wi and the margin). kernel: "compiled" (numba,
     compiled or loaded from the cache here, before any tick) or "numpy" (the
@@ -102,9 +105,16 @@ class GraspPlan:
         #: The compiled cost and gradients of the grasp (None on the numpy kernel).
         self.workspace = Workspace(self.cost, self.affine) if compiled else None
         self.recursion = (CompiledRecursion(self.cost, self.affine, projector, self.workspace)
-                          if compiled and arith == "float" else ProjectedGradientRecursion(self.cost, self.affine,
-                                                                                          projector))
+                          if compiled and arith in ("float", "m68k-fpu")
+                          else ProjectedGradientRecursion(self.cost, self.affine, projector))
         self.internal_force = internal_force_of(self.problem)
+        #: The emulated 68040's FPU with this grasp's doubles (arith m68k-fpu).
+        self.m68k_fpu: M68kFpuTick | None = None
+        if arith == "m68k-fpu":
+            if not compiled or projector != "reduced":
+                raise ValueError("arith m68k-fpu mirrors the compiled float tick with the reduced projector")
+            self.m68k_fpu = M68kFpuTick(FpuConstants.of(self.cost, self.affine, self.recursion.projector,
+                                                        self.internal_force, margin, SQUEEZE_BITS, SQUEEZE_LIMIT))
         self.fixed: FixedPointRecursion | None = None
         self.q: QFormat | None = None
         #: The emulated 68040 with this grasp's constants (arith m68k).
@@ -136,9 +146,11 @@ class GraspPlan:
 
     def on_cpu(self) -> "GraspPlan":
         """A plan of the same grasp as the emulated 68040 runs it (arith m68k,
-        the reduced projector, this plan's Q format, Q16.16 for float), apart
-        from this one: counting its cycles leaves this plan's iterate alone."""
-        return GraspPlan(self.geometries, **self.options | {"arith": "m68k", "projector": "reduced"})
+        the reduced projector, this plan's Q format, Q16.16 for float; m68k-fpu
+        for m68k-fpu), apart from this one: counting its cycles leaves this
+        plan's iterate alone."""
+        arith = "m68k-fpu" if self.options["arith"] == "m68k-fpu" else "m68k"
+        return GraspPlan(self.geometries, **self.options | {"arith": arith, "projector": "reduced"})
 
     def columns(self, node: int) -> np.ndarray:
         """The three columns (6, 3) of W that finger ``node``'s force multiplies."""
@@ -226,6 +238,9 @@ class HeldGrasp:
                                          plan.margin)
             else:
                 self.state = FixedIterate(plan.fixed, forces, wrench_wire, plan.internal_force, plan.margin)
+        elif plan.m68k_fpu is not None:
+            self.state = M68kFpuIterate(plan.cost, plan.affine, plan.recursion, plan.m68k_fpu, forces,
+                                        plan.internal_force, plan.margin)
         else:
             self.state = FloatIterate(plan.cost, plan.affine, plan.recursion, forces, plan.internal_force,
                                       plan.margin)

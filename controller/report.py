@@ -87,7 +87,7 @@ def build_report(session) -> dict:
         "q_format": grasp.state.q_format,
         "fixed_overflow_steps": grasp.overflow_steps,
         "fixed_point_flags": grasp.state.flags(),
-        "m68k": None if config.arith != "m68k" else m68k_summary(
+        "m68k": None if not config.arith.startswith("m68k") else m68k_summary(
             core.target_cycles),
         "bus_load": session.bus_load,
         "bus_load_warning": session.load_warning,

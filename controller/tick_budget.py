@@ -48,12 +48,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hand_protocol import WrenchForce, WrenchTorque, wire_scales
-
 from .grasp_model import GraspPlan, HeldGrasp
+from .m68k.fpu_iterate import WRENCH_SCALES
 
-#: The wrench's wire scales (N, N m per integer).
-WRENCH_SCALES = np.array([float(scale) for scale in wire_scales(WrenchForce) + wire_scales(WrenchTorque)])
 
 #: The paper's optimization time on its 25 MHz MC68040 (s, Hz): 125 000 cycles.
 PAPER_OPTIMIZATION_S = 5e-3
@@ -122,23 +119,18 @@ def measure_grasp(plan: GraspPlan, forces: np.ndarray, budget_cycles: float,
     cost, the worst of ``trial_steps`` steps and of RETARGET_TRIALS
     retargets, against ``budget_cycles``."""
     forces = np.asarray(forces, float).reshape(-1, 3)
-    cpu = HeldGrasp(plan.on_cpu(), forces, -(plan.grasp_matrix @ forces.ravel())).state
-    machine, wrench = cpu.machine, cpu.recursion.wrench
-    fixed = machine.tick(cpu.words, cpu.carry, wrench, 0).cycles
-    words, carry, worst = cpu.words, cpu.carry, 0
-    for _ in range(trial_steps):
-        result = machine.tick(words, carry, wrench, 1)
-        worst = max(worst, result.cycles - fixed)
-        words, carry = result.forces, result.carry
-    return GraspBudget(fixed, worst, worst_retarget(cpu, -(plan.grasp_matrix @ forces.ravel())), budget_cycles)
+    wrench = -(plan.grasp_matrix @ forces.ravel())
+    cpu = HeldGrasp(plan.on_cpu(), forces, wrench).state  # an M68kIterate, or an M68kFpuIterate for m68k-fpu
+    fixed, worst = cpu.trial_cycles(trial_steps)
+    return GraspBudget(fixed, worst, worst_retarget(cpu, wrench), budget_cycles)
 
 
 def worst_retarget(cpu, wrench: np.ndarray) -> int:
-    """The most cycles of RETARGET_TRIALS retargets of ``cpu`` (an M68kIterate)
-    from its iterate onto ``wrench`` (6,) N, N m moved by one wire step."""
+    """The most cycles of RETARGET_TRIALS retargets of ``cpu`` (an M68kIterate
+    or M68kFpuIterate) from its iterate onto ``wrench`` (6,) N, N m moved by one wire step."""
     wire = np.round(np.asarray(wrench) / WRENCH_SCALES).astype(int)
     steps = np.vstack([np.eye(6, dtype=int), -np.eye(6, dtype=int)])[:RETARGET_TRIALS]
-    return max(cpu.machine.retarget(cpu.words, tuple(int(v) for v in wire + step)).cycles for step in steps)
+    return cpu.retarget_trial_cycles(wrench, wire + steps)
 
 
 def measure_grasps(plans: dict[frozenset, GraspPlan], forces: dict[int, np.ndarray],

@@ -31,19 +31,17 @@ STAGES = ("iterate", "retarget", "squeeze", "check")
 Call = tuple[tuple[str, ...], "int | None", "tuple[int, int, int] | None"]
 
 
-class M68kIterate(FixedIterate):
-    """The iterate in Q words, each tick's stages on ``machine``."""
+class CpuCalls:
+    """What an iterate on the emulated 68040 keeps of its calls of ``machine``
+    (an :class:`M68kTick` or an :class:`~controller.m68k.fpu_machine.M68kFpuTick`):
+    those since the last :meth:`take_calls`, the cycles of the last tick
+    (``last_cycles``, None after a fault) and the faults."""
 
-    def __init__(self, recursion: FixedPointRecursion, machine: M68kTick, forces: np.ndarray, wrench_wire,
-                 internal_force: np.ndarray | None, margin: float):
-        super().__init__(recursion, forces, wrench_wire, internal_force, margin)
+    def _keep_calls(self, machine) -> None:
         self.machine = machine
         self.cpu_faults = 0
         self.last_fault: str | None = None
         self.last_cycles: int | None = 0
-        self.verdicts: np.ndarray | None = None
-        self._wire: np.ndarray | None = None  # the kernel's wire integers of the current words
-        self._codes: np.ndarray | None = None  # and their check codes
         self._calls: list[Call] = []
 
     def take_calls(self) -> list[Call]:
@@ -58,7 +56,39 @@ class M68kIterate(FixedIterate):
         self.last_fault = str(error)
         self.machine.computer.loaded = None
         self._calls.append((stages, None, None))
+
+
+class M68kIterate(CpuCalls, FixedIterate):
+    """The iterate in Q words, each tick's stages on ``machine``."""
+
+    def __init__(self, recursion: FixedPointRecursion, machine: M68kTick, forces: np.ndarray, wrench_wire,
+                 internal_force: np.ndarray | None, margin: float):
+        super().__init__(recursion, forces, wrench_wire, internal_force, margin)
+        self._keep_calls(machine)
+        self.verdicts: np.ndarray | None = None
+        self._wire: np.ndarray | None = None  # the kernel's wire integers of the current words
+        self._codes: np.ndarray | None = None  # and their check codes
+
+    def _faulted(self, error: M68kFault, stages: tuple[str, ...]) -> None:
+        super()._faulted(error, stages)
         self._wire = self._codes = None
+
+    def trial_cycles(self, trial_steps: int) -> tuple[int, int]:
+        """:mod:`controller.tick_budget`'s trials from the iterate (left as it is): the cycles of a
+        tick of 0 iterations, and the most of ``trial_steps`` 1-iteration ticks beyond them."""
+        wrench = self.recursion.wrench
+        fixed = self.machine.tick(self.words, self.carry, wrench, 0).cycles
+        words, carry, worst = self.words, self.carry, 0
+        for _ in range(trial_steps):
+            result = self.machine.tick(words, carry, wrench, 1)
+            worst = max(worst, result.cycles - fixed)
+            words, carry = result.forces, result.carry
+        return fixed, worst
+
+    def retarget_trial_cycles(self, wrench: np.ndarray, wires: np.ndarray) -> int:
+        """The most cycles of retargets from the iterate (left as it is, balancing ``wrench`` (6,)
+        N, N m) onto each wrench of wire integers in ``wires`` (R, 6)."""
+        return max(self.machine.retarget(self.words, tuple(int(v) for v in wire)).cycles for wire in wires)
 
     def _add_counts(self, counts: np.ndarray) -> None:
         flags = self.recursion.alu.flags

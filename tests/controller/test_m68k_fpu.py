@@ -1,5 +1,6 @@
 # The float tick in double precision on the emulated 68040's FPU against its host oracle: every force, alpha and cost change to the bit.
 import re
+import sys
 import shutil
 import subprocess
 from pathlib import Path
@@ -122,3 +123,38 @@ def test_the_committed_fpu_binary_is_what_the_build_script_makes(tmp_path):
     subprocess.run([str(script), str(tmp_path)], check=True, capture_output=True)
     for name in ("tick_fpu.bin", "tick_fpu.map"):
         assert (tmp_path / name).read_bytes() == KERNEL_SOURCE.with_name(name).read_bytes(), name
+
+
+def test_the_config_and_the_command_line_take_m68k_fpu_and_refuse_what_it_cannot_run():
+    from controller.config import ControllerConfig
+
+    assert ControllerConfig(arith="m68k-fpu").arith == "m68k-fpu"
+    for options, message in [({"kernel": "numpy"}, "needs kernel compiled"), ({"projector": "literal"}, "reduced"),
+                             ({"cycle_model": "um"}, "needs arith m68k")]:
+        with pytest.raises(ValueError, match=message):
+            ControllerConfig(arith="m68k-fpu", **options)
+    with pytest.raises(ValueError, match="m68k-fpu, got m68k-fp"):
+        ControllerConfig(arith="m68k-fp")
+    done = subprocess.run([sys.executable, "-m", "controller", "demo", "--arith", "m68k-fpu", "--kernel", "numpy",
+                           "--duration", "0.1"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "needs kernel compiled" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_demo_runs_the_float_tick_on_the_emulated_fpu_with_its_cycles_in_the_report(tmp_path):
+    """``demo --arith m68k-fpu`` (250 Hz, 25 MHz, the paper's hand lifting its object): K from the
+    FPU kernel's counted cycles (at least 1), the iterations and the retargets on the CPU, every
+    setpoint in its cone by the margin, the emulated overruns counted."""
+    import json
+
+    report_path = tmp_path / "report.json"
+    done = subprocess.run([sys.executable, "-m", "controller", "demo", "--arith", "m68k-fpu", "--duration", "2.5",
+                           "--report", str(report_path)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(report_path.read_text())
+    m68k, full = report["m68k"], report["cpu_budget"]["grasps"]["all"]
+    assert report["arith"] == "m68k-fpu" and m68k["cpu_hz"] == 25e6 and 0 < m68k["ticks"] <= report["ticks"]
+    assert full["iterations"] >= 1 and report["iterations_per_tick"] >= 1 and full["cycles_per_iteration"] > 0
+    assert m68k["stages"] == ["iterate", "retarget"] and m68k["retarget_ticks"] > 0
+    assert 0 <= m68k["emulated_overruns"] <= m68k["ticks"] and m68k["checks"] == 0
+    assert report["setpoints"]["min_cone_margin"] >= report["setpoints"]["cone_margin_required"]
+    assert "emulated MC68040 at 25 MHz" in done.stdout
