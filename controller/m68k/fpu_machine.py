@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..optim.costs import Cost
+from ..optim.errors import GraspError
 from ..optim.projection import AffineSet
 from .layout import FPU_FIELD, FPU_HEADER_BYTES, FPU_HEADER_FIELDS, FPU_IO_BASE, MAX_CONTACTS, RAM_KIB
 from .machine import hand_computer
@@ -99,6 +100,9 @@ class M68kFpuTick:
             raise ValueError(f"m68k-fpu tick: {n} contacts, the kernel holds at most {MAX_CONTACTS}")
         self.n, self.constants = n, constants
         self.computer = hand_computer()
+        if not self.computer.fpu_rounds_once:
+            raise GraspError("arith m68k-fpu: this machine68k's FPU rounds twice per operation (its softfloat "
+                             "precision is not exported), so it would not be bit-identical with the float tick")
         self.start_cycles = 0
         self.last_um: tuple[int, int, int] | None = None
         self.image = self._image(constants)

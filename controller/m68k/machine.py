@@ -67,17 +67,22 @@ def kernel_image(name: str = "tick") -> tuple[bytes, dict[str, int]]:
     return (files / f"{name}.bin").read_bytes(), symbols
 
 
-def round_to_double_precision(machine68k_module) -> None:
+def round_to_double_precision(machine68k_module) -> bool:
     """Make Musashi honour the FPCR's rounding precision "double", which the FPU kernel sets on entry:
     Musashi keeps the FPCR's PREC bits but rounds every operation to extended precision (its
     softfloat's ``floatx80_rounding_precision`` stays 80), and FDADD, FDMUL, ... then round that result
     to double a second time, which differs from one rounding in about one inexact result in 2^11.
     On a 68040 with PREC = double every operation rounds once, to 53 bits; so does softfloat at 64.
-    The integer kernel executes no FPU instruction, so the setting is the process's."""
+    The integer kernel executes no FPU instruction, so the setting is the process's.
+    True when set; False when this machine68k does not export the setting (m68k-fpu is then refused)."""
     import ctypes
 
     library = ctypes.CDLL(machine68k_module.__file__)  # the loaded extension (dlopen returns its handle)
-    ctypes.c_int8.in_dll(library, "floatx80_rounding_precision").value = 64
+    try:
+        ctypes.c_int8.in_dll(library, "floatx80_rounding_precision").value = 64
+    except ValueError:  # the symbol is not there
+        return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -159,7 +164,8 @@ class HandComputer:
         fpu_image, fpu_symbols = kernel_image("tick_fpu")  # its entry points are named fpu_*
         self.memory.w_block(FPU_CODE_BASE, fpu_image)
         self.symbols.update({name: address for name, address in fpu_symbols.items() if name.startswith("fpu_")})
-        round_to_double_precision(machine68k)
+        #: Whether the FPU rounds once per operation, as a 68040's at PREC = double (m68k-fpu needs it).
+        self.fpu_rounds_once = round_to_double_precision(machine68k)
         self.memory.w32(0, STACK_TOP)
         self.memory.w32(4, RETURN_ADDRESS)
         for vector in FAULT_VECTORS:
