@@ -107,6 +107,7 @@ def _solve_command(arguments: argparse.Namespace) -> int:
         "iterations": result.iterations,
         "converged": result.converged,
         "stop_reason": result.stopping_reason,
+        "start": result.start,
         "method": result.method,
         "cost_function": result.cost_name,
         "residual": residual,

@@ -524,7 +524,8 @@ def newton_step(forces, mu, wp, wi, inverse_barrier, scale, linear_gradient, for
     """One projected Newton step from forces (N, 3) (:meth:`NewtonRecursion.step`):
     the gradient g and Hessian blocks H_i, ``(Z' H Z) dy = -Z' g`` by Cholesky
     (the projected gradient ``-Z' g`` when a pivot is not positive), ``d = Z dy``
-    and the exact line search on [0, inf). Writes the new forces into
+    and the exact line search on [0, inf), or on [0, 1 / |d|_P] when the
+    step leaves the unit Dikin ellipsoid (:func:`newton.step_bound`). Writes the new forces into
     ``candidate``; returns (alpha, cost change). Scratch: product (3N, k),
     reduced (k, k), reduced_gradient and solution (k,), the rest as named."""
     count = forces.shape[0]
@@ -557,9 +558,17 @@ def newton_step(forces, mu, wp, wi, inverse_barrier, scale, linear_gradient, for
         for a in range(k):
             total += null_basis[row, a] * solution[a]
         direction[row // 3, row % 3] = total
+    if inverse_barrier:  # the Dikin ellipsoid is log det's: its Hessian blocks (Psi's are already there)
+        cost_hessian(forces, mu, wi, False, p_inverse, inner, left, right, hessian)
+    total = 0.0
+    for i in range(count):
+        for j in range(3):
+            for r in range(3):
+                total += direction[i, j] * hessian[i, j, r] * direction[i, r]
+    norm = math.sqrt(total)
     slope, max_step = line_function(forces, direction, scale, linear_gradient, forms, terms)
     is_log_det = forms.shape[1] == 1
-    alpha = minimize_on_line(terms, is_log_det, slope, max_step, np.inf)
+    alpha = minimize_on_line(terms, is_log_det, slope, max_step, 1.0 / norm if norm > 1.0 else np.inf)
     for i in range(count):
         for j in range(3):
             candidate[i, j] = forces[i, j] + alpha * direction[i, j]

@@ -10,9 +10,14 @@ of ``min f(c) s.t. W c = -f_ext``,
     (Z' H Z) dy = -Z' g,      d = Z dy,                               # Newton
 
 and moves to ``c + alpha d`` with alpha the exact minimiser of the cost on
-the line (:mod:`line_search`, closed form per contact, on [0, inf)): every
-iterate strictly inside the cones, the cost never increasing. Near the
-optimum alpha -> 1 and the convergence is quadratic.
+the line (:mod:`line_search`, closed form per contact): every iterate
+strictly inside the cones, the cost never increasing. The line search runs
+on [0, inf) when the full step lies in the unit Dikin ellipsoid of the
+cones' barrier (``|d|_P <= 1`` in the metric (8)), else on [0, 1 / |d|_P]:
+far from the optimum the step stays in that ellipsoid, as Dikin's does
+(an unbounded search there jumps next to a cone's edge, where the steps
+shrink: on ill-conditioned weights Psi then ran 500 steps 12 % above its
+optimum). Near the optimum alpha -> 1 and the convergence is quadratic.
 
 The Hessian in the forces. ``P_i = sum_j c_ij E_j`` is linear in c_i
 (:mod:`cone`), so H is block diagonal, 3 x 3 per contact,
@@ -80,6 +85,26 @@ def cost_hessian(cost: Cost, forces: np.ndarray) -> np.ndarray:
     inner = cone.block_product(cone.block_product(p_inverse, cost.wi), p_inverse)  # M = P^-1 Wi P^-1
     products = _trace_products(left, _times_embedding(inner, cost.mu))  # Tr(A_k B_j)
     return products + products.transpose(0, 2, 1)
+
+
+def metric_norm(forces: np.ndarray, direction: np.ndarray, mu: np.ndarray) -> float:
+    """``|d|_P`` (8) of a direction (N, 3) N at forces (N, 3): the root of
+    ``sum_i d_i' H_i d_i`` with H_i the blocks of log det's Hessian, summed
+    contact by contact in the order (j, k), as the kernel does."""
+    left = _times_embedding(cone.inverse(forces, mu), mu)
+    hessian = _trace_products(left, left)
+    total = 0.0
+    for i in range(forces.shape[0]):
+        for j in range(3):
+            for k in range(3):
+                total += direction[i, j] * hessian[i, j, k] * direction[i, k]
+    return float(np.sqrt(total))
+
+
+def step_bound(norm: float) -> float:
+    """The line search's upper end for a Newton step of metric norm ``norm``:
+    none inside the unit Dikin ellipsoid, else its boundary."""
+    return 1.0 / norm if norm > 1.0 else np.inf
 
 
 def block_times_basis(hessian: np.ndarray, null_basis: np.ndarray) -> np.ndarray:
@@ -161,5 +186,5 @@ class NewtonRecursion:
         returns (new forces, alpha, cost change)."""
         direction, _ = self.direction(forces, force_gradient)
         line = self.cost.line(forces, direction)
-        alpha = minimize_on_line(line)
+        alpha = minimize_on_line(line, step_bound(metric_norm(forces, direction, self.cost.mu)))
         return forces + alpha * direction, alpha, line.change(alpha)

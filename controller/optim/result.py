@@ -14,6 +14,11 @@ import numpy as np
 STOP_REASONS = ("converged", "rounding_floor", "stalled", "max_iterations", "time_limit")
 #: The stop reasons of a converged result.
 CONVERGED_REASONS = ("converged", "rounding_floor")
+#: Where a solve started: "phase_one" (phase I's point), "given" (the
+#: problem's initial forces or the caller's start, as they were), "pulled_in"
+#: (the initial forces, far above phase I's point in cost, first moved
+#: towards it: :func:`solve.starting_point`).
+START_ORIGINS = ("phase_one", "given", "pulled_in")
 
 
 @dataclass(frozen=True)
@@ -50,6 +55,7 @@ class OptimizerResult:
     method's own stationarity is at its rounding floor: converged),
     "stalled" (no step lowers the cost, above that floor),
     "max_iterations" or "time_limit".
+    start: one of START_ORIGINS.
     """
 
     forces: np.ndarray
@@ -60,3 +66,4 @@ class OptimizerResult:
     method: str
     cost_name: str
     history: list[IterationRecord] = field(default_factory=list)
+    start: str = "phase_one"

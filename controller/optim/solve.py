@@ -8,6 +8,7 @@ with the exact Hessian, both costs; beyond the paper, :mod:`newton`).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -15,12 +16,13 @@ import numpy as np
 from . import cone
 from .compiled import CompiledDikin, CompiledFlow, CompiledNewton, CompiledRecursion, resolve_kernel
 from .compiled import iterate as compiled_iterate
-from .costs import COSTS, make_cost
+from .costs import COSTS, Cost, make_cost
 from .dikin import DikinRecursion
 from .errors import MethodError
 from .flows import FLOWS, GradientFlow
 from .grasp import GraspProblem
 from .iteration import iterate
+from .line_search import minimize_on_line
 from .newton import NewtonRecursion
 from .phase_one import strictly_feasible_forces
 from .projection import AffineSet
@@ -39,18 +41,41 @@ DEFAULT_MAX_ITERATIONS = {"rec17": 20000, "dikin": 5000, "flow14": 5000,
                           "flow15": 5000, "flow16": 5000, "newton": 500}
 #: Default wall-clock limit of one solve, s: no new step starts after it.
 DEFAULT_TIME_LIMIT = 10.0
+#: Initial forces whose cost is this many times (|phase I's cost| + 1) above
+#: phase I's are pulled in first (:func:`start_with_origin`); the first-order
+#: methods would need tens of thousands of steps to come in from them.
+PULL_IN_FACTOR = 1e3
 
 
-def starting_point(problem: GraspProblem, affine: AffineSet, kernel: str | None = None) -> np.ndarray:
-    """Strictly feasible forces (N, 3): the problem's initial forces moved
-    onto the affine set (W c = -f_ext) if they are then strictly inside the
+def starting_point(problem: GraspProblem, affine: AffineSet, kernel: str | None = None,
+                   cost: Cost | None = None) -> np.ndarray:
+    """Strictly feasible forces (N, 3): :func:`start_with_origin`'s point."""
+    return start_with_origin(problem, affine, kernel, cost)[0]
+
+
+def start_with_origin(problem: GraspProblem, affine: AffineSet, kernel: str | None = None,
+                      cost: Cost | None = None) -> tuple[np.ndarray, str]:
+    """Strictly feasible forces (N, 3) and where they come from
+    (:data:`result.START_ORIGINS`): the problem's initial forces moved onto
+    the affine set (W c = -f_ext) if they are then strictly inside the
     cones, else the phase I point (its Newton steps on ``kernel``, None: the
-    process default)."""
+    process default). Given ``cost``, initial forces whose cost exceeds
+    that of the phase I point c0 by more than PULL_IN_FACTOR times
+    ``|cost(c0)| + 1`` are pulled in: moved along the line towards c0 to
+    its lowest cost (:func:`line_search.minimize_on_line`; the direction
+    descends, the cost being convex), "pulled_in"."""
     if problem.initial_forces is not None:
         projected = affine.project(problem.initial_forces.reshape(-1, 3))
         if cone.is_strictly_feasible(projected, problem.mu):
-            return projected
-    return strictly_feasible_forces(affine, kernel)
+            if cost is None:
+                return projected, "given"
+            centre = strictly_feasible_forces(affine, kernel)
+            start_cost, centre_cost = cost.value(projected), cost.value(centre)
+            if not start_cost - centre_cost > PULL_IN_FACTOR * (abs(centre_cost) + 1.0):
+                return projected, "given"
+            direction = centre - projected
+            return projected + minimize_on_line(cost.line(projected, direction)) * direction, "pulled_in"
+    return strictly_feasible_forces(affine, kernel), "phase_one"
 
 
 def solve(problem: GraspProblem, cost: str = "phi", method: str = "dikin", *,
@@ -63,7 +88,8 @@ def solve(problem: GraspProblem, cost: str = "phi", method: str = "dikin", *,
     result given in the problem's. tolerance: relative stationarity
     (:mod:`metric`); time_limit: s of wall clock after which no new step
     starts (None: none). start: (3N,) strictly feasible forces in N; default
-    :func:`starting_point`. form: "reduced" or "literal" projector (rec17
+    :func:`start_with_origin` (which pulls in initial forces far above
+    phase I's point; the result's ``start`` says where it began). form: "reduced" or "literal" projector (rec17
     and dikin; newton: reduced only). kernel: "compiled" (:mod:`compiled`:
     rec17, reduced dikin, newton and the flows' right-hand sides; literal
     dikin runs the numpy reference either way) or "numpy" (the reference); None:
@@ -94,8 +120,10 @@ class PreparedSolve:
         self.affine = affine = AffineSet(normalised)
         if method in FLOWS:
             self.flow = (CompiledFlow if kernel == "compiled" else GradientFlow)(method, objective, affine)
-        self.initial = (starting_point(normalised, affine, kernel) if start is None
-                        else np.asarray(start, float).reshape(-1, 3) / self.scaling.force)
+        if start is None:
+            self.initial, self.start = start_with_origin(normalised, affine, kernel, objective)
+        else:
+            self.initial, self.start = np.asarray(start, float).reshape(-1, 3) / self.scaling.force, "given"
         self.compiled = kernel == "compiled" and (method in ("rec17", "newton")
                                                   or (method == "dikin" and form == "reduced"))
         if self.compiled:
@@ -120,7 +148,7 @@ class PreparedSolve:
             floor_test = self.algorithm.at_rounding_floor if method == "rec17" else None
             result = iterate(self.algorithm.step, self.objective, self.affine, self.initial, tolerance=tolerance,
                              max_iterations=limit, method=method, deadline=deadline, at_rounding_floor=floor_test)
-        return self.scaling.result(result)
+        return dataclasses.replace(self.scaling.result(result), start=self.start)
 
 
 def prepare(problem: GraspProblem, cost: str = "phi", method: str = "dikin", *, form: str = "reduced",

@@ -8,7 +8,7 @@ import pytest
 
 from tests.conftest import REPOSITORY
 
-JSON_KEYS = {"forces", "cost", "iterations", "converged", "stop_reason", "method", "cost_function", "residual",
+JSON_KEYS = {"forces", "cost", "iterations", "converged", "stop_reason", "start", "method", "cost_function", "residual",
              "min_cone_margin", "time_s"}
 
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from controller.bench.reference import reference_solve
-from controller.optim import cone, newton, solve
+from controller.optim import cone, load_grasp, newton, solve
 from controller.optim.compiled import KERNELS
 from controller.optim.costs import make_cost
 from controller.optim.metric import constrained_gradient
@@ -12,6 +12,7 @@ from controller.optim.projection import AffineSet
 from controller.optim.random_grasp import random_grasp
 from controller.optim.scaling import scaling_for
 from controller.optim.solve import starting_point
+from tests.conftest import TEST_GRASPS
 
 COSTS = ["phi", "psi"]
 
@@ -73,10 +74,12 @@ def test_reaches_1e_6_in_at_most_7_iterations_on_the_paper_example(paper, cost, 
 
 @pytest.mark.parametrize("cost", COSTS)
 def test_converges_quadratically_with_full_steps_at_the_end(paper, cost):
-    """The last two steps: stationarity s_{k+1} <= 10 s_k^2 and alpha within 10 % of 1."""
+    """The last two steps: stationarity s_{k+1} <= 10 s_k^2 (or at the
+    resolution of double precision, 10 eps, which 10 s_k^2 may undercut)
+    and alpha within 10 % of 1."""
     history = solve(paper, cost, "newton", tolerance=1e-12).history
     for before, after in zip(history[-3:-1], history[-2:]):
-        assert after.stationarity <= 10 * before.stationarity ** 2
+        assert after.stationarity <= max(10 * before.stationarity ** 2, 10 * np.finfo(float).eps)
         assert abs(after.alpha - 1) <= 0.1
 
 
@@ -130,3 +133,17 @@ def test_newton_runs_the_reduced_form_only(paper):
     for kernel in KERNELS:
         with pytest.raises(ValueError, match="reduced"):
             solve(paper, "phi", "newton", form="literal", kernel=kernel)
+
+
+@pytest.mark.parametrize("cost", COSTS)
+def test_ill_conditioned_weights_converge_inside_the_dikin_ellipsoid(cost):
+    """flow_slow.json (weights of condition 1e4): with the line search
+    unbounded, Newton on Psi jumped next to a cone's edge and ran 500 steps
+    0.6 % above the optimum; bounded to the unit Dikin ellipsoid it
+    converges, to Dikin's cost (1e-10 relative), on both kernels."""
+    problem = load_grasp(TEST_GRASPS / "stress" / "flow_slow.json")
+    dikin = solve(problem, cost, "dikin")
+    for kernel in KERNELS:
+        result = solve(problem, cost, "newton", kernel=kernel)
+        assert result.converged, (kernel, result.stopping_reason)
+        assert abs(result.cost - dikin.cost) <= 1e-10 * abs(dikin.cost)
