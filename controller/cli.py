@@ -3,7 +3,8 @@
 
 run [python-can bus options] [--tick-hz HZ] [--duration S] [--max-iter K|auto] [--report PATH]
     [--fd --auth --key-file KEYS.json]
-demo [--duration S] [--tick-hz HZ] [--report PATH] [--plots DIR] [--fd [--auth]] [--peer thread|process]
+demo [--duration S] [--tick-hz HZ] [--report PATH] [--plots DIR] [--fd [--auth [--key-file KEYS.json]]]
+     [--peer thread|process]
 solve GRASP.json|NAME [--cost phi|psi] [--method flow14|flow15|flow16|rec17|dikin|newton]
       [--tol T] [--max-iter K] [--time-limit S] [--json]
 bench solver|loop|arith|codec|m68k [--runs R] [--out PATH] [--json] [--arith float|fixed|m68k] [--q-format Q16.16] [-i IFACE -c CHANNEL [--fd]] [--peer thread|process]
@@ -11,7 +12,7 @@ report [--out DIR] [--runs R] [--duration S] [--points P] [--max-fingers N] [--r
 replay LOG [--json] [--from-tick N] [--ticks N] [--cone-margin N] [--hold-ticks T] [--max-lost N] ...
 run and demo take --log FILE (repeatable): every frame through python-can's writers, and --fd
 [--data-bitrate BITRATE] (python-can's own options): the CAN FD bus profile; --auth (with --fd) secures
-the frames that carry forces, under the keys of run's --key-file or demo's ephemeral ones.
+the frames that carry forces, under the keys of --key-file (demo: ephemeral ones by default).
 """
 
 from __future__ import annotations
@@ -360,11 +361,12 @@ def _demo_command(arguments: argparse.Namespace) -> int:
     try:
         check_bus_numbers(arguments)
         config, realtime = _config_and_realtime(arguments, vars(arguments))
+        keys = _keys(arguments, ephemeral=True)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     return demo(config, arguments.duration, arguments.report, arguments.plots, arguments.scenario, realtime,
-                arguments.log or [], arguments.peer)
+                arguments.log or [], arguments.peer, keys)
 
 
 def _run_command(arguments: argparse.Namespace) -> int:
@@ -393,14 +395,15 @@ def _run_command(arguments: argparse.Namespace) -> int:
             print(f"warning: {problem}", file=sys.stderr)
 
 
-def _keys(arguments: argparse.Namespace):
-    """The links' keys from ``--key-file`` for ``--auth`` (None without it);
-    ValueError (KeyFileError) for a refused file or a missing flag."""
+def _keys(arguments: argparse.Namespace, ephemeral: bool = False):
+    """The links' keys from ``--key-file`` for ``--auth`` (None without it:
+    ``ephemeral`` ones then, demo's, else refused); ValueError (KeyFileError)
+    for a refused file or a missing flag."""
     from hand_protocol.secoc import load_key_file
 
     if arguments.key_file is not None and not arguments.auth:
         raise ValueError("--key-file: the keys serve --auth, which was not given")
-    if arguments.auth and arguments.key_file is None:
+    if arguments.auth and arguments.key_file is None and not ephemeral:
         raise ValueError("--auth: give the links' keys with --key-file KEYS.json")
     return None if arguments.key_file is None else load_key_file(arguments.key_file)
 
@@ -424,6 +427,13 @@ def _replay_command(arguments: argparse.Namespace) -> int:
     return 0 if result.mismatches == 0 and result.fault_flag_mismatches == 0 else 1
 
 
+def _key_file_option(parser: argparse.ArgumentParser, more: str) -> None:
+    parser.add_argument("--key-file", metavar="KEYS.json",
+                        help="with --auth: JSON of node name (FINGER_1..FINGER_8, WRENCH_SOURCE) to its 128-bit "
+                             "key in hex, readable by its owner only (chmod 600); the freshness is kept beside it "
+                             f"in KEYS.json.freshness{more}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m controller``."""
     parser = ArgumentParser(prog=program_name("controller"), description="Grasp-force optimization for a dexterous hand.",
@@ -436,9 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     can.cli.add_bus_arguments(run_parser)
     _loop_options(run_parser, default_duration=None)
-    run_parser.add_argument("--key-file", metavar="KEYS.json",
-                            help="with --auth: JSON of node name (FINGER_1..FINGER_8, WRENCH_SOURCE) to its 128-bit "
-                                 "key in hex, readable by its owner only (chmod 600)")
+    _key_file_option(run_parser, "")
     run_parser.set_defaults(handler=_run_command)
     demo_parser = commands.add_parser("demo", help="the finger bus and the controller on a bus of their own: in "
                                                    "process on a virtual bus, or two processes on ipcbus")
@@ -449,6 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
                              help="the finger bus in a thread of this process on a virtual bus (default), or as "
                                   "its own process, python -m firmware_sim run, both on a fresh ipcbus channel")
     _fd_options(demo_parser)
+    _key_file_option(demo_parser, "; both sides use it (default: ephemeral keys, in memory)")
     demo_parser.set_defaults(handler=_demo_command)
     solve_parser = commands.add_parser("solve", help="optimise the contact forces of one grasp")
     solve_parser.add_argument("grasp", metavar="GRASP",

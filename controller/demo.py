@@ -169,14 +169,15 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
 
 def demo(config: ControllerConfig, duration_s: float, report_path: str | None, plots_dir: str | None,
          scenario: str | None, realtime: RealtimeOptions, log_paths: Sequence[str] = (),
-         peer_kind: str = "thread") -> int:
+         peer_kind: str = "thread", keys: Keys | None = None) -> int:
     """The finger bus and the controller on a bus of their own (a CAN FD
     one, with the peer in the FD profile too, for ``config.fd``; with
-    ``config.auth`` both sides share ephemeral keys, made in memory):
+    ``config.auth`` both sides share ``keys``, a key file's, or else
+    ephemeral ones made in memory):
     ``peer_kind`` "thread", in this process on a virtual bus, or "process",
     ``firmware_sim run`` as a second process on an ipcbus channel."""
     channel = f"grasp-demo-{os.getpid()}"
-    keys = Keys.ephemeral() if config.auth else None
+    keys = keys or (Keys.ephemeral() if config.auth else None)
     interface = "virtual" if peer_kind == "thread" else "ipcbus"
     bus_summary = BusChoice({"interface": interface, "channel": channel, "fd": config.fd, "bitrate": config.bitrate,
                              "data_bitrate": config.data_bitrate}, "demo").summary()

@@ -62,7 +62,8 @@ class PeerProcess:
     """``firmware_sim run`` on the bus of ``bus_arguments`` (its ``-i``,
     ``-c``, ... options) with ``scenario`` (file or bundled name; None: the
     simulator's default), in the CAN FD profile with ``fd``, its force frames
-    secured under ``keys`` (needs ``fd``).
+    secured under ``keys`` (needs ``fd``): their key file, whose freshness
+    store both processes share, or a copy of ephemeral ones.
 
     Use as a context manager, or call :meth:`start` and :meth:`shutdown`
     (safe twice); :meth:`summary` after shutdown."""
@@ -76,9 +77,10 @@ class PeerProcess:
                         "--summary", str(self.summary_path)]
         self.command += ["--fd"] if fd else []
         self.command += ["--scenario", scenario] if scenario else []
-        if keys is not None:
+        if keys is not None and keys.source is None:  # ephemeral keys: a copy only this user can read
             write_key_file(self.folder / "keys.json", keys)
-            self.command += ["--auth", "--key-file", str(self.folder / "keys.json")]
+        if keys is not None:
+            self.command += ["--auth", "--key-file", str(keys.source or self.folder / "keys.json")]
         self.process: subprocess.Popen | None = None
         self._summary: dict | None = None
         self._failure: str | None = None

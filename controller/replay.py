@@ -207,7 +207,7 @@ def replay(run: LoggedRun, config: ControllerConfig, *, from_tick: int = 0, tick
     if run.secured and keys is None:
         raise ReplayError("the run's frames were secured (--auth): give its keys with --key-file")
     port = BusPort(None, max_delta_counter=config.max_delta_counter,  # frames handed in, none sent
-                   secoc=SecOC(keys) if run.secured else None)
+                   secoc=SecOC(keys, persistent=False) if run.secured else None)
     startup = port.drained(run.startup)
     geometries = {geometry.node: geometry for geometry in startup.geometries}
     if not geometries:

@@ -179,4 +179,6 @@ def run(session: Session, ticks: int, *, realtime: RealtimeOptions = RealtimeOpt
         session.core.close()
     time.sleep(FINAL_DRAIN_S)
     session.port.drain()  # count what answered the last tick, so both sides' counts agree
+    if session.port.secoc is not None:
+        session.port.secoc.close()  # the freshness accepted, for the next run under these keys
     return build_report(session)

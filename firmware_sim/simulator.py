@@ -185,6 +185,8 @@ class FingerBusSimulator:
         self._stop.set()
         self._thread.join(timeout=5.0)
         self._thread = None
+        if self.secoc is not None:
+            self.secoc.close()  # the freshness accepted, for the next run under these keys
         if self.summary_path is not None:
             Path(self.summary_path).write_text(json.dumps(self.summary(), indent=2))
 

@@ -40,11 +40,15 @@ only one epoch back, at a value not newer than the last accepted, is a
 replayed or delayed frame: ``stale_freshness``. Anything else:
 ``bad_mac``. A refused frame changes no state.
 
-The counters live as long as the object: the simulator keeps its nodes'
-across a simulated reboot, as firmware keeps them in non-volatile memory.
-A controller process that restarts with the same keys starts again at 0,
-which the fingers refuse until their own processes restart too (SecOC's
-freshness synchronisation is not built; see docs/auth.md's threat model).
+The freshness never goes back for a key file's keys: :func:`load_key_file`
+gives them their freshness store (:mod:`hand_protocol.freshness`, beside the
+file), from which a holder's senders start above every value used before
+(they reserve blocks ahead, so a crash skips forward) and its receivers at
+the last values accepted. A restarted controller, finger bus or wrench
+source is then within the receivers' look-ahead, and a frame recorded in an
+earlier run under the same keys is old. Ephemeral keys (``demo --auth``'s
+default) need no store: nobody else holds them, and each run's are new.
+The simulator keeps its nodes' counters across a simulated reboot too.
 """
 
 from __future__ import annotations
@@ -62,6 +66,7 @@ from typing import Iterable, Mapping
 from cryptography.hazmat.primitives.ciphers import algorithms
 from cryptography.hazmat.primitives.cmac import CMAC
 
+from .freshness import RESERVE_BLOCK, FreshnessStore, FreshnessStoreError
 from .database import MAX_FINGERS, WRENCH_NODE, database, secoc_authentic_id, secoc_data_id
 from .errors import DecodeError, EncodeError, LengthError
 
@@ -71,6 +76,8 @@ MAC_BYTES = 4
 FRESHNESS_BITS = 8
 #: Epochs of 2**FRESHNESS_BITS frames a receiver looks ahead before it refuses a frame.
 RESYNC_EPOCHS = 16
+#: A restart skips up to one reserved block and its receivers lag up to one: both within the look-ahead.
+assert 2 * RESERVE_BLOCK < RESYNC_EPOCHS << FRESHNESS_BITS
 #: Bytes of an AES-128 key.
 KEY_BYTES = 16
 #: Nodes that share a key with the controller: fingers 1-8 and the wrench source.
@@ -118,13 +125,21 @@ def _node_of(name: str) -> int | None:
 
 
 class Keys:
-    """Node -> 128-bit key. Its repr and str name the nodes only."""
+    """Node -> 128-bit key. Its repr and str name the nodes only. ``source``:
+    the key file they came from (None: ephemeral keys), beside which their
+    freshness store is."""
 
-    def __init__(self, keys: Mapping[int, bytes]):
+    def __init__(self, keys: Mapping[int, bytes], source: str | os.PathLike | None = None):
         for node, key in keys.items():
             if node not in KEYED_NODES or len(key) != KEY_BYTES:
                 raise ValueError(f"a key is {KEY_BYTES} bytes for a node in {KEYED_NODES}; got node {node}")
         self._keys = dict(keys)
+        self.source = None if source is None else Path(source)
+
+    @property
+    def store(self) -> FreshnessStore | None:
+        """The freshness store of their key file (None for ephemeral keys)."""
+        return None if self.source is None else FreshnessStore.beside(self.source)
 
     @classmethod
     def ephemeral(cls, nodes: Iterable[int] = KEYED_NODES) -> "Keys":
@@ -133,7 +148,7 @@ class Keys:
 
     def only(self, nodes: Iterable[int]) -> "Keys":
         """The keys of ``nodes`` (those this holder has)."""
-        return Keys({node: self._keys[node] for node in nodes if node in self._keys})
+        return Keys({node: self._keys[node] for node in nodes if node in self._keys}, self.source)
 
     def nodes(self) -> list[int]:
         return sorted(self._keys)
@@ -153,9 +168,10 @@ class Keys:
 
 def load_key_file(path: str | os.PathLike) -> Keys:
     """The keys of a JSON key file ``{"FINGER_1": "<32 hex digits>", ...,
-    "WRENCH_SOURCE": "..."}``. Refused with KeyFileError, as ssh refuses a
-    private key, when group or others may read or write it, and when it is
-    not such a map; no message contains a key."""
+    "WRENCH_SOURCE": "..."}``, with the freshness store beside it. Refused
+    with KeyFileError, as ssh refuses a private key, when group or others may
+    read or write it, when it is not such a map, and when its store cannot
+    be read; no message contains a key."""
     path = Path(path)
     try:
         mode = path.stat().st_mode
@@ -179,7 +195,11 @@ def load_key_file(path: str | os.PathLike) -> Keys:
         if not isinstance(value, str) or not re.fullmatch(r"[0-9a-fA-F]{32}", value):
             raise KeyFileError(f"{path}: the key of {name} is not 32 hex digits (128 bits)")
         keys[node] = bytes.fromhex(value)
-    return Keys(keys)
+    try:
+        FreshnessStore.beside(path).load()
+    except FreshnessStoreError as error:
+        raise KeyFileError(str(error)) from None
+    return Keys(keys, path)
 
 
 def write_key_file(path: str | os.PathLike, keys: Keys) -> None:
@@ -254,18 +274,30 @@ class SecOC:
 
     protect() turns an outgoing authentic frame into its secured frame;
     verify() turns a received secured frame back into its authentic frame
-    or raises AuthError. ``counts`` has protected, verified and each
-    refusal kind.
+    or raises AuthError. ``counts`` has protected, verified, each refusal
+    kind and the freshness store's reservations. ``persistent``: keep the
+    freshness in the keys' store (False: in memory only, as for a log
+    replayed, whose values are the run's, not the store's); :meth:`close`
+    saves the values accepted.
     """
 
-    def __init__(self, keys: Keys, resync_epochs: int = RESYNC_EPOCHS):
+    def __init__(self, keys: Keys, resync_epochs: int = RESYNC_EPOCHS, persistent: bool = True):
         if not 1 <= resync_epochs <= 256:
             raise ValueError(f"resync_epochs must be in 1..256, got {resync_epochs}")
         self.resync_epochs = resync_epochs
         self._macs = {node: CMAC(algorithms.AES(keys.key(node))) for node in keys.nodes()}
+        self._store = keys.store if persistent else None
         self._sent: dict[int, int] = {}  # secured id -> the last freshness value sent
+        self._reserved: dict[int, int] = {}  # secured id -> the last value of this holder's reserved block
         self._accepted: dict[tuple[int, int], int] = {}  # (secured id, node) -> the last one accepted
+        if self._store is not None:
+            self._accepted = self._store.load()[1]
         self.counts: Counter = Counter()
+
+    def close(self) -> None:
+        """Keep the last values accepted in the freshness store (none: nothing to do); safe twice."""
+        if self._store is not None:
+            self._store.save_accepted(self._accepted)
 
     def nodes(self) -> list[int]:
         """The nodes whose key this holder has."""
@@ -291,10 +323,30 @@ class SecOC:
         if secured_id is None:
             return frame_id, data
         freshness = self._sent.get(secured_id, 0) + 1
+        if self._store is not None and freshness > self._reserved.get(secured_id, 0):
+            self._reserve(frame_id, secured_id)
+            freshness = self._sent.get(secured_id, 0) + 1
         frame = self.seal(frame_id, data, freshness)
         self._sent[secured_id] = freshness
         self.counts["protected"] += 1
         return frame
+
+    def _reserve(self, frame_id: int, secured_id: int) -> None:
+        """The next block of ``secured_id`` from the store, and of every
+        other message this holder sends that has used 7/8 of its block (they
+        run at one rate: one write serves them all); EncodeError when the
+        store cannot be written (then nothing is sent)."""
+        due = {secured_id} | {each for each, used in self._sent.items()
+                              if self._reserved[each] - used < RESERVE_BLOCK // 8}
+        try:
+            blocks = self._store.reserve({each: self._reserved.get(each, 0) for each in due}, self._accepted)
+        except FreshnessStoreError as error:
+            raise EncodeError(frame_id, f"freshness: {error}") from None
+        for each, (first, last) in blocks.items():
+            if first > self._reserved.get(each, 0) + 1:  # another holder reserved the values between
+                self._sent[each] = max(self._sent.get(each, 0), first - 1)
+            self._reserved[each] = last
+        self.counts["reservations"] += 1
 
     def seal(self, frame_id: int, data: bytes, freshness: int) -> tuple[int, bytes]:
         """The secured frame of authentic ``(frame_id, data)`` (a message
