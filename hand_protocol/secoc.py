@@ -292,12 +292,14 @@ class SecOC:
         self._accepted: dict[tuple[int, int], int] = {}  # (secured id, node) -> the last one accepted
         if self._store is not None:
             self._accepted = self._store.load()[1]
+        self._saved = dict(self._accepted)  # the accepted values as the store has them
         self.counts: Counter = Counter()
 
     def close(self) -> None:
         """Keep the last values accepted in the freshness store (none: nothing to do); safe twice."""
         if self._store is not None:
             self._store.save_accepted(self._accepted)
+            self._saved = dict(self._accepted)
 
     def nodes(self) -> list[int]:
         """The nodes whose key this holder has."""
@@ -342,6 +344,7 @@ class SecOC:
             blocks = self._store.reserve({each: self._reserved.get(each, 0) for each in due}, self._accepted)
         except FreshnessStoreError as error:
             raise EncodeError(frame_id, f"freshness: {error}") from None
+        self._saved = dict(self._accepted)
         for each, (first, last) in blocks.items():
             if first > self._reserved.get(each, 0) + 1:  # another holder reserved the values between
                 self._sent[each] = max(self._sent.get(each, 0), first - 1)
@@ -391,6 +394,8 @@ class SecOC:
             if self.mac(node, layout, authentic, candidate) == received:
                 self._accepted[(frame_id, node)] = candidate
                 self.counts["verified"] += 1
+                if self._store is not None and candidate - self._saved.get((frame_id, node), 0) >= RESERVE_BLOCK:
+                    self._save_accepted()  # a receiver that sends little: its values lag less than a block
                 return layout.authentic_id, authentic
             candidate += epoch
         older = candidate - (self.resync_epochs + 1) * epoch
@@ -412,6 +417,14 @@ class SecOC:
         if layout is None or len(data) != layout.length:
             return frame_id, data
         return layout.authentic_id, bytes(data[:layout.authentic_length])
+
+    def _save_accepted(self) -> None:
+        """The accepted values into the store; a store that cannot be written is counted (``store_errors``),
+        and the frame verified stays accepted."""
+        try:
+            self.close()
+        except FreshnessStoreError:
+            self.counts["store_errors"] += 1
 
     def _refuse(self, frame_id: int, kind: str, detail: str):
         self.counts[kind] += 1
