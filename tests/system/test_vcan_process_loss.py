@@ -26,6 +26,7 @@ from controller.grasp_model import contact_of
 from controller.safety import Fault, setpoint_problems
 from hand_protocol import (ControllerStatus, DecodeError, Emergency, ForceSetpoint, GeometryAssembler, GeometryPage,
                            decode)
+from hand_protocol.secoc import Keys, SecOC, write_key_file
 from tests.conftest import REPOSITORY
 from tests.system.conftest import TIMING, buses, read_log
 from tests.system.test_vcan import FINGERS, KERNEL, LIMITS, _answering, _start, scenario_file
@@ -56,16 +57,17 @@ def _statuses(watcher: can.BusABC, count: int, process, what: str) -> None:
 
 class Observed:
     """The outside observer, then the simulator (waited for each), as a context; ``frames()`` reads the
-    observer's log."""
+    observer's log. ``profile``: the simulator's and the controllers' bus profile options (``--fd
+    --auth --key-file``)."""
 
-    def __init__(self, bus, out_dir, scenario):
-        self.bus, self.out_dir, self.scenario, self.started = bus, out_dir, scenario, []
+    def __init__(self, bus, out_dir, scenario, profile=()):
+        self.bus, self.out_dir, self.scenario, self.started, self.profile = bus, out_dir, scenario, [], list(profile)
 
     def __enter__(self):
         self.candump = self.bus.observer(self.out_dir / "candump.log")
         self.started.append(self.candump)
-        self.watcher = self.bus.open()
-        self.simulator = _start(["-m", "firmware_sim", "run", *self.bus.options,
+        self.watcher = self.bus.open(fd="--fd" in self.profile)
+        self.simulator = _start(["-m", "firmware_sim", "run", *self.bus.options, *self.profile,
                                  "--summary", str(self.out_dir / "sim.json"),
                                  "--scenario", str(self.scenario)], (self.out_dir / "sim.txt").open("w"))
         self.started.append(self.simulator)
@@ -88,9 +90,10 @@ class Observed:
 
 
 def _messages(frames):
+    """(frame, message) of each frame that decodes; a secured frame's authentic one, unverified."""
     for frame in frames:
         try:
-            yield frame, decode(frame.arbitration_id, frame.data)
+            yield frame, decode(*SecOC.strip(frame.arbitration_id, bytes(frame.data)))
         except DecodeError:
             continue
 
@@ -110,16 +113,28 @@ def _assert_setpoints_valid(frames) -> int:
     return count
 
 
+def _profile(secured: bool, out_dir) -> list[str]:
+    """The bus profile options of a run: none, or ``--fd --auth`` under a key file of its own."""
+    if not secured:
+        return []
+    write_key_file(out_dir / "keys.json", Keys.ephemeral())
+    return ["--fd", "--auth", "--key-file", str(out_dir / "keys.json")]
+
+
+@pytest.mark.parametrize("secured", [False, True], ids=["plain", "fd-auth"])
 @pytest.mark.parametrize("bus", buses(), indirect=True)
-def test_a_killed_controller_trips_every_watchdog_and_a_new_one_takes_over(bus, out_dir):
-    with Observed(bus, out_dir, scenario_file(out_dir)) as observed:
-        first = _controller(bus, out_dir, "first", TIMING.process_s)
+def test_a_killed_controller_trips_every_watchdog_and_a_new_one_takes_over(bus, out_dir, secured):
+    """With --auth the second controller, under the first one's key file, starts above the first one's
+    freshness (the store beside the key file): the fingers take its SYNC and setpoints, refusing none."""
+    profile = _profile(secured, out_dir)
+    with Observed(bus, out_dir, scenario_file(out_dir), profile) as observed:
+        first = _controller(bus, out_dir, "first", TIMING.process_s, *profile)
         observed.started.append(first)
         _statuses(observed.watcher, 10, first, "the first controller")
         os.killpg(first.pid, signal.SIGKILL)                        # no NMT, no last word
         killed_at = time.time()
         first.wait(timeout=TIMING.stop_s)
-        second = _controller(bus, out_dir, "second", TIMING.duration_s)
+        second = _controller(bus, out_dir, "second", TIMING.duration_s, *profile)
         observed.started.append(second)
         assert second.wait(timeout=TIMING.process_s) == 0, (out_dir / "second.txt").read_text()
         time.sleep(TIMING.scaled(0.5))
@@ -140,6 +155,8 @@ def test_a_killed_controller_trips_every_watchdog_and_a_new_one_takes_over(bus, 
     assert takeover["operational_at_start"] == [1, 2, 3, 4, 9] and takeover["nmt_start_to"] == []
     assert takeover["start_point"] == "measured" and takeover["first_setpoint_jump_n"] <= 0.1, takeover
     assert _assert_setpoints_valid(frames) > 0
+    assert summary["auth"] == secured and summary["auth_rejected"] == 0
+    assert all(report["frames"].get(kind, 0) == 0 for kind in ("bad_mac", "stale_freshness", "unauthenticated"))
 
 
 @pytest.mark.parametrize("bus", buses(), indirect=True)
