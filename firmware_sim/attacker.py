@@ -18,6 +18,10 @@ controller holding the object, however long its start-up took) until
   earlier, sent again as it was (the oldest of those it holds first).
 * ``forged_wrench``: the wrench ``value`` (N, N m) answering the SYNC just
   heard, before the wrench source does, as forged as the setpoints.
+* ``replay_log``: every frame of an earlier run's log (``frames``), sent
+  again as it was, each once the attacker hears a frame at or after its
+  time in the log counted from ``at`` (a bus carries frames every tick, so
+  the replay follows the log within one tick).
 
 It does no bus I/O itself: :meth:`hear` takes a frame and returns the attack
 frames to send then, which the simulator (in process) or ``python -m
@@ -34,7 +38,7 @@ from hand_protocol import (AllSetpoints, DecodeError, ForceSetpoint, Sync, Wrenc
 from hand_protocol.secoc import Keys, SecOC, layouts, secured_ids
 
 #: Attack kinds of a scenario's ``attacks``.
-ATTACK_KINDS = ("forged_setpoint", "replayed_setpoint", "forged_wrench")
+ATTACK_KINDS = ("forged_setpoint", "replayed_setpoint", "forged_wrench", "replay_log")
 #: Genuine setpoint frames kept per finger for replay.
 RECORDED_FRAMES = 64
 
@@ -43,13 +47,16 @@ RECORDED_FRAMES = 64
 class Attack:
     """One entry of ``attacks``: from ``at`` s after the first setpoint heard, ``count``
     frames of ``kind`` against ``finger`` (setpoint kinds), forging
-    ``value`` (3 N for a setpoint; fx, fy, fz N and tx, ty, tz N m for a wrench)."""
+    ``value`` (3 N for a setpoint; fx, fy, fz N and tx, ty, tz N m for a
+    wrench); ``frames``: replay_log's (s from the log's first frame, frame
+    id, data), ``count`` of them."""
 
     at: float
     kind: str
     count: int
     finger: int | None = None
     value: tuple[float, ...] = ()
+    frames: tuple[tuple[float, int, bytes], ...] = ()
 
 
 class BusAttacker:
@@ -84,7 +91,7 @@ class BusAttacker:
         try:
             message = decode(authentic_id, authentic)
         except DecodeError:
-            return []
+            return [] if self._origin is None else self._replayed(t)
         counter = getattr(message, "counter", None)
         if counter is not None:
             self._counters[authentic_id] = counter
@@ -94,14 +101,32 @@ class BusAttacker:
             nodes = [message.node] if isinstance(message, ForceSetpoint) else list(message.forces())
             for node in nodes:
                 self._recorded.setdefault(node, deque(maxlen=RECORDED_FRAMES)).append((frame_id, bytes(data)))
-        if not isinstance(message, Sync) or message.count is None or self._origin is None:
+        if self._origin is None:
             return []
-        return self._due(message, t)
+        replayed = self._replayed(t)
+        if not isinstance(message, Sync) or message.count is None:
+            return replayed
+        return replayed + self._due(message, t)
+
+    def _replayed(self, t: float) -> list[tuple[int, bytes, str]]:
+        """replay_log's frames whose time from ``at`` has come by ``t`` s."""
+        frames = []
+        for index, attack in enumerate(self.attacks):
+            if attack.kind != "replay_log" or not self._left[index]:
+                continue
+            while self._left[index] and attack.frames[attack.count - self._left[index]][0] <= t - self._origin - attack.at:
+                if self._left[index] == attack.count:
+                    self.started.append((t, attack.kind, None))
+                _, frame_id, data = attack.frames[attack.count - self._left[index]]
+                self._left[index] -= 1
+                self.sent[attack.kind] += 1
+                frames.append((frame_id, data, attack.kind))
+        return frames
 
     def _due(self, sync: Sync, t: float) -> list[tuple[int, bytes, str]]:
         frames = []
         for index, attack in enumerate(self.attacks):
-            if t - self._origin < attack.at or not self._left[index]:
+            if t - self._origin < attack.at or not self._left[index] or attack.kind == "replay_log":
                 continue
             made = self._frames(attack, sync)
             if made:

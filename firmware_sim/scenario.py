@@ -40,9 +40,12 @@ Keys, all optional but the grasp:
   ``null`` switches it off.
 * ``attacks``: an attacker on the bus (:mod:`firmware_sim.attacker`), a
   list of ``{"at": s after the first setpoint it hears, "kind": "forged_setpoint"|"replayed_setpoint"|
-  "forged_wrench", "count": frames, "finger": 1-based index (setpoint
+  "forged_wrench"|"replay_log", "count": frames, "finger": 1-based index (setpoint
   kinds), "value": [normal, tangent1, tangent2] N (forged_setpoint) or
-  [fx, fy, fz, tx, ty, tz] N, N m (forged_wrench)}``.
+  [fx, fy, fz, tx, ty, tz] N, N m (forged_wrench), "log": a python-can log
+  file (any can.LogReader format, relative to the scenario) of an earlier
+  run, whose frames replay_log sends again at their times from ``at`` (count:
+  at most that many of them, default all)}``.
 * ``seed``: seeds noise and faults.
 * ``name``, ``notes``: documentation.
 
@@ -58,6 +61,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+import can
+
 from hand_protocol.json_keys import CONTACT_KEYS, refuse_unknown_grasp_keys, refuse_unknown_keys
 
 from .attacker import ATTACK_KINDS, Attack
@@ -72,7 +77,8 @@ FAULT_BEHAVIOURS = ("hold", "limp")
 SCENARIO_KEYS = ("grasp", "actuator", "heartbeat_period_s", "wrench", "events", "faults", "bus_timing", "watchdog",
                  "attacks", "seed", "name", "notes")
 #: Each attack kind's own keys, besides at, kind and count.
-ATTACK_KEYS = {"forged_setpoint": ("finger", "value"), "replayed_setpoint": ("finger",), "forged_wrench": ("value",)}
+ATTACK_KEYS = {"forged_setpoint": ("finger", "value"), "replayed_setpoint": ("finger",), "forged_wrench": ("value",),
+               "replay_log": ("log",)}
 #: Each event kind's own keys, besides at, kind and finger.
 EVENT_KEYS = {"contact_change": ("contact", "pages_lost"), "dropout": ("duration",), "reboot": (), "emergency": ("code",),
               "wrench_source_reboot": ()}
@@ -218,7 +224,7 @@ def scenario_from_dict(data: Any, base: Path = Path("."), name: str = "scenario"
     seed = data.get("seed", 0)
     if not isinstance(seed, int):
         raise ScenarioError(f"seed: must be an integer, got {seed!r}")
-    attacks = tuple(_attack(item, index, len(contacts))
+    attacks = tuple(_attack(item, index, len(contacts), base)
                     for index, item in enumerate(_list(data.get("attacks", []), "attacks")))
     return Scenario(contacts, wrench, actuator, heartbeat, segments, events, faults, bitrate, seed,
                     str(data.get("name", name)), watchdog, attacks)
@@ -280,15 +286,17 @@ def _event(raw: Any, index: int, n_fingers: int) -> Event:
     return Event(at, kind, finger, item)
 
 
-def _attack(raw: Any, index: int, n_fingers: int) -> Attack:
+def _attack(raw: Any, index: int, n_fingers: int, base: Path) -> Attack:
     field_name = f"attacks[{index}]"
     item = _dict(raw, field_name)
     kind = item.get("kind")
     if kind not in ATTACK_KINDS:
         raise ScenarioError(f"{field_name}.kind: must be one of {ATTACK_KINDS}, got {kind!r}")
     refuse_unknown_keys(item, ("at", "kind", "count", *ATTACK_KEYS[kind]), field_name, ScenarioError)
-    count = item.get("count", 1)
-    if not isinstance(count, int) or isinstance(count, bool) or count < 1:
+    count = item.get("count", 1 if kind != "replay_log" else None)
+    if kind == "replay_log" and count is None:
+        pass  # every frame of the log
+    elif not isinstance(count, int) or isinstance(count, bool) or count < 1:
         raise ScenarioError(f"{field_name}.count: must be an integer >= 1, got {count!r}")
     finger = item.get("finger")
     if "finger" in ATTACK_KEYS[kind] and (not isinstance(finger, int) or not 1 <= finger <= n_fingers):
@@ -296,7 +304,27 @@ def _attack(raw: Any, index: int, n_fingers: int) -> Attack:
     value = ()
     if "value" in ATTACK_KEYS[kind]:
         value = _vector(item.get("value"), f"{field_name}.value", 3 if kind == "forged_setpoint" else 6)
-    return Attack(_non_negative(item.get("at"), f"{field_name}.at"), kind, count, finger, value)
+    at = _non_negative(item.get("at"), f"{field_name}.at")
+    if kind == "replay_log":
+        frames = _logged_frames(item.get("log"), base, f"{field_name}.log")[:count]
+        return Attack(at, kind, len(frames), frames=frames)
+    return Attack(at, kind, count, finger, value)
+
+
+def _logged_frames(raw: Any, base: Path, field_name: str) -> tuple[tuple[float, int, bytes], ...]:
+    """(s from the log's first frame, frame id, data) of each standard data frame of a python-can log."""
+    if not isinstance(raw, str) or not raw:
+        raise ScenarioError(f"{field_name}: must be a log file name, got {raw!r}")
+    path = base / raw
+    try:
+        frames = [frame for frame in can.LogReader(str(path))
+                  if not (frame.is_error_frame or frame.is_remote_frame or frame.is_extended_id)]
+    except Exception as error:  # python-can's readers raise what their format's parser raises
+        raise ScenarioError(f"{field_name}: {path}: not a python-can log ({type(error).__name__}: {error})") from None
+    if not frames:
+        raise ScenarioError(f"{field_name}: {path}: no data frames")
+    start = frames[0].timestamp
+    return tuple((frame.timestamp - start, frame.arbitration_id, bytes(frame.data)) for frame in frames)
 
 
 def _faults(raw: Any) -> Faults:

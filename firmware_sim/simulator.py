@@ -607,5 +607,5 @@ class FingerBusSimulator:
         except can.CanError:
             self.rx_errors["send"] += 1
             return
-        if self.attacker is not None:  # it hears these nodes' frames too (and answers only a SYNC)
-            self.attacker.hear(frame_id, data, self.fd, self.clock() - self.started_at)
+        if self.attacker is not None:  # it hears these nodes' frames too (a log's frames may be due then)
+            self._attack(self.attacker.hear(frame_id, data, self.fd, self.clock() - self.started_at))
