@@ -1,6 +1,7 @@
 # Scenario files refuse unknown keys at every level, naming the key's path and the closest known key.
 import json
 
+import can
 import pytest
 
 from firmware_sim import ScenarioError, load_scenario, scenario_from_dict
@@ -117,6 +118,10 @@ def test_an_emergency_code_must_be_an_emcy_error_code(code):
     ({"at": 1.0, "kind": "forged_wrench", "value": [1, 0, 0]}, r"^attacks\[0\]\.value: must be a list of 6"),
     ({"at": 1.0, "kind": "forged_wrench", "count": 0, "value": SIX}, r"^attacks\[0\]\.count: must be an integer >= 1"),
     ({"at": -1.0, "kind": "replayed_setpoint", "finger": 1}, r"^attacks\[0\]\.at: must be >= 0"),
+    ({"at": 1.0, "kind": "replay_log"}, r"^attacks\[0\]\.log: must be a log file name, got None"),
+    ({"at": 1.0, "kind": "replay_log", "log": "absent.blf"}, r"^attacks\[0\]\.log: absent\.blf: not a python-can log"),
+    ({"at": 1.0, "kind": "replay_log", "log": "A.blf", "finger": 1},
+     r"^attacks\[0\]\.finger: unknown key \(known keys: at, count, kind, log\)"),
 ])
 def test_an_attack_is_refused_naming_its_field(attack, message):
     with pytest.raises(ScenarioError, match=message):
@@ -128,3 +133,21 @@ def test_the_shipped_attacks_scenario_reads_as_written():
     assert [(attack.at, attack.kind, attack.count, attack.finger) for attack in attacks] == [
         (1.0, "forged_setpoint", 25, 1), (1.5, "replayed_setpoint", 25, 2), (2.0, "forged_wrench", 25, None)]
     assert attacks[0].value == (1.0, 6.0, 0.0) and attacks[2].value == (0.0, 0.0, 30.0, 0.0, 0.0, 0.0)
+
+
+def _log(path, frames):
+    """A python-can log of (s, frame id, data) frames, CAN FD."""
+    with can.Logger(str(path)) as logger:
+        for t, frame_id, data in frames:
+            logger(can.Message(timestamp=1000.0 + t, arbitration_id=frame_id, data=data, is_extended_id=False,
+                               is_fd=True))
+
+
+def test_a_replay_log_attack_holds_the_logs_frames_at_their_times_from_its_first(tmp_path):
+    _log(tmp_path / "A.blf", [(0.0, 0x7F, bytes(48)), (0.004, 0x221, bytes(16)), (0.010, 0x701, b"\x05")])
+    data = {"grasp": PAPER_GRASP, "attacks": [{"at": 0.5, "kind": "replay_log", "log": "A.blf", "count": 2}]}
+    (tmp_path / "scenario.json").write_text(json.dumps(data))
+    [attack] = load_scenario(tmp_path / "scenario.json").attacks
+    assert (attack.at, attack.kind, attack.count) == (0.5, "replay_log", 2)
+    assert [(round(t, 6), frame_id, data) for t, frame_id, data in attack.frames] == [
+        (0.0, 0x7F, bytes(48)), (0.004, 0x221, bytes(16))]
