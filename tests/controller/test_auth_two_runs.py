@@ -79,3 +79,28 @@ def test_without_the_freshness_store_run_as_frames_are_fresh_again_to_run_b(run_
     (tmp_path / "A.blf").write_bytes((folder / "A.blf").read_bytes())
     report = _run_b(tmp_path, fresh, "without-store")
     assert report["peer"]["forged_applied"] > 0
+
+
+def test_demo_with_its_finger_bus_process_keeps_both_sides_freshness_in_the_key_files_store(tmp_path):
+    """``--peer process`` hands the finger bus process the key file itself: the store beside it then
+    holds the controller's reserved SYNC and setpoint blocks and the fingers' state blocks, and the
+    values each side accepted from the other."""
+    write_key_file(tmp_path / "K.json", Keys.ephemeral())
+    _demo(TICK_HZ_B, "--peer", "process", "--key-file", str(tmp_path / "K.json"), "--duration", "1")
+    document = json.loads((tmp_path / "K.json.freshness").read_text())
+    names = {layouts()[int(frame_id)].name for frame_id in document["sent"]}
+    assert {"SYNC_SECURED", "FINGER_1_SETPOINT_SECURED", "FINGER_1_STATE_SECURED", "WRENCH_SECURED"} <= names
+    accepted = {(layouts()[int(key.split("/")[0])].name, int(key.split("/")[1])) for key in document["accepted"]}
+    assert {("SYNC_SECURED", 1), ("SYNC_SECURED", 9), ("FINGER_1_STATE_SECURED", 1), ("WRENCH_SECURED", 9)} <= accepted
+
+
+@pytest.mark.parametrize("options, reason", [(["--fd", "--auth"], "too open"), ([], "serve --auth")])
+def test_demo_refuses_a_key_file_it_cannot_use_in_one_line_with_exit_2(tmp_path, options, reason):
+    keys = Keys.ephemeral()
+    write_key_file(tmp_path / "K.json", keys)
+    if options:
+        (tmp_path / "K.json").chmod(0o644)
+    done = subprocess.run([sys.executable, "-m", "controller", "demo", *options, "--key-file", str(tmp_path / "K.json"),
+                           "--duration", "0.1"], cwd=REPOSITORY, capture_output=True, text=True, timeout=BOUND_S)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1 and reason in done.stderr
+    assert not any(keys.key(node).hex() in done.stderr + done.stdout for node in keys.nodes())
