@@ -1,5 +1,5 @@
-# A freshness store beside a key file: SecOC freshness that never goes back across runs, crashes and processes.
-"""FreshnessStore: each holder's freshness state, kept beside its key file.
+# A holder's SecOC freshness values, and their store beside a key file: never back across runs, crashes, processes.
+"""Freshness: one holder's values; FreshnessStore: where a key file keeps them.
 
 AUTOSAR SecOC needs the freshness value of a key to be monotonic over the
 key's lifetime; its single-counter Freshness Value Manager keeps the counter
@@ -8,11 +8,12 @@ key file (``KEYS.json`` -> ``KEYS.json.freshness``, mode 0600), a JSON object::
 
     {"sent": {"127": 4096, ...}, "accepted": {"127/1": 3001, ...}}
 
-* ``sent``: per secured frame id, a value no sender of it has used and above
-  every value one used. A sender *reserves* a block of :data:`RESERVE_BLOCK`
+* ``sent``: per secured frame id, the last value reserved, above every value
+  a sender of it used. A sender *reserves* a block of :data:`RESERVE_BLOCK`
   values before it uses them (the mark moves on, the file is written), so a
   process killed at any moment has used less than its mark, and the next
-  one starts above it: a crash skips up to one block forward, never back.
+  one starts above it: a crash skips forward (less than 1.5 blocks, as the
+  next block is reserved when half of one is left), never back.
 * ``accepted``: per secured frame id and receiving node, the last value a
   receiver accepted. It is written with each reservation and when the
   holder closes; after a crash it lags by less than one block.
@@ -23,6 +24,11 @@ value and the holder's: two processes that start together under one key
 file (a controller and its finger bus, two controllers) reserve disjoint
 blocks, and no write undoes another. The file is replaced atomically: written
 to a temporary file, fsync'd, renamed over the old one, the folder fsync'd.
+
+A write takes milliseconds (7 ms median on this machine's ext4, more than a
+4 ms tick), so :class:`Freshness` writes from a thread of its own: it
+reserves a message's next block once half of the current one is used, and a
+send waits for the disk only if the block runs out before that write ended.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Mapping
 
@@ -41,6 +48,111 @@ SUFFIX = ".freshness"
 
 class FreshnessStoreError(ValueError):
     """A freshness store that cannot be read or written (the message names its path)."""
+
+
+class Freshness:
+    """The freshness values of one holder (a SecOC): the last sent per
+    secured id, ``accepted`` per (secured id, node); with a ``store``, kept
+    there as the module says. ``store_errors`` counts writes that failed
+    (a send then fails only once its block has run out)."""
+
+    def __init__(self, store: FreshnessStore | None = None):
+        self.store = store
+        self.accepted: dict[tuple[int, int], int] = {} if store is None else store.load()[1]
+        self.store_errors = 0
+        self._sent: dict[int, int] = {}  # secured id -> the last value sent
+        self._reserved: dict[int, int] = {}  # secured id -> the last value of the block in use
+        self._ahead: dict[int, tuple[int, int]] = {}  # secured id -> (first, last) of the block reserved next
+        self._saved = dict(self.accepted)  # the accepted values as last handed to the store
+        self._writer: ThreadPoolExecutor | None = None
+        self._reserving: Future | None = None  # of a reservation: id -> (first, last)
+        self._saving: Future | None = None  # of a save of the accepted values
+
+    def next_sent(self, secured_id: int, together: frozenset[int] = frozenset()) -> int:
+        """The value for the next frame of ``secured_id`` (counted as sent);
+        FreshnessStoreError when its block ran out and none could be reserved.
+        ``together``: the ids the same sender sends, whose first blocks the
+        first reservation takes too (one write at start-up, not one each)."""
+        value = self._sent.get(secured_id, 0) + 1
+        if self.store is not None:
+            value = self._reserved_for(secured_id, value, together)
+        self._sent[secured_id] = value
+        return value
+
+    def accept(self, key: tuple[int, int], value: int) -> None:
+        """``value`` accepted for (secured id, node) ``key``; saved in the background once a block ahead of the store."""
+        self.accepted[key] = value
+        if self.store is not None and value - self._saved.get(key, 0) >= RESERVE_BLOCK and self._idle(self._saving):
+            self._saved = dict(self.accepted)
+            self._saving = self._submit(self.store.save_accepted, self._saved)
+
+    def wait_for_writes(self) -> None:
+        """Wait until the writes under way have landed (or failed, counted):
+        what a process killed next leaves in the store."""
+        self._collect(wait=True)
+        if self._saving is not None and self._saving.exception() is not None:
+            self.store_errors += 1
+        self._saving = None
+
+    def close(self) -> None:
+        """Wait for the writes under way, save the accepted values, stop the writer; safe twice."""
+        if self.store is None:
+            return
+        self.wait_for_writes()
+        self.store.save_accepted(self.accepted)
+        self._saved = dict(self.accepted)
+        if self._writer is not None:
+            self._writer.shutdown()
+            self._writer = None
+
+    def _reserved_for(self, secured_id: int, value: int, together: frozenset[int]) -> int:
+        """``value``, or the first of the next block when the one in use ran out (waiting for it then)."""
+        self._collect(wait=False)
+        if value > self._reserved.get(secured_id, 0):
+            if secured_id not in self._ahead:
+                self._collect(wait=True)
+                if secured_id not in self._ahead:
+                    self._reserve_ahead(secured_id, together)
+                self._collect(wait=True, fail=True)
+            first, last = self._ahead.pop(secured_id)
+            value, self._reserved[secured_id] = max(value, first), last
+        elif self._reserved[secured_id] - value < RESERVE_BLOCK // 2 and secured_id not in self._ahead \
+                and self._idle(self._reserving):
+            self._reserve_ahead(secured_id)
+        return value
+
+    def _reserve_ahead(self, secured_id: int, together: frozenset[int] = frozenset()) -> None:
+        """Reserve the next block of ``secured_id``, the first of each id of
+        ``together`` without one, and the next of every message this holder
+        sends past half its block (they run at one rate: one write)."""
+        due = {secured_id} | {each for each in together if each not in self._ahead and each not in self._reserved}
+        due |= {each for each, used in self._sent.items()
+                if each not in self._ahead and self._reserved.get(each, 0) - used < RESERVE_BLOCK // 2}
+        self._saved = dict(self.accepted)
+        self._reserving = self._submit(self.store.reserve, {each: self._reserved.get(each, 0) for each in due},
+                                       self._saved)
+
+    def _collect(self, wait: bool, fail: bool = False) -> None:
+        """Take a finished reservation's blocks (``wait``: wait for it); a
+        failed one is counted, and raised with ``fail``."""
+        if self._reserving is None or not (wait or self._reserving.done()):
+            return
+        reserving, self._reserving = self._reserving, None
+        try:
+            self._ahead |= reserving.result()
+        except FreshnessStoreError:
+            self.store_errors += 1
+            if fail:
+                raise
+
+    def _submit(self, write, *arguments) -> Future:
+        if self._writer is None:
+            self._writer = ThreadPoolExecutor(1, thread_name_prefix="freshness-store")
+        return self._writer.submit(write, *arguments)
+
+    @staticmethod
+    def _idle(future: Future | None) -> bool:
+        return future is None or future.done()
 
 
 class FreshnessStore:

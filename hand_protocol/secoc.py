@@ -66,7 +66,7 @@ from typing import Iterable, Mapping
 from cryptography.hazmat.primitives.ciphers import algorithms
 from cryptography.hazmat.primitives.cmac import CMAC
 
-from .freshness import RESERVE_BLOCK, FreshnessStore, FreshnessStoreError
+from .freshness import RESERVE_BLOCK, Freshness, FreshnessStore, FreshnessStoreError
 from .database import MAX_FINGERS, WRENCH_NODE, database, secoc_authentic_id, secoc_data_id
 from .errors import DecodeError, EncodeError, LengthError
 
@@ -76,8 +76,9 @@ MAC_BYTES = 4
 FRESHNESS_BITS = 8
 #: Epochs of 2**FRESHNESS_BITS frames a receiver looks ahead before it refuses a frame.
 RESYNC_EPOCHS = 16
-#: A restart skips up to one reserved block and its receivers lag up to one: both within the look-ahead.
-assert 2 * RESERVE_BLOCK < RESYNC_EPOCHS << FRESHNESS_BITS
+#: A restart skips less than 1.5 reserved blocks (one is reserved ahead), its receivers lag less than one:
+#: together within the look-ahead.
+assert 5 * RESERVE_BLOCK // 2 < RESYNC_EPOCHS << FRESHNESS_BITS
 #: Bytes of an AES-128 key.
 KEY_BYTES = 16
 #: Nodes that share a key with the controller: fingers 1-8 and the wrench source.
@@ -261,6 +262,13 @@ def controller_secured_ids() -> frozenset[int]:
                      if "CONTROLLER" in database().get_message_by_frame_id(secured_id).senders)
 
 
+@lru_cache(maxsize=None)
+def _same_senders(secured_id: int) -> frozenset[int]:
+    """The secured messages whose DBC senders are ``secured_id``'s."""
+    senders = set(database().get_message_by_frame_id(secured_id).senders)
+    return frozenset(each for each in layouts() if set(database().get_message_by_frame_id(each).senders) == senders)
+
+
 @lru_cache(maxsize=1)
 def refused_plain_ids() -> frozenset[int]:
     """Frame ids refused as ``unauthenticated`` when frames travel secured:
@@ -274,8 +282,8 @@ class SecOC:
 
     protect() turns an outgoing authentic frame into its secured frame;
     verify() turns a received secured frame back into its authentic frame
-    or raises AuthError. ``counts`` has protected, verified, each refusal
-    kind and the freshness store's reservations. ``persistent``: keep the
+    or raises AuthError. ``counts`` has protected, verified and each refusal
+    kind; ``freshness`` holds the values (:class:`~hand_protocol.freshness.Freshness`). ``persistent``: keep the
     freshness in the keys' store (False: in memory only, as for a log
     replayed, whose values are the run's, not the store's); :meth:`close`
     saves the values accepted.
@@ -286,20 +294,12 @@ class SecOC:
             raise ValueError(f"resync_epochs must be in 1..256, got {resync_epochs}")
         self.resync_epochs = resync_epochs
         self._macs = {node: CMAC(algorithms.AES(keys.key(node))) for node in keys.nodes()}
-        self._store = keys.store if persistent else None
-        self._sent: dict[int, int] = {}  # secured id -> the last freshness value sent
-        self._reserved: dict[int, int] = {}  # secured id -> the last value of this holder's reserved block
-        self._accepted: dict[tuple[int, int], int] = {}  # (secured id, node) -> the last one accepted
-        if self._store is not None:
-            self._accepted = self._store.load()[1]
-        self._saved = dict(self._accepted)  # the accepted values as the store has them
+        self.freshness = Freshness(keys.store if persistent else None)
         self.counts: Counter = Counter()
 
     def close(self) -> None:
         """Keep the last values accepted in the freshness store (none: nothing to do); safe twice."""
-        if self._store is not None:
-            self._store.save_accepted(self._accepted)
-            self._saved = dict(self._accepted)
+        self.freshness.close()
 
     def nodes(self) -> list[int]:
         """The nodes whose key this holder has."""
@@ -324,32 +324,18 @@ class SecOC:
         secured_id = secured_ids().get(frame_id)
         if secured_id is None:
             return frame_id, data
-        freshness = self._sent.get(secured_id, 0) + 1
-        if self._store is not None and freshness > self._reserved.get(secured_id, 0):
-            self._reserve(frame_id, secured_id)
-            freshness = self._sent.get(secured_id, 0) + 1
+        try:
+            freshness = self.freshness.next_sent(secured_id, self._sent_together(secured_id))
+        except FreshnessStoreError as error:  # no value that is sure to be new: nothing is sent
+            raise EncodeError(frame_id, f"freshness: {error}") from None
         frame = self.seal(frame_id, data, freshness)
-        self._sent[secured_id] = freshness
         self.counts["protected"] += 1
         return frame
 
-    def _reserve(self, frame_id: int, secured_id: int) -> None:
-        """The next block of ``secured_id`` from the store, and of every
-        other message this holder sends that has used 7/8 of its block (they
-        run at one rate: one write serves them all); EncodeError when the
-        store cannot be written (then nothing is sent)."""
-        due = {secured_id} | {each for each, used in self._sent.items()
-                              if self._reserved[each] - used < RESERVE_BLOCK // 8}
-        try:
-            blocks = self._store.reserve({each: self._reserved.get(each, 0) for each in due}, self._accepted)
-        except FreshnessStoreError as error:
-            raise EncodeError(frame_id, f"freshness: {error}") from None
-        self._saved = dict(self._accepted)
-        for each, (first, last) in blocks.items():
-            if first > self._reserved.get(each, 0) + 1:  # another holder reserved the values between
-                self._sent[each] = max(self._sent.get(each, 0), first - 1)
-            self._reserved[each] = last
-        self.counts["reservations"] += 1
+    def _sent_together(self, secured_id: int) -> frozenset[int]:
+        """The secured ids of ``secured_id``'s DBC senders that this holder has a key for."""
+        return frozenset(each for each in _same_senders(secured_id)
+                         if any(node in self._macs for node in layouts()[each].slots))
 
     def seal(self, frame_id: int, data: bytes, freshness: int) -> tuple[int, bytes]:
         """The secured frame of authentic ``(frame_id, data)`` (a message
@@ -385,17 +371,15 @@ class SecOC:
         start = layout.mac_offset(layout.slots.index(node))
         received = bytes(data[start:start + MAC_BYTES])
         low = data[layout.authentic_length]
-        last = self._accepted.get((frame_id, node), 0)
+        last = self.freshness.accepted.get((frame_id, node), 0)
         epoch = 1 << FRESHNESS_BITS
         candidate = (last & ~(epoch - 1)) | low
         if candidate <= last:
             candidate += epoch
         for _ in range(self.resync_epochs):
             if self.mac(node, layout, authentic, candidate) == received:
-                self._accepted[(frame_id, node)] = candidate
+                self.freshness.accept((frame_id, node), candidate)
                 self.counts["verified"] += 1
-                if self._store is not None and candidate - self._saved.get((frame_id, node), 0) >= RESERVE_BLOCK:
-                    self._save_accepted()  # a receiver that sends little: its values lag less than a block
                 return layout.authentic_id, authentic
             candidate += epoch
         older = candidate - (self.resync_epochs + 1) * epoch
@@ -417,14 +401,6 @@ class SecOC:
         if layout is None or len(data) != layout.length:
             return frame_id, data
         return layout.authentic_id, bytes(data[:layout.authentic_length])
-
-    def _save_accepted(self) -> None:
-        """The accepted values into the store; a store that cannot be written is counted (``store_errors``),
-        and the frame verified stays accepted."""
-        try:
-            self.close()
-        except FreshnessStoreError:
-            self.counts["store_errors"] += 1
 
     def _refuse(self, frame_id: int, kind: str, detail: str):
         self.counts[kind] += 1

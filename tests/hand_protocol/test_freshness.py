@@ -7,13 +7,14 @@ import pytest
 
 from hand_protocol import ForceSetpoint, encode
 from hand_protocol.freshness import RESERVE_BLOCK, FreshnessStore
-from hand_protocol.secoc import AuthError, KeyFileError, Keys, SecOC, load_key_file, secured_ids, write_key_file
+from hand_protocol.secoc import (AuthError, KeyFileError, Keys, SecOC, controller_secured_ids, layouts, load_key_file,
+                                 secured_ids, write_key_file)
 
 KEYS = Keys({node: bytes([node]) * 16 for node in (1, 2, 3, 4, 9)})
 #: One authentic setpoint, sent again and again: two secured frames of it are equal only at one freshness value.
 SETPOINT = encode(ForceSetpoint(1, 0, 2.0, 0.25, -0.25))
 #: More frames than a block, so that every run below reserves at least twice.
-FRAMES = RESERVE_BLOCK + RESERVE_BLOCK // 2
+FRAMES = RESERVE_BLOCK + RESERVE_BLOCK // 2 + 1
 
 
 def _key_file(folder):
@@ -42,6 +43,8 @@ def test_a_sender_restarted_under_its_key_file_never_sends_a_frame_of_an_earlier
     run_a = _sent(first)
     if closed:
         first.close()
+    else:
+        first.freshness.wait_for_writes()  # killed at any moment: the values it used were reserved before
     run_b = _sent(SecOC(load_key_file(sender_file)))
     assert not set(run_a) & set(run_b) and len(set(run_a + run_b)) == 2 * FRAMES
     for frame in run_a + run_b:
@@ -62,6 +65,8 @@ def test_a_receiver_restarted_under_its_key_file_refuses_the_frames_of_an_earlie
         receiver.verify(*frame)
     if closed:
         receiver.close()
+    else:  # killed at the worst moment after its last write landed: while it writes, the one before holds
+        receiver.freshness.wait_for_writes()
     restarted, taken = SecOC(load_key_file(receiver_file)), 0
     for frame in recorded:
         try:
@@ -96,17 +101,20 @@ def test_two_processes_that_start_together_under_one_key_file_never_use_the_same
     assert len(set(frames[0] + frames[1])) == 6 * RESERVE_BLOCK
 
 
-def test_the_store_is_beside_the_key_file_owner_only_and_holds_no_key(tmp_path):
+def test_the_first_frame_reserves_a_block_for_every_message_of_its_sender_in_one_owner_only_file(tmp_path):
+    """The controller's first setpoint reserves the first block of SYNC, NMT and the setpoints of the
+    fingers it has keys for (1-4 here), not the others' (a finger's states): one write at start-up."""
     key_file = _key_file(tmp_path / "keys")
     sender = SecOC(load_key_file(key_file))
     _sent(sender, 1)
     store = tmp_path / "keys" / "keys.json.freshness"
     assert stat.S_IMODE(store.stat().st_mode) == 0o600
+    expected = {frame_id for frame_id in controller_secured_ids() if set(layouts()[frame_id].slots) & set(KEYS.nodes())}
+    assert secured_ids()[SETPOINT[0]] in expected and len(expected) == 6  # SYNC, NMT, 4 setpoints
     document = json.loads(store.read_text())
-    assert document["sent"] == {str(secured_ids()[SETPOINT[0]]): RESERVE_BLOCK} and document["accepted"] == {}
-    assert all(KEYS.key(node).hex() not in store.read_text() for node in KEYS.nodes())
-    sent, accepted = FreshnessStore(store).load()
-    assert sent == {secured_ids()[SETPOINT[0]]: RESERVE_BLOCK} and accepted == {}
+    assert document["sent"] == {str(frame_id): RESERVE_BLOCK for frame_id in sorted(expected)}
+    assert document["accepted"] == {} and all(KEYS.key(node).hex() not in store.read_text() for node in KEYS.nodes())
+    assert FreshnessStore(store).load() == ({frame_id: RESERVE_BLOCK for frame_id in expected}, {})
 
 
 @pytest.mark.parametrize("text", ["not json", "[]", '{"sent": {"x": 1}, "accepted": {}}',
