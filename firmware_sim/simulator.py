@@ -185,6 +185,8 @@ class FingerBusSimulator:
         self._stop.set()
         self._thread.join(timeout=5.0)
         self._thread = None
+        if self.secoc is not None:
+            self.secoc.close()  # the freshness accepted, for the next run under these keys
         if self.summary_path is not None:
             Path(self.summary_path).write_text(json.dumps(self.summary(), indent=2))
 
@@ -605,5 +607,5 @@ class FingerBusSimulator:
         except can.CanError:
             self.rx_errors["send"] += 1
             return
-        if self.attacker is not None:  # it hears these nodes' frames too (and answers only a SYNC)
-            self.attacker.hear(frame_id, data, self.fd, self.clock() - self.started_at)
+        if self.attacker is not None:  # it hears these nodes' frames too (a log's frames may be due then)
+            self._attack(self.attacker.hear(frame_id, data, self.fd, self.clock() - self.started_at))
