@@ -31,6 +31,7 @@ import numpy as np
 from hand_protocol import ForceSetpoint, WrenchForce, WrenchTorque, wire_scales
 
 from .fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, QFormat
+from .fixedpoint.squeeze import SqueezeRoots
 from .fixedpoint.wire import WireWords
 from .optim import InfeasibleGraspError, cone
 from .optim.compiled import CompiledRecursion, CompiledRetarget, warm_up_setpoint_check
@@ -176,6 +177,11 @@ class FixedIterate:
             self.words = recursion.rebalance(self.words)
             self._refuse_if_saturated(overflows)
         self.carry = np.zeros_like(self.words)  # the iterate's bits below the word
+        #: The closed-form least squeeze (:mod:`controller.fixedpoint.squeeze`), the searches it left to
+        #: smallest_passing, and the last retarget's squeeze (grid steps; 0: none).
+        self.roots = None if self.internal is None else SqueezeRoots(recursion, self.internal, self.margin)
+        self.squeeze_searches = 0
+        self.squeeze_steps = 0
 
     @property
     def forces(self) -> np.ndarray:
@@ -204,17 +210,23 @@ class FixedIterate:
             return recursion.inside(trial, self.margin)
 
         recursion.set_wrench(self.wrench_words.to_words(wire))
+        self.squeeze_steps = 0
         try:
             moved = recursion.rebalance(self.words)
             self._refuse_if_saturated(overflows)
             if not recursion.inside(moved, self.margin):
                 if self.internal is None:
                     raise InfeasibleGraspError(NO_INTERNAL_FORCE)
-                steps = smallest_passing(squeeze_passes, limit=self.q.max_raw)
+                steps = self.roots.least(moved, squeeze_passes, lambda: self._refuse_if_saturated(overflows)) \
+                    if self.roots.available else 0
+                if steps == 0:  # no closed form here, or its check failed: the search
+                    self.squeeze_searches += 1
+                    steps = smallest_passing(squeeze_passes, limit=self.q.max_raw)
                 if steps is None:
                     self._refuse("the squeeze the new wrench needs")
                 moved = alu.add(moved, alu.mul(_past_margin(steps, self.q.one), self.internal))
                 self._refuse_if_saturated(overflows)
+                self.squeeze_steps = steps
         except InfeasibleGraspError:
             recursion.set_wrench(previous)  # state unchanged
             raise

@@ -154,20 +154,29 @@ class FixedPointRecursion:
         """The external wrench (6,) in raw words (N, N m), saturated to the word (counted)."""
         self.wrench = self.alu.saturate(np.asarray(wrench, np.int64))
 
-    def _a(self, forces: np.ndarray) -> np.ndarray:
-        """a = mu c1 rounded down (N,), raw words of the format."""
+    def _a(self, forces: np.ndarray, mu: np.ndarray | None = None) -> np.ndarray:
+        """a = mu c1 rounded down (N,), raw words of the format (``mu``: the contacts' words, default all)."""
+        mu = self.mu if mu is None else mu
         self.alu.flags.multiplies += forces.shape[0]
-        return self.alu._clip((self.mu * forces[:, 0]) >> self.mu_bits, self.q.min_raw, self.q.max_raw)
+        return self.alu._clip((mu * forces[:, 0]) >> self.mu_bits, self.q.min_raw, self.q.max_raw)
+
+    def _passing(self, forces: np.ndarray, margin: int, mu: np.ndarray | None = None) -> np.ndarray:
+        """Per contact (N,) bool: strictly inside its cone by more than ``margin``."""
+        reduced = self._a(forces, mu) - margin
+        self.alu.flags.multiplies += 3 * forces.shape[0]
+        self.alu.flags.adds += 3 * forces.shape[0]
+        radial = forces[:, 1] * forces[:, 1] + forces[:, 2] * forces[:, 2]
+        return (reduced > 0) & (reduced * reduced > radial)
 
     def inside(self, forces: np.ndarray, margin: int = 0) -> bool:
         """Every contact strictly inside its cone by more than ``margin`` (raw
         word, N, >= 0): ``a - margin > 0`` and ``(a - margin)^2 > x^2 + y^2``,
         exact in 64 bits, and conservative against the real mu."""
-        reduced = self._a(forces) - margin
-        self.alu.flags.multiplies += 3 * forces.shape[0]
-        self.alu.flags.adds += 3 * forces.shape[0]
-        radial = forces[:, 1] * forces[:, 1] + forces[:, 2] * forces[:, 2]
-        return bool(np.all(reduced > 0) and np.all(reduced * reduced > radial))
+        return bool(np.all(self._passing(forces, margin)))
+
+    def contact_inside(self, force: np.ndarray, contact: int, margin: int = 0) -> bool:
+        """:meth:`inside` of one contact: ``force`` (3,) raw words of contact ``contact``."""
+        return bool(self._passing(force.reshape(1, 3), margin, self.mu[contact:contact + 1])[0])
 
     def residual(self, forces: np.ndarray) -> np.ndarray:
         """``W c + f_ext`` (6,) in raw words."""

@@ -3,8 +3,9 @@
 :class:`~controller.arithmetic.FixedIterate` (the same words, carry, ALU
 counters and refusals) whose stages run as machine code on the grasp's
 :class:`~controller.m68k.machine.M68kTick`: each tick's K iterations of
-(17), the retarget to a new wrench (shift, cone test, squeeze search), the
-squeeze of the safe grip, and after each of them the setpoints' wire
+(17), the retarget to a new wrench (shift, cone test, and the squeeze it
+needs, in closed form: :mod:`controller.fixedpoint.squeeze`), the squeeze
+of the safe grip, and after each of them the setpoints' wire
 integers and their integer check (:mod:`controller.fixedpoint.check`,
 ``verdicts``: the codes of the setpoints last handed out, None when the
 host computed them). Every sum of the 32-bit kernel is exact in 64 bits, so
@@ -101,8 +102,11 @@ class M68kIterate(FixedIterate):
             super().retarget(old_wrench, new_wrench, wire)
             return
         self._add_counts(result.counts)
+        self.squeeze_steps = 0
         if result.refusal == "taken":
-            self._calls.append((("retarget", "check"), result.cycles, self.machine.last_um))
+            self.squeeze_steps = result.squeeze_steps
+            stages = ("retarget", "squeeze", "check") if result.squeeze_steps else ("retarget", "check")
+            self._calls.append((stages, result.cycles, self.machine.last_um))
             self.recursion.wrench = result.wrench
             self.words, self.carry = result.forces, np.zeros_like(result.forces)
             self._wire, self._codes = result.wire, result.verdicts

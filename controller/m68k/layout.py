@@ -26,7 +26,7 @@ HEADER_FIELDS = (
     "done", "status", "overflow_steps",
     "internal", "has_internal", "retarget_margin", "wrench_numerators", "wrench_denominators",
     "check_mu", "check_margin", "check_max_normal", "check_max_tangential",
-    "wrench_wire", "squeeze", "verdicts", "refusal",
+    "wrench_wire", "squeeze", "verdicts", "refusal", "squeeze_steps",
 )
 FIELD = {name: index for index, name in enumerate(HEADER_FIELDS)}
 HEADER_BYTES = 4 * len(HEADER_FIELDS)

@@ -90,7 +90,8 @@ class StageResult:
     "taken" for a squeeze), and on "taken" forces (N, 3) the moved iterate
     (a squeeze: the iterate, which stays), wrench (6,) the new wrench's raw
     words, wire (N, 3) and verdicts (N,) of the moved (squeezed) words; counts
-    and cycles as :class:`TickResult`'s."""
+    and cycles as :class:`TickResult`'s; squeeze_steps: the squeeze a taken
+    retarget needed (grid steps, as FixedIterate.squeeze_steps; 0: none)."""
 
     refusal: str
     forces: np.ndarray
@@ -99,6 +100,7 @@ class StageResult:
     verdicts: np.ndarray
     counts: np.ndarray
     cycles: int
+    squeeze_steps: int = 0
 
 
 @dataclass(frozen=True)
@@ -346,5 +348,5 @@ class M68kTick:
         return StageResult(refusal=refusal, forces=self._read("forces", size).reshape(-1, 3),
                            wrench=self._read("wrench", 6), wire=self._read("wire", size).reshape(-1, 3),
                            verdicts=self._read("verdicts", self.n), counts=self._read("counts", COUNTERS),
-                           cycles=cycles)
+                           cycles=cycles, squeeze_steps=self._header("squeeze_steps"))
 

@@ -24,15 +24,71 @@ enum check_code { CONE = 1, NORMAL = 2, TANGENTIAL = 4 };
 /* retarget()'s outcome, as controller/m68k/iterate.py reads it */
 enum refusal { TAKEN, NO_INTERNAL_FORCE, SATURATED, NO_SQUEEZE };
 
+/* squeeze.py's constants */
+#define DIRECTION_BITS 29
+#define DISCRIMINANT_BITS 30
+#define DIVISOR_BITS 31
+#define ROOT_MULTIPLIES 9
+#define ROOT_ADDS 7
+#define ROOT_DIVIDES 2
+#define SQUEEZE_LIMIT (1 << 30)
+/* closed_form_squeeze()'s outcomes besides a squeeze (grid steps > 0) */
+enum { NONE_FITS = 0, SQUEEZE_SATURATED = -1, SEARCH = -2 };
+
 static struct stages {
     i32 internal[MAX_SIZE]; /* the internal force W e = 0 in words (has_internal) */
     int has_internal;
     i32 margin; /* the iterate's cone margin, a raw word */
     const i32 *check_mu; /* check.py's constants */
     i32 check_margin, max_normal, max_tangential, min_tangential;
+    /* SqueezeRoots: per contact e's shifted words (B = mu e1, e_t), a2 = B^2 - |e_t|^2 and the shift */
+    i32 direction[MAX_CONTACTS][3];
+    i64 a2[MAX_CONTACTS];
+    int direction_shift[MAX_CONTACTS];
+    int roots_available;
+    i32 limit; /* the largest squeeze: the search's last doubling */
 } s;
 
 static i32 iterate_words[MAX_CONTACTS][3], moved_words[MAX_CONTACTS][3], trial_words[MAX_CONTACTS][3];
+
+/* value / 2**shift rounded down, a left shift for shift < 0 (a right shift of 63 or more: the sign) */
+INLINE i64 shifted(i64 value, int shift)
+{
+    if (shift < 0)
+        return (i64)((u64)value << -shift);
+    return shift > 62 ? -(value < 0) : value >> shift;
+}
+
+INLINE u64 magnitude(i64 value) { return value < 0 ? -(u64)value : (u64)value; }
+
+/* SqueezeRoots.__init__: e's shifted words per contact, and whether every contact has its closed form */
+static void start_roots(void)
+{
+    int i;
+    s.roots_available = s.has_internal;
+    for (i = 0; i < g.n && s.has_internal; i++) {
+        const i32 *e = &s.internal[3 * i];
+        i64 rate = product(g.mu[i], e[0]), largest = rate >> g.mu_bits, b;
+        int shift;
+        if ((i64)magnitude(e[1]) > largest)
+            largest = (i64)magnitude(e[1]);
+        if ((i64)magnitude(e[2]) > largest)
+            largest = (i64)magnitude(e[2]);
+        shift = bit_length64((u64)largest) - DIRECTION_BITS;
+        b = shifted(rate, g.mu_bits + shift);
+        s.direction[i][0] = (i32)b;
+        s.direction[i][1] = (i32)shifted(e[1], shift);
+        s.direction[i][2] = (i32)shifted(e[2], shift);
+        s.direction_shift[i] = shift;
+        s.a2[i] = product(s.direction[i][0], s.direction[i][0]) - product(s.direction[i][1], s.direction[i][1])
+                  - product(s.direction[i][2], s.direction[i][2]);
+        if (b <= 0 || s.a2[i] <= 0)
+            s.roots_available = 0;
+    }
+    s.limit = 1 << (bit_length((u32)max_raw) - 1);
+    if (s.limit > SQUEEZE_LIMIT)
+        s.limit = SQUEEZE_LIMIT;
+}
 
 /* start(): the stages' constants */
 static void start_stages(void)
@@ -45,6 +101,7 @@ static void start_stages(void)
     s.max_normal = header[H_CHECK_MAX_NORMAL];
     s.max_tangential = header[H_CHECK_MAX_TANGENTIAL];
     s.min_tangential = s.max_tangential < 0 ? WORD_MAX : -s.max_tangential;
+    start_roots();
 }
 
 /* a stage's call begins with its counters at zero and the iterate's words read */
@@ -262,6 +319,187 @@ static i32 smallest_squeeze(void)
     return (i32)high;
 }
 
+/* --- squeeze.py: SqueezeRoots ------------------------------------------------------------------ */
+
+/* floor(sqrt(value)) for value < 2**62: Newton from a power of two above, one 64/32 DIVU.L per step */
+static u32 square_root(u64 value)
+{
+    u32 root, next, remainder;
+    if (value == 0)
+        return 0;
+    root = 1U << ((bit_length64(value) + 1) / 2);
+    for (;;) {
+        next = (u32)(((u64)root + divide((u32)(value >> 32), (u32)value, root, &remainder)) >> 1);
+        if (next >= root)
+            return root;
+        root = next;
+    }
+}
+
+/* floor_quotient: floor(numerator 2**shift / denominator), denominator > 0 cut to DIVISOR_BITS bits;
+   SQUEEZE_LIMIT + 1 beyond it, 0 at or below 0 */
+static i32 floor_quotient(i64 numerator, i64 denominator, int shift)
+{
+    int cut = bit_length64((u64)denominator) - DIVISOR_BITS;
+    u32 quotient, remainder;
+    u64 n;
+    if (cut > 0) {
+        denominator >>= cut;
+        shift -= cut;
+    }
+    if (numerator <= 0)
+        return 0;
+    if (shift >= 0 && bit_length64((u64)numerator) + shift > 62)
+        return SQUEEZE_LIMIT + 1;
+    n = (u64)shifted(numerator, -shift);
+    if ((n >> 32) >= (u64)denominator)
+        return SQUEEZE_LIMIT + 1;
+    quotient = divide((u32)(n >> 32), (u32)n, (u32)denominator, &remainder);
+    return quotient > SQUEEZE_LIMIT + 1 ? SQUEEZE_LIMIT + 1 : (i32)quotient;
+}
+
+/* SqueezeRoots.root: the estimate (1 .. limit) of contact i's least squeeze of moved_words, 1 past the
+   larger root of c + 2 b w + a2 w^2 (squeeze.py) */
+static i32 squeeze_root(int i)
+{
+    const i32 *m = moved_words[i], *e = s.direction[i];
+    i64 a = product(g.mu[i], m[0]) >> g.mu_bits, c, b, b_cut, discriminant, a2 = s.a2[i];
+    int cut_a, cut_c, cut, shift = s.direction_shift[i];
+    i32 u, steps;
+    u32 root;
+    counts[MULTIPLIES] += ROOT_MULTIPLIES;
+    counts[ADDS] += ROOT_ADDS;
+    counts[DIVIDES] += ROOT_DIVIDES;
+    if (a > max_raw)
+        a = max_raw;
+    if (a < min_raw)
+        a = min_raw;
+    u = a - s.margin < WORD_MIN ? WORD_MIN : (i32)(a - s.margin);
+    c = product(u, u) - product(m[1], m[1]) - product(m[2], m[2]); /* exact */
+    b = product(u, e[0]) - product(m[1], e[1]) - product(m[2], e[2]); /* exact */
+    cut_a = bit_length64((u64)a2) - DISCRIMINANT_BITS;
+    cut_a = cut_a > 0 ? cut_a : 0;
+    cut_c = bit_length64(magnitude(c)) - DISCRIMINANT_BITS;
+    cut_c = cut_c > 0 ? cut_c : 0;
+    cut = bit_length64(magnitude(b)) - DISCRIMINANT_BITS;
+    cut = cut > 0 ? cut : 0;
+    if (cut < (cut_a + cut_c + 1) >> 1)
+        cut = (cut_a + cut_c + 1) >> 1;
+    b_cut = b >> cut;
+    discriminant = product((i32)b_cut, (i32)b_cut)
+                   - shifted(product((i32)(a2 >> cut_a), (i32)(c >> cut_c)), 2 * cut - cut_a - cut_c);
+    root = square_root(discriminant > 0 ? (u64)discriminant : 0); /* sqrt(D) / 2**cut */
+    if (b > 0) { /* w* = -c / (b + sqrt D) */
+        if (b_cut + root <= 0)
+            return 1;
+        steps = floor_quotient(-c, b_cut + root, fraction_bits - shift - cut);
+    } else { /* w* = (sqrt D - b) / a2 */
+        steps = floor_quotient((i64)root - b_cut, a2, fraction_bits - shift + cut);
+    }
+    steps += 1;
+    return steps < 1 ? 1 : steps > s.limit ? s.limit : steps;
+}
+
+/* SqueezeRoots.contact_passes: contact i of moved_words squeezed by steps; -1 when the ALU saturated
+   since the retarget began */
+static int contact_passes(int i, i32 steps)
+{
+    const i32 *m = moved_words[i];
+    i32 trial[3];
+    int j, passes;
+    for (j = 0; j < 3; j++)
+        trial[j] = add_format(m[j], format_product_of(steps, s.internal[3 * i + j]));
+    if (counts[OVERFLOWS])
+        return -1;
+    passes = contact_passes_cone(trial, i, s.margin);
+    counts[MULTIPLIES] += 4;
+    counts[ADDS] += 3;
+    return passes;
+}
+
+/* SqueezeRoots.contact_least: s_i from the estimate by galloping then bisection on contact i's exact test;
+   0 when it fails at the limit, -1 when a trial saturated */
+static i32 contact_least(int i)
+{
+    i32 start = squeeze_root(i), low, high, gap = 1, middle;
+    int passes;
+    if ((passes = contact_passes(i, start)) < 0)
+        return -1;
+    if (passes) {
+        low = start - 1;
+        high = start;
+        while (low >= 1) {
+            if ((passes = contact_passes(i, low)) < 0)
+                return -1;
+            if (!passes)
+                break;
+            high = low;
+            gap *= 2;
+            low = high - gap;
+        }
+        if (low < 0)
+            low = 0;
+    } else {
+        low = start;
+        high = start + 1;
+        while (high <= s.limit) {
+            if ((passes = contact_passes(i, high)) < 0)
+                return -1;
+            if (passes)
+                break;
+            low = high;
+            gap *= 2;
+            high = low + gap; /* below 2**31: low <= 2**30, gap <= 2**30 */
+        }
+        if (high > s.limit) {
+            if (low == s.limit)
+                return 0;
+            if ((passes = contact_passes(i, s.limit)) <= 0)
+                return passes;
+            high = s.limit;
+        }
+    }
+    while (high - low > 1) {
+        middle = (low + high) / 2;
+        if ((passes = contact_passes(i, middle)) < 0)
+            return -1;
+        if (passes)
+            high = middle;
+        else
+            low = middle;
+    }
+    return high;
+}
+
+/* SqueezeRoots.least: s = max_i s_i checked by the whole test at s and at the power of two at or above it;
+   NONE_FITS when some contact fails at the limit, SQUEEZE_SATURATED, or SEARCH when a check fails */
+static i32 closed_form_squeeze(void)
+{
+    i32 steps = 0, least, reach;
+    int i, passes;
+    for (i = 0; i < g.n; i++) {
+        least = contact_least(i);
+        if (least < 0)
+            return SQUEEZE_SATURATED;
+        if (least == 0)
+            return squeeze_passes(s.limit) < 0 ? SQUEEZE_SATURATED : NONE_FITS;
+        if (least > steps)
+            steps = least;
+    }
+    reach = steps == 1 ? 1 : (i32)(1U << bit_length((u32)(steps - 1)));
+    if ((passes = squeeze_passes(steps)) < 0)
+        return SQUEEZE_SATURATED;
+    if (!passes)
+        return SEARCH;
+    if (reach != steps) {
+        if ((passes = squeeze_passes(reach)) < 0)
+            return SQUEEZE_SATURATED;
+        if (!passes)
+            return SEARCH;
+    }
+    return steps;
+}
+
 /* _past_margin(steps, one) times a word e, exact: min(2 steps, steps + one) = steps + min(steps, one)
    can leave a word (the search's steps reach 2**30, one = 2**F <= 2**30), so the 64-bit product is the
    sum of two word products: |steps e| < 2**62 and |min(steps, one) e| <= 2**61, and the sum and its
@@ -289,14 +527,19 @@ static int retarget_words(void)
         return TAKEN;
     if (!s.has_internal)
         return NO_INTERNAL_FORCE;
-    steps = smallest_squeeze();
+    steps = s.roots_available ? closed_form_squeeze() : SEARCH;
+    if (steps == SEARCH) /* no closed form here, or its check failed */
+        steps = smallest_squeeze();
     if (steps <= 0)
         return steps < 0 ? SATURATED : NO_SQUEEZE;
     for (j = 0; j < g.size; j++) {
         i64 exact = past_margin_product(steps, s.internal[j]);
         moved[j] = add_format(moved[j], format_product((i32)(exact >> 32), (u32)exact));
     }
-    return counts[OVERFLOWS] ? SATURATED : TAKEN;
+    if (counts[OVERFLOWS])
+        return SATURATED;
+    header[H_SQUEEZE_STEPS] = steps;
+    return TAKEN;
 }
 
 /* The retarget: on TAKEN the moved iterate (its carry is zero), its wrench's words, wire integers and
@@ -306,6 +549,7 @@ void retarget(void)
     i32 *forces_out = mutable_array_at(H_FORCES), *wrench_out = mutable_array_at(H_WRENCH);
     int refusal, j;
     begin_stage();
+    header[H_SQUEEZE_STEPS] = 0;
     refusal = retarget_words();
     if (refusal == TAKEN) {
         for (j = 0; j < g.size; j++)

@@ -57,7 +57,7 @@ enum header {
     H_DONE, H_STATUS, H_OVERFLOW_STEPS,
     H_INTERNAL, H_HAS_INTERNAL, H_RETARGET_MARGIN, H_WRENCH_NUMERATORS, H_WRENCH_DENOMINATORS,
     H_CHECK_MU, H_CHECK_MARGIN, H_CHECK_MAX_NORMAL, H_CHECK_MAX_TANGENTIAL,
-    H_WRENCH_WIRE, H_SQUEEZE, H_VERDICTS, H_REFUSAL,
+    H_WRENCH_WIRE, H_SQUEEZE, H_VERDICTS, H_REFUSAL, H_SQUEEZE_STEPS,
     H_FIELDS
 };
 
@@ -427,16 +427,21 @@ INLINE i32 floor_a(i32 mu, i32 force)
     return (i32)a;
 }
 
+/* contact i's force strictly inside its cone by more than margin (a word, >= 0): exact, uncounted but a's overflow */
+INLINE int contact_passes_cone(const i32 *force, int i, i32 margin)
+{
+    i64 reduced = (i64)floor_a(g.mu[i], force[0]) - margin;
+    i64 radial = product(force[1], force[1]) + product(force[2], force[2]);
+    return reduced > 0 && product((i32)reduced, (i32)reduced) > radial;
+}
+
 /* every contact strictly inside its cone by more than margin (a word, >= 0): exact */
 int inside(const i32 (*forces)[3], i32 margin)
 {
     int i, result = 1;
-    for (i = 0; i < g.n; i++) {
-        i64 reduced = (i64)floor_a(g.mu[i], forces[i][0]) - margin;
-        i64 radial = product(forces[i][1], forces[i][1]) + product(forces[i][2], forces[i][2]);
-        if (!(reduced > 0 && product((i32)reduced, (i32)reduced) > radial))
+    for (i = 0; i < g.n; i++)
+        if (!contact_passes_cone(forces[i], i, margin))
             result = 0;
-    }
     counts[MULTIPLIES] += 4 * g.n;
     counts[ADDS] += 3 * g.n;
     return result;

@@ -16,6 +16,7 @@ from controller.fixedpoint import alu as alu_module
 from controller.fixedpoint import recursion as recursion_module
 from controller.fixedpoint import wire as wire_module
 from controller.fixedpoint.qformat import QFormat
+from controller.fixedpoint.squeeze import SqueezeRoots
 from controller.optim import solve, starting_point
 from controller.optim.costs import make_cost
 from controller.optim.projection import AffineSet
@@ -353,6 +354,7 @@ TICK_PATH = [
                                             "gradient", "direction", "_slope", "_line", "_terms", "_slope_terms",
                                             "_curvature_terms", "_probe", "step", "_advance"]),
     (FixedIterate, ["iterate", "retarget"]),
+    (SqueezeRoots, ["root", "contact_passes", "contact_least", "least"]),
     (wire_module.WireWords, ["to_words", "to_wire"]),
 ]
 

@@ -92,9 +92,10 @@ def test_the_retarget_on_the_68040_is_the_reference_s_through_wrench_steps(paper
     through wrench steps with two iterations after each: the same outcome
     (taken, or the refusal's cause), words, carry, counters, refused steps,
     wrench words and wire integers; the CPU's check codes are the
-    reference check's of its wire integers, and each retarget is one call
-    on the CPU with its cycles (none handed back: its sums are exact in 64
-    bits). Q16.16 takes them, some with a squeeze, and refuses a
+    reference check's of its wire integers, the same squeeze (grid steps),
+    and each retarget is one call on the CPU with its cycles (none handed
+    back: its sums are exact in 64 bits), its stages with the squeeze
+    exactly when it squeezed. Q16.16 takes them, some with a squeeze, and refuses a
     large one whose squeeze search saturates; Q8.24 (+-128 N) also refuses
     one whose squeeze leaves its range."""
     seen, calls = set(), []
@@ -111,6 +112,9 @@ def test_the_retarget_on_the_68040_is_the_reference_s_through_wrench_steps(paper
             assert len(call) == 1 and call[0][1] > 0
             calls.append(call[0][0])
             seen.add(("squeezed" if squeeze else "taken") if outcome == "taken" else outcome)
+            assert cpu.squeeze_steps == reference.squeeze_steps and (reference.squeeze_steps > 0) == (
+                squeeze and outcome == "taken"), index
+            assert ("squeeze" in call[0][0]) == (reference.squeeze_steps > 0), (index, call)
             if outcome == "taken":  # the CPU's check of its wire integers is the reference's
                 assert np.array_equal(cpu.verdicts, check.codes(np.rint(cpu.setpoints() / RESOLUTION)))
             for _ in range(2):
@@ -119,7 +123,7 @@ def test_the_retarget_on_the_68040_is_the_reference_s_through_wrench_steps(paper
             _assert_alike(reference, cpu, (index, "iterations"))
             cpu.take_calls()
         assert cpu.cpu_faults == 0
-    assert set(calls) == {("retarget", "check"), ("retarget",)}
+    assert set(calls) == {("retarget", "check"), ("retarget", "squeeze", "check"), ("retarget",)}
     assert seen == expected
 
 
