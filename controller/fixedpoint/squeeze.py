@@ -17,10 +17,10 @@ contact i:
    passing step: ``s_i`` passes and ``s_i - 1`` fails (2 tests when the
    estimate is exact);
 
-then ``s = max_i s_i``, checked by the whole test at s (and at the power of
-two the search's doubling would have reached, for its refusals: a squeeze
-whose trial there saturates is refused as the search refused it); a failed
-check hands the retarget back to the search, so the result always passes.
+then ``s = max_i s_i``, checked by the whole test at s; a failed check hands
+the retarget back to the search, so the result always passes. The search's
+refusals stay: its doubling reaches the power of two at or above s, and a
+trial there that saturates (words or a) refuses the squeeze as it did.
 
 The quadratic (1), with the contact's a = mu c1 and tangential force t: along
 the squeeze by y grid steps, in real numbers, ``u(y) = u + B y / 2**F`` (u =
@@ -69,8 +69,10 @@ DIRECTION_BITS = 29
 DISCRIMINANT_BITS = 30
 #: Bits to which the quotient's divisor is cut (one 64/32 division).
 DIVISOR_BITS = 31
-#: One root's operations (u, c, b, the two terms of D; their sums; the quotient and the square root).
-ROOT_MULTIPLIES, ROOT_ADDS, ROOT_DIVIDES = 9, 7, 2
+#: A root's operations: u and c (the centre inside the relaxed cone: 1 at once), then b, D and the quotient
+#: (the two terms of D, their sums; the quotient and the square root, each counted as a divide).
+CENTRE_MULTIPLIES, CENTRE_ADDS = 4, 3
+ROOT_MULTIPLIES, ROOT_ADDS, ROOT_DIVIDES = 5, 4, 2
 #: The largest squeeze, in grid steps: the search's last doubling below a 32-bit word.
 SQUEEZE_LIMIT = 1 << 30
 
@@ -116,15 +118,19 @@ class SqueezeRoots:
         """The estimate j_i (1 .. limit) for ``contact`` of the least shift
         ``moved`` (N, 3) raw words: 1 past the quadratic's larger root."""
         recursion, flags = self.recursion, self.recursion.alu.flags
-        flags.multiplies += ROOT_MULTIPLIES
-        flags.adds += ROOT_ADDS
-        flags.divides += ROOT_DIVIDES
+        flags.multiplies += CENTRE_MULTIPLIES
+        flags.adds += CENTRE_ADDS
         m0, t1, t2 = (int(value) for value in moved[contact])
         b_rate, e1, e2, a2, shift = self.directions[contact]
         q = recursion.q
         a = min(max((int(recursion.mu[contact]) * m0) >> recursion.mu_bits, q.min_raw), q.max_raw)
         u = max(a - self.margin, -(1 << 31))
         c = u * u - t1 * t1 - t2 * t2  # exact: |u|, |t| at most 2**31
+        if u > 0 and c >= 0:  # inside the relaxed cone: b > 0 (B > |e_t|), w* = -c / (b + sqrt D) <= 0
+            return 1
+        flags.multiplies += ROOT_MULTIPLIES
+        flags.adds += ROOT_ADDS
+        flags.divides += ROOT_DIVIDES
         b = u * b_rate - t1 * e1 - t2 * e2  # exact: below 2**62
         cut_a, cut_c = max(0, a2.bit_length() - DISCRIMINANT_BITS), max(0, abs(c).bit_length() - DISCRIMINANT_BITS)
         cut = max(0, abs(b).bit_length() - DISCRIMINANT_BITS, (cut_a + cut_c + 1) >> 1)
@@ -181,12 +187,25 @@ class SqueezeRoots:
                 low = middle
         return high
 
+    def refuse_if_the_search_saturated(self, moved: np.ndarray, steps: int,
+                                       refuse_if_saturated: Callable[[], None]) -> None:
+        """The search's doubling reached the power of two at or above ``steps``:
+        its trial's words there and their a (all the search's trials are
+        between ``moved`` and that one, each word monotone along the squeeze)
+        refuse what the search refused."""
+        alu = self.recursion.alu
+        trial = alu.add(moved, alu.mul(1 << (steps - 1).bit_length(), self.internal))
+        refuse_if_saturated()
+        self.recursion._a(trial)
+        refuse_if_saturated()
+
     def least(self, moved: np.ndarray, passes: Callable[[int], bool],
               refuse_if_saturated: Callable[[], None]) -> int | None:
         """The least squeeze of ``moved``: s = max_i s_i checked by the whole
-        test ``passes`` (which refuses a saturated trial) at s and at the
-        power of two at or above it; None when some contact fails at the
-        limit; 0 when a check fails (the search decides)."""
+        test ``passes`` (which refuses a saturated trial) at s, and refused
+        where the search was (:meth:`refuse_if_the_search_saturated`); None
+        when some contact fails at the limit; 0 when the check fails (the
+        search decides)."""
         steps = 0
         for contact in range(moved.shape[0]):
             least = self.contact_least(moved, contact, refuse_if_saturated)
@@ -194,7 +213,8 @@ class SqueezeRoots:
                 passes(self.limit)  # the search's last doubling: refused if it saturates
                 return None
             steps = max(steps, least)
-        reach = 1 << (steps - 1).bit_length()  # the search's doubling stops here
-        if not passes(steps) or (reach != steps and not passes(reach)):
+        if not passes(steps):
             return 0
+        if steps & (steps - 1):  # not a power of two: the search's last doubling went further
+            self.refuse_if_the_search_saturated(moved, steps, refuse_if_saturated)
         return steps

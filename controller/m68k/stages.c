@@ -28,8 +28,10 @@ enum refusal { TAKEN, NO_INTERNAL_FORCE, SATURATED, NO_SQUEEZE };
 #define DIRECTION_BITS 29
 #define DISCRIMINANT_BITS 30
 #define DIVISOR_BITS 31
-#define ROOT_MULTIPLIES 9
-#define ROOT_ADDS 7
+#define CENTRE_MULTIPLIES 4
+#define CENTRE_ADDS 3
+#define ROOT_MULTIPLIES 5
+#define ROOT_ADDS 4
 #define ROOT_DIVIDES 2
 #define SQUEEZE_LIMIT (1 << 30)
 /* closed_form_squeeze()'s outcomes besides a squeeze (grid steps > 0) */
@@ -367,15 +369,19 @@ static i32 squeeze_root(int i)
     int cut_a, cut_c, cut, shift = s.direction_shift[i];
     i32 u, steps;
     u32 root;
-    counts[MULTIPLIES] += ROOT_MULTIPLIES;
-    counts[ADDS] += ROOT_ADDS;
-    counts[DIVIDES] += ROOT_DIVIDES;
+    counts[MULTIPLIES] += CENTRE_MULTIPLIES;
+    counts[ADDS] += CENTRE_ADDS;
     if (a > max_raw)
         a = max_raw;
     if (a < min_raw)
         a = min_raw;
     u = a - s.margin < WORD_MIN ? WORD_MIN : (i32)(a - s.margin);
     c = product(u, u) - product(m[1], m[1]) - product(m[2], m[2]); /* exact */
+    if (u > 0 && c >= 0) /* inside the relaxed cone: b > 0, w* = -c / (b + sqrt D) <= 0 */
+        return 1;
+    counts[MULTIPLIES] += ROOT_MULTIPLIES;
+    counts[ADDS] += ROOT_ADDS;
+    counts[DIVIDES] += ROOT_DIVIDES;
     b = product(u, e[0]) - product(m[1], e[1]) - product(m[2], e[2]); /* exact */
     cut_a = bit_length64((u64)a2) - DISCRIMINANT_BITS;
     cut_a = cut_a > 0 ? cut_a : 0;
@@ -471,11 +477,28 @@ static i32 contact_least(int i)
     return high;
 }
 
-/* SqueezeRoots.least: s = max_i s_i checked by the whole test at s and at the power of two at or above it;
-   NONE_FITS when some contact fails at the limit, SQUEEZE_SATURATED, or SEARCH when a check fails */
+/* SqueezeRoots.refuse_if_the_search_saturated: whether the trial's words and a at the power of two at or
+   above steps (the search's last doubling) saturate */
+static int search_saturated(i32 steps)
+{
+    const i32 *moved = &moved_words[0][0];
+    i32 *trial = &trial_words[0][0], reach = (i32)(1U << bit_length((u32)(steps - 1)));
+    int i, j;
+    for (j = 0; j < g.size; j++)
+        trial[j] = add_format(moved[j], format_product_of(reach, s.internal[j]));
+    if (counts[OVERFLOWS])
+        return 1;
+    for (i = 0; i < g.n; i++)
+        floor_a(g.mu[i], trial_words[i][0]);
+    counts[MULTIPLIES] += g.n;
+    return counts[OVERFLOWS] != 0;
+}
+
+/* SqueezeRoots.least: s = max_i s_i checked by the whole test at s, refused where the search was;
+   NONE_FITS when some contact fails at the limit, SQUEEZE_SATURATED, or SEARCH when the check fails */
 static i32 closed_form_squeeze(void)
 {
-    i32 steps = 0, least, reach;
+    i32 steps = 0, least;
     int i, passes;
     for (i = 0; i < g.n; i++) {
         least = contact_least(i);
@@ -486,17 +509,12 @@ static i32 closed_form_squeeze(void)
         if (least > steps)
             steps = least;
     }
-    reach = steps == 1 ? 1 : (i32)(1U << bit_length((u32)(steps - 1)));
     if ((passes = squeeze_passes(steps)) < 0)
         return SQUEEZE_SATURATED;
     if (!passes)
         return SEARCH;
-    if (reach != steps) {
-        if ((passes = squeeze_passes(reach)) < 0)
-            return SQUEEZE_SATURATED;
-        if (!passes)
-            return SEARCH;
-    }
+    if ((steps & (steps - 1)) && search_saturated(steps)) /* not a power of two: the search went further */
+        return SQUEEZE_SATURATED;
     return steps;
 }
 

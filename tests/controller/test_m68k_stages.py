@@ -10,6 +10,7 @@ from controller.config import ControllerConfig
 from controller.fixedpoint import FixedPointRecursion, parse_q_format
 from controller.fixedpoint.check import (CONE, LIMIT_STEPS, MARGIN_BITS, MU_BITS, NORMAL, TANGENTIAL,
                                          IntegerSetpointCheck, SetpointLimits)
+from controller.fixedpoint.squeeze import SqueezeRoots
 from controller.fixedpoint.wire import WireWords
 from controller.m68k import M68kTick
 from controller.m68k.iterate import STAGES, M68kIterate
@@ -334,3 +335,27 @@ def test_a_demo_on_the_68040_reports_the_four_stages_and_its_logged_setpoints_ar
     assert m68k["checks"] >= m68k["stage_calls"]["iterate"] > 0 and m68k["ticks"] >= m68k["stage_calls"]["iterate"]
     assert report["faults"]["ticks_with"]["SAFE_STATE"] > 0, report["faults"]
     assert_all_setpoints_valid(list(can.LogReader(log_path)))
+
+
+def test_without_the_closed_form_the_68040_searches_as_the_reference(paper):
+    """Contact 0's internal force a word past its cone's edge (no closed form
+    for the grasp): lifts of 20 %, 50 % and x2 are squeezed by the search on
+    both, alike (words, counters, squeeze)."""
+    reference, cpu, _ = _pair(paper, Q16)
+    internal = reference.internal.copy()
+    internal[0, 1] = ((int(reference.recursion.mu[0]) * int(internal[0, 0])) >> reference.recursion.mu_bits) + 1
+    internal[0, 2] = 0
+    for iterate in (reference, cpu):
+        iterate.internal = internal
+        iterate.roots = SqueezeRoots(iterate.recursion, internal, iterate.margin)
+        assert not iterate.roots.available
+    cpu.machine = M68kTick(cpu.recursion, dataclasses.replace(stage_constants(paper, Q16), internal=internal))
+    start = reference.words.copy()
+    for lift in (1.2, 1.5, 2.0):
+        wrench = lift * paper.external_wrench
+        reference.words = cpu.words = start
+        outcomes = {_outcome(iterate, wrench, _wire(wrench)) for iterate in (reference, cpu)}
+        assert outcomes == {"taken"} and reference.squeeze_steps > 0, (lift, outcomes)
+        _assert_alike(reference, cpu, lift)
+        assert cpu.squeeze_steps == reference.squeeze_steps
+    assert reference.squeeze_searches == 3
