@@ -42,7 +42,7 @@ from .tick_budget import not_fitting, retarget_note
 
 PEER_GROUP = "grasp_force.bus_peers"
 #: The finger bus's scenario of ``demo --arith m68k`` without --scenario: the paper's hand lifting its
-#: object, the load rising 10 % over 1 s and back (docs/m68k.md), so that the retarget runs on the CPU too.
+#: object, the load stepping up 25 % twice and set down (docs/m68k.md), so that the retarget and its squeeze run on the CPU too.
 M68K_SCENARIO = "paper_lift"
 
 

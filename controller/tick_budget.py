@@ -26,17 +26,17 @@ and at start-up).
 
 Two kinds of tick: a steady one (the wrench unchanged) and one that first
 retargets to a new wrench (the least shift onto it, the cone test, the
-setpoints' wire integers and their check: one more call of the CPU). The
+setpoints' wire integers and their check: one more call of the CPU). A
+retarget whose least shift leaves the margin runs the squeeze too (in
+closed form, :mod:`controller.fixedpoint.squeeze`: about 2.6 times a plain
+retarget's cycles on the paper example, whatever the lift). The
 retarget's cost is the worst of RETARGET_TRIALS retargets from the start
-point to the wrench one wire step away in each signal, either way; a
-retarget tick runs K_r iterations, the largest K_r >= 1 with ``retarget +
-fixed + K_r x worst`` within the budget, else none: it sends the
-retarget's own setpoints (balanced, inside the cones by the margin) and
-the iterations go on in the next steady tick. A retarget whose least shift
-leaves the margin runs the squeeze search too (doubling and bisection over
-multiples of the internal force, each trial a cone test: about ten times a
-plain retarget's cycles on the paper example); such a tick is not bounded
-by K_r and shows as an emulated overrun in the report's m68k section.
+point to the wrench one wire step away in each signal, either way, and of
+the retargets onto the wrench lifted by each of LIFTS (those that leave
+the margin squeeze); a retarget tick runs K_r iterations, the largest K_r
+>= 1 with ``retarget + fixed + K_r x worst`` within the budget, else none:
+it sends the retarget's own setpoints (balanced, inside the cones by the
+margin) and the iterations go on in the next steady tick.
 
 Musashi's count, not silicon: see :data:`controller.m68k.summary.CYCLE_CAVEAT`.
 """
@@ -62,13 +62,15 @@ PAPER_CPU_HZ = 25e6
 TRIAL_STEPS = 8
 #: Trial retargets per grasp: one wire step (1 mN, 0.1 mN m) either way in each of the wrench's six signals.
 RETARGET_TRIALS = 12
+#: Trial lifts per grasp: the wrench times each (a load 20 % .. 4 times heavier), a step that may need the squeeze.
+LIFTS = (1.2, 1.5, 2.0, 4.0)
 
 
 @dataclass(frozen=True)
 class GraspBudget:
     """One grasp's tick on the 68040: fixed_cycles (a tick of 0 iterations),
     cycles_per_iteration (the worst trial step beyond it), retarget_cycles
-    (the worst trial retarget, a plain shift), budget_cycles (per tick), and
+    (the worst trial retarget, a squeeze's when a lift needs one), budget_cycles (per tick), and
     the iterations of a steady tick, K, and of a retarget tick, K_r."""
 
     fixed_cycles: int
@@ -104,7 +106,7 @@ class GraspBudget:
 
     @property
     def retarget_fits(self) -> bool:
-        """Whether a retarget tick (a plain shift and K_r iterations) fits the budget."""
+        """Whether a retarget tick (the worst trial retarget and K_r iterations) fits the budget."""
         return self.retarget_tick_cycles <= self.budget_cycles
 
     def summary(self) -> dict:
@@ -119,8 +121,8 @@ def measure_grasp(plan: GraspPlan, forces: np.ndarray, budget_cycles: float,
                   trial_steps: int = TRIAL_STEPS) -> GraspBudget:
     """``plan``'s tick on the emulated 68040 from ``forces`` (N, 3) N, strictly
     inside its cones (they balance the wrench ``-W c`` they make): the fixed
-    cost, the worst of ``trial_steps`` steps and of RETARGET_TRIALS
-    retargets, against ``budget_cycles``."""
+    cost, the worst of ``trial_steps`` steps and of the trial
+    retargets (:func:`trial_wires`), against ``budget_cycles``."""
     forces = np.asarray(forces, float).reshape(-1, 3)
     cpu = HeldGrasp(plan.on_cpu(), forces, -(plan.grasp_matrix @ forces.ravel())).state
     machine, wrench = cpu.machine, cpu.recursion.wrench
@@ -133,12 +135,19 @@ def measure_grasp(plan: GraspPlan, forces: np.ndarray, budget_cycles: float,
     return GraspBudget(fixed, worst, worst_retarget(cpu, -(plan.grasp_matrix @ forces.ravel())), budget_cycles)
 
 
-def worst_retarget(cpu, wrench: np.ndarray) -> int:
-    """The most cycles of RETARGET_TRIALS retargets of ``cpu`` (an M68kIterate)
-    from its iterate onto ``wrench`` (6,) N, N m moved by one wire step."""
+def trial_wires(wrench: np.ndarray) -> list[tuple[int, ...]]:
+    """The trial retargets' wrenches as wire integers (6,): ``wrench`` (6,) N,
+    N m moved by one wire step (RETARGET_TRIALS), then lifted by each of LIFTS."""
     wire = np.round(np.asarray(wrench) / WRENCH_SCALES).astype(int)
     steps = np.vstack([np.eye(6, dtype=int), -np.eye(6, dtype=int)])[:RETARGET_TRIALS]
-    return max(cpu.machine.retarget(cpu.words, tuple(int(v) for v in wire + step)).cycles for step in steps)
+    lifted = [np.round(lift * np.asarray(wrench) / WRENCH_SCALES).astype(int) for lift in LIFTS]
+    return [tuple(int(v) for v in np.clip(trial, -32768, 32767)) for trial in [*(wire + steps), *lifted]]
+
+
+def worst_retarget(cpu, wrench: np.ndarray) -> int:
+    """The most cycles of the trial retargets (:func:`trial_wires`) of ``cpu``
+    (an M68kIterate) from its iterate onto ``wrench`` (6,) N, N m."""
+    return max(cpu.machine.retarget(cpu.words, wire).cycles for wire in trial_wires(wrench))
 
 
 def measure_grasps(plans: dict[frozenset, GraspPlan], forces: dict[int, np.ndarray],

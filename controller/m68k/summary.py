@@ -42,6 +42,7 @@ class TargetCycles:
         self.overruns = 0
         self.retarget_ticks = 0  # ticks with a call of the retarget, and those of them over the budget
         self.retarget_overruns = 0
+        self.retarget_squeezes = 0  # ticks whose retarget needed the squeeze
         self.stage_calls: Counter = Counter()
         self.checks = 0
         self.check_disagreements = 0
@@ -77,6 +78,7 @@ class TargetCycles:
             if any("retarget" in stages for stages, _, _ in calls):
                 self.retarget_ticks += 1
                 self.retarget_overruns += cycles > self.budget_cycles
+                self.retarget_squeezes += any({"retarget", "squeeze"} <= set(stages) for stages, _, _ in calls)
 
     def add_check(self, cpu_passed: bool, host_passed: bool) -> None:
         """One setpoint check by both: the CPU's integer and the host's float64 verdict."""
@@ -95,7 +97,7 @@ def m68k_summary(cycles: TargetCycles) -> dict:
     """JSON-ready: cycles per tick (p50, p99, max; Musashi's and, when
     priced, the User's Manual's with the instruction-cache misses), per
     iteration (median), the median tick's emulated time (ms), the emulated
-    overruns (and the ticks that retargeted, with their overruns), the stages that ran on the CPU (in the tick's order) with their
+    overruns (and the ticks that retargeted, with their overruns and those whose retarget squeezed), the stages that ran on the CPU (in the tick's order) with their
     calls, and the setpoint checks with the CPU's and the host's disagreements."""
     per_tick = cycles.per_tick
     median = per_tick.percentile(50)
@@ -109,6 +111,7 @@ def m68k_summary(cycles: TargetCycles) -> dict:
             "tick_ms_p50": None if median is None else median / cycles.cpu_hz * 1e3,
             "budget_cycles": cycles.budget_cycles, "emulated_overruns": cycles.overruns,
             "retarget_ticks": cycles.retarget_ticks, "retarget_overruns": cycles.retarget_overruns,
+            "retarget_squeezes": cycles.retarget_squeezes,
             "stages": [stage for stage in STAGES if cycles.stage_calls[stage]],
             "stage_calls": {stage: cycles.stage_calls[stage] for stage in STAGES},
             "checks": cycles.checks, "check_disagreements": cycles.check_disagreements,

@@ -216,13 +216,14 @@ def test_the_committed_binary_is_what_the_build_script_makes(tmp_path):
 
 def test_demo_runs_on_the_emulated_68040_with_its_cycles_in_the_report(tmp_path):
     """``demo --arith m68k`` without --scenario: the paper's hand lifting its
-    object (paper_lift: the load rises from 1 s to 2 s and falls from 3 s to
-    4 s of the finger bus's clock, which starts before the controller's
-    start-up: 2.5 s of ticks that start before 3 s meet one of them), so the CPU retargets as
-    well as iterates and checks; a steady tick fits its K by construction, so
-    every emulated overrun is a tick that retargeted (none by a plain shift
-    on an unloaded machine; a late finger's sub-grasp may need the squeeze
-    search)."""
+    object (paper_lift: the load steps up by 25 % at 1 s and at 3 s of the
+    finger bus's clock, each time set down over 1 s after; the clock starts
+    before the controller's start-up: 2.5 s of ticks that start before 3 s
+    meet a lift), so the CPU retargets, squeezes (a 25 % lift leaves the
+    least shift short of the margin), iterates and checks; a steady tick
+    fits its K by construction and a retarget tick its K_r, the squeeze's
+    retarget included (measured at start-up), so no tick overruns outside
+    the safe state."""
     report_path = tmp_path / "report.json"
     done = subprocess.run([sys.executable, "-m", "controller", "demo", "--arith", "m68k", "--duration", "2.5",
                            "--report", str(report_path)], capture_output=True, text=True, timeout=300)
@@ -234,12 +235,15 @@ def test_demo_runs_on_the_emulated_68040_with_its_cycles_in_the_report(tmp_path)
     assert report["arith"] == "m68k" and m68k["cpu_hz"] == 25e6 and 0 < m68k["ticks"] <= report["ticks"]
     assert 0 < m68k["cycles_per_tick"]["p50"] <= m68k["cycles_per_tick"]["max"]
     assert full["fits"] and m68k["cycles_per_tick"]["p50"] <= m68k["budget_cycles"]
-    assert m68k["stages"][:2] == ["iterate", "retarget"] and m68k["stages"][-1] == "check", m68k
-    assert m68k["retarget_ticks"] > 0 and full["retarget"]["fits"]
-    assert m68k["emulated_overruns"] == m68k["retarget_overruns"], m68k
+    assert m68k["stages"] == ["iterate", "retarget", "squeeze", "check"], m68k
+    assert m68k["retarget_ticks"] >= m68k["retarget_squeezes"] > 0 and full["retarget"]["fits"], m68k
+    # none overran; only a tick in the safe state (a host too loaded to feed the wrench in time) may: its
+    # iteration and the safe grip's squeeze are about 83 000 cycles
+    assert m68k["emulated_overruns"] <= report["faults"]["ticks_with"].get("SAFE_STATE", 0), m68k
     assert m68k["checks"] >= m68k["stage_calls"]["iterate"] > 0 and m68k["check_disagreements"] == 0
     assert "emulated MC68040 at 25 MHz" in done.stdout
-    assert "stages on the emulated MC68040: iterate, retarget," in done.stdout and "disagreed 0 times" in done.stdout
+    assert "stages on the emulated MC68040: iterate, retarget, squeeze, check" in done.stdout
+    assert "disagreed 0 times" in done.stdout
     assert f"K_r = {full['retarget']['iterations']}" in done.stdout
     assert report["setpoints"]["min_cone_margin"] >= report["setpoints"]["cone_margin_required"]
 

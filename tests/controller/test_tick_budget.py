@@ -13,7 +13,7 @@ from controller.m68k import M68kTick
 from controller.optim.recursion import ProjectedGradientRecursion
 from controller.port import TickInputs
 from controller.session import prepare_core
-from controller.tick_budget import TRIAL_STEPS, WRENCH_SCALES
+from controller.tick_budget import LIFTS, TRIAL_STEPS, WRENCH_SCALES
 from hand_protocol import ContactState
 from tests.controller.test_core_faults import FakeClock
 
@@ -22,13 +22,14 @@ Q16 = parse_q_format("Q16.16")
 
 def _counted(plan, forces):
     """The fixed cost, the worst of TRIAL_STEPS steps and the worst of the
-    retargets one wire step away of ``plan``'s tick from ``forces`` (N, 3) N,
-    on a kernel made here from the plan's problem (its own recursion and
-    memory image, not the controller's)."""
+    retargets one wire step away and onto the lifted wrenches (LIFTS) of
+    ``plan``'s tick from ``forces`` (N, 3) N, on a kernel made here from the
+    plan's problem and its stages' constants (its own recursion and memory
+    image, not the controller's)."""
     problem = dataclasses.replace(plan.problem, external_wrench=-(plan.grasp_matrix @ forces.ravel()))
     projector = ProjectedGradientRecursion(plan.cost, plan.affine, "reduced").projector
     recursion = FixedPointRecursion(problem, projector, Q16)
-    machine = M68kTick(recursion)
+    machine = M68kTick(recursion, plan.on_cpu().m68k.stages)
     words, carry = Q16.from_float(forces), np.zeros((len(forces), 3), np.int64)
     fixed = machine.tick(words, carry, recursion.wrench, 0).cycles
     steps = []
@@ -39,6 +40,9 @@ def _counted(plan, forces):
     start, wire = Q16.from_float(forces), np.round(problem.external_wrench / WRENCH_SCALES).astype(int)
     retargets = [machine.retarget(start, tuple(int(v) for v in wire + sign * np.eye(6, dtype=int)[k])).cycles
                  for k in range(6) for sign in (1, -1)]
+    retargets += [machine.retarget(start, tuple(int(v) for v in np.round(lift * problem.external_wrench
+                                                                         / WRENCH_SCALES))).cycles
+                  for lift in LIFTS]
     return fixed, max(steps), max(retargets)
 
 
