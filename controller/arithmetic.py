@@ -11,9 +11,11 @@ float64 setpoint check and the reports read.
 
 Retargeting is the same in both: the least shift that balances the new
 wrench, and if that leaves the margin, the smallest multiple of an internal
-force (``W e = 0``, e strictly inside every cone) that restores it, found on
-an integer grid of SQUEEZE_STEP N by doubling and bisection
-(:func:`smallest_passing`).
+force (``W e = 0``, e strictly inside every cone) that restores it, on an
+integer grid (2**-16 of e in float, the Q format's resolution in fixed
+point): in float found by doubling and bisection (:func:`smallest_passing`);
+in fixed point in closed form per contact (:mod:`controller.fixedpoint.squeeze`),
+the search its fallback.
 
 On a :class:`CompiledRecursion`, ``FloatIterate``'s retarget (shift and
 squeeze search) and squeeze run compiled (:class:`CompiledRetarget`, the

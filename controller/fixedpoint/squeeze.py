@@ -7,7 +7,8 @@ squeezed by ``j`` grid steps of the internal force ``e`` (words): the trial
 1 N of squeeze along e), and the exact integer cone test
 (:meth:`FixedPointRecursion.inside`) decides. The search
 (``controller.arithmetic.smallest_passing``: doubling, then bisection, one
-test of every contact per probe) costs about 40 whole tests. Here, per
+test of every contact per probe) costs 12 to 35 whole tests on the paper
+example. Here, per
 contact i:
 
 1. the root of the contact's quadratic (below), an estimate ``j_i``;
@@ -22,7 +23,7 @@ the retarget back to the search, so the result always passes. The search's
 refusals stay: its doubling reaches the power of two at or above s, and a
 trial there that saturates (words or a) refuses the squeeze as it did.
 
-The quadratic (1), with the contact's a = mu c1 and tangential force t: along
+The quadratic of step 1, with the contact's a = mu c1 and tangential force t: along
 the squeeze by y grid steps, in real numbers, ``u(y) = u + B y / 2**F`` (u =
 a - margin, B = mu e1) and ``t(y) = t + e_t y / 2**F``, and the cone test
 ``u(y) > |t(y)|`` squared is ``c + 2 b w + a2 w^2 > 0`` with
@@ -48,7 +49,7 @@ by mu / 2 for c1's rounding), each tangential word by at most 1/2, so it
 fails wherever ``h <= -(mu / 2 + 1 + 1/sqrt 2)`` and passes wherever h is
 more than that above 0: outside that band around the root it is monotone,
 inside (a few steps wide) it can flip more than once. The galloping and
-bisection of (2) then find a crossover of the test (passes at s_i, fails at
+bisection of step 2 then find a crossover of the test (passes at s_i, fails at
 s_i - 1), the least passing step where the test is monotone, as the search's
 doubling and bisection find one of the whole test: the two agree wherever
 the band holds one crossover, and each result passes the exact test.
