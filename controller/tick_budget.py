@@ -28,8 +28,8 @@ Two kinds of tick: a steady one (the wrench unchanged) and one that first
 retargets to a new wrench (the least shift onto it, the cone test, the
 setpoints' wire integers and their check: one more call of the CPU). A
 retarget whose least shift leaves the margin runs the squeeze too (in
-closed form, :mod:`controller.fixedpoint.squeeze`: about 2.6 times a plain
-retarget's cycles on the paper example, whatever the lift). The
+closed form, :mod:`controller.fixedpoint.squeeze`: 2.5 to 3.1 times a
+plain retarget's cycles on the paper example, lifts of 20 % to x4). The
 retarget's cost is the worst of RETARGET_TRIALS retargets from the start
 point to the wrench one wire step away in each signal, either way, and of
 the retargets onto the wrench lifted by each of LIFTS (those that leave

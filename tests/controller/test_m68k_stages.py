@@ -248,13 +248,15 @@ def test_a_tick_s_cycles_are_the_sum_of_its_cpu_calls_and_a_faulted_tick_is_not_
     target.add_calls([(("iterate", "check"), 150_000, None), (("squeeze", "check"), 20_000, None)], 1)
     target.add_calls([(("retarget",), 30_000, None), (("iterate", "check"), None, None)], 3)  # faulted: the reference ran it
     target.add_calls([], 0)
+    target.add_calls([(("retarget", "squeeze", "check"), 60_000, None)], 0)  # a retarget that squeezed
     target.add_check(True, True)
     target.add_check(False, True)
     summary = m68k_summary(target)
-    assert summary["ticks"] == 2 and summary["cycles_per_tick"]["max"] == pytest.approx(340_000, rel=1e-2)
+    assert summary["ticks"] == 3 and summary["cycles_per_tick"]["max"] == pytest.approx(340_000, rel=1e-2)
     assert summary["cycles_per_iteration"] == pytest.approx(150_000, rel=1e-2)  # the iterate calls only
     assert summary["stages"] == list(STAGES)
-    assert summary["stage_calls"] == {"iterate": 2, "retarget": 2, "squeeze": 1, "check": 4}
+    assert summary["stage_calls"] == {"iterate": 2, "retarget": 3, "squeeze": 2, "check": 5}
+    assert (summary["retarget_ticks"], summary["retarget_squeezes"], summary["retarget_overruns"]) == (2, 1, 1)
     assert (summary["checks"], summary["check_disagreements"]) == (2, 1)
 
 
