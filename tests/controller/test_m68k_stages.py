@@ -10,6 +10,7 @@ from controller.config import ControllerConfig
 from controller.fixedpoint import FixedPointRecursion, parse_q_format
 from controller.fixedpoint.check import (CONE, LIMIT_STEPS, MARGIN_BITS, MU_BITS, NORMAL, TANGENTIAL,
                                          IntegerSetpointCheck, SetpointLimits)
+from controller.fixedpoint.squeeze import SqueezeRoots
 from controller.fixedpoint.wire import WireWords
 from controller.m68k import M68kTick
 from controller.m68k.iterate import STAGES, M68kIterate
@@ -92,9 +93,10 @@ def test_the_retarget_on_the_68040_is_the_reference_s_through_wrench_steps(paper
     through wrench steps with two iterations after each: the same outcome
     (taken, or the refusal's cause), words, carry, counters, refused steps,
     wrench words and wire integers; the CPU's check codes are the
-    reference check's of its wire integers, and each retarget is one call
-    on the CPU with its cycles (none handed back: its sums are exact in 64
-    bits). Q16.16 takes them, some with a squeeze, and refuses a
+    reference check's of its wire integers, the same squeeze (grid steps),
+    and each retarget is one call on the CPU with its cycles (none handed
+    back: its sums are exact in 64 bits), its stages with the squeeze
+    exactly when it squeezed. Q16.16 takes them, some with a squeeze, and refuses a
     large one whose squeeze search saturates; Q8.24 (+-128 N) also refuses
     one whose squeeze leaves its range."""
     seen, calls = set(), []
@@ -111,6 +113,9 @@ def test_the_retarget_on_the_68040_is_the_reference_s_through_wrench_steps(paper
             assert len(call) == 1 and call[0][1] > 0
             calls.append(call[0][0])
             seen.add(("squeezed" if squeeze else "taken") if outcome == "taken" else outcome)
+            assert cpu.squeeze_steps == reference.squeeze_steps and (reference.squeeze_steps > 0) == (
+                squeeze and outcome == "taken"), index
+            assert ("squeeze" in call[0][0]) == (reference.squeeze_steps > 0), (index, call)
             if outcome == "taken":  # the CPU's check of its wire integers is the reference's
                 assert np.array_equal(cpu.verdicts, check.codes(np.rint(cpu.setpoints() / RESOLUTION)))
             for _ in range(2):
@@ -119,7 +124,7 @@ def test_the_retarget_on_the_68040_is_the_reference_s_through_wrench_steps(paper
             _assert_alike(reference, cpu, (index, "iterations"))
             cpu.take_calls()
         assert cpu.cpu_faults == 0
-    assert set(calls) == {("retarget", "check"), ("retarget",)}
+    assert set(calls) == {("retarget", "check"), ("retarget", "squeeze", "check"), ("retarget",)}
     assert seen == expected
 
 
@@ -243,13 +248,15 @@ def test_a_tick_s_cycles_are_the_sum_of_its_cpu_calls_and_a_faulted_tick_is_not_
     target.add_calls([(("iterate", "check"), 150_000, None), (("squeeze", "check"), 20_000, None)], 1)
     target.add_calls([(("retarget",), 30_000, None), (("iterate", "check"), None, None)], 3)  # faulted: the reference ran it
     target.add_calls([], 0)
+    target.add_calls([(("retarget", "squeeze", "check"), 60_000, None)], 0)  # a retarget that squeezed
     target.add_check(True, True)
     target.add_check(False, True)
     summary = m68k_summary(target)
-    assert summary["ticks"] == 2 and summary["cycles_per_tick"]["max"] == pytest.approx(340_000, rel=1e-2)
+    assert summary["ticks"] == 3 and summary["cycles_per_tick"]["max"] == pytest.approx(340_000, rel=1e-2)
     assert summary["cycles_per_iteration"] == pytest.approx(150_000, rel=1e-2)  # the iterate calls only
     assert summary["stages"] == list(STAGES)
-    assert summary["stage_calls"] == {"iterate": 2, "retarget": 2, "squeeze": 1, "check": 4}
+    assert summary["stage_calls"] == {"iterate": 2, "retarget": 3, "squeeze": 2, "check": 5}
+    assert (summary["retarget_ticks"], summary["retarget_squeezes"], summary["retarget_overruns"]) == (2, 1, 1)
     assert (summary["checks"], summary["check_disagreements"]) == (2, 1)
 
 
@@ -330,3 +337,27 @@ def test_a_demo_on_the_68040_reports_the_four_stages_and_its_logged_setpoints_ar
     assert m68k["checks"] >= m68k["stage_calls"]["iterate"] > 0 and m68k["ticks"] >= m68k["stage_calls"]["iterate"]
     assert report["faults"]["ticks_with"]["SAFE_STATE"] > 0, report["faults"]
     assert_all_setpoints_valid(list(can.LogReader(log_path)))
+
+
+def test_without_the_closed_form_the_68040_searches_as_the_reference(paper):
+    """Contact 0's internal force a word past its cone's edge (no closed form
+    for the grasp): lifts of 20 %, 50 % and x2 are squeezed by the search on
+    both, alike (words, counters, squeeze)."""
+    reference, cpu, _ = _pair(paper, Q16)
+    internal = reference.internal.copy()
+    internal[0, 1] = ((int(reference.recursion.mu[0]) * int(internal[0, 0])) >> reference.recursion.mu_bits) + 1
+    internal[0, 2] = 0
+    for iterate in (reference, cpu):
+        iterate.internal = internal
+        iterate.roots = SqueezeRoots(iterate.recursion, internal, iterate.margin)
+        assert not iterate.roots.available
+    cpu.machine = M68kTick(cpu.recursion, dataclasses.replace(stage_constants(paper, Q16), internal=internal))
+    start = reference.words.copy()
+    for lift in (1.2, 1.5, 2.0):
+        wrench = lift * paper.external_wrench
+        reference.words = cpu.words = start
+        outcomes = {_outcome(iterate, wrench, _wire(wrench)) for iterate in (reference, cpu)}
+        assert outcomes == {"taken"} and reference.squeeze_steps > 0, (lift, outcomes)
+        _assert_alike(reference, cpu, lift)
+        assert cpu.squeeze_steps == reference.squeeze_steps
+    assert reference.squeeze_searches == 3
