@@ -55,7 +55,8 @@ ITERATION_TARGET_S = 5e-6
 SOLVE_TO_CLARABEL_TARGET = 0.1
 #: The methods that the kernel choice changes (the flows run the numpy code either way).
 COMPILED_METHODS = ("rec17", "dikin", "newton")
-#: Fresh processes per start-up figure (cached load, first solve); one for a smoke run of few runs.
+#: Fresh processes per start-up figure (cached load, first solve); one for a smoke run of few runs (under
+#: SMOKE_RUNS, which also times each iteration form 20 times only).
 FRESH_RUNS = 3
 SMOKE_RUNS = 10
 #: Compiles (or loads) every kernel in a fresh process and prints the times, s.
@@ -141,7 +142,7 @@ def run_solver_bench(runs: int = 100, out: str | None = None) -> int:
         problem = random_grasp(np.random.default_rng(2000 + count), count)
         for form in ("reduced", "literal"):
             progress.step(f"bench iteration N={count} {form}")
-            repeats = 2000 if count < 16 else 200
+            repeats = (2000 if count < 16 else 200) if runs >= SMOKE_RUNS else 20  # a smoke run: the report's shape
             entry = time_iteration(problem, ProjectedGradientRecursion, form, repeats)
             entry["compiled_iteration_s"] = time_compiled_iteration(problem, form, 10 * repeats)
             report["iteration"][f"N{count}/{form}"] = entry
