@@ -91,7 +91,7 @@ CHANNEL_NAME = re.compile(r"[A-Za-z0-9._-]{1,64}")
 ACCEPTING, SEQPACKET_TYPE = 0x10000, 5
 PROC_NET_UNIX = "/proc/net/unix"
 SEND_FLAGS = int(socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL)
-PEEK_FLAGS = int(socket.MSG_PEEK | socket.MSG_DONTWAIT)
+RECV_FLAGS = int(socket.MSG_DONTWAIT)  # plain ints: an IntFlag's "|" costs microseconds per frame
 _DISCONNECTED = (errno.EPIPE, errno.ECONNRESET, errno.ECONNREFUSED, errno.ENOENT, errno.ENOTCONN)
 
 
@@ -135,7 +135,7 @@ def members(channel: str | None = None) -> list[Member]:
 
 def encode_frame(message: can.Message) -> bytes:
     """``message`` as one datagram (the layout of the module docstring), stamped now."""
-    data = bytes(message.data or b"")
+    data = message.data or b""
     if len(data) > MAX_DATA:
         raise ValueError(f"ipcbus: a frame carries at most {MAX_DATA} data bytes, got {len(data)}")
     flags = (EXTENDED * message.is_extended_id | REMOTE * message.is_remote_frame | ERROR * message.is_error_frame
@@ -145,20 +145,29 @@ def encode_frame(message: can.Message) -> bytes:
                       time.monotonic_ns()) + data
 
 
+#: flags -> (extended, remote, error frame, CAN FD, bit-rate switch, error state indicator), one lookup a frame.
+FLAG_BITS = tuple(tuple(bool(flags & bit) for bit in (EXTENDED, REMOTE, ERROR, FD, BITRATE_SWITCH, ERROR_STATE))
+                  for flags in range(256))
+
+
 def decode_frame(datagram: bytes, channel: str, is_rx: bool = True) -> can.Message:
     """The message a datagram carries, timestamped now (time.time(), s)."""
     version, flags, dlc, length, arbitration_id, _ = FRAME.unpack_from(datagram)
     if version != LAYOUT_VERSION or len(datagram) != FRAME.size + length:
         raise can.CanOperationError(f"ipcbus: a datagram of layout {version}, {len(datagram)} bytes: not a frame")
-    return can.Message(timestamp=time.time(), arbitration_id=arbitration_id, is_extended_id=bool(flags & EXTENDED),
-                       is_remote_frame=bool(flags & REMOTE), is_error_frame=bool(flags & ERROR),
-                       is_fd=bool(flags & FD), bitrate_switch=bool(flags & BITRATE_SWITCH),
-                       error_state_indicator=bool(flags & ERROR_STATE), dlc=dlc, data=datagram[FRAME.size:],
-                       channel=channel, is_rx=is_rx)
+    extended, remote, error, fd, bitrate_switch, error_state = FLAG_BITS[flags]
+    return can.Message(timestamp=time.time(), arbitration_id=arbitration_id, is_extended_id=extended,
+                       is_remote_frame=remote, is_error_frame=error, is_fd=fd, bitrate_switch=bitrate_switch,
+                       error_state_indicator=error_state, dlc=dlc, data=datagram[FRAME.size:], channel=channel,
+                       is_rx=is_rx)
+
+
+#: Where a frame's send time sits in its header.
+SENT_AT = struct.Struct("<8xQ")
 
 
 def _sent_at(datagram: bytes) -> int:
-    return FRAME.unpack_from(datagram)[5]
+    return SENT_AT.unpack_from(datagram)[0]
 
 
 class _JoinLock:
@@ -209,6 +218,7 @@ class IpcBus(BusABC):
         self._lock = threading.Lock()
         self._connections: dict[int, socket.socket] = {}
         self._departed: set[int] = set()  # connections of members that left: no longer sent to, read to their end
+        self._heads: dict[int, bytes] = {}  # connection -> its first frame not yet received (read, held)
         self._own: list[bytes] = []  # own frames for receive_own_messages, not yet received
         self._epoll = select.epoll()
         self._name = f"\0{_root()}{self.channel}/{os.getpid()}-{secrets.token_hex(4)}"
@@ -252,6 +262,7 @@ class IpcBus(BusABC):
     def _forget(self, connection: socket.socket) -> None:
         self._connections.pop(connection.fileno(), None)
         self._departed.discard(connection.fileno())
+        self._heads.pop(connection.fileno(), None)
         self._epoll.unregister(connection)
         connection.close()
 
@@ -303,11 +314,13 @@ class IpcBus(BusABC):
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         """The next frame (the one sent first of those waiting), or None after ``timeout`` s (None: wait)."""
         deadline = None if timeout is None else time.monotonic() + timeout
+        ready = None  # what the last wait found ready (None: look now)
         while True:
             with self._lock:
                 if self._is_shutdown:
                     raise can.CanOperationError("ipcbus: receive on a bus that was shut down")
-                taken = self._take()
+                taken = self._take(self._epoll.poll(0) if ready is None else ready)
+            ready = None
             if taken is not None:
                 datagram, own = taken
                 message = decode_frame(datagram, self.channel, is_rx=not own)
@@ -318,35 +331,36 @@ class IpcBus(BusABC):
             if remaining is not None and remaining <= 0:
                 return None, False
             try:
-                self._epoll.poll(-1 if remaining is None else remaining)
+                ready = self._epoll.poll(-1 if remaining is None else remaining)
             except (OSError, ValueError):  # shut down by another thread meanwhile
                 if self._is_shutdown:
                     raise can.CanOperationError("ipcbus: the bus was shut down while receiving") from None
                 raise
 
-    def _take(self) -> tuple[bytes, bool] | None:
-        """Of the frames waiting (the first of each connection, and own ones), take the earliest sent."""
-        self._accept_pending()
-        earliest, earliest_at = None, None
-        ready = [self._connections[fd] for fd, _ in self._epoll.poll(0) if fd in self._connections]
-        for connection in ready:
-            header = self._read(connection, FRAME.size, PEEK_FLAGS)
-            if header is not None and (earliest is None or _sent_at(header) < earliest_at):
-                earliest, earliest_at = connection, _sent_at(header)
-        if self._own and (earliest is None or _sent_at(self._own[0]) <= earliest_at):
+    def _take(self, ready: list[tuple[int, int]]) -> tuple[bytes, bool] | None:
+        """Of the frames waiting (the first of each connection, and own ones), take the earliest sent; ``ready``:
+        the epoll events of a look just now."""
+        heads, listener = self._heads, self._listener.fileno()
+        if any(fd == listener for fd, _ in ready):  # newcomers first: their frames may wait already
+            self._accept_pending()
+            ready = self._epoll.poll(0)
+        for fd, _ in ready:
+            if fd not in heads and fd in self._connections:
+                datagram = self._read(self._connections[fd])
+                if datagram is not None:
+                    heads[fd] = datagram
+        earliest = min(heads, key=lambda fd: _sent_at(heads[fd])) if heads else None
+        if self._own and (earliest is None or _sent_at(self._own[0]) <= _sent_at(heads[earliest])):
             return self._own.pop(0), True
-        if earliest is None:
-            return None
-        datagram = self._read(earliest, FRAME.size + MAX_DATA, 0)
-        return None if datagram is None else (datagram, False)
+        return None if earliest is None else (heads.pop(earliest), False)
 
-    def _read(self, connection: socket.socket, size: int, flags: int) -> bytes | None:
-        """The next datagram of ``connection`` (its first ``size`` bytes), or None when none waits; a member that
-        left is forgotten once its last frame was read. Its leaving with frames of ours unread makes the kernel
-        report ECONNRESET once, before the frames it sent us: those are read on."""
+    def _read(self, connection: socket.socket) -> bytes | None:
+        """The next datagram of ``connection``, or None when none waits; a member that left is forgotten once its
+        last frame was read. Its leaving with frames of ours unread makes the kernel report ECONNRESET once,
+        before the frames it sent us: those are read on."""
         for _ in range(2):
             try:
-                datagram = connection.recv(size, flags | socket.MSG_DONTWAIT)
+                datagram = connection.recv(FRAME.size + MAX_DATA, RECV_FLAGS)
             except (BlockingIOError, InterruptedError):
                 return None
             except OSError as error:
@@ -379,6 +393,7 @@ class IpcBus(BusABC):
             connection.close()
         self._connections.clear()
         self._departed.clear()
+        self._heads.clear()
         self._epoll.close()
 
     @staticmethod

@@ -272,6 +272,18 @@ def test_can_logger_records_the_frames_of_another_process(channel, buses, tmp_pa
             for frame in logged] == [{key: frame[key] for key in FIELDS if key != "dlc"} for frame in sent]
 
 
+def test_frames_of_several_senders_come_in_the_order_sent_and_a_newcomer_s_at_once(channel, buses):
+    """A receiver holding one sender's next frame still takes another's that was sent before it; a member that
+    joined and sent since the receiver last looked is taken by a receive that does not wait."""
+    receiver, first, second = buses(channel), buses(channel), buses(channel)
+    for sender, arbitration_id in ((first, 0x1), (second, 0x2), (first, 0x3), (first, 0x4), (second, 0x5)):
+        sender.send(can.Message(arbitration_id=arbitration_id, is_extended_id=False))
+    assert [receiver.recv(0).arbitration_id for _ in range(5)] == [0x1, 0x2, 0x3, 0x4, 0x5]
+    newcomer = buses(channel)
+    newcomer.send(can.Message(arbitration_id=0x6, is_extended_id=False))
+    assert receiver.recv(0).arbitration_id == 0x6 and receiver.recv(0) is None
+
+
 def test_channels_are_separate(channel, buses):
     sender_a, receiver_b = buses(channel + "-a"), buses(channel + "-b")
     sender_b = buses(channel + "-b")
