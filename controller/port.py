@@ -183,10 +183,7 @@ class BusPort:
         """:meth:`drain` over given frames (a replayed log's, say)."""
         inputs = TickInputs()
         for frame in frames:
-            message = self._decode(frame, inputs)
-            if self._answers_earlier_sync(message):
-                self._late(message, inputs)
-                continue
+            message = self._accepted(frame, inputs)
             if isinstance(message, _ANSWERS):
                 self.frames["late"] += 1
             self._take(message, inputs)
@@ -209,16 +206,13 @@ class BusPort:
         """:meth:`gather` over given frames: takes them until the tick is
         complete or they run out, and leaves the rest in the iterator."""
         self._new_window()
-        while not (inputs.wrench is not None and all(node in inputs.states for node in nodes)):
+        states, expected = inputs.states, set(nodes)
+        while inputs.wrench is None or not states.keys() >= expected:
             frame = next(frames, None)
             if frame is None:
                 break
-            message = self._decode(frame, inputs)
-            if self._answers_earlier_sync(message):
-                self._late(message, inputs)
-                continue
-            self._take(message, inputs)
-        missing = sum(1 for node in nodes if node not in inputs.states) + (inputs.wrench is None)
+            self._take(self._accepted(frame, inputs), inputs)
+        missing = len(expected - states.keys()) + (inputs.wrench is None)
         self.frames["missing"] += missing
         return inputs
 
@@ -248,12 +242,18 @@ class BusPort:
         return (isinstance(message, _ANSWERS) and self._answer_counter is not None
                 and message.counter != self._answer_counter)
 
-    def _late(self, message, inputs: TickInputs) -> None:
-        """A state or wrench frame that answers an earlier SYNC: a state shows
-        its finger alive (unless a newer one is in); an earlier wrench is unused."""
+    def _accepted(self, frame: can.Message, inputs: TickInputs):
+        """The frame's message to take, or None: refused (counted by kind,
+        :meth:`_decode`), or a state or wrench frame that answers an earlier
+        SYNC, late in any window: counted, and a state shows its finger alive
+        (unless a newer one is in); an earlier wrench is unused."""
+        message, earlier = self._decode(frame, inputs)
+        if not earlier:
+            return message
         self.frames["late"] += 1
         if isinstance(message, ContactState):
             inputs.late_states.setdefault(message.node, message)
+        return None
 
     def _new_window(self) -> None:
         """Wrench halves pair only within one SYNC's answer: its window and
@@ -286,9 +286,9 @@ class BusPort:
             self.log.record(frame)
         return frame
 
-    def _decode(self, frame: can.Message, inputs: TickInputs):
-        """The frame's message, or None when refused (counted by kind). A
-        state or wrench frame that answers an earlier SYNC is late whatever
+    def _decode(self, frame: can.Message, inputs: TickInputs) -> tuple:
+        """The frame's message, or None when refused (counted by kind), and
+        whether it answers an earlier SYNC. A state or wrench frame that answers an earlier SYNC is late whatever
         its counter: in sequence it advances the E2E counter as any frame
         does, a repeat is a duplicate, and out of sequence (delayed behind a
         newer one) it is returned without moving the counter's reference
@@ -301,24 +301,21 @@ class BusPort:
                 frame_id, data = self._verified(frame_id, data)
             message = decode(frame_id, data, extended=frame.is_extended_id, remote=frame.is_remote_frame)
             if not self._answers_earlier_sync(message):
-                return self.decoder.check(frame_id, message)
+                return self.decoder.check(frame_id, message), False
             try:
-                return self.decoder.check(frame_id, message, resync_behind=False)
+                return self.decoder.check(frame_id, message, resync_behind=False), True
             except CounterError as error:
                 copy = (bytes(frame.data), self.syncs_sent)  # a copy comes with its original, in one window
                 if error.kind == "repeat" or self._behind.get(frame_id) == copy:
                     return self._refused("duplicate", inputs)
                 self._behind[frame_id] = copy
-                return message  # late anyway: dropped as late by the caller
+                return message, True  # late anyway: dropped as late by the caller
         except CounterError as error:  # refused by the E2E counter check: its data is not used
             return self._refused("duplicate" if error.kind == "repeat" else "bad_counter", inputs)
         except AuthError as error:
             return self._refused(error.kind, inputs)
         except DecodeError as error:
-            name = ERROR_NAMES.get(type(error).__name__, "undecodable")
-            self.frames[name] += 1
-            inputs.errors[name] += 1
-            return None
+            return self._refused(ERROR_NAMES.get(type(error).__name__, "undecodable"), inputs)
 
     def _verified(self, frame_id: int, data: bytes) -> tuple[int, bytes]:
         """The authentic frame of a received one (raises AuthError): a
@@ -328,17 +325,21 @@ class BusPort:
             self.secoc.impersonated(frame_id)
         return self.secoc.verify(frame_id, data)
 
-    def _refused(self, name: str, inputs: TickInputs) -> None:
+    def _refused(self, name: str, inputs: TickInputs) -> tuple[None, bool]:
+        """No message (a refused frame, counted as ``name``), answering no SYNC."""
         self.frames[name] += 1
         inputs.errors[name] += 1
+        return None, False
 
     def _take(self, message, inputs: TickInputs) -> None:
         if isinstance(message, ContactState):
             inputs.states[message.node] = message
         elif isinstance(message, WrenchForce):
             self._force[message.counter] = message
+            self._pair(message.counter, inputs)
         elif isinstance(message, WrenchTorque):
             self._torque[message.counter] = message
+            self._pair(message.counter, inputs)
         elif isinstance(message, Wrench):  # the CAN FD profile's wrench: both halves in one frame
             inputs.wrench = np.array([message.fx, message.fy, message.fz, message.tx, message.ty, message.tz])
             inputs.wrench_wire = message.wire
@@ -352,7 +353,10 @@ class BusPort:
                 self._forget_counters(message.node)
         elif isinstance(message, Emergency):
             inputs.emergencies.append(message)
-        for counter in set(self._force) & set(self._torque):
+
+    def _pair(self, counter: int, inputs: TickInputs) -> None:
+        """The classic wrench, once both halves that answer one SYNC are in."""
+        if counter in self._force and counter in self._torque:
             force, torque = self._force.pop(counter), self._torque.pop(counter)
             inputs.wrench = np.array([force.fx, force.fy, force.fz, torque.tx, torque.ty, torque.tz])
             inputs.wrench_wire = force.wire + torque.wire
