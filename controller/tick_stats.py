@@ -62,6 +62,7 @@ class LogHistogram:
         self._log_ratio = 2 * math.log1p(resolution)  # each bin (1 + resolution)^2 times the one before
         self._bins = math.ceil(math.log(largest / smallest) / self._log_ratio)
         self.counts = np.zeros(2 * self._bins + 1, np.int64)  # negative (largest first), zero, positive
+        self._tally = memoryview(self.counts)  # the same counts: "+= 1" through it costs half the array's
         self.count = 0
         self.total = 0.0
         self.min = math.inf
@@ -73,9 +74,11 @@ class LogHistogram:
             raise ValueError(f"LogHistogram: values must be finite, got {value}")
         self.count += 1
         self.total += value
-        self.min = min(self.min, value)
-        self.max = max(self.max, value)
-        self.counts[self._index(value)] += 1
+        if value < self.min:
+            self.min = value
+        if value > self.max:
+            self.max = value
+        self._tally[self._index(value)] += 1
 
     @property
     def mean(self) -> float | None:

@@ -322,9 +322,13 @@ class Wrench:
         return "WRENCH"
 
 
+#: node 1..8 -> the names of its (normal, tangent1, tangent2) fields in :class:`AllSetpoints`.
+_SETPOINT_NAMES = {node: tuple(f"{component}_{node}" for component in ("normal", "tangent1", "tangent2"))
+                   for node in range(1, 9)}
+
+
 def _setpoint_fields() -> list[tuple[str, str, object]]:
-    return [(f"{component}_{node}", "float", field(default=0.0))
-            for node in range(1, 9) for component in ("normal", "tangent1", "tangent2")]
+    return [(name, "float", field(default=0.0)) for names in _SETPOINT_NAMES.values() for name in names]
 
 
 def _setpoint_signals() -> dict[str, str]:
@@ -342,10 +346,9 @@ class _AllSetpointsMethods:
         tangent2) N); the other fingers' mask bits stay clear."""
         values = {}
         for node, force in setpoints.items():
-            if not 1 <= node <= 8:
+            if node not in _SETPOINT_NAMES:
                 raise ValueError(f"AllSetpoints: node must be 1..8, got {node}")
-            values |= dict(zip((f"normal_{node}", f"tangent1_{node}", f"tangent2_{node}"),
-                               (float(value) for value in force)))
+            values.update(zip(_SETPOINT_NAMES[node], map(float, force)))
         return cls(counter, sum(1 << (node - 1) for node in setpoints), **values)
 
     def forces(self) -> dict[int, tuple[float, float, float]]:
