@@ -218,7 +218,8 @@ class IpcBus(BusABC):
         self._lock = threading.Lock()
         self._connections: dict[int, socket.socket] = {}
         self._departed: set[int] = set()  # connections of members that left: no longer sent to, read to their end
-        self._heads: dict[int, bytes] = {}  # connection -> its first frame not yet received (read, held)
+        # connection -> (send time, connection, datagram) of its first frame not yet received (read, held)
+        self._heads: dict[int, tuple[int, int, bytes]] = {}
         self._own: list[bytes] = []  # own frames for receive_own_messages, not yet received
         self._epoll = select.epoll()
         self._name = f"\0{_root()}{self.channel}/{os.getpid()}-{secrets.token_hex(4)}"
@@ -319,7 +320,7 @@ class IpcBus(BusABC):
             with self._lock:
                 if self._is_shutdown:
                     raise can.CanOperationError("ipcbus: receive on a bus that was shut down")
-                taken = self._take(self._epoll.poll(0) if ready is None else ready)
+                taken = self._take(dict(self._epoll.poll(0) if ready is None else ready))
             ready = None
             if taken is not None:
                 datagram, own = taken
@@ -337,22 +338,25 @@ class IpcBus(BusABC):
                     raise can.CanOperationError("ipcbus: the bus was shut down while receiving") from None
                 raise
 
-    def _take(self, ready: list[tuple[int, int]]) -> tuple[bytes, bool] | None:
+    def _take(self, ready: dict[int, int]) -> tuple[bytes, bool] | None:
         """Of the frames waiting (the first of each connection, and own ones), take the earliest sent; ``ready``:
-        the epoll events of a look just now."""
-        heads, listener = self._heads, self._listener.fileno()
-        if any(fd == listener for fd, _ in ready):  # newcomers first: their frames may wait already
+        descriptor -> epoll events of a look just now."""
+        heads = self._heads
+        if self._listener.fileno() in ready:  # newcomers first: their frames may wait already
             self._accept_pending()
-            ready = self._epoll.poll(0)
-        for fd, _ in ready:
+            ready = dict(self._epoll.poll(0))
+        for fd in ready:
             if fd not in heads and fd in self._connections:
                 datagram = self._read(self._connections[fd])
                 if datagram is not None:
-                    heads[fd] = datagram
-        earliest = min(heads, key=lambda fd: _sent_at(heads[fd])) if heads else None
-        if self._own and (earliest is None or _sent_at(self._own[0]) <= _sent_at(heads[earliest])):
+                    heads[fd] = (_sent_at(datagram), fd, datagram)
+        earliest = min(heads.values()) if heads else None
+        if self._own and (earliest is None or _sent_at(self._own[0]) <= earliest[0]):
             return self._own.pop(0), True
-        return None if earliest is None else (heads.pop(earliest), False)
+        if earliest is None:
+            return None
+        del heads[earliest[1]]
+        return earliest[2], False
 
     def _read(self, connection: socket.socket) -> bytes | None:
         """The next datagram of ``connection``, or None when none waits; a member that left is forgotten once its
