@@ -1,8 +1,11 @@
-# CRC-16 CCITT-FALSE of AUTOSAR E2E profile 5, from a 256-entry table generated from the polynomial.
+# CRC-16 CCITT-FALSE of AUTOSAR E2E profile 5: the standard library's CRC-CCITT, and a table one as its check.
 """The E2E profile 5 CRC-16 (CCITT-FALSE, AUTOSAR's CRC16: polynomial
 0x1021, init 0xFFFF, no reflection, no final xor, check value 0x29B1 over
-``b"123456789"``), from 256-entry tables built at import: a byte at a time,
-or for profile 5's payloads two bytes at a time through a second table.
+``b"123456789"``). Profile 5's payloads go through ``binascii.crc_hqx``
+(the standard library's CRC-CCITT in C, the same polynomial from a given
+register, a tenth of a Python loop's time on a 64-byte frame); :func:`crc16`
+computes it a byte at a time from a 256-entry table built at import from the
+polynomial, for the tests to hold the two against each other.
 
 Profile 5 puts the CRC little-endian in bytes 0-1 and computes it over bytes
 2..N-1 followed by the 16-bit data id, low byte first (the data id is not
@@ -12,6 +15,8 @@ data id (offset 0, as cantools assumes).
 """
 
 from __future__ import annotations
+
+import binascii
 
 POLYNOMIAL = 0x1021
 INITIAL = 0xFFFF
@@ -29,9 +34,6 @@ def _table(polynomial: int) -> tuple[int, ...]:
 
 
 TABLE = _table(POLYNOMIAL)
-#: The CRC of each byte followed by a zero byte: the register after two bytes (hi ^ b0, lo ^ b1) is
-#: TABLE_2[hi ^ b0] ^ TABLE[lo ^ b1], since the CRC without init is linear in its input.
-TABLE_2 = tuple(((TABLE[byte] & 0xFF) << 8) ^ TABLE[TABLE[byte] >> 8] for byte in range(256))
 
 
 def crc16(data: bytes, crc: int = INITIAL) -> int:
@@ -44,14 +46,7 @@ def crc16(data: bytes, crc: int = INITIAL) -> int:
 def compute_profile5_crc(payload: bytes, data_id: int) -> int:
     """Profile 5's CRC of a payload (bytes 2.., then ``data_id`` 0..65535
     low byte, high byte); bytes 0-1, where the CRC goes, are not covered (cantools refuses payloads under 4 bytes)."""
-    data = payload[2:] + bytes((data_id & 0xFF, data_id >> 8))
-    crc, one, two = INITIAL, TABLE, TABLE_2
-    if len(data) & 1:
-        crc = ((crc << 8) & 0xFF00) ^ one[(crc >> 8) ^ data[0]]
-        data = data[1:]
-    for first, second in zip(data[0::2], data[1::2]):
-        crc = two[(crc >> 8) ^ first] ^ one[(crc & 0xFF) ^ second]
-    return crc
+    return binascii.crc_hqx(payload[2:] + bytes((data_id & 0xFF, data_id >> 8)), INITIAL)
 
 
 def check_profile5_crc(payload: bytes, data_id: int) -> bool:

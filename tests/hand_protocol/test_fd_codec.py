@@ -211,7 +211,7 @@ def test_sync_answer_counters():
 
 @FUZZ
 @given(payload=st.binary(min_size=0, max_size=64), data_id=st.integers(0, 0xFFFF))
-def test_two_bytes_a_step_equals_one_byte_a_step(payload, data_id):
-    """compute_profile5_crc (two tables, two bytes per step) against crc16 (one byte per step) on any length."""
+def test_the_standard_library_s_crc_equals_the_table_one(payload, data_id):
+    """compute_profile5_crc (binascii.crc_hqx) against crc16 (a table, one byte per step) on any length."""
     padded = bytes(2) + payload
     assert compute_profile5_crc(padded, data_id) == crc16(payload + data_id.to_bytes(2, "little"))
