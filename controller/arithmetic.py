@@ -33,7 +33,7 @@ import numpy as np
 from hand_protocol import ForceSetpoint, WrenchForce, WrenchTorque, wire_scales
 
 from .fixedpoint import CompiledFixedPointRecursion, FixedPointRecursion, QFormat
-from .fixedpoint.squeeze import SqueezeRoots
+from .fixedpoint.squeeze import SqueezeRoots, bisected
 from .fixedpoint.wire import WireWords
 from .optim import InfeasibleGraspError, cone
 from .optim.compiled import CompiledRecursion, CompiledRetarget, warm_up_setpoint_check
@@ -60,14 +60,7 @@ def smallest_passing(passes: Callable[[int], bool], limit: int = SQUEEZE_LIMIT) 
         high *= 2
         if high > limit:
             return None
-    low = high // 2
-    while high - low > 1:
-        middle = (low + high) // 2
-        if passes(middle):
-            high = middle
-        else:
-            low = middle
-    return high
+    return bisected(passes, high // 2, high)
 
 
 def margin_word(q: QFormat, margin: float) -> int:

@@ -64,6 +64,19 @@ import numpy as np
 
 from .recursion import FixedPointRecursion
 
+
+def bisected(passes: Callable[[int], bool], low: int, high: int) -> int:
+    """The least integer in (low, high] with ``passes`` (monotone there), by
+    bisection, given that ``high`` passes and ``low`` fails (or is below the
+    range: 0)."""
+    while high - low > 1:
+        middle = (low + high) // 2
+        if passes(middle):
+            high = middle
+        else:
+            low = middle
+    return high
+
 #: Bits of e's shifted words (B, e_t): b = u B - t . e_t, three products of a word and 29 bits, fits 64 bits.
 DIRECTION_BITS = 29
 #: Bits to which b, a2 and c are cut to form D: D's two terms below 2**60.
@@ -180,13 +193,7 @@ class SqueezeRoots:
                 if low == self.limit or not passes(self.limit):
                     return None
                 high = self.limit
-        while high - low > 1:
-            middle = (low + high) // 2
-            if passes(middle):
-                high = middle
-            else:
-                low = middle
-        return high
+        return bisected(passes, low, high)
 
     def refuse_if_the_search_saturated(self, moved: np.ndarray, steps: int,
                                        refuse_if_saturated: Callable[[], None]) -> None:

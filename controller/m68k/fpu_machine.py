@@ -143,11 +143,7 @@ class M68kFpuTick:
     def _call(self, symbol: str, steps: int = 1, clock: UMClock | None = None) -> int:
         """The kernel's ``symbol``, its Musashi cycles (and the User's Manual's in ``last_um`` when a
         clock prices it, as :meth:`M68kTick._call`)."""
-        own = self.computer.clock if clock is None else None
-        if own is not None:
-            own.reset()
-        cycles = self.computer.call(symbol, steps, clock or own)
-        self.last_um = None if own is None else (own.cycles, own.misses, sum(own.unknown.values()))
+        cycles, self.last_um = self.computer.priced_call(symbol, steps, clock)
         return cycles
 
     def _result(self, name: str, cycles: int, steps: int = 0) -> FpuResult:

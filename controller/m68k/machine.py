@@ -188,6 +188,18 @@ class HandComputer:
     def _invalid_access(mode: str, width: int, address: int) -> None:
         raise M68kFault(f"m68k tick: invalid {width}-bit {'read' if mode == 'R' else 'write'} at 0x{address:x}")
 
+    def priced_call(self, symbol: str, steps: int = 1,
+                    clock: UMClock | None = None) -> tuple[int, tuple[int, int, int] | None]:
+        """:meth:`call`, priced by ``clock`` when given (the caller resets and
+        reads it), else by :attr:`clock` when one is set (``--cycle-model
+        um``): its Musashi cycles and, priced by :attr:`clock`, its (cycles,
+        instruction-cache misses, unpriced instructions), else None."""
+        own = self.clock if clock is None else None
+        if own is not None:
+            own.reset()
+        cycles = self.call(symbol, steps, clock or own)
+        return cycles, None if own is None else (own.cycles, own.misses, sum(own.unknown.values()))
+
     def call(self, symbol: str, steps: int = 1, clock: UMClock | None = None) -> int:
         """Call the kernel's ``symbol`` (void, no arguments) until it returns;
         its emulated cycles. ``steps``: the steps it runs (for the runaway
@@ -319,16 +331,9 @@ class M68kTick:
         self.computer.memory.w_block(IO_BASE + 4 * FIELD[name], _int32([value], name).tobytes())
 
     def _call(self, symbol: str, steps: int = 1, clock: UMClock | None = None) -> int:
-        """The kernel's ``symbol``, its Musashi cycles. Priced by ``clock``
-        when given (the caller resets and reads it), else by the hand
-        computer's clock when one is set (``--cycle-model um``): reset for
-        the call, its (cycles, instruction-cache misses, unpriced
-        instructions) in ``last_um``, None when not priced."""
-        own = self.computer.clock if clock is None else None
-        if own is not None:
-            own.reset()
-        cycles = self.computer.call(symbol, steps, clock or own)
-        self.last_um = None if own is None else (own.cycles, own.misses, sum(own.unknown.values()))
+        """The kernel's ``symbol``, its Musashi cycles; the User's Manual's in
+        ``last_um`` (:meth:`HandComputer.priced_call`)."""
+        cycles, self.last_um = self.computer.priced_call(symbol, steps, clock)
         return cycles
 
     def tick(self, forces: np.ndarray, carry: np.ndarray, wrench: np.ndarray, iterations: int,
