@@ -186,11 +186,17 @@ class ControllerCore:
         return measure_grasps(plans, forces, self.config.cpu_budget_cycles)
 
     def _regrasped(self, geometries: dict[int, ContactGeometry], options: dict, wrench: np.ndarray,
-                   replaced: dict[frozenset, GraspBudget]):
-        """The regrasp worker's job: the new full plan and, until the second
-        job has measured it, the budget of the grasp it replaces: the lost
-        finger waits for the plan alone, not for the emulated CPU's measurements."""
-        return GraspPlan(geometries, **options), self._measured({frozenset(): None}, None, replaced)
+                   still_lost: frozenset, replaced: dict[frozenset, GraspBudget]):
+        """The regrasp worker's job: the new full plan, its plan without the
+        fingers ``still_lost`` for other reasons (empty: none; they stay lost
+        through the regrasp), whether that one balances ``wrench``, and,
+        until the second job has measured them, the budgets of the grasps
+        they replace: the regrasped finger waits for the plans alone, not
+        for the emulated CPU's measurements."""
+        plan = GraspPlan(geometries, **options)
+        plans = {frozenset(): plan} | ({still_lost: plan.without(still_lost)} if still_lost else {})
+        can_balance = {lost: kept.can_balance(wrench) for lost, kept in plans.items() if lost}
+        return plans, can_balance, self._measured(dict.fromkeys(plans), None, replaced)
 
     def _regrasped_sub_grasps(self, plan: GraspPlan, wrench: np.ndarray, replaced: dict[frozenset, GraspBudget]):
         """The worker's second job: the regrasped grasp's sub-grasps and the
@@ -513,37 +519,51 @@ class ControllerCore:
             for job in (self._regrasp, self._sub_grasps_job):
                 if job is not None:
                     job.cancel()
-            geometries, options = dict(self.geometries), self.plan.options | {"q_format": self.config.q_format}
             self._replaced_budgets = dict(self.budgets)
-            self._regrasp = self._executor.submit(self._regrasped, geometries, options, self.wrench.copy(),
-                                                  self._replaced_budgets)
             self.regrasping |= changed
             for node in changed:  # computed for the old contact: never sent again
                 self.last_valid.pop(node, None)
+            self._submit_regrasp()
             self.regrasp_started = self.tick
             self.events["regrasps"] += 1
         self._take_sub_grasps()
         if self._regrasp is None or not self._regrasp.done():
             return
         try:
-            plan, budgets = self._regrasp.result()
+            plans, can_balance, budgets = self._regrasp.result()
         except Exception:  # bad geometry from the wire, no grasp: the fingers stay lost until a valid one
             self.events["regrasps_failed"] += 1
         else:
             # the plans without every regrasped finger hold; the others are prepared again in the worker
             kept = {lost: kept for lost, kept in self.sub_grasps.plans.items() if self.regrasping <= lost}
-            self.sub_grasps = SubGrasps({frozenset(): plan} | kept, 0.0,
-                                        {lost: self.sub_grasps.can_balance[lost] for lost in kept})
+            still_lost = self._lost_elsewhere()
+            if still_lost not in plans | kept:  # another finger was lost meanwhile: plan again without it
+                self._submit_regrasp()
+                return
+            self.sub_grasps = SubGrasps(plans | kept, 0.0,
+                                        can_balance | {lost: self.sub_grasps.can_balance[lost] for lost in kept})
             self.budgets = budgets | {lost: self.budgets[lost] for lost in kept if lost in self.budgets}
             self.found |= self.regrasping
             self.regrasping = set()
             self.entered = False  # the iterate is on the old plan: the new one is entered this tick
             if self.lost not in self.sub_grasps.plans:
-                self.lost = frozenset()
-            self._sub_grasps_job = self._executor.submit(self._regrasped_sub_grasps, plan, self.wrench.copy(),
-                                                         self._replaced_budgets)
+                self.lost = still_lost  # never the full grasp while a finger is lost
+            self._sub_grasps_job = self._executor.submit(self._regrasped_sub_grasps, plans[frozenset()],
+                                                         self.wrench.copy(), self._replaced_budgets)
         self.regrasp_ticks.append(self.tick - self.regrasp_started)
         self._regrasp = None
+
+    def _lost_elsewhere(self) -> frozenset:
+        """The lost fingers whose geometry is not being regrasped: they stay
+        lost through a regrasp, its new grasp planned without them."""
+        return self.lost - self.regrasping - self.found
+
+    def _submit_regrasp(self) -> None:
+        """Hand the reported geometries to the worker, for the new full plan
+        and its plan without the fingers lost elsewhere."""
+        options = self.plan.options | {"q_format": self.config.q_format}
+        self._regrasp = self._executor.submit(self._regrasped, dict(self.geometries), options, self.wrench.copy(),
+                                              self._lost_elsewhere(), self._replaced_budgets)
 
     def _note_versions(self, inputs: TickInputs, out: TickOutputs) -> None:
         """Every state frame names the geometry version its finger holds; a

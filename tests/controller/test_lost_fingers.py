@@ -17,6 +17,8 @@ import numpy as np
 import pytest
 
 from controller.core import ControllerCore, TickOutputs
+from controller.grasp_model import contact_of
+from controller.optim.grasp import build_grasp_matrix
 from controller.port import TickInputs
 from controller.safety import Fault, wire_resolution_n
 from hand_protocol import ContactGeometry, ContactState, Emergency, NodeState
@@ -32,6 +34,8 @@ class Plant:
     """Fingers that apply their setpoints at once; ``lost``: node -> "hold"
     or "limp" (in fault: it ignores setpoints and reports the fault bit);
     ``silent``: fingers that neither answer nor take setpoints (a dropout);
+    ``geometries``: where each touches the object (the last geometry
+    handed in for it: a finger that moved re-reads its force there at once);
     ``versions``: the geometry version each reports (that of the last
     geometry handed in for it, else 0)."""
 
@@ -41,9 +45,11 @@ class Plant:
         self.applied = {node: np.array(core.last_valid[node]) for node in NODES}
         self.lost: dict[int, str] = {}
         self.silent: set[int] = set()
+        self.geometries = dict(core.geometries)
         self.versions = {node: 0 for node in NODES}
 
     def inputs(self, **fields) -> TickInputs:
+        self.geometries |= {geometry.node: geometry for geometry in fields.get("geometries", ())}
         self.versions |= {geometry.node: geometry.version for geometry in fields.get("geometries", ())}
         states = {node: ContactState(node, 0, *(float(v) for v in force), in_contact=bool(force[0] > CONTACT_N),
                                      fault=node in self.lost, geometry_version=self.versions[node])
@@ -62,8 +68,8 @@ class Plant:
         return out
 
     def residual(self) -> float:
-        """What the object feels now: |W c_applied + f_ext|."""
-        grasp_matrix = self.core.sub_grasps.full.grasp_matrix
+        """What the object feels now: |W c_applied + f_ext|, W of the fingers' own contacts."""
+        grasp_matrix = build_grasp_matrix([contact_of(self.geometries[node]) for node in NODES])
         return float(np.linalg.norm(grasp_matrix @ np.concatenate([self.applied[n] for n in NODES]) + self.wrench))
 
 
@@ -355,3 +361,36 @@ def test_a_retried_loss_after_a_return_in_a_blocked_tick_starts_from_what_the_fi
     outputs = [plant.tick(heartbeats={2: NodeState.PRE_OPERATIONAL})] + [plant.tick() for _ in range(3)]
     assert all(out.lost == {2} and out.faults & Fault.INFEASIBLE_WRENCH for out in outputs)
     assert all(2 not in out.setpoints for out in outputs)
+
+
+def test_a_regrasp_while_a_finger_is_lost_keeps_it_lost_and_plans_the_new_grasp_without_it(lost_core, wrench,
+                                                                                          paper_geometries):
+    """Finger 3 falls silent (holding its force) and is lost; then finger 2 moves. The regrasp's plan
+    comes two ticks later and its sub-grasps three ticks after that (the worker is slow): from the
+    tick the plan is taken on, the new grasp is planned without finger 3, which never gets a setpoint,
+    and the object (its residual from the fingers' own contacts and forces) stays balanced. Before,
+    the regrasp put the silent finger back into the full grasp for those three ticks: 0.35 N."""
+    from controller.replay import LoggedRegrasps
+    from tests.controller.test_core_faults import _moved
+
+    regrasps = LoggedRegrasps()
+    core = lost_core(executor=regrasps)
+    plant = Plant(core, wrench)
+    plant.tick()
+    plant.silent.add(3)
+    before = [plant.tick() for _ in range(core.config.stale_ticks + 1)]
+    assert before[-1].lost == {3}
+    regrasps.finished = False
+    pending = [plant.tick(geometries=[_moved(paper_geometries[2])]), plant.tick()]
+    assert all(out.lost == {3} and out.faults & Fault.REGRASP and sorted(out.setpoints) == [1, 4] for out in pending)
+    regrasps.finish()                   # the plan is ready; its sub-grasps wait in the worker
+    residuals = []
+    for tick in range(6):
+        if tick == 3:
+            regrasps.finish()
+        out = plant.tick()
+        assert out.lost == {3} and sorted(out.setpoints) == [1, 2, 4]
+        assert core.plan.nodes == [1, 2, 4] and core.plan.versions[2] == 1
+        residuals.append(plant.residual())
+    assert max(residuals) <= 0.05, residuals
+    assert core.sub_grasps.summary()["count"] == 4   # the new grasp's own sub-grasps taken
