@@ -271,6 +271,9 @@ def _core_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-delta-counter", type=integer(1, 7), default=1, metavar="N",
                         help="E2E MaxDeltaCounter of the tick's frames: the largest counter step accepted "
                              "(default 1: only the next; 2 lets one lost frame pass)")
+    parser.add_argument("--actuator-fault-ticks", type=integer(1), default=3, metavar="N",
+                        help="a finger that reports saturated or slip N ticks in a row is lost, its measured "
+                             "force held, until the bit clears (default 3)")
     _arith_options(parser)
 
 
@@ -278,7 +281,8 @@ def _core_fields(arguments: argparse.Namespace) -> dict:
     """ControllerConfig fields from the core options (see _core_options)."""
     return {"cone_margin_n": arguments.cone_margin, "safe_state": arguments.safe_state,
             "hold_ticks": arguments.hold_ticks, "projector": arguments.projector, "max_lost": arguments.max_lost,
-            "max_delta_counter": arguments.max_delta_counter, "arith": arguments.arith, "q_format": arguments.q_format,
+            "max_delta_counter": arguments.max_delta_counter, "actuator_fault_ticks": arguments.actuator_fault_ticks,
+            "arith": arguments.arith, "q_format": arguments.q_format,
             "cpu_hz": arguments.cpu_hz, "cpu_budget": arguments.cpu_budget, "kernel": arguments.kernel}
 
 

@@ -68,6 +68,11 @@ class ControllerConfig:
     reference implementation); None: the process default
     (:func:`controller.optim.compiled.set_default_kernel`, which the command
     line's ``--kernel`` sets; compiled otherwise).
+    actuator_fault_ticks: a finger whose state frames report ``saturated``
+    (its actuator at its limit) or ``slip`` this many ticks in a row cannot
+    do what it is told: it is lost as a finger in fault that holds its
+    measured force (the others take its load on a sub-grasp) until a frame
+    without the bit, and ``Fault.ACTUATOR_LIMIT`` is set while it lasts.
     series_ticks: the last ticks whose records and setpoints the report's
     series and plots keep (memory stays fixed however long the run; the
     whole run's figures come from running aggregates).
@@ -108,6 +113,7 @@ class ControllerConfig:
     kernel: str | None = None
     max_delta_counter: int = 1
     max_drain_frames: int = 128
+    actuator_fault_ticks: int = 3
     series_ticks: int = 10_000
 
     def __post_init__(self):
@@ -142,6 +148,8 @@ class ControllerConfig:
                   (0 <= self.max_lost <= 7, "max_lost must be 0..7"),
                   (1 <= self.max_delta_counter <= 7, "max_delta_counter must be 1..7"),
                   (self.max_drain_frames >= 16, "max_drain_frames must be >= 16"),
+                  (self.actuator_fault_ticks >= 1,
+                   f"actuator_fault_ticks must be >= 1, got {self.actuator_fault_ticks}"),
                   (self.series_ticks >= 1, f"series_ticks must be >= 1, got {self.series_ticks}"),
                   (self.geometry_retry_s > 0 and self.geometry_poll_s > 0, "geometry retry and poll must be > 0 s"),
                   (self.arith == "float" or self.projector == "reduced",

@@ -11,7 +11,10 @@ at the compute deadline; round and check the setpoints, keeping the last
 valid ones if they fail.
 
 Lost fingers: a finger in fault (an EMCY or the fault bit of its state),
-not operational, or stale for ``stale_ticks`` is lost. Up to ``max_lost``
+not operational, stale for ``stale_ticks``, or one that cannot do what it
+is told (its state reports ``saturated``, or ``slip``, in
+``actuator_fault_ticks`` ticks in a row; it comes back when the bit
+clears) is lost. Up to ``max_lost``
 of them are taken out of the optimization within the tick that sees it:
 their force becomes a known contribution to the wrench (the last measured
 force, noise averaged out by :class:`KnownForce`; zero once the finger
@@ -40,7 +43,7 @@ from typing import Callable
 
 import numpy as np
 
-from hand_protocol import WRENCH_NODE, ContactGeometry, NodeState, WrenchForce, WrenchTorque, wire_scales
+from hand_protocol import WRENCH_NODE, ContactGeometry, ContactState, NodeState, WrenchForce, WrenchTorque, wire_scales
 from hand_protocol.secoc import AUTH_EMCY_CODE, AUTH_ERRORS
 
 from .config import ControllerConfig
@@ -56,10 +59,13 @@ from .sub_grasps import KnownForce, SubGrasps, prepare_sub_grasps
 from .tick_budget import GraspBudget, measure_grasps
 from .tick_stats import EventRing
 
-_DEGRADED = Fault.STALE_NODE | Fault.STALE_WRENCH | Fault.INFEASIBLE_WRENCH | Fault.NODE_FAULT | Fault.REGRASP
+_DEGRADED = (Fault.STALE_NODE | Fault.STALE_WRENCH | Fault.INFEASIBLE_WRENCH | Fault.NODE_FAULT | Fault.REGRASP
+             | Fault.ACTUATOR_LIMIT)
 _BLOCKING = Fault.INFEASIBLE_WRENCH | Fault.NODE_FAULT | Fault.REGRASP
 #: A lost finger's own flags: no fault of the hand while the others hold its load.
-_ABSORBED = Fault.NODE_FAULT | Fault.STALE_NODE | Fault.REGRASP
+_ABSORBED = Fault.NODE_FAULT | Fault.STALE_NODE | Fault.REGRASP | Fault.ACTUATOR_LIMIT
+#: The state frame's bits that say a finger cannot follow its setpoints, by the reason a loss names.
+_ACTUATOR_BITS = {"saturated": "saturated", "slipping": "slip"}
 #: The wrench's wire scales (N, N m per integer), for the wire integers of a shifted wrench.
 _WRENCH_SCALES = np.array([float(scale) for scale in wire_scales(WrenchForce) + wire_scales(WrenchTorque)])
 
@@ -154,6 +160,9 @@ class ControllerCore:
             computer = hand_computer()
             computer.clock = computer.um_clock()
         self.slip_reports = 0
+        #: node -> reason ("saturated", "slipping") -> the ticks in a row its state frames reported it
+        self.actuator_runs = {node: Counter() for node in self.nodes}
+        self.unable: dict[int, str] = {}  # fingers that cannot follow their setpoints -> why
         self._retargeted = False  # whether this tick ran a retarget (its K is then K_r)
 
     @property
@@ -349,9 +358,10 @@ class ControllerCore:
     # lost fingers ----------------------------------------------------------
 
     def _lost_now(self) -> frozenset:
-        """Fingers in fault, not operational, stale, reporting a geometry the
-        controller does not hold, or with one that is not a usable grasp yet."""
-        stale, changing = self.config.stale_ticks, self.regrasping | self.mismatched
+        """Fingers in fault, not operational, stale, unable to follow their
+        setpoints, reporting a geometry the controller does not hold, or with
+        one that is not a usable grasp yet."""
+        stale, changing = self.config.stale_ticks, self.regrasping | self.mismatched | set(self.unable)
         return frozenset(node for node in self.nodes if self.node_states[node] != NodeState.OPERATIONAL
                          or self.tick - self.last_seen[node] > stale or node in changing)
 
@@ -367,6 +377,8 @@ class ControllerCore:
             out.faults |= Fault.STALE_NODE
         if self.regrasping or self.mismatched:
             out.faults |= Fault.REGRASP
+        if faulty & set(self.unable):
+            out.faults |= Fault.ACTUATOR_LIMIT
         if self.released and not faulty:
             return True
         if lost != self.lost and lost in self.sub_grasps.plans:
@@ -419,6 +431,7 @@ class ControllerCore:
     def _reasons(self, nodes: frozenset) -> dict[int, str]:
         return {node: ("regrasp" if node in self.regrasping | self.mismatched
                        else "stale" if self.tick - self.last_seen[node] > self.config.stale_ticks
+                       else self.unable[node] if node in self.unable and self.node_states[node] == NodeState.OPERATIONAL
                        else self.node_states[node].name.lower()) for node in nodes}
 
     def _shifted_wrench(self, lost: frozenset) -> tuple[np.ndarray, tuple[int, ...] | None]:
@@ -489,6 +502,7 @@ class ControllerCore:
             if node in self.last_seen:
                 self.last_seen[node] = self.tick
                 self.slip_reports += state.slip
+                self._note_actuator(node, state)
                 self._measure(node, np.array([state.normal, state.tangent1, state.tangent2])
                               if state.in_contact else np.zeros(3))
                 if state.fault:
@@ -498,6 +512,21 @@ class ControllerCore:
                     # a finger answers SYNC only when operational (or in fault): a rebooted or stopped
                     # one that answers is operational before its next periodic heartbeat says so
                     self.node_states[node] = NodeState.OPERATIONAL
+
+    def _note_actuator(self, node: int, state: ContactState) -> None:
+        """A finger whose state frames report ``saturated`` (its actuator at
+        its limit) or ``slip`` in ``actuator_fault_ticks`` ticks in a row
+        cannot do what it is told: it is lost, its measured force held, until
+        a frame without the bit."""
+        runs = self.actuator_runs[node]
+        for reason, bit in _ACTUATOR_BITS.items():
+            runs[reason] = runs[reason] + 1 if getattr(state, bit) else 0
+        reason = next((reason for reason in _ACTUATOR_BITS if runs[reason] >= self.config.actuator_fault_ticks), None)
+        if reason is None:
+            self.unable.pop(node, None)
+        elif node not in self.unable:
+            self.unable[node] = reason
+            self.events[f"fingers_{reason}"] += 1
 
     def _measure(self, node: int, force: np.ndarray) -> None:
         self.measured[node] = force

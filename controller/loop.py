@@ -196,7 +196,7 @@ class TickLoop:
         # down for many ticks shows in the first status after it), counted with the core's fault ticks
         bus_error = port.bus_errors > self._bus_errors
         faults = outputs.faults | (Fault.BUS_ERROR if bus_error else Fault(0))
-        if port.send(ControllerStatus(index % 65536, min(outputs.iterations, 255), min(self.counts.overruns, 127),
+        if port.send(ControllerStatus(index % 65536, min(outputs.iterations, 255), min(self.counts.overruns, 63),
                                       int(faults), min(max(outputs.cost, 0.0), 655.35),
                                       sum(1 << (node - 1) for node in outputs.lost))):
             self._bus_errors = port.bus_errors

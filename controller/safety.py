@@ -30,6 +30,7 @@ class Fault(enum.IntFlag):
     REGRASP = 64            # a new grasp is being prepared
     SAFE_STATE = 128        # a fault outlasted hold_ticks: safe grip or release
     AUTH = 256              # a frame refused by authentication this tick, or a node's EMCY saying it refused one
+    ACTUATOR_LIMIT = 512    # a finger saturated or slipping for actuator_fault_ticks: it cannot follow its setpoints
 
 
 def wire_resolution_n() -> float:

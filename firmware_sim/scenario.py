@@ -9,7 +9,10 @@ Keys, all optional but the grasp:
   (N, per component), ``noise_n`` (standard deviation of measurement noise,
   N), ``response_delay_s`` (SYNC to contact state, s), ``fault_behaviour``:
   what a finger does after an ``emergency``, ``"hold"`` (default: keeps its
-  force) or ``"limp"`` (its force decays to zero through the lag).
+  force) or ``"limp"`` (its force decays to zero through the lag);
+  ``fingers``: per finger (its 1-based index as a string) its own
+  ``force_limit_n``, ``noise_n`` or ``fault_behaviour``, e.g. ``{"2":
+  {"force_limit_n": 4.3}}``; the others keep the values above.
 * ``heartbeat_period_s`` (s).
 * ``wrench``: a list of segments ``{"at": s, "kind": "constant"|"step"|
   "ramp"|"sine", ...}`` (see :mod:`firmware_sim.wrench`); default: the
@@ -85,6 +88,8 @@ EVENT_KEYS = {"contact_change": ("contact", "pages_lost"), "dropout": ("duration
 #: Events of the wrench source (node 9), which name no finger.
 WRENCH_SOURCE_EVENTS = ("wrench_source_reboot",)
 FAULT_KEYS = (*FAULT_KINDS, "delay_s", "burst_length", "frames")
+#: The actuator keys a finger may set for itself (``actuator.fingers``); the lag and the delay are the bus's.
+FINGER_ACTUATOR_KEYS = ("force_limit_n", "noise_n", "fault_behaviour")
 
 
 @dataclass(frozen=True)
@@ -157,6 +162,11 @@ class Scenario:
     name: str = "scenario"
     watchdog: WatchdogConfig | None = WatchdogConfig()  # None: off
     attacks: tuple[Attack, ...] = ()
+    finger_actuators: dict[int, Actuator] = field(default_factory=dict)  # 1-based finger -> its own actuator
+
+    def actuator_of(self, finger: int) -> Actuator:
+        """The actuator of finger ``finger`` (1-based): its own, else the scenario's."""
+        return self.finger_actuators.get(finger, self.actuator)
 
 
 def shipped_scenarios() -> list[str]:
@@ -212,7 +222,7 @@ def scenario_from_dict(data: Any, base: Path = Path("."), name: str = "scenario"
     if not 1 <= len(contacts) <= 8:
         raise ScenarioError(f"grasp.contacts: 1 to 8 fingers, got {len(contacts)}")
     wrench = _vector(grasp.get("external_wrench", [0.0] * 6), "grasp.external_wrench", 6)
-    actuator = _actuator(data.get("actuator", {}))
+    actuator, finger_actuators = _actuators(data.get("actuator", {}), len(contacts))
     heartbeat = _positive(data.get("heartbeat_period_s", 0.1), "heartbeat_period_s")
     segments = tuple(_list(data.get("wrench", []), "wrench"))
     WrenchSchedule(segments, wrench)  # validates the segments
@@ -227,7 +237,7 @@ def scenario_from_dict(data: Any, base: Path = Path("."), name: str = "scenario"
     attacks = tuple(_attack(item, index, len(contacts), base)
                     for index, item in enumerate(_list(data.get("attacks", []), "attacks")))
     return Scenario(contacts, wrench, actuator, heartbeat, segments, events, faults, bitrate, seed,
-                    str(data.get("name", name)), watchdog, attacks)
+                    str(data.get("name", name)), watchdog, attacks, finger_actuators)
 
 
 def parse_contact(raw: Any, field_name: str) -> Contact:
@@ -244,18 +254,32 @@ def parse_contact(raw: Any, field_name: str) -> Contact:
     return Contact(vectors["position"], vectors["normal"], vectors["tangent1"], vectors["tangent2"], mu)
 
 
-def _actuator(raw: Any) -> Actuator:
+def _actuators(raw: Any, n_fingers: int) -> tuple[Actuator, dict[int, Actuator]]:
+    """The scenario's actuator and the fingers' own (``actuator.fingers``)."""
     item = _dict(raw, "actuator")
-    defaults = Actuator()
-    refuse_unknown_keys(item, [each.name for each in fields(Actuator)], "actuator", ScenarioError)
+    refuse_unknown_keys(item, [*(each.name for each in fields(Actuator)), "fingers"], "actuator", ScenarioError)
+    actuator = _actuator(item, Actuator(), "actuator")
+    own = {}
+    for key, changes in _dict(item.get("fingers", {}), "actuator.fingers").items():
+        finger = int(key) if key.isdecimal() else 0
+        if not 1 <= finger <= n_fingers:
+            raise ScenarioError(f"actuator.fingers: a key must be a finger 1..{n_fingers}, got {key!r}")
+        field_name = f"actuator.fingers.{key}"
+        refuse_unknown_keys(_dict(changes, field_name), FINGER_ACTUATOR_KEYS, field_name, ScenarioError)
+        own[finger] = _actuator(changes, actuator, field_name)
+    return actuator, own
+
+
+def _actuator(item: dict, defaults: Actuator, field_name: str) -> Actuator:
+    """The actuator of ``item``'s keys, the others from ``defaults``."""
     values = {}
     for key in ("time_constant_s", "force_limit_n", "noise_n", "response_delay_s"):
         value = item.get(key, getattr(defaults, key))
-        values[key] = _positive(value, f"actuator.{key}") if key in ("time_constant_s", "force_limit_n") \
-            else _non_negative(value, f"actuator.{key}")
+        values[key] = _positive(value, f"{field_name}.{key}") if key in ("time_constant_s", "force_limit_n") \
+            else _non_negative(value, f"{field_name}.{key}")
     behaviour = item.get("fault_behaviour", defaults.fault_behaviour)
     if behaviour not in FAULT_BEHAVIOURS:
-        raise ScenarioError(f"actuator.fault_behaviour: must be one of {FAULT_BEHAVIOURS}, got {behaviour!r}")
+        raise ScenarioError(f"{field_name}.fault_behaviour: must be one of {FAULT_BEHAVIOURS}, got {behaviour!r}")
     return Actuator(**values, fault_behaviour=behaviour)
 
 

@@ -122,7 +122,7 @@ class FingerBusSimulator:
         self.clock = clock
         self.summary_path = summary_path
         rng = np.random.default_rng(scenario.seed)
-        self.fingers = [FingerNode(index + 1, contact, scenario.actuator, rng, scenario.watchdog)
+        self.fingers = [FingerNode(index + 1, contact, scenario.actuator_of(index + 1), rng, scenario.watchdog)
                         for index, contact in enumerate(scenario.contacts)]
         self.grasp_matrix = grasp_matrix(list(scenario.contacts))
         self.wrench = WrenchSchedule(scenario.wrench, scenario.external_wrench)

@@ -278,7 +278,7 @@ class Emergency:
 @dataclass(frozen=True)
 class ControllerStatus:
     """Once per tick: tick counter, iterations of (17) used, overruns so far
-    (saturating at 127), fault flags (bit field), the cost of the sent
+    (saturating at 63), fault flags (bit field), the cost of the sent
     setpoints, and the fingers taken out of control (bit n-1 for finger n:
     lost, their load moved to the others)."""
 
