@@ -34,6 +34,9 @@ class Plant:
     """Fingers that apply their setpoints at once; ``lost``: node -> "hold"
     or "limp" (in fault: it ignores setpoints and reports the fault bit);
     ``silent``: fingers that neither answer nor take setpoints (a dropout);
+    ``limits``: node -> N, a finger whose actuator clamps every force
+    component there and reports ``saturated`` while its last setpoint was
+    clamped; ``slipping``: fingers whose state frames report ``slip``;
     ``geometries``: where each touches the object (the last geometry
     handed in for it: a finger that moved re-reads its force there at once);
     ``versions``: the geometry version each reports (that of the last
@@ -45,6 +48,9 @@ class Plant:
         self.applied = {node: np.array(core.last_valid[node]) for node in NODES}
         self.lost: dict[int, str] = {}
         self.silent: set[int] = set()
+        self.limits: dict[int, float] = {}
+        self.saturated: set[int] = set()
+        self.slipping: set[int] = set()
         self.geometries = dict(core.geometries)
         self.versions = {node: 0 for node in NODES}
 
@@ -52,7 +58,8 @@ class Plant:
         self.geometries |= {geometry.node: geometry for geometry in fields.get("geometries", ())}
         self.versions |= {geometry.node: geometry.version for geometry in fields.get("geometries", ())}
         states = {node: ContactState(node, 0, *(float(v) for v in force), in_contact=bool(force[0] > CONTACT_N),
-                                     fault=node in self.lost, geometry_version=self.versions[node])
+                                     fault=node in self.lost, geometry_version=self.versions[node],
+                                     saturated=node in self.saturated, slip=node in self.slipping)
                   for node, force in self.applied.items() if node not in self.silent}
         return TickInputs(**({"states": states, "wrench": self.wrench.copy(), "wrench_wire": _wire(self.wrench)}
                              | fields))
@@ -61,7 +68,11 @@ class Plant:
         out = self.core.update(self.inputs(**fields), NO_DEADLINE)
         for node, force in out.setpoints.items():
             if node not in self.lost and node not in self.silent:
-                self.applied[node] = np.array(force)
+                limit = self.limits.get(node, math.inf)
+                self.applied[node] = np.clip(force, [0.0, -limit, -limit], limit)
+                self.saturated.discard(node)
+                if np.any(self.applied[node] != force):
+                    self.saturated.add(node)
         for node, behaviour in self.lost.items():
             if behaviour == "limp":
                 self.applied[node] = self.applied[node] * LIMP_DECAY
@@ -394,3 +405,53 @@ def test_a_regrasp_while_a_finger_is_lost_keeps_it_lost_and_plans_the_new_grasp_
         residuals.append(plant.residual())
     assert max(residuals) <= 0.05, residuals
     assert core.sub_grasps.summary()["count"] == 4   # the new grasp's own sub-grasps taken
+
+
+def test_a_finger_that_saturates_for_n_ticks_is_lost_with_its_measured_force_held_until_the_bit_clears(
+        lost_core, wrench):
+    """Finger 3's actuator stops at 4.0 N (its setpoint's normal is 4.50 N): the state frames after
+    its setpoints say ``saturated``. The actuator_fault_ticks-th of them makes it lost in that tick
+    with ACTUATOR_LIMIT; the others take what it cannot give, with its clamped force as measured,
+    and the object (from the plant's forces) is balanced again; no setpoint goes to it. When its
+    actuator is no longer at its limit (the bit clears) it comes back through the full grasp."""
+    core = lost_core()
+    plant = Plant(core, wrench)
+    plant.tick()
+    plant.limits[3] = 4.0
+    saturating = [plant.tick() for _ in range(core.config.actuator_fault_ticks)]
+    assert all(out.lost == frozenset() and not out.faults for out in saturating)
+    assert 3 in plant.saturated and plant.applied[3][0] == 4.0
+    outputs = [plant.tick() for _ in range(10)]
+    for out in outputs:
+        assert out.lost == {3} and out.faults == Fault.ACTUATOR_LIMIT and sorted(out.setpoints) == [1, 2, 4]
+        assert out.iterations > 0 and plant.residual() <= rounding_bound(core)
+    (loss,) = [event for event in core.degraded.events if event["lost"]]
+    assert loss["reasons"] == {"3": "saturated"} and loss["held"]
+    np.testing.assert_allclose(core.known[3].force, plant.applied[3])    # its measured force, held
+    plant.saturated.discard(3)          # at its limit no more (the clamp gone)
+    del plant.limits[3]
+    back = [plant.tick() for _ in range(5)]
+    assert all(out.lost == frozenset() and not out.faults and sorted(out.setpoints) == NODES for out in back)
+    assert [3] in [event["returned"] for event in core.degraded.events]
+    assert plant.residual() <= rounding_bound(core)
+
+
+def test_a_finger_that_keeps_slipping_is_lost_and_a_slip_that_stops_in_time_is_not(lost_core, wrench):
+    """Finger 4 reports ``slip`` for one tick fewer than actuator_fault_ticks, then not: it stays
+    controlled. Then it keeps slipping: the actuator_fault_ticks-th report makes it lost, named
+    "slipping", with ACTUATOR_LIMIT; every report is counted."""
+    core = lost_core()
+    plant = Plant(core, wrench)
+    plant.tick()
+    ticks = core.config.actuator_fault_ticks
+    plant.slipping.add(4)
+    brief = [plant.tick() for _ in range(ticks - 1)]
+    plant.slipping.discard(4)
+    brief.append(plant.tick())
+    assert all(out.lost == frozenset() and not out.faults for out in brief)
+    plant.slipping.add(4)
+    kept = [plant.tick() for _ in range(ticks)]
+    assert [out.lost for out in kept] == [frozenset()] * (ticks - 1) + [{4}]
+    assert kept[-1].faults == Fault.ACTUATOR_LIMIT and 4 not in kept[-1].setpoints
+    assert [event["reasons"] for event in core.degraded.events if event["lost"]] == [{"4": "slipping"}]
+    assert core.slip_reports == 2 * ticks - 1 and core.events["fingers_slipping"] == 1

@@ -230,3 +230,62 @@ def test_a_regrasp_whose_pages_are_all_lost_is_seen_in_the_state_frames_and_fetc
     assert known and fetched
     assert_settles_after_each_switch(summary, frames)
     assert summary["slip_events_per_finger"] == [0, 0, 0, 0]
+
+
+def best_common_margin_with_limit(node: int, limit: float) -> float:
+    """Clarabel's largest common cone margin (N) of the paper's grasp balancing its wrench with finger
+    ``node``'s force components within ``limit`` N (the others' within the controller's 25 N)."""
+    import cvxpy as cp
+
+    from controller.optim import load_grasp
+    from controller.optim.grasp import build_grasp_matrix
+    from firmware_sim.scenario import DEFAULT_SCENARIO
+
+    grasp = load_grasp(DEFAULT_SCENARIO.parent / "paper_example.json")
+    grasp_matrix, mu = build_grasp_matrix(grasp.contacts), [contact.mu for contact in grasp.contacts]
+    forces, margin = cp.Variable((len(mu), 3)), cp.Variable()
+    constraints = [grasp_matrix @ cp.reshape(forces, (3 * len(mu),), order="C") == -grasp.external_wrench,
+                   cp.abs(forces) <= 25.0, cp.abs(forces[node - 1]) <= limit]
+    constraints += [cp.SOC(mu[index] * forces[index, 0] - margin, forces[index, 1:]) for index in range(len(mu))]
+    cp.Problem(cp.Maximize(margin), constraints).solve(solver=cp.CLARABEL)
+    return float(margin.value)
+
+
+@pytest.mark.parametrize("node,limit", [(2, 4.3), (3, 4.0)])
+def test_a_finger_that_saturates_is_lost_with_its_force_held_and_the_others_take_over_where_they_can(node, limit):
+    """Finger ``node``'s actuator stops at ``limit`` N, below its optimum normal force (5.66 N for
+    finger 2, 4.50 N for finger 3). Its state frames say ``saturated``; from the status frame after
+    the actuator_fault_ticks-th of them (the next one if that frame came late) to the end, the
+    status frames flag ACTUATOR_LIMIT and name the finger lost, it gets no setpoint, and the report
+    names the reason. Without finger 3 the others balance the wrench with its held force: the object
+    settles and nothing slips (before: 0.50 N of residual to the end, a clean report). With finger 2
+    at 4.3 N no grasp inside the cones exists (Clarabel), so the loss is reported as not held and
+    the safe state follows (before: 1.38 N, one slip and a clean report)."""
+    config = ControllerConfig(tick_hz=TICK_HZ, hold_ticks=10)
+    report, session, summary, frames = run_hand(TICKS, config,
+                                                actuator={"fingers": {str(node): {"force_limit_n": limit}}})
+    statuses, saturated, flagged_by = 0, 0, None
+    for message in decoded(frames):
+        if isinstance(message, ControllerStatus):
+            statuses += 1
+        elif isinstance(message, ContactState) and message.node == node and message.saturated and flagged_by is None:
+            saturated += 1
+            if saturated == config.actuator_fault_ticks:
+                flagged_by = statuses + 1       # status frames, this tick's counted
+    flags = [bool(status.faults & Fault.ACTUATOR_LIMIT) and status.lost_fingers == 1 << (node - 1)
+             for status in statuses_of(frames)]
+    first = flags.index(True)
+    assert first <= flagged_by and all(flags[first:]), (first, flagged_by)
+    assert_no_setpoint_once_lost(frames, node)
+    assert_all_setpoints_valid(frames)
+    (loss,) = [event for event in report["degraded"]["events"] if event["lost"]]
+    assert loss["lost"] == [node] and loss["reasons"] == {str(node): "saturated"}
+    assert session.core.events["fingers_saturated"] == 1
+    if node == 3:
+        assert best_common_margin_with_limit(node, limit) > config.cone_margin_n
+        assert report["degraded"]["held"] and "SAFE_STATE" not in report["faults"]["ticks_with"]
+        assert_settles_after_each_switch(summary, frames, from_tick=first)
+        assert summary["slip_events_per_finger"] == [0, 0, 0, 0]
+    else:
+        assert best_common_margin_with_limit(node, limit) < 0
+        assert not report["degraded"]["held"] and report["faults"]["ticks_with"]["SAFE_STATE"] > 0

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from controller.safety import quantize, setpoint_problems, wire_resolution_n
-from hand_protocol import ForceSetpoint, database, decode, encode
+from controller.safety import Fault, quantize, setpoint_problems, wire_resolution_n
+from hand_protocol import ControllerStatus, EncodeError, ForceSetpoint, database, dbc_path, decode, encode
 
 MARGIN = 0.25          # exact in binary, so "at the limit" is exact
 MAX_NORMAL = 25.0
@@ -203,3 +203,19 @@ def test_quantized_values_are_exactly_what_the_wire_carries():
         sent = decode(*encode(ForceSetpoint(1, 0, *(float(v) for v in setpoint[0]))))
         np.testing.assert_array_equal(quantize(setpoint, resolution)[0], [sent.normal, sent.tangent1, sent.tangent2])
 
+
+
+@pytest.mark.parametrize("flag", [*Fault, Fault(sum(Fault))], ids=lambda flag: str(int(flag)))
+def test_every_fault_flag_travels_in_the_status_frame_as_cantools_reads_it(flag):
+    """Each Fault bit, and all of them with the overrun count at its cap (63), round-trip through the
+    codec, and cantools decodes the same StatusFaults from the bytes; a bit beyond the field is refused."""
+    import cantools
+
+    status = ControllerStatus(7, 3, 63, int(flag), 27.94, 0b0100)
+    frame_id, data = encode(status)
+    assert decode(frame_id, data) == status
+    reference = cantools.database.load_file(dbc_path()).get_message_by_frame_id(frame_id).decode(data)
+    assert reference["StatusFaults"] == int(flag) and reference["StatusOverruns"] == 63
+    assert reference["StatusLostFingers"] == 0b0100
+    with pytest.raises(EncodeError):
+        encode(ControllerStatus(7, 3, 0, 2 * max(Fault), 27.94))

@@ -63,6 +63,19 @@ def test_force_limit_and_saturation_bit(simulated):
     assert state.tangent2 == pytest.approx(3.0, abs=1e-3) and state.saturated
 
 
+def test_a_finger_s_own_force_limit_clamps_only_that_finger(simulated):
+    actuator = {"time_constant_s": 0.001, "noise_n": 0.0, "fingers": {"2": {"force_limit_n": 4.3}}}
+    simulator, client = _started(simulated, actuator=actuator)
+    for node in (1, 2):
+        client.send(ForceSetpoint(node, 0, 5.66, 0.4, -1.7))
+    client.collect(0.02)
+    _, items = client.sync_and_collect()
+    states = {s.node: s for s in messages_of(items, ContactState)}
+    assert states[2].normal == pytest.approx(4.3, abs=1e-3) and states[2].saturated
+    assert states[1].normal == pytest.approx(5.66, abs=1e-3) and not states[1].saturated
+    assert states[2].tangent2 == pytest.approx(-1.7, abs=1e-3)   # inside the limit: as commanded
+
+
 def test_measurement_noise_is_seeded_with_the_configured_spread(simulated):
     simulator, client = _started(simulated, actuator={"time_constant_s": 0.001, "noise_n": 0.01})
     client.send(ForceSetpoint(4, 0, 5.0, 0.0, 0.0))

@@ -174,6 +174,12 @@ BAD = {
     "fault frame kind": ({"faults": {"frames": ["sync"]}}, "faults.frames"),
     "unknown fault": ({"faults": {"gremlins": 0.1}}, "faults"),
     "bitrate": ({"bus_timing": {"bitrate": 0}}, "bus_timing.bitrate"),
+    "finger actuator of no finger": ({"actuator": {"fingers": {"5": {"force_limit_n": 4.0}}}}, "actuator.fingers"),
+    "finger actuator not a number": ({"actuator": {"fingers": {"two": {"force_limit_n": 4.0}}}}, "actuator.fingers"),
+    "finger actuator's lag": ({"actuator": {"fingers": {"2": {"time_constant_s": 0.01}}}}, "actuator.fingers.2"),
+    "finger actuator limit": ({"actuator": {"fingers": {"2": {"force_limit_n": 0}}}},
+                              "actuator.fingers.2.force_limit_n"),
+    "finger actuators a list": ({"actuator": {"fingers": [4.0]}}, "actuator.fingers"),
 }
 
 
