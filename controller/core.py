@@ -163,6 +163,7 @@ class ControllerCore:
         #: node -> reason ("saturated", "slipping") -> the ticks in a row its state frames reported it
         self.actuator_runs = {node: Counter() for node in self.nodes}
         self.unable: dict[int, str] = {}  # fingers that cannot follow their setpoints -> why
+        self._commanded: set[int] = set()  # the fingers sent a setpoint in the last tick
         self._retargeted = False  # whether this tick ran a retarget (its K is then K_r)
 
     @property
@@ -263,6 +264,7 @@ class ControllerCore:
         setpoints = {node: self.last_valid[node] for node in self.plan.nodes
                      if node in self.last_valid and node not in self.regrasping | self.found | self.mismatched}
         out.setpoints = self._safe_behaviour(out, setpoints, bool(excused))
+        self._commanded = set(out.setpoints)
         self.taken |= {node: force for node, force in out.setpoints.items() if self.last_seen[node] == self.tick}
         out.lost = self.lost
         out.residual = self._residual(out.setpoints) if out.setpoints else None
@@ -516,11 +518,13 @@ class ControllerCore:
     def _note_actuator(self, node: int, state: ContactState) -> None:
         """A finger whose state frames report ``saturated`` (its actuator at
         its limit) or ``slip`` in ``actuator_fault_ticks`` ticks in a row
-        cannot do what it is told: it is lost, its measured force held, until
-        a frame without the bit."""
-        runs = self.actuator_runs[node]
+        while it is told what to do (sent a setpoint the tick before) cannot
+        do it: it is lost, its measured force held, until a frame without
+        the bit. The bits of a finger lost for another reason (a regrasp,
+        say, that made it slip) count for nothing: it is told nothing."""
+        runs, told = self.actuator_runs[node], node in self._commanded or node in self.unable
         for reason, bit in _ACTUATOR_BITS.items():
-            runs[reason] = runs[reason] + 1 if getattr(state, bit) else 0
+            runs[reason] = runs[reason] + 1 if told and getattr(state, bit) else 0
         reason = next((reason for reason in _ACTUATOR_BITS if runs[reason] >= self.config.actuator_fault_ticks), None)
         if reason is None:
             self.unable.pop(node, None)

@@ -455,3 +455,29 @@ def test_a_finger_that_keeps_slipping_is_lost_and_a_slip_that_stops_in_time_is_n
     assert kept[-1].faults == Fault.ACTUATOR_LIMIT and 4 not in kept[-1].setpoints
     assert [event["reasons"] for event in core.degraded.events if event["lost"]] == [{"4": "slipping"}]
     assert core.slip_reports == 2 * ticks - 1 and core.events["fingers_slipping"] == 1
+
+
+def test_a_finger_that_slips_while_it_is_told_nothing_is_not_held_out_for_it(lost_core, wrench, paper_geometries):
+    """Finger 2 moves and slips in its new contact while its regrasp is prepared (it gets no setpoint,
+    for more than actuator_fault_ticks ticks): its slip reports are counted, not held against it, and
+    it comes back through the new grasp when the plan is ready (else it would wait, untold, for a
+    slip to stop that only its setpoints can stop)."""
+    from controller.replay import LoggedRegrasps
+    from tests.controller.test_core_faults import _moved
+
+    regrasps = LoggedRegrasps()
+    core = lost_core(executor=regrasps)
+    plant = Plant(core, wrench)
+    plant.tick()
+    regrasps.finished = False
+    plant.slipping.add(2)
+    pending = [plant.tick(geometries=[_moved(paper_geometries[2])])]
+    pending += [plant.tick() for _ in range(core.config.actuator_fault_ticks + 1)]
+    assert all(out.lost == {2} and 2 not in out.setpoints for out in pending)
+    regrasps.finished = True
+    regrasps.finish()
+    back = [plant.tick()]               # still slipping: it has had no setpoint yet
+    plant.slipping.discard(2)           # its new setpoint is inside its cone
+    back += [plant.tick() for _ in range(2)]
+    assert all(out.lost == frozenset() and not out.faults & Fault.ACTUATOR_LIMIT for out in back)
+    assert core.slip_reports == len(pending) + 1 and "fingers_slipping" not in core.events
