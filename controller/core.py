@@ -11,7 +11,10 @@ at the compute deadline; round and check the setpoints, keeping the last
 valid ones if they fail.
 
 Lost fingers: a finger in fault (an EMCY or the fault bit of its state),
-not operational, or stale for ``stale_ticks`` is lost. Up to ``max_lost``
+not operational, stale for ``stale_ticks``, or one that cannot do what it
+is told (its state reports ``saturated``, or ``slip``, in
+``actuator_fault_ticks`` ticks in a row; it comes back when the bit
+clears) is lost. Up to ``max_lost``
 of them are taken out of the optimization within the tick that sees it:
 their force becomes a known contribution to the wrench (the last measured
 force, noise averaged out by :class:`KnownForce`; zero once the finger
@@ -40,7 +43,7 @@ from typing import Callable
 
 import numpy as np
 
-from hand_protocol import WRENCH_NODE, ContactGeometry, NodeState, WrenchForce, WrenchTorque, wire_scales
+from hand_protocol import WRENCH_NODE, ContactGeometry, ContactState, NodeState, WrenchForce, WrenchTorque, wire_scales
 from hand_protocol.secoc import AUTH_EMCY_CODE, AUTH_ERRORS
 
 from .config import ControllerConfig
@@ -56,10 +59,13 @@ from .sub_grasps import KnownForce, SubGrasps, prepare_sub_grasps
 from .tick_budget import GraspBudget, measure_grasps
 from .tick_stats import EventRing
 
-_DEGRADED = Fault.STALE_NODE | Fault.STALE_WRENCH | Fault.INFEASIBLE_WRENCH | Fault.NODE_FAULT | Fault.REGRASP
+_DEGRADED = (Fault.STALE_NODE | Fault.STALE_WRENCH | Fault.INFEASIBLE_WRENCH | Fault.NODE_FAULT | Fault.REGRASP
+             | Fault.ACTUATOR_LIMIT)
 _BLOCKING = Fault.INFEASIBLE_WRENCH | Fault.NODE_FAULT | Fault.REGRASP
 #: A lost finger's own flags: no fault of the hand while the others hold its load.
-_ABSORBED = Fault.NODE_FAULT | Fault.STALE_NODE | Fault.REGRASP
+_ABSORBED = Fault.NODE_FAULT | Fault.STALE_NODE | Fault.REGRASP | Fault.ACTUATOR_LIMIT
+#: The state frame's bits that say a finger cannot follow its setpoints, by the reason a loss names.
+_ACTUATOR_BITS = {"saturated": "saturated", "slipping": "slip"}
 #: The wrench's wire scales (N, N m per integer), for the wire integers of a shifted wrench.
 _WRENCH_SCALES = np.array([float(scale) for scale in wire_scales(WrenchForce) + wire_scales(WrenchTorque)])
 
@@ -154,6 +160,10 @@ class ControllerCore:
             computer = hand_computer()
             computer.clock = computer.um_clock()
         self.slip_reports = 0
+        #: node -> reason ("saturated", "slipping") -> the ticks in a row its state frames reported it
+        self.actuator_runs = {node: Counter() for node in self.nodes}
+        self.unable: dict[int, str] = {}  # fingers that cannot follow their setpoints -> why
+        self._commanded: set[int] = set()  # the fingers sent a setpoint in the last tick
         self._retargeted = False  # whether this tick ran a retarget (its K is then K_r)
 
     @property
@@ -186,11 +196,17 @@ class ControllerCore:
         return measure_grasps(plans, forces, self.config.cpu_budget_cycles)
 
     def _regrasped(self, geometries: dict[int, ContactGeometry], options: dict, wrench: np.ndarray,
-                   replaced: dict[frozenset, GraspBudget]):
-        """The regrasp worker's job: the new full plan and, until the second
-        job has measured it, the budget of the grasp it replaces: the lost
-        finger waits for the plan alone, not for the emulated CPU's measurements."""
-        return GraspPlan(geometries, **options), self._measured({frozenset(): None}, None, replaced)
+                   still_lost: frozenset, replaced: dict[frozenset, GraspBudget]):
+        """The regrasp worker's job: the new full plan, its plan without the
+        fingers ``still_lost`` for other reasons (empty: none; they stay lost
+        through the regrasp), whether that one balances ``wrench``, and,
+        until the second job has measured them, the budgets of the grasps
+        they replace: the regrasped finger waits for the plans alone, not
+        for the emulated CPU's measurements."""
+        plan = GraspPlan(geometries, **options)
+        plans = {frozenset(): plan} | ({still_lost: plan.without(still_lost)} if still_lost else {})
+        can_balance = {lost: kept.can_balance(wrench) for lost, kept in plans.items() if lost}
+        return plans, can_balance, self._measured(dict.fromkeys(plans), None, replaced)
 
     def _regrasped_sub_grasps(self, plan: GraspPlan, wrench: np.ndarray, replaced: dict[frozenset, GraspBudget]):
         """The worker's second job: the regrasped grasp's sub-grasps and the
@@ -248,6 +264,7 @@ class ControllerCore:
         setpoints = {node: self.last_valid[node] for node in self.plan.nodes
                      if node in self.last_valid and node not in self.regrasping | self.found | self.mismatched}
         out.setpoints = self._safe_behaviour(out, setpoints, bool(excused))
+        self._commanded = set(out.setpoints)
         self.taken |= {node: force for node, force in out.setpoints.items() if self.last_seen[node] == self.tick}
         out.lost = self.lost
         out.residual = self._residual(out.setpoints) if out.setpoints else None
@@ -343,9 +360,10 @@ class ControllerCore:
     # lost fingers ----------------------------------------------------------
 
     def _lost_now(self) -> frozenset:
-        """Fingers in fault, not operational, stale, reporting a geometry the
-        controller does not hold, or with one that is not a usable grasp yet."""
-        stale, changing = self.config.stale_ticks, self.regrasping | self.mismatched
+        """Fingers in fault, not operational, stale, unable to follow their
+        setpoints, reporting a geometry the controller does not hold, or with
+        one that is not a usable grasp yet."""
+        stale, changing = self.config.stale_ticks, self.regrasping | self.mismatched | set(self.unable)
         return frozenset(node for node in self.nodes if self.node_states[node] != NodeState.OPERATIONAL
                          or self.tick - self.last_seen[node] > stale or node in changing)
 
@@ -361,6 +379,8 @@ class ControllerCore:
             out.faults |= Fault.STALE_NODE
         if self.regrasping or self.mismatched:
             out.faults |= Fault.REGRASP
+        if faulty & set(self.unable):
+            out.faults |= Fault.ACTUATOR_LIMIT
         if self.released and not faulty:
             return True
         if lost != self.lost and lost in self.sub_grasps.plans:
@@ -413,6 +433,7 @@ class ControllerCore:
     def _reasons(self, nodes: frozenset) -> dict[int, str]:
         return {node: ("regrasp" if node in self.regrasping | self.mismatched
                        else "stale" if self.tick - self.last_seen[node] > self.config.stale_ticks
+                       else self.unable[node] if node in self.unable and self.node_states[node] == NodeState.OPERATIONAL
                        else self.node_states[node].name.lower()) for node in nodes}
 
     def _shifted_wrench(self, lost: frozenset) -> tuple[np.ndarray, tuple[int, ...] | None]:
@@ -483,6 +504,7 @@ class ControllerCore:
             if node in self.last_seen:
                 self.last_seen[node] = self.tick
                 self.slip_reports += state.slip
+                self._note_actuator(node, state)
                 self._measure(node, np.array([state.normal, state.tangent1, state.tangent2])
                               if state.in_contact else np.zeros(3))
                 if state.fault:
@@ -492,6 +514,23 @@ class ControllerCore:
                     # a finger answers SYNC only when operational (or in fault): a rebooted or stopped
                     # one that answers is operational before its next periodic heartbeat says so
                     self.node_states[node] = NodeState.OPERATIONAL
+
+    def _note_actuator(self, node: int, state: ContactState) -> None:
+        """A finger whose state frames report ``saturated`` (its actuator at
+        its limit) or ``slip`` in ``actuator_fault_ticks`` ticks in a row
+        while it is told what to do (sent a setpoint the tick before) cannot
+        do it: it is lost, its measured force held, until a frame without
+        the bit. The bits of a finger lost for another reason (a regrasp,
+        say, that made it slip) count for nothing: it is told nothing."""
+        runs, told = self.actuator_runs[node], node in self._commanded or node in self.unable
+        for reason, bit in _ACTUATOR_BITS.items():
+            runs[reason] = runs[reason] + 1 if told and getattr(state, bit) else 0
+        reason = next((reason for reason in _ACTUATOR_BITS if runs[reason] >= self.config.actuator_fault_ticks), None)
+        if reason is None:
+            self.unable.pop(node, None)
+        elif node not in self.unable:
+            self.unable[node] = reason
+            self.events[f"fingers_{reason}"] += 1
 
     def _measure(self, node: int, force: np.ndarray) -> None:
         self.measured[node] = force
@@ -513,37 +552,51 @@ class ControllerCore:
             for job in (self._regrasp, self._sub_grasps_job):
                 if job is not None:
                     job.cancel()
-            geometries, options = dict(self.geometries), self.plan.options | {"q_format": self.config.q_format}
             self._replaced_budgets = dict(self.budgets)
-            self._regrasp = self._executor.submit(self._regrasped, geometries, options, self.wrench.copy(),
-                                                  self._replaced_budgets)
             self.regrasping |= changed
             for node in changed:  # computed for the old contact: never sent again
                 self.last_valid.pop(node, None)
+            self._submit_regrasp()
             self.regrasp_started = self.tick
             self.events["regrasps"] += 1
         self._take_sub_grasps()
         if self._regrasp is None or not self._regrasp.done():
             return
         try:
-            plan, budgets = self._regrasp.result()
+            plans, can_balance, budgets = self._regrasp.result()
         except Exception:  # bad geometry from the wire, no grasp: the fingers stay lost until a valid one
             self.events["regrasps_failed"] += 1
         else:
             # the plans without every regrasped finger hold; the others are prepared again in the worker
             kept = {lost: kept for lost, kept in self.sub_grasps.plans.items() if self.regrasping <= lost}
-            self.sub_grasps = SubGrasps({frozenset(): plan} | kept, 0.0,
-                                        {lost: self.sub_grasps.can_balance[lost] for lost in kept})
+            still_lost = self._lost_elsewhere()
+            if still_lost not in plans | kept:  # another finger was lost meanwhile: plan again without it
+                self._submit_regrasp()
+                return
+            self.sub_grasps = SubGrasps(plans | kept, 0.0,
+                                        can_balance | {lost: self.sub_grasps.can_balance[lost] for lost in kept})
             self.budgets = budgets | {lost: self.budgets[lost] for lost in kept if lost in self.budgets}
             self.found |= self.regrasping
             self.regrasping = set()
             self.entered = False  # the iterate is on the old plan: the new one is entered this tick
             if self.lost not in self.sub_grasps.plans:
-                self.lost = frozenset()
-            self._sub_grasps_job = self._executor.submit(self._regrasped_sub_grasps, plan, self.wrench.copy(),
-                                                         self._replaced_budgets)
+                self.lost = still_lost  # never the full grasp while a finger is lost
+            self._sub_grasps_job = self._executor.submit(self._regrasped_sub_grasps, plans[frozenset()],
+                                                         self.wrench.copy(), self._replaced_budgets)
         self.regrasp_ticks.append(self.tick - self.regrasp_started)
         self._regrasp = None
+
+    def _lost_elsewhere(self) -> frozenset:
+        """The lost fingers whose geometry is not being regrasped: they stay
+        lost through a regrasp, its new grasp planned without them."""
+        return self.lost - self.regrasping - self.found
+
+    def _submit_regrasp(self) -> None:
+        """Hand the reported geometries to the worker, for the new full plan
+        and its plan without the fingers lost elsewhere."""
+        options = self.plan.options | {"q_format": self.config.q_format}
+        self._regrasp = self._executor.submit(self._regrasped, dict(self.geometries), options, self.wrench.copy(),
+                                              self._lost_elsewhere(), self._replaced_budgets)
 
     def _note_versions(self, inputs: TickInputs, out: TickOutputs) -> None:
         """Every state frame names the geometry version its finger holds; a
