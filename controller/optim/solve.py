@@ -69,8 +69,13 @@ def start_with_origin(problem: GraspProblem, affine: AffineSet, kernel: str | No
         if cone.is_strictly_feasible(projected, problem.mu):
             if cost is None:
                 return projected, "given"
+            start_cost = cost.value(projected)
+            # the test below implies start_cost > PULL_IN_FACTOR (c + F (|c| + 1) >= F for every c and F >= 1):
+            # a start under it keeps phase I's solve out of the warm path
+            if not start_cost > PULL_IN_FACTOR:
+                return projected, "given"
             centre = strictly_feasible_forces(affine, kernel)
-            start_cost, centre_cost = cost.value(projected), cost.value(centre)
+            centre_cost = cost.value(centre)
             if not start_cost - centre_cost > PULL_IN_FACTOR * (abs(centre_cost) + 1.0):
                 return projected, "given"
             direction = centre - projected
