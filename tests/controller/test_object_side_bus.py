@@ -59,7 +59,8 @@ def test_a_rebooted_wrench_source_is_started_again_and_the_release_never_drops_t
     release safe state the controller starts it again within a few ticks: the wrench returns before
     the hold time ends, no NMT stop goes out, and the object stays balanced."""
     config = ControllerConfig(tick_hz=TICK_HZ, safe_state="release", hold_ticks=10)
-    report, session, summary, frames = run_hand(150, config, events=[{"at": 0.5, "kind": "wrench_source_reboot"}])
+    # after tick 50 of those run (an event timed in seconds fell in a start-up slowed by a loaded machine)
+    report, session, summary, frames = run_hand(150, config, tick_events={50: [{"kind": "wrench_source_reboot"}]})
     assert session.core.events["wrench_source_restarts"] == 1 and summary["events_applied"] == {
         "wrench_source_reboot": 1}
     messages = list(decoded(frames))
