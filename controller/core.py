@@ -40,7 +40,7 @@ from typing import Callable
 
 import numpy as np
 
-from hand_protocol import WRENCH_NODE, ContactGeometry, NodeState, WrenchForce, WrenchTorque, wire_scales
+from hand_protocol import EMCY_ERROR_RESET, WRENCH_NODE, ContactGeometry, NodeState, WrenchForce, WrenchTorque, wire_scales
 from hand_protocol.secoc import AUTH_EMCY_CODE, AUTH_ERRORS
 
 from .config import ControllerConfig
@@ -475,6 +475,11 @@ class ControllerCore:
             if emergency.code == AUTH_EMCY_CODE:  # the node refused forged or replayed frames: it is healthy
                 self.events["auth_emergencies"] += 1
                 out.faults |= Fault.AUTH
+                continue
+            if emergency.code == EMCY_ERROR_RESET:  # CiA 301 "error reset or no error": its error is gone
+                self.events["emergency_resets"] += 1
+                if self.node_states.get(emergency.node) == NodeState.FAULT:
+                    self.node_states[emergency.node] = NodeState.OPERATIONAL
                 continue
             self.events["emergencies"] += 1
             if emergency.node in self.node_states:

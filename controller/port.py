@@ -161,7 +161,8 @@ class BusPort:
     def expect_answers_to(self, sync: Sync) -> None:
         """The SYNC of the window to come (sent, or read from a log): its
         state and wrench frames carry its counter mod 16 (any counter for a
-        SYNC without one)."""
+        SYNC without one). A SYNC ends the E2E check cycle of the last one."""
+        self.decoder.cycle()
         self._answer_counter = None if sync.count is None else sync.answer_counter(0)
         self._answer_count = sync.count
 

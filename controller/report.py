@@ -66,6 +66,7 @@ def build_report(session) -> dict:
         "iterations_per_tick": core.max_iterations,
         "iterations_histogram": {str(k): v for k, v in sorted(core.iterations_histogram.items())},
         "frames": frames,
+        "e2e": port.decoder.summary(),
         "bus_errors": port.bus_errors,
         "setpoints": {"count": stats.count,
                       "min_cone_margin": None if math.isinf(stats.min_margin) else stats.min_margin,

@@ -27,8 +27,8 @@ from typing import Callable
 import can
 import numpy as np
 
-from hand_protocol import (WRENCH_NODE, BusLoadConfig, ContactGeometry, GeometryRequest, Nmt, NmtCommand, NodeState,
-                           bus_load, check_bus_load)
+from hand_protocol import (CONTROLLER_NODE, WRENCH_NODE, BusLoadConfig, ContactGeometry, GeometryRequest, Heartbeat,
+                           Nmt, NmtCommand, NodeState, bus_load, check_bus_load)
 from hand_protocol.secoc import Keys, SecOC, node_name
 
 from .buslog import BusLog
@@ -82,6 +82,7 @@ def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], floa
         raise StartupError("auth: the frames travel secured, and no keys were given")
     port = BusPort(bus, clock, log, config.max_delta_counter, config.max_drain_frames, fd=config.fd,
                    secoc=SecOC(keys) if config.auth else None)
+    port.send(Heartbeat(CONTROLLER_NODE, NodeState.BOOT))  # CiA 301 boot-up: the fingers judge its counters afresh
     geometries: dict[int, ContactGeometry] = {}
     heartbeats: dict[int, NodeState] = {}
     deadline = clock() + config.geometry_timeout_s

@@ -297,6 +297,8 @@ class FingerBusSimulator:
                 finger.watchdog.heard_status(now, lost=bool(message.lost_fingers >> (finger.node - 1) & 1))
             self._schedule_watch()
         elif isinstance(message, Heartbeat) and message.node == CONTROLLER_NODE:
+            if message.state == NodeState.BOOT:  # a new controller: its counters start afresh (docs/can.md)
+                self.decoder.reset_sender("CONTROLLER")
             for finger in self._listening(now):
                 finger.watchdog.heard_heartbeat(now)
             self._schedule_watch()
@@ -390,7 +392,9 @@ class FingerBusSimulator:
             self._schedule_watch()
 
     def _on_sync(self, sync: Sync, now: float, accepting: set[int] | None = None) -> None:
-        """A SYNC, answered by the nodes in ``accepting`` (None: all)."""
+        """A SYNC, answered by the nodes in ``accepting`` (None: all); it ends
+        the fingers' E2E check cycle of the setpoints."""
+        self.decoder.cycle()
         self.ticks_served += 1
         delay = self.scenario.actuator.response_delay_s
         if delay > 0:

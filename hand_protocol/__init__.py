@@ -22,13 +22,13 @@ from .database import CONTROLLER_NODE, MAX_FINGERS, WRENCH_NODE, database, dbc_p
 from .errors import (CounterError, CrcError, DecodeError, EncodeError, GeometryError, LengthError,
                      MultiplexerError, ProtocolError, RangeError, UnknownFrameError)
 from .geometry import ContactGeometry, GeometryAssembler, check_geometry, geometry_pages
-from .messages import (AllSetpoints, ContactState, ControllerStatus, Emergency, ForceSetpoint, FrictionPage,
+from .messages import (EMCY_ERROR_RESET, AllSetpoints, ContactState, ControllerStatus, Emergency, ForceSetpoint, FrictionPage,
                        GeometryPage, GeometryRequest, Heartbeat, Nmt, NmtCommand, NodeState, NormalPage,
                        PositionPage, SYNC_OVERFLOW, GEOMETRY_VERSIONS, Sync, TangentPage, Wrench, WrenchForce, WrenchTorque)
 
 __all__ = [
     "AllSetpoints", "Wrench", "fd_frame_bits", "fd_length", "BusLoad", "BusLoadConfig", "BusLoadError", "CONTROLLER_NODE", "ContactGeometry", "ContactState",
-    "ControllerStatus", "CounterError", "CrcError", "DecodeError", "Decoder", "Emergency", "EncodeError",
+    "ControllerStatus", "CounterError", "CrcError", "DecodeError", "Decoder", "EMCY_ERROR_RESET", "Emergency", "EncodeError",
     "ForceSetpoint", "FrictionPage", "GeometryAssembler", "GeometryError", "GeometryPage", "GeometryRequest", "Heartbeat",
     "LengthError", "MAX_FINGERS", "MultiplexerError", "Nmt", "NmtCommand", "NodeState", "NormalPage",
     "PositionPage", "GEOMETRY_VERSIONS", "ProtocolError", "RangeError", "SYNC_OVERFLOW", "Sync", "TangentPage", "UnknownFrameError", "WRENCH_NODE",

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections import Counter
 from dataclasses import fields
 from typing import Any, Callable
 
@@ -33,6 +34,7 @@ from . import messages as m
 from .crc8 import check_profile2_crc, compute_profile2_crc
 from .crc16 import check_profile5_crc, compute_profile5_crc
 from .database import counter_modulus, database
+from .e2e_check import P02_MAX_NO_NEW_OR_REPEATED, Profile2Check, Profile5Check, Status
 from .errors import (CounterError, CrcError, DecodeError, EncodeError, LengthError, RangeError,
                      UnknownFrameError)
 from .frame_plans import FramePlan, frame_plans
@@ -298,55 +300,79 @@ _COUNTER_CYCLES = {message.frame_id: cycle for message in database().messages
 #: lost page is what the next request makes up for.
 EVENT_MAX_DELTA = 7
 
+#: The CounterError kind of each refusing status; a wrong sequence is a
+#: "skip" forward or "behind" (half the cycle or more back: an older frame).
+_REFUSAL_KINDS = {Status.REPEATED: "repeat", Status.SYNC: "sync"}
+
 
 class Decoder:
-    """:func:`decode` plus E2E profile 2's counter check per protected frame id.
+    """:func:`decode` plus the E2E counter check per protected frame id:
+    profile 2's (:class:`~hand_protocol.e2e_check.Profile2Check`) for the
+    4-bit counters, profile 5's (:class:`~hand_protocol.e2e_check.Profile5Check`)
+    for the CAN FD frames' counters (256 values, or the FD wrench's SYNC
+    counter 1..240).
 
-    max_delta_counter: the largest counter step accepted (profile 2's
-    MaxDeltaCounter; 1 accepts only the next counter, 2 one lost frame);
-    sync_frames: after a refused step, how many frames in sequence with the
-    refused one must follow before data is used again (SyncCounterInit).
+    max_delta_counter: profile 2's MaxDeltaCounterInit (1..7); the step a
+    frame may take grows by one with each call of the check, with or
+    without new data, so a receiver that calls :meth:`cycle` once per SYNC
+    accepts max_delta_counter + 1 after a frame in time, and one more for
+    each cycle without a frame. sync_frames: SyncCounterInit, the frames in
+    sequence refused as "sync" after a wrong sequence (0..15).
+    max_no_new_data: MaxNoNewOrRepeatedData (0..14), the cycles without new
+    data (or with repeats) after which the next frame in sequence starts a
+    resynchronisation; 5 keeps the widest step profile 2 then accepts,
+    1 + 5 + 1 = 7, short of half the 4-bit cycle, where "behind" starts.
+    Profile 5 has a fixed MaxDeltaCounter: that widest step of profile 2,
+    max_delta_counter + max_no_new_data + 1.
 
-    Counters step modulo their DBC range: 16 for profile 2's 4-bit counter,
-    256 for profile 5's 8-bit one, 240 for the FD wrench's SYNC counter
-    (1..240); "behind" is a step of half the cycle or more.
-
-    The first frame of an id is taken as it is (profile 2's INITIAL). Then a
-    repeated counter, a step beyond ``max_delta_counter`` ("skip") or back
-    ("behind": an older, delayed frame) raises CounterError and its data is
-    not to be used. As profile 2 does with SyncCounterInit > 0, a refused
-    frame's counter becomes the reference, and the next ``sync_frames``
-    frames in sequence with it raise CounterError "sync" (profile 2's SYNC):
-    a delayed frame cannot hand its stale successors in as fresh. With
-    ``sync_frames`` 0 the reference stays, as in the profile. Each
+    The first frame of an id is taken as it is (INITIAL). A refused frame
+    raises CounterError with its kind: "repeat" (REPEATED), "skip" or
+    "behind" (WRONGSEQUENCE: a step beyond the window forward, or half the
+    cycle or more back, an older delayed frame), "sync" (SYNC). Each
     CounterError carries the decoded message (whose CRC was good).
 
-    Geometry pages (a frame id and counter per page) that pass these checks
+    Geometry pages (a frame id and counter per page, sent on request, so no
+    cycle without them is a cycle without new data) accept any step forward
+    up to EVENT_MAX_DELTA. Those that pass these checks
     also go through the decoder's own :class:`GeometryAssembler`: the page
     that completes a version which is not physical (mu <= 0, normal and
     tangent1 not unit and orthogonal) raises GeometryError, so a receiver
     that assembles only the pages decode returns never builds that geometry.
     """
 
-    def __init__(self, max_delta_counter: int = 1, sync_frames: int = 1):
+    def __init__(self, max_delta_counter: int = 1, sync_frames: int = 1, max_no_new_data: int = 5):
         if not 1 <= max_delta_counter <= 7:
             raise ValueError(f"max_delta_counter must be in 1..7, got {max_delta_counter}")
         if not 0 <= sync_frames <= 15:
             raise ValueError(f"sync_frames must be in 0..15, got {sync_frames}")
+        if not 0 <= max_no_new_data <= P02_MAX_NO_NEW_OR_REPEATED:
+            raise ValueError(f"max_no_new_data must be in 0..{P02_MAX_NO_NEW_OR_REPEATED}, got {max_no_new_data}")
         self.max_delta_counter = max_delta_counter
         self.sync_frames = sync_frames
-        self._last_counter: dict[int, int] = {}
-        self._syncing: dict[int, int] = {}
+        self.max_no_new_data = max_no_new_data
+        self.profile5_max_delta_counter = max_delta_counter + max_no_new_data + 1
+        self._checks: dict[int, Profile2Check | Profile5Check] = {}
+        self._events: set[int] = set()  # the geometry page ids: no cycle without them is a loss
+        self._heard: set[int] = set()  # ids with a frame since the last cycle
+        self.statuses: Counter = Counter()  # status name -> calls
+        self.widest_step = 0  # the largest counter step accepted
         self._geometry = GeometryAssembler(clock=lambda: 0.0)
 
+    def summary(self) -> dict:
+        """The receiver's windows and what it saw: its settings, the statuses
+        counted (ok_some_lost: frames taken after lost ones) and the widest
+        counter step it accepted."""
+        return {"profile2": {"max_delta_counter_init": self.max_delta_counter, "sync_counter_init": self.sync_frames,
+                             "max_no_new_or_repeated_data": self.max_no_new_data},
+                "profile5": {"max_delta_counter": self.profile5_max_delta_counter},
+                "statuses": dict(sorted(self.statuses.items())), "widest_step_accepted": self.widest_step}
+
     def reset(self, frame_id: int | None = None) -> None:
-        """Forget the counter history of one id or all."""
+        """Forget the counter history of one id or all (the check's init)."""
         if frame_id is None:
-            self._last_counter.clear()
-            self._syncing.clear()
+            self._checks.clear()
         else:
-            self._last_counter.pop(frame_id, None)
-            self._syncing.pop(frame_id, None)
+            self._checks.pop(frame_id, None)
 
     def reset_node(self, node: int) -> None:
         """Forget the counter history of every frame node ``node`` (1-8
@@ -355,6 +381,23 @@ class Decoder:
         for frame_id, (_, owner) in _frame_plan().items():
             if owner == node:
                 self.reset(frame_id)
+
+    def reset_sender(self, sender: str) -> None:
+        """Forget the counter history of every frame that ``sender`` (a DBC
+        node name: CONTROLLER, FINGER_1, ...) sends: a new one of it booted."""
+        for message in database().messages:
+            if sender in message.senders:
+                self.reset(message.frame_id)
+
+    def cycle(self) -> None:
+        """A check cycle ended (the receiver calls this once per SYNC): each
+        cyclic id heard before that got no frame since the last cycle is
+        checked without new data (NONEWDATA), which widens profile 2's window."""
+        for frame_id, check in self._checks.items():
+            if frame_id not in self._heard and frame_id not in self._events:
+                check.no_new_data()
+                self.statuses[Status.NO_NEW_DATA.value] += 1
+        self._heard.clear()
 
     def decode(self, frame_id: int, data: bytes, *, extended: bool = False, remote: bool = False) -> Any:
         """Decode a frame, check its counter against the last valid one and,
@@ -371,34 +414,31 @@ class Decoder:
         counter = getattr(message, "counter", None)
         if counter is None:
             return message
-        last = self._last_counter.get(frame_id)
-        if last is None:
-            self._last_counter[frame_id] = counter
+        self._heard.add(frame_id)
+        check = self._checks.get(frame_id)
+        if check is None:
+            self._checks[frame_id] = self._new_check(frame_id, message, counter)
+            if isinstance(message, m.GeometryPage):
+                self._events.add(frame_id)
+            status, step = Status.INITIAL, 0
         else:
-            limit = EVENT_MAX_DELTA if isinstance(message, m.GeometryPage) else self.max_delta_counter
             low, cycle = _COUNTER_CYCLES.get(frame_id, (0, 16))
-            kind = self._judge(frame_id, (counter - last) % cycle, counter, limit, resync_behind, cycle)
-            if kind is not None:
-                raise CounterError(frame_id, kind, (last + 1 - low) % cycle + low, counter, message, cycle)
+            expected = (check.reference - low + 1) % cycle + low
+            status, step = check.check(counter, resync_behind)
+            if not status.usable:
+                self.statuses[status.value] += 1
+                kind = _REFUSAL_KINDS.get(status) or ("skip" if step < cycle // 2 else "behind")
+                raise CounterError(frame_id, kind, expected, counter, message, cycle)
+        self.statuses[status.value] += 1
+        self.widest_step = max(self.widest_step, step)
         if isinstance(message, m.GeometryPage):
             self._geometry.add(message, frame_id)  # raises GeometryError for a refused geometry
         return message
 
-    def _judge(self, frame_id: int, delta: int, counter: int, limit: int, resync_behind: bool,
-               cycle: int = 16) -> str | None:
-        """Profile 2's check of a counter ``delta`` (mod ``cycle``) past the
-        last valid one, at most ``limit``; updates the state and returns the
-        refusal kind, or None."""
-        if delta == 0:
-            return "repeat"
-        if delta > limit:
-            ahead = delta < cycle // 2
-            if self.sync_frames and (resync_behind or ahead):
-                self._last_counter[frame_id] = counter
-                self._syncing[frame_id] = self.sync_frames
-            return "skip" if ahead else "behind"
-        self._last_counter[frame_id] = counter
-        if self._syncing.get(frame_id):
-            self._syncing[frame_id] -= 1
-            return "sync"
-        return None
+    def _new_check(self, frame_id: int, message: Any, counter: int) -> Profile2Check | Profile5Check:
+        low, cycle = _COUNTER_CYCLES.get(frame_id, (0, 16))
+        if cycle != 16:
+            return Profile5Check(self.profile5_max_delta_counter, counter, cycle)
+        if isinstance(message, m.GeometryPage):  # the first call after a good page widens the window by one
+            return Profile2Check(EVENT_MAX_DELTA - 1, self.sync_frames, P02_MAX_NO_NEW_OR_REPEATED, counter)
+        return Profile2Check(self.max_delta_counter, self.sync_frames, self.max_no_new_data, counter)

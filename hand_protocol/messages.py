@@ -260,6 +260,11 @@ class Heartbeat:
         return _node_name(self.node, "HEARTBEAT")
 
 
+#: CiA 301's emergency error code 0x0000, "error reset or no error": the
+#: node's error is gone (it sends this when it leaves its error state).
+EMCY_ERROR_RESET = 0x0000
+
+
 @dataclass(frozen=True)
 class Emergency:
     """A CANopen emergency of a finger (1-8) or the wrench source (9)."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from collections import Counter, deque
 
 import can
@@ -27,7 +28,7 @@ from controller.port import BusPort, TickInputs
 from controller.replay import LoggedRegrasps
 from controller.safety import Fault, quantize, wire_resolution_n
 from controller.session import prepare_core
-from hand_protocol import (ContactState, ControllerStatus, Emergency, ForceSetpoint, Nmt, NmtCommand, NodeState,
+from hand_protocol import (EMCY_ERROR_RESET, ContactState, ControllerStatus, Emergency, ForceSetpoint, Nmt, NmtCommand, NodeState,
                            Sync, WrenchForce, WrenchTorque, decode, encode)
 
 NODES = [1, 2, 3, 4]
@@ -294,6 +295,56 @@ def test_a_node_in_emergency_stays_in_fault_until_it_reports_operational(make_co
     back = core.update(healthy(wrench, heartbeats={2: NodeState.OPERATIONAL}), NO_DEADLINE)
     assert back.faults == Fault(0) and back.iterations == ITERATIONS
     assert not np.array_equal(as_array(back), held)                 # iterating again
+
+
+def test_an_emcy_error_reset_clears_the_node_fault_at_once(make_core, wrench):
+    """CiA 301's EMCY 0x0000 ("error reset or no error"): the node's error is gone, and the next tick
+    iterates again without waiting for the node's heartbeat."""
+    core = make_core(hold_ticks=10)
+    held = as_array(core.update(healthy(wrench), NO_DEADLINE))
+    core.update(healthy(wrench, emergencies=[Emergency(2, 0x1000, 1, 0)]), NO_DEADLINE)
+    back = core.update(healthy(wrench, emergencies=[Emergency(2, EMCY_ERROR_RESET, 0, 0)]), NO_DEADLINE)
+    assert back.faults == Fault(0) and back.iterations == ITERATIONS
+    assert not np.array_equal(as_array(back), held)
+    assert core.node_states[2] == NodeState.OPERATIONAL
+    assert core.events["emergencies"] == 1 and core.events["emergency_resets"] == 1
+
+
+def test_an_emcy_error_reset_of_a_healthy_node_is_no_fault(make_core, wrench):
+    core = make_core(hold_ticks=10)
+    core.update(healthy(wrench), NO_DEADLINE)
+    out = core.update(healthy(wrench, emergencies=[Emergency(3, EMCY_ERROR_RESET, 0, 0)]), NO_DEADLINE)
+    assert out.faults == Fault(0) and out.iterations == ITERATIONS and not out.lost
+    assert core.node_states[3] == NodeState.OPERATIONAL and core.events["emergencies"] == 0
+
+
+def test_the_canopen_emcy_producer_s_error_and_reset_fault_and_clear_the_node(make_core, wrench):
+    """canopen's EmcyProducer as the node (an independent CiA 301 peer): its EMCY 0x1000 is a node fault,
+    its EMCY reset (code 0x0000) clears it; the controller's port decodes both from the bus."""
+    canopen = pytest.importorskip("canopen")
+    channel = "emcy-reset"
+    with can.Bus(interface="virtual", channel=channel) as node_bus, \
+            can.Bus(interface="virtual", channel=channel) as controller_bus:
+        network = canopen.Network(node_bus)
+        producer = network.add_node(canopen.LocalNode(2, canopen.ObjectDictionary())).emcy
+        port = BusPort(controller_bus)
+        core = make_core(hold_ticks=10)
+        core.update(healthy(wrench), NO_DEADLINE)
+        producer.send(0x1000, 1)
+        faulted = core.update(healthy(wrench, emergencies=_emergencies(port)), NO_DEADLINE)
+        producer.reset()
+        cleared = core.update(healthy(wrench, emergencies=_emergencies(port)), NO_DEADLINE)
+    assert faulted.faults == Fault.NODE_FAULT and cleared.faults == Fault(0)
+    assert core.events["emergencies"] == 1 and core.events["emergency_resets"] == 1
+
+
+def _emergencies(port: BusPort, timeout_s: float = 2.0) -> list[Emergency]:
+    """The emergencies the port reads within ``timeout_s`` (the first one to arrive)."""
+    for _ in range(int(timeout_s / 0.01)):
+        if emergencies := port.drain().emergencies:
+            return emergencies
+        time.sleep(0.01)
+    return []
 
 
 def test_an_emergency_from_a_node_outside_the_grasp_is_counted_not_a_finger_fault(make_core, wrench):

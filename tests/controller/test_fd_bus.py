@@ -195,12 +195,12 @@ def test_the_fd_wrench_is_late_duplicate_or_skipped_as_the_classic_halves_are():
     assert wrapped.wrench[2] == pytest.approx(3.0) and port.frames["bad_counter"] == 0
     behind = _tick(port, 2, Wrench(240, 0, 0, 7.0, 0, 0, 0), Wrench(2, 0, 0, 4.0, 0, 0, 0))  # a delayed old one
     assert behind.wrench[2] == pytest.approx(4.0) and port.frames["late"] == 1  # (the repeat was a duplicate)
-    skipped = _tick(port, 5, Wrench(5, 0, 0, 5.0, 0, 0, 0))                        # two SYNCs lost: refused
-    assert skipped.wrench is None and port.frames["bad_counter"] == 1
-    syncing = _tick(port, 6, Wrench(6, 0, 0, 5.5, 0, 0, 0))                        # profile's re-synchronisation
-    assert syncing.wrench is None and port.frames["bad_counter"] == 2
-    assert _tick(port, 7, Wrench(7, 0, 0, 6.0, 0, 0, 0)).wrench[2] == pytest.approx(6.0)
-    sixteen_late = _tick(port, 23, Wrench(7 + 16, 0, 0, 8.0, 0, 0, 0))            # the whole SYNC counter:
+    skipped = _tick(port, 5, Wrench(5, 0, 0, 5.0, 0, 0, 0))                        # two SYNCs lost: within
+    assert skipped.wrench[2] == pytest.approx(5.0) and port.frames["bad_counter"] == 0  # profile 5's window 7
+    beyond = _tick(port, 14, Wrench(14, 0, 0, 5.5, 0, 0, 0))                       # 8 SYNCs lost: refused
+    assert beyond.wrench is None and port.frames["bad_counter"] == 1
+    assert _tick(port, 15, Wrench(15, 0, 0, 6.0, 0, 0, 0)).wrench[2] == pytest.approx(6.0)  # profile 5: no SYNC
+    sixteen_late = _tick(port, 31, Wrench(15 + 16, 0, 0, 8.0, 0, 0, 0))           # the whole SYNC counter:
     assert sixteen_late.wrench is None                                             # 16 on is not "in sequence"
 
 

@@ -37,7 +37,8 @@ STATUS_ID = encode(ControllerStatus(0, 0, 0, 0, 0.0))[0]
 def test_a_new_controller_takes_over_a_running_hand_from_the_measured_forces():
     """The first controller holds the object for 100 ticks and is gone (no NMT, no last word). A second
     one joins: every node is operational, so it starts none, and it starts from the forces the fingers
-    measure (bumpless): its first setpoints differ from them by a few mN, and the object never slips."""
+    measure (bumpless): its first setpoints differ from them by a few mN, the fingers take them (no
+    CounterError), and the object never slips."""
     channel = f"takeover-{next(_channels)}"
     config = ControllerConfig(tick_hz=100.0)
     sim_bus = can.Bus(interface="virtual", channel=channel)
@@ -58,6 +59,9 @@ def test_a_new_controller_takes_over_a_running_hand_from_the_measured_forces():
     assert takeover["first_setpoint_jump_n"] <= 0.05, takeover
     assert summary["slip_events"] == 0 and summary["after_startup"]["max_residual"] <= 0.05
     assert second["setpoints"]["min_cone_margin"] >= config.cone_margin_n
+    # the second controller's boot-up heartbeat re-initialised the fingers' E2E checks of its frames:
+    # none of its SYNCs and setpoints is refused, though its counters start over (docs/can.md)
+    assert summary["rx_errors"].get("CounterError", 0) == 0, summary["rx_errors"]
 
 
 class TickedPeer:

@@ -167,9 +167,10 @@ def _judged(decoder: Decoder, message):
 
 
 @pytest.mark.parametrize("last,counter,verdict", [
-    (255, 0, None), (0, 1, None), (254, 0, "skip"), (10, 10, "repeat"), (10, 9, "behind"), (10, 138, "behind"),
+    (255, 0, None), (0, 1, None), (254, 5, None), (254, 6, "skip"), (10, 10, "repeat"), (10, 9, "behind"), (10, 138, "behind"),
     (10, 137 - 1, "skip")])
 def test_setpoint_all_counter_wraps_at_256(last, counter, verdict):
+    """Profile 5's fixed window: the default Decoder's MaxDeltaCounter 7 (1 + 5 + 1)."""
     decoder = Decoder()
     first = m.AllSetpoints.of(last, {1: (1.0, 0.0, 0.0)})
     assert decoder.decode(*encode(first)) == first
@@ -182,7 +183,7 @@ def test_setpoint_all_counter_wraps_at_256(last, counter, verdict):
 
 
 @pytest.mark.parametrize("last,counter,verdict", [
-    (240, 1, None), (239, 240, None), (240, 2, "skip"), (1, 240, "behind"), (5, 5, "repeat")])
+    (240, 1, None), (239, 240, None), (240, 7, None), (240, 8, "skip"), (1, 240, "behind"), (5, 5, "repeat")])
 def test_wrench_counter_is_the_sync_counter_and_wraps_from_240_to_1(last, counter, verdict):
     decoder = Decoder()
     assert decoder.decode(*encode(m.Wrench(last, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0))).counter == last

@@ -107,11 +107,11 @@ def test_unknown_ids(monkeypatch):
 
 
 def test_counters(monkeypatch):
-    for step in (0, 1, 2, 15):
+    for step in (0, 1, 2, 3, 15):
         fuzz.check_counter_step(SETPOINT, step)
     monkeypatch.setattr(codec.Decoder, "decode", lambda self, frame_id, data, **flags: codec.decode(frame_id, data))
     fuzz.check_counter_step(SETPOINT, 1)
-    for step in (0, 2, 15):
+    for step in (0, 3, 15):
         with pytest.raises(AssertionError, match="expected CounterError"):
             fuzz.check_counter_step(SETPOINT, step)
 

@@ -1,4 +1,4 @@
-# Integrity checks: CRC-8 against independent vectors, DLC, ids, multiplexers, ranges, counters.
+# Integrity checks: CRC-8 against independent vectors, DLC, ids, multiplexers, ranges, counter settings.
 import copy
 
 import crccheck
@@ -7,7 +7,7 @@ from cantools.autosar.end_to_end import compute_profile2_crc
 from cantools.database.can.formats.arxml.end_to_end_properties import AutosarEnd2EndProperties
 from cantools.database.can.formats.arxml.message_specifics import AutosarMessageSpecifics
 
-from hand_protocol import (CounterError, CrcError, Decoder, LengthError, RangeError,
+from hand_protocol import (CrcError, Decoder, LengthError, RangeError,
                            UnknownFrameError, database, decode, encode)
 from hand_protocol import messages as m
 from hand_protocol.database import e2e_data_ids
@@ -92,51 +92,8 @@ def test_out_of_range_and_unknown_enumerated_values():
         decode(0x701, bytes([3, 0, 0]))
 
 
-def test_counter_continuity_reports_skips_and_repeats():
-    decoder = Decoder(max_delta_counter=2)
-    frames = [encode(m.ContactState(4, counter, 1.0, 0.0, 0.0)) for counter in (14, 15, 1, 1, 4)]
-    assert decoder.decode(*frames[0]).counter == 14
-    assert decoder.decode(*frames[1]).counter == 15
-    assert decoder.decode(*frames[2]).counter == 1   # wraps, one lost: within the max delta of 2
-    with pytest.raises(CounterError) as repeat:
-        decoder.decode(*frames[3])
-    assert repeat.value.kind == "repeat" and repeat.value.missed == 0 and repeat.value.message.counter == 1
-    with pytest.raises(CounterError) as skip:
-        decoder.decode(*frames[4])
-    assert skip.value.kind == "skip" and skip.value.expected == 2 and skip.value.missed == 2
-    assert skip.value.message.normal == pytest.approx(1.0)
-    decoder.reset(frames[0][0])
-    assert decoder.decode(*frames[0]).counter == 14  # a rebooted node starts afresh
-
-
-def _counters(decoder: Decoder, counters, node: int = 4) -> list[str]:
-    """The decoder's verdict on state frames with these counters: "ok" or the CounterError's kind."""
-    verdicts = []
-    for counter in counters:
-        try:
-            decoder.decode(*encode(m.ContactState(node, counter, 1.0, 0.0, 0.0)))
-            verdicts.append("ok")
-        except CounterError as error:
-            verdicts.append(error.kind)
-    return verdicts
-
-
-def test_max_delta_counter_defaults_to_the_next_counter_only():
-    assert _counters(Decoder(), [3, 4, 6, 7, 8]) == ["ok", "ok", "skip", "sync", "ok"]
-    assert _counters(Decoder(max_delta_counter=2), [3, 4, 6, 9, 10, 11]) == ["ok", "ok", "ok", "skip", "sync", "ok"]
-
-
-def test_an_older_frame_is_refused_and_the_receiver_resynchronises():
-    # profile 2 with SyncCounterInit 1: a refused counter becomes the reference, one frame in sequence re-syncs
-    assert _counters(Decoder(), [4, 5, 4, 6, 7, 8]) == ["ok", "ok", "behind", "skip", "sync", "ok"]
-    assert _counters(Decoder(sync_frames=2), [4, 5, 4, 5, 6, 7]) == ["ok", "ok", "behind", "sync", "sync", "ok"]
-
-
-def test_without_sync_frames_the_reference_stays_as_profile_2_says():
-    assert _counters(Decoder(sync_frames=0), [4, 5, 9, 10, 6]) == ["ok", "ok", "skip", "skip", "ok"]
-
-
-@pytest.mark.parametrize("arguments", [{"max_delta_counter": 0}, {"max_delta_counter": 8}, {"sync_frames": -1}])
+@pytest.mark.parametrize("arguments", [{"max_delta_counter": 0}, {"max_delta_counter": 8}, {"sync_frames": -1},
+                                       {"max_no_new_data": 15}])
 def test_decoder_settings_are_checked(arguments):
     with pytest.raises(ValueError):
         Decoder(**arguments)
