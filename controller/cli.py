@@ -269,8 +269,9 @@ def _core_options(parser: argparse.ArgumentParser) -> None:
                         help="fingers that may be lost at once with the others taking their load on a sub-grasp "
                              "prepared at start-up (default 1; 0: a lost finger is a fault)")
     parser.add_argument("--max-delta-counter", type=integer(1, 7), default=1, metavar="N",
-                        help="E2E MaxDeltaCounter of the tick's frames: the largest counter step accepted "
-                             "(default 1: only the next; 2 lets one lost frame pass)")
+                        help="E2E profile 2's MaxDeltaCounterInit of the tick's frames (default 1): the "
+                             "counter step accepted after a frame taken is N + 1, one more for each SYNC "
+                             "without the frame")
     _arith_options(parser)
 
 

@@ -59,8 +59,9 @@ class ControllerConfig:
     geometry_retry_s: ask a finger again for its geometry when a version of
     it stays incomplete this long (s); geometry_poll_s: ask every finger this
     often (s), for a change none of whose pages arrived.
-    max_delta_counter: E2E profile 2's MaxDeltaCounter for the frames
-    received (1..7; 1 accepts only the next counter). max_drain_frames:
+    max_delta_counter: E2E profile 2's MaxDeltaCounterInit for the frames
+    received (1..7): the window grows by one with each SYNC cycle without a
+    frame and each frame checked (docs/can.md). max_drain_frames:
     frames handled between two receive windows; a flood beyond them is
     dropped and counted, so the tick keeps its time.
     kernel: "compiled" (numba kernels, compiled or loaded from the cache

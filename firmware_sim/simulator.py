@@ -60,6 +60,7 @@ from hand_protocol import (CONTROLLER_NODE, SYNC_OVERFLOW, WRENCH_NODE, AllSetpo
                            Sync, Wrench, WrenchForce, WrenchTorque, database, decode, encode, fd_frame_bits,
                            fd_length, frame_bits)
 from hand_protocol.bus_load import DEFAULT_DATA_BITRATE
+from hand_protocol.e2e_check import P02_MAX_NO_NEW_OR_REPEATED
 from hand_protocol.messages import Emergency, GeometryPage
 from hand_protocol.secoc import (AUTH_BURST_S, AUTH_EMCY_CODE, AuthError, Keys, SecOC, controller_secured_ids, layouts,
                                  node_name, refused_plain_ids)
@@ -130,7 +131,9 @@ class FingerBusSimulator:
         self.wrench_counter = COUNTER_AT_BOOT
         self.wrench_count = SYNC_OVERFLOW  # the CAN FD wrench's counter: the first after boot carries 1
         self.injector = FaultInjector(scenario.faults, np.random.default_rng(scenario.seed + 1))
-        self.decoder = Decoder()
+        # the controller sends a finger no setpoint while it has taken it out (lost, regrasping): a
+        # silence is no fault of the link, so the fingers never resynchronise on silence alone
+        self.decoder = Decoder(max_no_new_data=P02_MAX_NO_NEW_OR_REPEATED)
         self.dropped_until: dict[int, float] = {}
         self.sent: Counter = Counter()
         self.received: Counter = Counter()
