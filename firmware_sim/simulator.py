@@ -60,6 +60,7 @@ from hand_protocol import (CONTROLLER_NODE, SYNC_OVERFLOW, WRENCH_NODE, AllSetpo
                            Sync, Wrench, WrenchForce, WrenchTorque, database, decode, encode, fd_frame_bits,
                            fd_length, frame_bits)
 from hand_protocol.bus_load import DEFAULT_DATA_BITRATE
+from hand_protocol.e2e_check import P02_MAX_NO_NEW_OR_REPEATED
 from hand_protocol.messages import Emergency, GeometryPage
 from hand_protocol.secoc import (AUTH_BURST_S, AUTH_EMCY_CODE, AuthError, Keys, SecOC, controller_secured_ids, layouts,
                                  node_name, refused_plain_ids)
@@ -130,7 +131,9 @@ class FingerBusSimulator:
         self.wrench_counter = COUNTER_AT_BOOT
         self.wrench_count = SYNC_OVERFLOW  # the CAN FD wrench's counter: the first after boot carries 1
         self.injector = FaultInjector(scenario.faults, np.random.default_rng(scenario.seed + 1))
-        self.decoder = Decoder()
+        # the controller sends a finger no setpoint while it has taken it out (lost, regrasping): a
+        # silence is no fault of the link, so the fingers never resynchronise on silence alone
+        self.decoder = Decoder(max_no_new_data=P02_MAX_NO_NEW_OR_REPEATED)
         self.dropped_until: dict[int, float] = {}
         self.sent: Counter = Counter()
         self.received: Counter = Counter()
@@ -297,6 +300,8 @@ class FingerBusSimulator:
                 finger.watchdog.heard_status(now, lost=bool(message.lost_fingers >> (finger.node - 1) & 1))
             self._schedule_watch()
         elif isinstance(message, Heartbeat) and message.node == CONTROLLER_NODE:
+            if message.state == NodeState.BOOT:  # a new controller: its counters start afresh (docs/can.md)
+                self.decoder.reset_sender("CONTROLLER")
             for finger in self._listening(now):
                 finger.watchdog.heard_heartbeat(now)
             self._schedule_watch()
@@ -390,7 +395,9 @@ class FingerBusSimulator:
             self._schedule_watch()
 
     def _on_sync(self, sync: Sync, now: float, accepting: set[int] | None = None) -> None:
-        """A SYNC, answered by the nodes in ``accepting`` (None: all)."""
+        """A SYNC, answered by the nodes in ``accepting`` (None: all); it ends
+        the fingers' E2E check cycle of the setpoints."""
+        self.decoder.cycle()
         self.ticks_served += 1
         delay = self.scenario.actuator.response_delay_s
         if delay > 0:
