@@ -313,6 +313,8 @@ def _loop_options(parser: argparse.ArgumentParser, default_duration: float | Non
     parser.add_argument("--fingers", type=integer(1, MAX_FINGERS), default=None,
                         help=f"wait at start-up until this many fingers (1..{MAX_FINGERS}) answer")
     parser.add_argument("--geometry-timeout", type=positive_float, default=1.0, help="start-up wait for geometry, s")
+    parser.add_argument("--join-wait", type=positive_float, default=2.0,
+                        help="joining a running hand, the longest start-up waits for a silent finger, s (default 2)")
     parser.add_argument("--wrench-timeout", type=positive_float, default=0.1,
                         help="start-up wait for the first wrench after SYNC, s (default 0.1)")
     parser.add_argument("--overrun-policy", choices=("skip", "restart"), default="skip",
@@ -359,6 +361,7 @@ def _config_and_realtime(arguments: argparse.Namespace, bus: Mapping):
                               max_iterations=arguments.max_iter,
                               overrun_policy=arguments.overrun_policy,
                               fingers=arguments.fingers, geometry_timeout_s=arguments.geometry_timeout,
+                              join_wait_s=arguments.join_wait,
                               wrench_timeout_s=arguments.wrench_timeout,
                               series_ticks=arguments.series_ticks, cycle_model=arguments.cycle_model,
                               **_core_fields(arguments))

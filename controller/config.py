@@ -35,6 +35,11 @@ class ControllerConfig:
     SYNC, NMT, per-finger setpoints, contact states and the wrench; the
     keys are not part of the config (:func:`controller.session.start`).
     wp, wi: weights of Phi. geometry_timeout_s: start-up wait for geometry.
+    join_wait_s: joining a running hand, the longest start-up waits (s) for
+    a finger heard of (heartbeat or state) without its geometry, or while
+    the measured forces miss the wrench (a finger that touches the object
+    is silent); then it starts with whoever answered, and a finger that
+    speaks later is taken in as a returning one.
     wrench_timeout_s: start-up wait for the first wrench after one SYNC (s).
     initial_forces: (3N,) start point in N; None starts at the offline optimum.
     projector: "reduced" (3N x 3N) or "literal" (the paper's n^2 x n^2 Q-bar).
@@ -98,6 +103,7 @@ class ControllerConfig:
     wp: float = 1.0
     wi: float = 0.512
     geometry_timeout_s: float = 1.0
+    join_wait_s: float = 2.0
     wrench_timeout_s: float = 0.1
     initial_forces: tuple[float, ...] | None = None
     projector: str = "reduced"
@@ -134,6 +140,7 @@ class ControllerConfig:
                   (self.projector in ("reduced", "literal"), "projector must be reduced or literal"),
                   (self.fingers is None or 1 <= self.fingers <= 8, "fingers must be 1..8"),
                   (self.geometry_timeout_s > 0, "geometry_timeout_s must be > 0"),
+                  (self.join_wait_s >= 0, f"join_wait_s must be >= 0, got {self.join_wait_s}"),
                   (self.wrench_timeout_s > 0, "wrench_timeout_s must be > 0"),
                   (self.arith in ("float", "fixed", "m68k", "m68k-fpu"),
                    f"arith must be float, fixed, m68k or m68k-fpu, got {self.arith}"),

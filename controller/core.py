@@ -139,6 +139,7 @@ class ControllerCore:
         self.regrasping: set[int] = set()  # fingers whose new geometry is not (yet) a usable grasp
         self.mismatched: set[int] = set()  # fingers reporting a geometry version other than the one held
         self.found: set[int] = set()  # regrasped fingers not yet back in the iterate
+        self.joining: set[int] = set()  # fingers that appeared after start-up, until the grasp with them is ready
         self.columns = {node: grasp.plan.columns(node) for node in self.nodes}  # of the reported geometry
         self.lost: frozenset = frozenset()
         self.entered = True  # the grasp holds the load of the controlled fingers
@@ -364,8 +365,9 @@ class ControllerCore:
         setpoints, reporting a geometry the controller does not hold, or with
         one that is not a usable grasp yet."""
         stale, changing = self.config.stale_ticks, self.regrasping | self.mismatched | set(self.unable)
-        return frozenset(node for node in self.nodes if self.node_states[node] != NodeState.OPERATIONAL
-                         or self.tick - self.last_seen[node] > stale or node in changing)
+        return frozenset(node for node in self.nodes if node not in self.joining and (
+            self.node_states[node] != NodeState.OPERATIONAL or self.tick - self.last_seen[node] > stale
+            or node in changing))
 
     def _follow_lost_fingers(self, out: TickOutputs) -> bool:
         """Flag lost fingers and move the load; True when every lost finger's
@@ -544,11 +546,15 @@ class ControllerCore:
         grasp keeps the finger lost until a valid version arrives."""
         changed = {geometry.node for geometry in inputs.geometries
                    if geometry.node in self.geometries and geometry.version != self.geometries[geometry.node].version}
+        joined = {geometry.node: geometry for geometry in inputs.geometries
+                  if geometry.node not in self.geometries and geometry.node != WRENCH_NODE}
+        for node, geometry in joined.items():
+            self._take_in(node, geometry)
         for geometry in inputs.geometries:
             if geometry.node in changed:
                 self.geometries[geometry.node] = geometry
                 self._note_columns(geometry.node)
-        if changed:
+        if changed or joined:
             for job in (self._regrasp, self._sub_grasps_job):
                 if job is not None:
                     job.cancel()
@@ -558,7 +564,7 @@ class ControllerCore:
                 self.last_valid.pop(node, None)
             self._submit_regrasp()
             self.regrasp_started = self.tick
-            self.events["regrasps"] += 1
+            self.events["regrasps"] += bool(changed)
         self._take_sub_grasps()
         if self._regrasp is None or not self._regrasp.done():
             return
@@ -568,7 +574,8 @@ class ControllerCore:
             self.events["regrasps_failed"] += 1
         else:
             # the plans without every regrasped finger hold; the others are prepared again in the worker
-            kept = {lost: kept for lost, kept in self.sub_grasps.plans.items() if self.regrasping <= lost}
+            kept = {} if self.joining else {lost: kept for lost, kept in self.sub_grasps.plans.items()
+                                            if self.regrasping <= lost}
             still_lost = self._lost_elsewhere()
             if still_lost not in plans | kept:  # another finger was lost meanwhile: plan again without it
                 self._submit_regrasp()
@@ -576,8 +583,8 @@ class ControllerCore:
             self.sub_grasps = SubGrasps(plans | kept, 0.0,
                                         can_balance | {lost: self.sub_grasps.can_balance[lost] for lost in kept})
             self.budgets = budgets | {lost: self.budgets[lost] for lost in kept if lost in self.budgets}
-            self.found |= self.regrasping
-            self.regrasping = set()
+            self.found |= self.regrasping | self.joining
+            self.regrasping, self.joining = set(), set()
             self.entered = False  # the iterate is on the old plan: the new one is entered this tick
             if self.lost not in self.sub_grasps.plans:
                 self.lost = still_lost  # never the full grasp while a finger is lost
@@ -590,6 +597,21 @@ class ControllerCore:
         """The lost fingers whose geometry is not being regrasped: they stay
         lost through a regrasp, its new grasp planned without them."""
         return self.lost - self.regrasping - self.found
+
+    def _take_in(self, node: int, geometry: ContactGeometry) -> None:
+        """A finger that appeared after start-up (silent then, a dropout
+        say): it holds its measured force, a known one, outside the plan
+        until the grasp with it is ready, then returns through it as a
+        regrasped finger does."""
+        self.geometries[node] = geometry
+        self.nodes = sorted([*self.nodes, node])
+        self.last_seen[node] = self.tick
+        self.node_states[node] = NodeState.OPERATIONAL  # it answered SYNC; its heartbeat corrects that
+        self.measured[node] = np.zeros(3)
+        self.actuator_runs[node] = Counter()
+        self._note_columns(node)
+        self.joining.add(node)
+        self.events["fingers_joined"] += 1
 
     def _submit_regrasp(self) -> None:
         """Hand the reported geometries to the worker, for the new full plan
@@ -604,7 +626,8 @@ class ControllerCore:
         pages are lost or still coming) is lost from that tick, is never sent
         a setpoint of the old geometry again, and is asked for its geometry."""
         for node, state in (inputs.late_states | inputs.states).items():
-            if node not in self.geometries:
+            if node not in self.geometries:  # a finger unheard at start-up: its geometry takes it in
+                out.geometry_wanted.append(node)
                 continue
             if state.geometry_version == self.geometries[node].version:
                 self.mismatched.discard(node)

@@ -36,7 +36,7 @@ from .optim import GraspError
 from .peer_process import PeerProcess, PeerProcessError
 from .realtime import RealtimeOptions
 from .report import plots, table
-from .session import StartupError, run, start
+from .session import StartupError, join_note, run, start
 from .stop_signals import StopOnSignals
 from .tick_budget import not_fitting, retarget_note
 
@@ -136,6 +136,8 @@ def _start_and_tick(bus: can.BusABC, config: ControllerConfig, duration_s: float
             print(f"controller: warning: {over}", file=sys.stderr)
         if (note := retarget_note(session.core.budgets)) is not None:
             print(f"controller: {note}", file=sys.stderr)
+        if (note := join_note(session.takeover["join"])) is not None:
+            print(f"controller: warning: {note}", file=sys.stderr)
         report = run(session, math.inf if ticks is None else ticks, realtime=realtime, progress=progress, stop=stop)
     if log is not None:  # written out before the report says what the files hold
         log.close()

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
+from collections import defaultdict, deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -114,7 +114,7 @@ class TickLoop:
         self.latencies = TickLatencies()  # of every tick
         self.counts = ScheduleCounts()
         self.stats = SetpointStats(config.series_ticks)
-        self._counters = {node: 0 for node in core.nodes}
+        self._counters: defaultdict[int, int] = defaultdict(int)  # node -> its setpoints' counter (a finger may join)
         self._all_counter = 0  # SETPOINT_ALL's (CAN FD) rolling 8-bit counter
         self._bus_errors = 0
         self._geometry_wanted: list[int] = []

@@ -27,7 +27,7 @@ from typing import Callable
 import can
 import numpy as np
 
-from hand_protocol import (WRENCH_NODE, BusLoadConfig, ContactGeometry, GeometryRequest, Nmt, NmtCommand, NodeState,
+from hand_protocol import (CONTROLLER_NODE, WRENCH_NODE, BusLoadConfig, ContactGeometry, GeometryRequest, Nmt, NmtCommand, NodeState,
                            bus_load, check_bus_load)
 from hand_protocol.secoc import Keys, SecOC, node_name
 
@@ -49,6 +49,8 @@ from .stop_signals import StopOnSignals
 GEOMETRY_SETTLE_S = 0.15
 #: Ask again for geometry this often while fingers are missing (s).
 GEOMETRY_RETRY_S = 0.25
+#: A running hand's measured forces that miss the wrench by more than this (N) leave a finger unheard.
+BUMPLESS_N = 0.05
 #: After the last tick, wait this long for its answers before the final count (s).
 FINAL_DRAIN_S = 0.05
 
@@ -84,7 +86,41 @@ def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], floa
                    secoc=SecOC(keys) if config.auth else None)
     geometries: dict[int, ContactGeometry] = {}
     heartbeats: dict[int, NodeState] = {}
-    deadline = clock() + config.geometry_timeout_s
+    _discover(port, config, geometries, heartbeats, clock() + config.geometry_timeout_s, clock, sleep)
+    if not geometries or (config.fingers is not None and len(geometries) < config.fingers):
+        raise StartupError(f"{len(geometries)} fingers sent their geometry within {config.geometry_timeout_s} s"
+                           + (f", expected {config.fingers}" if config.fingers else ""))
+    operational = sorted(node for node, state in heartbeats.items() if state == NodeState.OPERATIONAL)
+    load, warning = _checked_load(config, geometries, keys)
+    found = len(geometries)
+    inputs, join = _join(port, config, geometries, heartbeats, clock, sleep)
+    if len(geometries) > found:  # fingers that answered while it waited
+        load, warning = _checked_load(config, geometries, keys)
+    core = prepare_core(config, geometries, inputs, clock)
+    loop = TickLoop(port, core, config, clock=clock, sleep=sleep)
+    takeover = {"operational_at_start": operational, "nmt_start_to": join.pop("nmt_start_to"),
+                "start_point": core.start_point, "join": join,
+                "measured_n": {node: [state.normal, state.tangent1, state.tangent2]
+                               for node, state in sorted(inputs.states.items())}}
+    return Session(loop, port, core, config, load.load, warning, takeover=takeover)
+
+
+def _checked_load(config: ControllerConfig, geometries: dict[int, ContactGeometry], keys: Keys | None):
+    """The bus load of these fingers and its warning (raises BusLoadError
+    for a tick rate the bitrate cannot carry, StartupError for a finger without a key)."""
+    if config.auth and (missing := keys.missing([*sorted(geometries), WRENCH_NODE])):
+        raise StartupError(f"auth: no key for {', '.join(map(node_name, missing))}")
+    load = bus_load(BusLoadConfig(len(geometries), config.tick_hz, config.bitrate, fd=config.fd,
+                                  data_bitrate=config.data_bitrate, auth=config.auth))
+    return load, check_bus_load(load, config.warn_load)
+
+
+def _discover(port: BusPort, config: ControllerConfig, geometries: dict[int, ContactGeometry],
+              heartbeats: dict[int, NodeState], deadline: float, clock: Callable[[], float],
+              sleep: Callable[[float], None]) -> None:
+    """Ask for geometry until every finger that sent it has settled (or
+    ``config.fingers`` are in) and each of them and the wrench source has
+    sent a heartbeat, or ``deadline`` (clock s); fills ``geometries`` and ``heartbeats``."""
     last_new = asked = None
     while clock() < deadline:
         heard = all(node in heartbeats for node in [*geometries, WRENCH_NODE])
@@ -99,30 +135,73 @@ def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], floa
         drained = port.drain()
         heartbeats |= drained.heartbeats
         for geometry in drained.geometries:
+            if geometry.node not in geometries:  # a finger's pages again (each request) are nobody new
+                last_new = clock()
             geometries[geometry.node] = geometry
-            last_new = clock()
-    if not geometries or (config.fingers is not None and len(geometries) < config.fingers):
-        raise StartupError(f"{len(geometries)} fingers sent their geometry within {config.geometry_timeout_s} s"
-                           + (f", expected {config.fingers}" if config.fingers else ""))
-    if config.auth and (missing := keys.missing([*sorted(geometries), WRENCH_NODE])):
-        raise StartupError(f"auth: no key for {', '.join(map(node_name, missing))}")
-    load = bus_load(BusLoadConfig(len(geometries), config.tick_hz, config.bitrate, fd=config.fd,
-                                  data_bitrate=config.data_bitrate, auth=config.auth))
-    warning = check_bus_load(load, config.warn_load)
-    operational = sorted(node for node, state in heartbeats.items() if state == NodeState.OPERATIONAL)
-    started = [node for node in [*sorted(geometries), WRENCH_NODE] if node not in operational]
-    for node in started:  # a node without a heartbeat yet is started too
-        port.send(Nmt(NmtCommand.START, node))
-    port.send_sync()
-    inputs = port.gather(clock() + config.wrench_timeout_s, sorted(geometries), TickInputs())
-    if inputs.wrench is None:
-        raise StartupError(f"no wrench from the wrench source within {config.wrench_timeout_s} s of SYNC")
-    core = prepare_core(config, geometries, inputs, clock)
-    loop = TickLoop(port, core, config, clock=clock, sleep=sleep)
-    takeover = {"operational_at_start": operational, "nmt_start_to": started, "start_point": core.start_point,
-                "measured_n": {node: [state.normal, state.tangent1, state.tangent2]
-                               for node, state in sorted(inputs.states.items())}}
-    return Session(loop, port, core, config, load.load, warning, takeover=takeover)
+
+
+def _join(port: BusPort, config: ControllerConfig, geometries: dict[int, ContactGeometry],
+          heartbeats: dict[int, NodeState], clock: Callable[[], float],
+          sleep: Callable[[float], None]) -> tuple[TickInputs, dict]:
+    """NMT start to the nodes not operational, then one SYNC for the contact
+    states and the wrench; while a finger is silent (heard of, by heartbeat
+    or state, without its geometry) or the measured forces of a running hand
+    miss the wrench by more than ``BUMPLESS_N`` (a finger that touches the
+    object has not answered), ask for geometry and SYNC again, for at most
+    ``config.join_wait_s`` s. Returns the last SYNC's inputs and how the
+    join went (for the report's ``takeover.join``)."""
+    started: list[int] = []
+    waited_from, geometry_deadline = clock(), clock() + config.join_wait_s
+    while True:
+        operational = {node for node, state in heartbeats.items() if state == NodeState.OPERATIONAL}
+        starting = [node for node in [*sorted(geometries), WRENCH_NODE] if node not in operational | set(started)]
+        for node in starting:  # a node without a heartbeat yet is started too
+            port.send(Nmt(NmtCommand.START, node))
+        started += starting
+        port.send_sync()
+        inputs = port.gather(clock() + config.wrench_timeout_s, sorted(geometries), TickInputs())
+        if inputs.wrench is None:
+            raise StartupError(f"no wrench from the wrench source within {config.wrench_timeout_s} s of SYNC")
+        heartbeats |= inputs.heartbeats
+        for geometry in inputs.geometries:
+            geometries[geometry.node] = geometry
+        silent = sorted({*heartbeats, *inputs.states} - {*geometries, WRENCH_NODE, CONTROLLER_NODE})
+        miss = _measured_miss_n(geometries, inputs, config) if operational else None
+        waiting = bool(silent) or (miss is not None and miss > BUMPLESS_N)
+        if not waiting or clock() >= geometry_deadline:
+            break
+        before = len(geometries)
+        _discover(port, config, geometries, heartbeats, geometry_deadline, clock, sleep)
+        if len(geometries) == before:  # nobody new until the wait ran out: start with whoever answered
+            port.send_sync()
+            inputs = port.gather(clock() + config.wrench_timeout_s, sorted(geometries), TickInputs())
+            if inputs.wrench is None:
+                raise StartupError(f"no wrench from the wrench source within {config.wrench_timeout_s} s of SYNC")
+            break
+    return inputs, {"nmt_start_to": started, "waited_s": clock() - waited_from, "silent": silent,
+                    "measured_miss_n": miss, "timed_out": waiting}
+
+
+def _measured_miss_n(geometries: dict[int, ContactGeometry], inputs: TickInputs,
+                     config: ControllerConfig) -> float | None:
+    """How far (N, the largest component of the least shift) the measured
+    forces of the fingers in ``geometries`` are from balancing the wrench;
+    None when one of them did not answer in contact (no measurement)."""
+    plan = GraspPlan(geometries, margin=config.cone_margin_n, kernel="numpy")
+    measured = _measured_forces(inputs, plan.nodes)
+    if measured is None:
+        return None
+    problem = dataclasses.replace(plan.problem, external_wrench=np.array(inputs.wrench, float))
+    return float(np.max(np.abs(AffineSet(problem).project(measured) - measured)))
+
+
+def join_note(join: dict) -> str | None:
+    """What a start-up whose join wait ran out says (None when nobody was missing)."""
+    if not join["timed_out"]:
+        return None
+    silent = f"finger {', '.join(map(str, join['silent']))} silent" if join["silent"] else \
+        f"the measured forces miss the wrench by {join['measured_miss_n']:.3f} N (a finger silent)"
+    return f"started after {join['waited_s']:.2f} s with {silent}; a finger that speaks later is taken in"
 
 
 def prepare_core(config: ControllerConfig, geometries: dict[int, ContactGeometry], inputs: TickInputs,
