@@ -70,6 +70,17 @@ _ACTUATOR_BITS = {"saturated": "saturated", "slipping": "slip"}
 _WRENCH_SCALES = np.array([float(scale) for scale in wire_scales(WrenchForce) + wire_scales(WrenchTorque)])
 
 
+def shifted_wrench(wrench: np.ndarray, wire: tuple[int, ...] | None,
+                   extra: np.ndarray) -> tuple[np.ndarray, tuple[int, ...] | None]:
+    """``wrench`` (6,) N, N m plus ``extra``, and its wire integers (``wire``,
+    None for none, plus the rounded shift)."""
+    if not np.any(extra):
+        return wrench, wire
+    shifted_wire = None if wire is None else tuple(
+        int(value) for value in np.asarray(wire) + np.round(extra / _WRENCH_SCALES))
+    return wrench + extra, shifted_wire
+
+
 @dataclass
 class TickOutputs:
     """setpoints: node -> (3,) N to send, empty to send none; iterations of
@@ -105,13 +116,16 @@ class ControllerCore:
     executor: where a regrasp is prepared (default: one worker thread; a
     replay hands in one that finishes it when the log says it finished);
     start_point: where the held grasp started ("measured", "initial_forces"
-    or "phase_one"). The sub-grasps without up to ``config.max_lost``
+    or "phase_one"); silent_share: (6,) N, N m, the wrench that fingers
+    silent at start-up apply (the grasp balances the external one plus it)
+    until one of them joins (None: none). The sub-grasps without up to ``config.max_lost``
     fingers are prepared here.
     """
 
     def __init__(self, config: ControllerConfig, grasp: HeldGrasp, geometries: dict[int, ContactGeometry],
                  max_iterations: int | None, clock: Callable[[], float],
-                 executor: concurrent.futures.Executor | None = None, *, start_point: str = "phase_one"):
+                 executor: concurrent.futures.Executor | None = None, *, start_point: str = "phase_one",
+                 silent_share: np.ndarray | None = None):
         self.config = config
         self.start_point = start_point
         self.grasp = grasp
@@ -131,7 +145,9 @@ class ControllerCore:
         self.events: Counter = Counter()
         self.hold = 0
         self.released = False
-        self.wrench, self.wrench_wire = grasp.wrench.copy(), grasp.wrench_wire
+        #: (6,) N, N m: what fingers unheard at start-up apply (the wrench the measured forces missed), until one joins
+        self.silent_share = np.zeros(6) if silent_share is None else np.array(silent_share, float)
+        self.wrench, self.wrench_wire = shifted_wrench(grasp.wrench, grasp.wrench_wire, -self.silent_share)
         self.sub_grasps: SubGrasps = prepare_sub_grasps(grasp.plan, config.max_lost, grasp.wrench)
         #: lost nodes -> the budget of that grasp's tick on the 68040 (empty for a configured K)
         self.budgets: dict[frozenset, GraspBudget] = self._measured(self.sub_grasps.plans,
@@ -140,6 +156,7 @@ class ControllerCore:
         self.mismatched: set[int] = set()  # fingers reporting a geometry version other than the one held
         self.found: set[int] = set()  # regrasped fingers not yet back in the iterate
         self.joining: set[int] = set()  # fingers that appeared after start-up, until the grasp with them is ready
+        self._unheard: dict[int, np.ndarray] = {}  # node -> (3,) N measured by a finger not yet taken in
         self.columns = {node: grasp.plan.columns(node) for node in self.nodes}  # of the reported geometry
         self.lost: frozenset = frozenset()
         self.entered = True  # the grasp holds the load of the controlled fingers
@@ -440,16 +457,11 @@ class ControllerCore:
 
     def _shifted_wrench(self, lost: frozenset) -> tuple[np.ndarray, tuple[int, ...] | None]:
         """The wrench (6,) N, N m that the fingers without ``lost`` balance:
-        the external one plus the lost fingers' known forces; and its wire
-        integers (the external one's plus the rounded shift)."""
-        if not lost:
-            return self.wrench, self.wrench_wire
-        extra = sum((self.columns[node] @ self._known_force(node) for node in lost), np.zeros(6))
-        if not np.any(extra):
-            return self.wrench, self.wrench_wire
-        wire = None if self.wrench_wire is None else tuple(
-            int(value) for value in np.asarray(self.wrench_wire) + np.round(extra / _WRENCH_SCALES))
-        return self.wrench + extra, wire
+        the external one plus the known forces of the lost and joining
+        fingers and the unheard fingers' share; and its wire integers."""
+        extra = sum((self.columns[node] @ self._known_force(node) for node in lost | self.joining),
+                    self.silent_share)
+        return shifted_wrench(self.wrench, self.wrench_wire, extra)
 
     def _retarget(self, out: TickOutputs) -> None:
         wrench, wire = self._shifted_wrench(self.lost)
@@ -464,7 +476,7 @@ class ControllerCore:
     def _residual(self, setpoints: dict[int, np.ndarray]) -> float:
         """|W c + f_ext| of ``setpoints`` with the other fingers' known
         forces, W from the geometry each finger reports and the wrench of the tick."""
-        total = self.wrench.copy()
+        total = self.wrench + self.silent_share
         for node in self.nodes:
             total += self.columns[node] @ (setpoints[node] if node in setpoints else self._known_force(node))
         return math.sqrt(total @ total)
@@ -546,8 +558,13 @@ class ControllerCore:
         grasp keeps the finger lost until a valid version arrives."""
         changed = {geometry.node for geometry in inputs.geometries
                    if geometry.node in self.geometries and geometry.version != self.geometries[geometry.node].version}
+        for node, state in (inputs.late_states | inputs.states).items():
+            if node not in self.geometries:
+                self._unheard[node] = np.array([state.normal, state.tangent1, state.tangent2]) \
+                    if state.in_contact else np.zeros(3)
+        # a finger unheard at start-up, once its geometry and its measured force are in
         joined = {geometry.node: geometry for geometry in inputs.geometries
-                  if geometry.node not in self.geometries and geometry.node != WRENCH_NODE}
+                  if geometry.node not in self.geometries and geometry.node in self._unheard}
         for node, geometry in joined.items():
             self._take_in(node, geometry)
         for geometry in inputs.geometries:
@@ -607,7 +624,8 @@ class ControllerCore:
         self.nodes = sorted([*self.nodes, node])
         self.last_seen[node] = self.tick
         self.node_states[node] = NodeState.OPERATIONAL  # it answered SYNC; its heartbeat corrects that
-        self.measured[node] = np.zeros(3)
+        self.measured[node] = self._unheard.pop(node)
+        self.silent_share = np.zeros(6)  # its own measured force from now on
         self.actuator_runs[node] = Counter()
         self._note_columns(node)
         self.joining.add(node)

@@ -33,7 +33,7 @@ from hand_protocol.secoc import Keys, SecOC, node_name
 
 from .buslog import BusLog
 from .config import ControllerConfig
-from .core import ControllerCore
+from .core import ControllerCore, shifted_wrench
 from .fixedpoint.check import SetpointLimits
 from .grasp_model import GraspPlan, start_grasp
 from .loop import TickLoop, TickRecord
@@ -96,7 +96,9 @@ def start(bus: can.BusABC, config: ControllerConfig, *, clock: Callable[[], floa
     inputs, join = _join(port, config, geometries, heartbeats, clock, sleep)
     if len(geometries) > found:  # fingers that answered while it waited
         load, warning = _checked_load(config, geometries, keys)
-    core = prepare_core(config, geometries, inputs, clock)
+    unheard = join["timed_out"] and join["measured_miss_n"] is not None and join["measured_miss_n"] > BUMPLESS_N
+    core = prepare_core(config, geometries, inputs, clock, unheard=unheard)
+    join["silent_share"] = [float(value) for value in core.silent_share]
     loop = TickLoop(port, core, config, clock=clock, sleep=sleep)
     takeover = {"operational_at_start": operational, "nmt_start_to": join.pop("nmt_start_to"),
                 "start_point": core.start_point, "join": join,
@@ -205,10 +207,14 @@ def join_note(join: dict) -> str | None:
 
 
 def prepare_core(config: ControllerConfig, geometries: dict[int, ContactGeometry], inputs: TickInputs,
-                 clock: Callable[[], float], executor: concurrent.futures.Executor | None = None) -> ControllerCore:
+                 clock: Callable[[], float], executor: concurrent.futures.Executor | None = None, *,
+                 unheard: bool = False) -> ControllerCore:
     """The held grasp from the fingers' geometry and the first wrench, its
     sub-grasps (in the core), and the iteration cap K (the configured one,
-    or per grasp from its counted cycles on the emulated 68040, in the core)."""
+    or per grasp from its counted cycles on the emulated 68040, in the core).
+    ``unheard``: a finger that touches the object is silent (a join wait ran
+    out); the wrench its force applies, what the measured forces miss, is
+    held as its share (the fingers continue their measured forces) until it joins."""
     margin = config.cone_margin_n + 2 * wire_resolution_n()  # rounding to the wire keeps the margin
     plan = GraspPlan(geometries, margin=margin, wp=config.wp, wi=config.wi, projector=config.projector,
                      arith=config.arith, q_format=config.q_format, kernel=config.kernel,
@@ -216,13 +222,16 @@ def prepare_core(config: ControllerConfig, geometries: dict[int, ContactGeometry
                      setpoint_limits=SetpointLimits(config.cone_margin_n, config.max_normal_n, config.max_tangential_n))
     start_point, initial = "phase_one", None
     measured = _measured_forces(inputs, plan.nodes)
+    share = None if measured is None or not unheard else -(inputs.wrench + plan.grasp_matrix @ measured.ravel())
+    wrench, wire = shifted_wrench(np.asarray(inputs.wrench, float), inputs.wrench_wire,
+                                  np.zeros(6) if share is None else share)
     for kind, forces in (("measured", measured), ("initial_forces", config.initial_forces)):
-        if forces is not None and _balanced_if_valid(plan, inputs.wrench, forces, config) is not None:
+        if forces is not None and _balanced_if_valid(plan, wrench, forces, config) is not None:
             start_point, initial = kind, forces
             break
-    grasp = start_grasp(plan, inputs.wrench, initial_forces=initial, wrench_wire=inputs.wrench_wire)
+    grasp = start_grasp(plan, wrench, initial_forces=initial, wrench_wire=wire)
     return ControllerCore(config, grasp, geometries, config.max_iterations, clock, executor,
-                          start_point=start_point)
+                          start_point=start_point, silent_share=share)
 
 
 def _measured_forces(inputs: TickInputs, nodes: list[int]) -> np.ndarray | None:

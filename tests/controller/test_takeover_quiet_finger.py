@@ -3,8 +3,9 @@
 1 s (silent and deaf, holding its force). Controller B joins: it waits for
 the silent finger (the measured forces of the others miss the wrench) and
 plans the whole hand from the measured forces; or, with a join wait too
-short for the dropout, it starts with whoever answered and takes finger 3
-in when it speaks again. The object's residual ``|W c_applied + f_ext|`` at
+short for the dropout, it starts with whoever answered, holding what their
+measured forces miss as the silent finger's share, and takes finger 3 in
+when it speaks again. The object's residual ``|W c_applied + f_ext|`` at
 every SYNC from A's end on is the judge, as the simulator computes it."""
 
 from __future__ import annotations
@@ -63,14 +64,17 @@ def test_a_take_over_waits_for_a_silent_finger_and_continues_the_measured_forces
 
 def test_a_finger_that_speaks_after_a_short_join_wait_is_taken_in_as_a_returning_finger():
     """With a join wait of 0.1 s B starts on the 3 fingers that answered, says so in its report, and
-    counts finger 3's measured force as known (the object is held as it was). When finger 3 speaks
-    again B asks for its geometry, plans the 4-finger grasp in the background and takes finger 3 in
-    from its measured force: it takes setpoints, and the object's residual ends within 0.05 N."""
+    holds what they miss of the wrench as the silent finger's share: they continue their measured
+    forces. When finger 3 speaks again B asks for its geometry, plans the 4-finger grasp in the
+    background and takes finger 3 in from its measured force: it takes setpoints, and the object
+    feels at most 0.05 N at every SYNC of the run."""
     report, residuals, accepted = _takeover_with_a_quiet_finger(ControllerConfig(tick_hz=100.0, join_wait_s=0.1),
                                                                 300)
-    join = report["takeover"]["join"]
-    assert join["timed_out"] is True and join["measured_miss_n"] > 0.05, join
+    takeover = report["takeover"]
+    join = takeover["join"]
+    assert join["timed_out"] is True and join["measured_miss_n"] > 0.05 and any(join["silent_share"]), join
+    assert takeover["start_point"] == "measured" and takeover["first_setpoint_jump_n"] <= 0.05, takeover
     assert report["fingers"] == [1, 2, 3, 4] and report["faults"]["events"]["fingers_joined"] == 1
-    assert [event for event in report["degraded"]["events"] if 3 in event.get("returned", [])], report["degraded"]
+    assert [event for event in report["degraded"]["events"] if 3 in event["returned"]], report["degraded"]
     assert accepted > 0
-    assert max(residuals[-50:]) <= OBJECT_RESIDUAL_N, residuals[-50:]
+    assert max(residuals) <= OBJECT_RESIDUAL_N, [round(residual, 3) for residual in residuals]
