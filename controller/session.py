@@ -4,7 +4,11 @@
 Start-up joins the bus as it is, fresh or running (a controller that
 replaces one that died): a geometry request, then the fingers' geometry
 pages and every node's heartbeat; NMT start only to the nodes that are not
-operational; one SYNC for the current contact states and wrench. The held
+operational; one SYNC for the current contact states and wrench. Joining
+a running hand it waits, up to ``config.join_wait_s``, for a finger heard
+of without geometry or one the measured forces say is missing (they miss
+the wrench), then starts with whoever answered, the missing share of the
+wrench held (:func:`_join`, :func:`prepare_core`). The held
 grasp (projector, internal force) starts from the forces the fingers
 measure when the least shift that balances the wrench leaves them inside
 every cone by the margin and within the limits (bumpless), else from the
@@ -27,8 +31,8 @@ from typing import Callable
 import can
 import numpy as np
 
-from hand_protocol import (CONTROLLER_NODE, WRENCH_NODE, BusLoadConfig, ContactGeometry, GeometryRequest, Nmt, NmtCommand, NodeState,
-                           bus_load, check_bus_load)
+from hand_protocol import (CONTROLLER_NODE, WRENCH_NODE, BusLoadConfig, ContactGeometry, GeometryRequest, Nmt,
+                           NmtCommand, NodeState, bus_load, check_bus_load)
 from hand_protocol.secoc import Keys, SecOC, node_name
 
 from .buslog import BusLog

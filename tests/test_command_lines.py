@@ -47,7 +47,8 @@ LOOP_CASES = {
     "--cpu-budget": ["0", "-0.5", "1.5", "nan", "most"], "--target-mflops": ["3.5"],  # the MFLOPS model is gone
     "--cone-margin": ["0", "-0.01"], "--safe-state": ["drop"], "--hold-ticks": ["-1", "1.5"], "--fingers": ["0", "9"],
     "--geometry-timeout": ["0", "-1"], "--overrun-policy": ["ignore"], "--projector": ["full"], "--arith": ["double"],
-    "--wrench-timeout": ["0", "-0.1", "nan"], "--max-lost": ["-1", "8", "one"], "--actuator-fault-ticks": ["0", "2.5"],
+    "--wrench-timeout": ["0", "-0.1", "nan"], "--join-wait": ["0", "-1", "nan"], "--max-lost": ["-1", "8", "one"],
+    "--actuator-fault-ticks": ["0", "2.5"],
     "--q-format": ["Q16", "Q1.5", "Q20.20"], "--sched-fifo": ["0", "100"],
     "--cpus": ["1,,2", "-1", "a", str(max(os.sched_getaffinity(0)) + 1)],
     "--mlock=yes": [], "--gc-freeze=no": [], "--log": [MISSING, "{tmp}/bus.xyz", "{tmp}"],
