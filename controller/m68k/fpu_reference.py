@@ -23,8 +23,6 @@ double, as the FPU's do at the precision the kernel sets.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..optim import kernels
@@ -64,29 +62,11 @@ def recursion_step(forces, mu, wp, wi, scale, linear_gradient, forms, projector,
 
 
 @kernel
-def margins_above(forces, mu, margin):
-    """:func:`kernels.margins_above` with ``sqrt(x * x + y * y)`` for hypot."""
-    for i in range(forces.shape[0]):
-        if not mu[i] * forces[i, 0] - math.sqrt(forces[i, 1] * forces[i, 1] + forces[i, 2] * forces[i, 2]) > margin:
-            return False
-    return True
-
-
-@kernel
-def _squeeze_passes(moved, unit, steps, mu, margin, trial):
-    """``moved + steps unit`` (N, 3) into ``trial``, and whether it passes :func:`margins_above`."""
-    for i in range(moved.shape[0]):
-        for j in range(3):
-            trial[i, j] = moved[i, j] + steps * unit[i, j]
-    return margins_above(trial, mu, margin)
-
-
-@kernel
 def float_retarget(forces, shift_matrix, old_wrench, new_wrench, unit, squeeze, mu, margin, limit, one,
                    change, moved, trial):
     """:func:`kernels.float_retarget` with the shift ``S (new - old)`` as a loop per row and
-    :func:`margins_above`: forces (N, 3) moved in place; returns the squeeze j (0: none) or -1
-    (forces unchanged)."""
+    :func:`kernels.margins_above` in its plain form: forces (N, 3) moved in place; returns the squeeze
+    j (0: none) or -1 (forces unchanged)."""
     for r in range(6):
         change[r] = new_wrench[r] - old_wrench[r]
     for i in range(forces.shape[0]):
@@ -95,31 +75,7 @@ def float_retarget(forces, shift_matrix, old_wrench, new_wrench, unit, squeeze, 
             for r in range(6):
                 total += shift_matrix[3 * i + j, r] * change[r]
             moved[i, j] = forces[i, j] + total
-    steps = 0
-    if not margins_above(moved, mu, margin):
-        if not squeeze:
-            return -1
-        high = 1
-        while not _squeeze_passes(moved, unit, high, mu, margin, trial):
-            high *= 2
-            if high > limit:
-                return -1
-        low = high // 2
-        while high - low > 1:
-            middle = (low + high) // 2
-            if _squeeze_passes(moved, unit, middle, mu, margin, trial):
-                high = middle
-            else:
-                low = middle
-        steps = high
-        extra = min(2 * steps, steps + one)
-        for i in range(moved.shape[0]):
-            for j in range(3):
-                moved[i, j] = moved[i, j] + extra * unit[i, j]
-    for i in range(forces.shape[0]):
-        for j in range(3):
-            forces[i, j] = moved[i, j]
-    return steps
+    return kernels.squeeze_moved(forces, moved, unit, squeeze, mu, margin, limit, one, True, trial)
 
 
 class FpuReference:

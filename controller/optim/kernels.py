@@ -807,21 +807,57 @@ def phase_one_centre(point, transposed_basis, mu, tau, two, budget, logs, first,
 # --- arithmetic.py and safety.py: the float retarget, the squeeze, the setpoint check ------------
 
 @kernel
-def margins_above(forces, mu, margin):
-    """:meth:`FloatIterate._inside`: every cone margin ``mu c1 - |(c2, c3)|`` above margin (N)."""
+def margins_above(forces, mu, margin, plain):
+    """:meth:`FloatIterate._inside`: every cone margin ``mu c1 - |(c2, c3)|`` above margin (N); ``plain``:
+    |(c2, c3)| as ``sqrt(c2 c2 + c3 c3)`` (the 68040's, :mod:`controller.m68k.fpu_reference`), else hypot."""
     for i in range(forces.shape[0]):
-        if not mu[i] * forces[i, 0] - math.hypot(forces[i, 1], forces[i, 2]) > margin:
+        radial = (math.sqrt(forces[i, 1] * forces[i, 1] + forces[i, 2] * forces[i, 2]) if plain
+                  else math.hypot(forces[i, 1], forces[i, 2]))
+        if not mu[i] * forces[i, 0] - radial > margin:
             return False
     return True
 
 
 @kernel
-def _squeeze_passes(moved, unit, steps, mu, margin, trial):
+def _squeeze_passes(moved, unit, steps, mu, margin, plain, trial):
     """``moved + steps unit`` (N, 3) into ``trial``, and whether it passes :func:`margins_above`."""
     for i in range(moved.shape[0]):
         for j in range(3):
             trial[i, j] = moved[i, j] + steps * unit[i, j]
-    return margins_above(trial, mu, margin)
+    return margins_above(trial, mu, margin, plain)
+
+
+@kernel
+def squeeze_moved(forces, moved, unit, squeeze, mu, margin, limit, one, plain, trial):
+    """:func:`float_retarget` after the shift: ``moved`` (N, 3) into forces if it passes
+    :func:`margins_above` (``plain``), else with the least squeeze j of ``unit`` that restores the
+    margin (doubling up to ``limit``, then bisection) and ``min(2 j, j + one)`` of it added; returns 0,
+    j, or -1 (forces unchanged) when there is no squeeze or none up to limit."""
+    steps = 0
+    if not margins_above(moved, mu, margin, plain):
+        if not squeeze:
+            return -1
+        high = 1
+        while not _squeeze_passes(moved, unit, high, mu, margin, plain, trial):
+            high *= 2
+            if high > limit:
+                return -1
+        low = high // 2
+        while high - low > 1:
+            middle = (low + high) // 2
+            if _squeeze_passes(moved, unit, middle, mu, margin, plain, trial):
+                high = middle
+            else:
+                low = middle
+        steps = high
+        extra = min(2 * steps, steps + one)
+        for i in range(moved.shape[0]):
+            for j in range(3):
+                moved[i, j] = moved[i, j] + extra * unit[i, j]
+    for i in range(forces.shape[0]):
+        for j in range(3):
+            forces[i, j] = moved[i, j]
+    return steps
 
 
 @kernel
@@ -842,31 +878,7 @@ def float_retarget(forces, shift_matrix, old_wrench, new_wrench, unit, squeeze, 
     for i in range(forces.shape[0]):
         for j in range(3):
             moved[i, j] = forces[i, j] + moved[i, j]
-    steps = 0
-    if not margins_above(moved, mu, margin):
-        if not squeeze:
-            return -1
-        high = 1
-        while not _squeeze_passes(moved, unit, high, mu, margin, trial):
-            high *= 2
-            if high > limit:
-                return -1
-        low = high // 2
-        while high - low > 1:
-            middle = (low + high) // 2
-            if _squeeze_passes(moved, unit, middle, mu, margin, trial):
-                high = middle
-            else:
-                low = middle
-        steps = high
-        extra = min(2 * steps, steps + one)
-        for i in range(moved.shape[0]):
-            for j in range(3):
-                moved[i, j] = moved[i, j] + extra * unit[i, j]
-    for i in range(forces.shape[0]):
-        for j in range(3):
-            forces[i, j] = moved[i, j]
-    return steps
+    return squeeze_moved(forces, moved, unit, squeeze, mu, margin, limit, one, False, trial)
 
 
 @kernel
