@@ -92,13 +92,21 @@ def _assert_same_ticks(problem, q, ticks, words=None, wrench_steps=False):
     return cycles, steps
 
 
+def header_fields(source: str) -> list[str]:
+    """The names of a kernel source's ``enum header``, lower case, without their ``H_``."""
+    enum = re.search(r"enum header \{(.*?)\};", source, re.S).group(1)
+    return [name.strip()[2:].lower() for name in enum.replace("\n", " ").split(",") if name.strip()]
+
+
+def defined(source: str, name: str) -> int:
+    """The integer a kernel source's ``#define name`` gives (decimal or 0x hex)."""
+    return int(re.search(rf"#define {name} (0x[0-9a-fA-F]+|\d+)", source).group(1), 0)
+
+
 def test_the_header_is_the_kernel_s_enum_in_order():
     source = KERNEL_SOURCE.read_text()
-    enum = re.search(r"enum header \{(.*?)\};", source, re.S).group(1)
-    names = [name.strip()[2:].lower() for name in enum.replace("\n", " ").split(",") if name.strip()]
-    assert names == [*layout.HEADER_FIELDS, "fields"]
-    assert int(re.search(r"#define IO_BASE (0x[0-9a-fA-F]+)", source).group(1), 16) == layout.IO_BASE
-    assert int(re.search(r"#define MAX_CONTACTS (\d+)", source).group(1)) == layout.MAX_CONTACTS
+    assert header_fields(source) == [*layout.HEADER_FIELDS, "fields"]
+    assert defined(source, "IO_BASE") == layout.IO_BASE and defined(source, "MAX_CONTACTS") == layout.MAX_CONTACTS
     counters = re.search(r"enum counter \{(.*?)\};", source, re.S).group(1)
     assert counters.count(",") == layout.COUNTERS  # seven counters, then COUNTERS
     assert layout.CODE_BASE == int(re.search(r"\. = (0x[0-9a-f]+);", KERNEL_SOURCE.with_name("tick.ld").read_text())
@@ -202,15 +210,16 @@ def test_an_access_outside_the_ram_ends_the_run_as_a_fault(paper):
     assert np.array_equal(result.forces, _reference_tick(reference, words, np.zeros_like(words), 1)[0])
 
 
-def test_the_committed_binary_is_what_the_build_script_makes(tmp_path):
-    """The reproducible build: skipped only where the cross compiler is absent (CI installs it)."""
+def test_the_committed_binaries_are_what_the_build_script_makes(tmp_path):
+    """The reproducible build of both kernels (fixed point and FPU): skipped only where the cross compiler
+    is absent (CI installs it)."""
     import shutil
 
     if shutil.which("m68k-linux-gnu-gcc") is None:
         pytest.skip("no m68k-linux-gnu-gcc here: .ci/run installs it and runs this check")
     script = Path(__file__).parents[2] / "scripts" / "build-m68k"
     subprocess.run([str(script), str(tmp_path)], check=True, capture_output=True)
-    for name in ("tick.bin", "tick.map"):
+    for name in ("tick.bin", "tick.map", "tick_fpu.bin", "tick_fpu.map"):
         assert (tmp_path / name).read_bytes() == KERNEL_SOURCE.with_name(name).read_bytes(), name
 
 

@@ -1,7 +1,5 @@
 # The float tick in double precision on the emulated 68040's FPU against its host oracle: every force, alpha and cost change to the bit.
-import re
 import sys
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -17,6 +15,7 @@ from controller.optim.compiled import CompiledRecursion
 from controller.optim.costs import make_cost
 from controller.optim.projection import AffineSet
 from controller.optim.random_grasp import random_grasp
+from tests.controller.test_m68k import defined, header_fields
 
 # the m68k identity tests' matrix: 20 random grasps of 2 to 8 contacts
 RANDOM = [random_grasp(np.random.default_rng(9100 + index), 2 + index % 7) for index in range(20)]
@@ -70,10 +69,8 @@ def _assert_same_ticks(problem, ticks, wrench_factors=()):
 
 def test_the_fpu_header_is_the_kernel_s_enum_in_order():
     source = KERNEL_SOURCE.read_text()
-    enum = re.search(r"enum header \{(.*?)\};", source, re.S).group(1)
-    names = [name.strip()[2:].lower() for name in enum.replace("\n", " ").split(",") if name.strip()]
-    assert names == [*layout.FPU_HEADER_FIELDS, "fields"]
-    assert int(re.search(r"#define FPU_IO_BASE (0x[0-9a-fA-F]+)", source).group(1), 16) == layout.FPU_IO_BASE
+    assert header_fields(source) == [*layout.FPU_HEADER_FIELDS, "fields"]
+    assert defined(source, "FPU_IO_BASE") == layout.FPU_IO_BASE
 
 
 def test_the_paper_example_bit_identical_step_by_step_with_retargets(paper):
@@ -113,16 +110,6 @@ def test_the_oracle_is_the_float_tick_up_to_the_order_of_its_sums():
         gradient = recursion.workspace.force_gradient.ravel()
         bound = 2 * gradient.size * EPS * (np.abs(recursion.projector) @ np.abs(gradient))
         assert np.all(np.abs(host_direction.ravel() - direction.ravel()) <= bound)
-
-
-def test_the_committed_fpu_binary_is_what_the_build_script_makes(tmp_path):
-    """The reproducible build: skipped only where the cross compiler is absent (CI installs it)."""
-    if shutil.which("m68k-linux-gnu-gcc") is None:
-        pytest.skip("no m68k-linux-gnu-gcc here: .ci/run installs it and runs this check")
-    script = Path(__file__).parents[2] / "scripts" / "build-m68k"
-    subprocess.run([str(script), str(tmp_path)], check=True, capture_output=True)
-    for name in ("tick_fpu.bin", "tick_fpu.map"):
-        assert (tmp_path / name).read_bytes() == KERNEL_SOURCE.with_name(name).read_bytes(), name
 
 
 def test_the_config_and_the_command_line_take_m68k_fpu_and_refuse_what_it_cannot_run():
