@@ -33,6 +33,10 @@ from .port import BusPort, TickInputs
 from .safety import Fault, wire_resolution_n
 from .session import prepare_core
 
+#: The replay's look-ahead (epochs of 256 values) for each link's first secured frame: its verifier starts at
+#: freshness 0, the run at its key file's stored values; 4096 epochs find a start up to 1 048 576 values in
+#: (up to 4096 CMACs once per link; a false match about 1e-6 per link at 32-bit MACs).
+REPLAY_FIRST_EPOCHS = 4096
 #: Fault bits that the loop, not the core, sets (a failed send).
 LOOP_FAULTS = Fault.BUS_ERROR
 
@@ -207,7 +211,8 @@ def replay(run: LoggedRun, config: ControllerConfig, *, from_tick: int = 0, tick
     if run.secured and keys is None:
         raise ReplayError("the run's frames were secured (--auth): give its keys with --key-file")
     port = BusPort(None, max_delta_counter=config.max_delta_counter,  # frames handed in, none sent
-                   secoc=SecOC(keys, persistent=False) if run.secured else None)
+                   secoc=SecOC(keys, persistent=False, first_resync_epochs=REPLAY_FIRST_EPOCHS)
+                   if run.secured else None)
     startup = port.drained(run.startup)
     geometries = {geometry.node: geometry for geometry in startup.geometries}
     if not geometries:

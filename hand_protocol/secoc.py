@@ -289,10 +289,16 @@ class SecOC:
     saves the values accepted.
     """
 
-    def __init__(self, keys: Keys, resync_epochs: int = RESYNC_EPOCHS, persistent: bool = True):
+    def __init__(self, keys: Keys, resync_epochs: int = RESYNC_EPOCHS, persistent: bool = True,
+                 first_resync_epochs: int | None = None):
         if not 1 <= resync_epochs <= 256:
             raise ValueError(f"resync_epochs must be in 1..256, got {resync_epochs}")
+        if first_resync_epochs is not None and first_resync_epochs < 1:
+            raise ValueError(f"first_resync_epochs must be at least 1, got {first_resync_epochs}")
         self.resync_epochs = resync_epochs
+        #: The look-ahead (epochs) for a link's first frame, before any value was accepted on it: a log
+        #: replayed from freshness 0 finds where its run started (``resync_epochs`` when None).
+        self.first_resync_epochs = resync_epochs if first_resync_epochs is None else first_resync_epochs
         self._macs = {node: CMAC(algorithms.AES(keys.key(node))) for node in keys.nodes()}
         self.freshness = Freshness(keys.store if persistent else None)
         self.counts: Counter = Counter()
@@ -371,18 +377,20 @@ class SecOC:
         start = layout.mac_offset(layout.slots.index(node))
         received = bytes(data[start:start + MAC_BYTES])
         low = data[layout.authentic_length]
-        last = self.freshness.accepted.get((frame_id, node), 0)
+        accepted = self.freshness.accepted.get((frame_id, node))
+        last = accepted or 0
         epoch = 1 << FRESHNESS_BITS
         candidate = (last & ~(epoch - 1)) | low
         if candidate <= last:
             candidate += epoch
-        for _ in range(self.resync_epochs):
+        look_ahead = self.resync_epochs if accepted is not None else self.first_resync_epochs
+        for _ in range(look_ahead):
             if self.mac(node, layout, authentic, candidate) == received:
                 self.freshness.accept((frame_id, node), candidate)
                 self.counts["verified"] += 1
                 return layout.authentic_id, authentic
             candidate += epoch
-        older = candidate - (self.resync_epochs + 1) * epoch
+        older = candidate - (look_ahead + 1) * epoch
         if older > 0 and self.mac(node, layout, authentic, older) == received:
             return self._refuse(frame_id, "stale_freshness", f"{layout.name}: freshness {older} is not newer "
                                                              f"than {last}, the last accepted")

@@ -158,6 +158,24 @@ def test_a_receiver_follows_a_sender_across_missed_frames_within_the_window_and_
         receiver.verify(*sender.protect(frame_id, data), 1)
 
 
+def test_a_verifier_s_first_frame_look_ahead_finds_a_link_that_started_far_into_its_freshness():
+    """A log replayed from freshness 0: with the default look-ahead the first frame of a run that started
+    100 000 values in is refused; with a first-frame look-ahead of 4096 epochs it is found, and the next
+    frames follow with the usual window."""
+    frame_id, data = encode(Sync(1))
+    start = 100_000
+    with pytest.raises(AuthError, match="bad_mac"):
+        SecOC(KEYS, persistent=False).verify(*SecOC(KEYS, persistent=False).seal(frame_id, data, start), 1)
+    receiver = SecOC(KEYS, persistent=False, first_resync_epochs=4096)
+    sender = SecOC(KEYS, persistent=False)
+    assert receiver.verify(*sender.seal(frame_id, data, start), 1) == (frame_id, data)
+    assert receiver.verify(*sender.seal(frame_id, data, start + 3), 1) == (frame_id, data)
+    with pytest.raises(AuthError):  # once a value is accepted on the link the usual window holds
+        receiver.verify(*sender.seal(frame_id, data, start + 3 + (RESYNC_EPOCHS + 1) * (1 << FRESHNESS_BITS)), 1)
+    with pytest.raises(ValueError, match="first_resync_epochs"):
+        SecOC(KEYS, persistent=False, first_resync_epochs=0)
+
+
 def test_a_finger_with_its_own_key_cannot_forge_another_fingers_setpoint_or_the_controllers_sync():
     controller, finger_1 = SecOC(KEYS), SecOC(KEYS.only([1]))
     finger_2 = SecOC(KEYS.only([2]))
