@@ -195,7 +195,7 @@ class TickLoop:
         # BUS_ERROR: sends or receives failed since the last status frame that went out (a link that was
         # down for many ticks shows in the first status after it), counted with the core's fault ticks
         bus_error = port.bus_errors > self._bus_errors
-        faults = outputs.faults | Fault.BUS_ERROR if bus_error else outputs.faults
+        faults = (outputs.faults | Fault.BUS_ERROR) if bus_error else outputs.faults
         if port.send(ControllerStatus(index % 65536, min(outputs.iterations, 255), min(self.counts.overruns, 63),
                                       int(faults), min(max(outputs.cost, 0.0), 655.35),
                                       sum(1 << (node - 1) for node in outputs.lost))):

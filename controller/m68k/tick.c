@@ -413,19 +413,7 @@ static i64 whole[MAX_CONTACTS][3];
 static i32 kept[MAX_CONTACTS][3], moved[MAX_CONTACTS][3];
 
 /* a = mu c1 rounded down, saturated to the format */
-INLINE i32 floor_a(i32 mu, i32 force)
-{
-    i64 a = product(mu, force) >> g.mu_bits;
-    if (a > max_raw) {
-        counts[OVERFLOWS]++;
-        return max_raw;
-    }
-    if (a < min_raw) {
-        counts[OVERFLOWS]++;
-        return min_raw;
-    }
-    return (i32)a;
-}
+INLINE i32 floor_a(i32 mu, i32 force) { return saturate(product(mu, force) >> g.mu_bits); }
 
 /* contact i's force strictly inside its cone by more than margin (a word, >= 0): exact, uncounted but a's overflow */
 INLINE int contact_passes_cone(const i32 *force, int i, i32 margin)
